@@ -1,0 +1,56 @@
+//! # emtrack-core
+//!
+//! The `no_std` core of emtrack: the magnetic-dipole model of a six-degree-of-freedom
+//! electromagnetic tracker with per-axis (anisotropic) gains, and its closed-form
+//! location and orientation solver.
+//!
+//! Everything here follows *the paper* ("Study on Six Degree-of-Freedom Electromagnetic
+//! Tracking System", Yin, Wang, Shen, Yang) with the conventions of emtrack's SPEC §2:
+//!
+//! * `S[r][t]` is the amplitude on receiver axis `r` while transmitter axis `t` is driven;
+//! * `S = −G ∘ (P·M)/R³` with `M = I − 3uuᵀ` and `G[r][t] = K_r C_t` (eq. 1–6);
+//! * `P` (here `sensor_from_transmitter`) maps transmitter-frame vectors into the sensor
+//!   frame; the sensor's *attitude* is `Pᵀ`.
+//!
+//! Angles are radians and distances metres throughout the API.
+//!
+//! ```
+//! use emtrack_core::{closed_form, signal_matrix, EulerAngles, GainMatrix, Hemisphere, Pose,
+//!                    SphericalPosition};
+//!
+//! let gains = GainMatrix::paper_simulation(); // the paper's Table 1
+//! let truth = Pose::from_spherical_euler(
+//!     SphericalPosition::from_degrees(0.30, 30.0, 45.0),
+//!     EulerAngles::from_degrees(10.0, 30.0, 45.0),
+//! );
+//! let s = signal_matrix(&gains, &truth);
+//! let pose = closed_form(&s, &gains, &Hemisphere::PLUS_X).unwrap();
+//! assert!((pose.position_m - truth.position_m).norm() < 1e-12);
+//! assert!(pose.attitude_error_rad(&truth) < 1e-12);
+//! ```
+#![no_std]
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod angle;
+pub mod error;
+pub mod gains;
+pub mod hardware;
+pub mod hemisphere;
+pub mod model;
+pub mod pose;
+pub mod solver;
+
+pub use error::{GainError, SolveError};
+pub use gains::GainMatrix;
+pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
+pub use hemisphere::Hemisphere;
+pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
+pub use pose::{EulerAngles, Pose, SphericalPosition};
+pub use solver::{ClosedForm, EigenvalueChoice, closed_form, nearest_rotation};
+
+/// Re-export of the nalgebra version the core is built against.
+pub use nalgebra;

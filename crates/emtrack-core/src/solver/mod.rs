@@ -1,0 +1,7 @@
+//! Solvers from a signal matrix to a pose.
+
+mod closed_form;
+mod polar;
+
+pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
+pub use polar::nearest_rotation;
