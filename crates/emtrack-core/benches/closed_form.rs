@@ -1,1 +1,59 @@
-fn main(){}
+//! Criterion benchmark of the closed-form solver (SPEC §7: ≤ 150 ns per pose with the
+//! orthonormalized attitude).
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use emtrack_core::{
+    EulerAngles, GainMatrix, Hemisphere, Pose, SphericalPosition, closed_form, nalgebra::Matrix3,
+    signal_matrix,
+};
+use std::hint::black_box;
+
+/// 1024 noisy matrices over the workspace, so that branches and Newton counts vary
+/// as they do in use.
+fn inputs() -> Vec<Matrix3<f64>> {
+    let gains = GainMatrix::paper_simulation();
+    (0..1024)
+        .map(|k| {
+            let k = k as f64;
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(
+                    0.1 + 0.0005 * k,
+                    -170.0 + 0.33 * k,
+                    5.0 + 0.17 * k,
+                ),
+                EulerAngles::from_degrees(0.35 * k - 180.0, 0.17 * k - 89.0, 179.0 - 0.3 * k),
+            );
+            let s = signal_matrix(&gains, &truth);
+            // Deterministic 0.1 % perturbation.
+            s.map_with_location(|r, c, v| {
+                v * (1.0 + 1e-3 * ((k + 3.0 * r as f64 + c as f64).sin()))
+            })
+        })
+        .collect()
+}
+
+fn bench(c: &mut Criterion) {
+    let gains = GainMatrix::paper_simulation();
+    let inputs = inputs();
+    let mut i = 0;
+    c.bench_function("closed_form_pose", |b| {
+        b.iter(|| {
+            i = (i + 1) & 1023;
+            black_box(closed_form(
+                black_box(&inputs[i]),
+                &gains,
+                &Hemisphere::PLUS_X,
+            ))
+        })
+    });
+    c.bench_function("closed_form_pose_and_angles", |b| {
+        b.iter(|| {
+            i = (i + 1) & 1023;
+            let pose = closed_form(black_box(&inputs[i]), &gains, &Hemisphere::PLUS_X).unwrap();
+            black_box((pose.spherical(), pose.euler(), pose.quat_wxyz()))
+        })
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

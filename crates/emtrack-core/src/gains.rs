@@ -15,6 +15,8 @@ use crate::GainError;
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GainMatrix {
     g: Matrix3<f64>,
+    // 1/G, element-wise: the solver's `S ⊘ G` becomes nine multiplications.
+    g_recip: Matrix3<f64>,
 }
 
 /// The paper's Table 1 (numerical simulations), rows receiver, columns transmitter.
@@ -56,7 +58,14 @@ impl GainMatrix {
                 }
             }
         }
-        Ok(Self { g })
+        Ok(Self::trusted(g))
+    }
+
+    fn trusted(g: Matrix3<f64>) -> Self {
+        Self {
+            g,
+            g_recip: g.map(|v| 1.0 / v),
+        }
     }
 
     /// A gain matrix from rows (receiver axes) of columns (transmitter axes).
@@ -96,35 +105,32 @@ impl GainMatrix {
 
     /// The paper's Table 1.
     pub fn paper_simulation() -> Self {
-        Self {
-            g: Matrix3::from_fn(|r, t| PAPER_SIMULATION_ROWS[r][t]),
-        }
+        Self::trusted(Matrix3::from_fn(|r, t| PAPER_SIMULATION_ROWS[r][t]))
     }
 
     /// The paper's Table 1 isotropic parameter, 362.36 on every pair.
     pub fn paper_simulation_isotropic() -> Self {
-        Self {
-            g: Matrix3::repeat(PAPER_SIMULATION_ISOTROPIC),
-        }
+        Self::trusted(Matrix3::repeat(PAPER_SIMULATION_ISOTROPIC))
     }
 
     /// The paper's Table 3.
     pub fn paper_experiment() -> Self {
-        Self {
-            g: Matrix3::from_fn(|r, t| PAPER_EXPERIMENT_ROWS[r][t]),
-        }
+        Self::trusted(Matrix3::from_fn(|r, t| PAPER_EXPERIMENT_ROWS[r][t]))
     }
 
     /// The paper's Table 3 isotropic parameter, 321 on every pair.
     pub fn paper_experiment_isotropic() -> Self {
-        Self {
-            g: Matrix3::repeat(PAPER_EXPERIMENT_ISOTROPIC),
-        }
+        Self::trusted(Matrix3::repeat(PAPER_EXPERIMENT_ISOTROPIC))
     }
 
     /// The matrix `G[r][t]`.
     pub fn matrix(&self) -> &Matrix3<f64> {
         &self.g
+    }
+
+    /// `1/G[r][t]`, element-wise.
+    pub fn reciprocal(&self) -> &Matrix3<f64> {
+        &self.g_recip
     }
 
     /// `G[r][t]` as rows.
@@ -171,7 +177,9 @@ mod tests {
         let e = GainMatrix::named("paper-experiment").unwrap();
         assert_eq!(e.matrix()[(1, 2)], 329.0);
         assert_eq!(
-            GainMatrix::named("paper-experiment-isotropic").unwrap().matrix()[(2, 2)],
+            GainMatrix::named("paper-experiment-isotropic")
+                .unwrap()
+                .matrix()[(2, 2)],
             321.0
         );
         assert!(GainMatrix::named("nope").is_none());

@@ -106,14 +106,38 @@ mod tests {
             permeability_h_per_m: MU_0_H_PER_M,
             carrier_hz: 10_000.0,
             transmitter: [
-                TransmitterCoil { turns: 100.0, area_m2: 1e-3, current_a: 1.0 },
-                TransmitterCoil { turns: 110.0, area_m2: 1e-3, current_a: 1.0 },
-                TransmitterCoil { turns: 100.0, area_m2: 1.2e-3, current_a: 0.5 },
+                TransmitterCoil {
+                    turns: 100.0,
+                    area_m2: 1e-3,
+                    current_a: 1.0,
+                },
+                TransmitterCoil {
+                    turns: 110.0,
+                    area_m2: 1e-3,
+                    current_a: 1.0,
+                },
+                TransmitterCoil {
+                    turns: 100.0,
+                    area_m2: 1.2e-3,
+                    current_a: 0.5,
+                },
             ],
             receiver: [
-                ReceiverCoil { turns: 500.0, area_m2: 1e-4, amplifier_gain: 1000.0 },
-                ReceiverCoil { turns: 500.0, area_m2: 1e-4, amplifier_gain: 1100.0 },
-                ReceiverCoil { turns: 450.0, area_m2: 1e-4, amplifier_gain: 1000.0 },
+                ReceiverCoil {
+                    turns: 500.0,
+                    area_m2: 1e-4,
+                    amplifier_gain: 1000.0,
+                },
+                ReceiverCoil {
+                    turns: 500.0,
+                    area_m2: 1e-4,
+                    amplifier_gain: 1100.0,
+                },
+                ReceiverCoil {
+                    turns: 450.0,
+                    area_m2: 1e-4,
+                    amplifier_gain: 1000.0,
+                },
             ],
         }
     }
@@ -139,7 +163,10 @@ mod tests {
         hw.receiver[2].turns = 0.0;
         assert_eq!(
             hw.gains(),
-            Err(GainError::Hardware { name: "turns", axis: 2 })
+            Err(GainError::Hardware {
+                name: "turns",
+                axis: 2
+            })
         );
         let mut hw = example();
         hw.carrier_hz = f64::NAN;

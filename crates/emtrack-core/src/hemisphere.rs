@@ -66,8 +66,14 @@ mod tests {
     #[test]
     fn choose_flips_into_the_half_space() {
         let h = Hemisphere::MINUS_Z;
-        assert_eq!(h.choose(Vector3::new(0.1, 0.0, 0.5)), Vector3::new(-0.1, 0.0, -0.5));
-        assert_eq!(h.choose(Vector3::new(0.1, 0.0, -0.5)), Vector3::new(0.1, 0.0, -0.5));
+        assert_eq!(
+            h.choose(Vector3::new(0.1, 0.0, 0.5)),
+            Vector3::new(-0.1, 0.0, -0.5)
+        );
+        assert_eq!(
+            h.choose(Vector3::new(0.1, 0.0, -0.5)),
+            Vector3::new(0.1, 0.0, -0.5)
+        );
         assert!(Hemisphere::new(Vector3::zeros()).is_none());
         assert!(Hemisphere::new(Vector3::new(f64::NAN, 1.0, 0.0)).is_none());
         let h = Hemisphere::new(Vector3::new(0.0, 3.0, 4.0)).unwrap();

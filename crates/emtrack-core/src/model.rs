@@ -60,7 +60,10 @@ mod tests {
     fn dipole_field_on_and_off_axis() {
         // Sensor on the transmitter's x axis, aligned: the x coil's field there is axial
         // (2/R³), the y and z coils' fields are equatorial (−1/R³), eq. 3.
-        let pose = Pose::new(Vector3::new(0.5, 0.0, 0.0), EulerAngles::from_degrees(0.0, 0.0, 0.0).sensor_from_transmitter());
+        let pose = Pose::new(
+            Vector3::new(0.5, 0.0, 0.0),
+            EulerAngles::from_degrees(0.0, 0.0, 0.0).sensor_from_transmitter(),
+        );
         let f = coupling_matrix(&pose);
         let r3 = 0.125;
         assert!((f[(0, 0)] - 2.0 / r3).abs() < 1e-12);

@@ -179,7 +179,10 @@ impl Pose {
 
     /// A pose from the paper's six parameters.
     pub fn from_spherical_euler(position: SphericalPosition, orientation: EulerAngles) -> Self {
-        Self::new(position.to_cartesian(), orientation.sensor_from_transmitter())
+        Self::new(
+            position.to_cartesian(),
+            orientation.sensor_from_transmitter(),
+        )
     }
 
     /// `(R, α, β)`.
@@ -215,7 +218,8 @@ impl Pose {
 
     /// The angle of the rotation between two attitudes, radians in `[0, π]`.
     pub fn attitude_error_rad(&self, other: &Self) -> f64 {
-        let d = self.sensor_from_transmitter.matrix() * other.sensor_from_transmitter.matrix().transpose();
+        let d = self.sensor_from_transmitter.matrix()
+            * other.sensor_from_transmitter.matrix().transpose();
         // Rotation angle from the antisymmetric and symmetric parts: accurate near 0 and π.
         let axis = Vector3::new(
             d[(2, 1)] - d[(1, 2)],

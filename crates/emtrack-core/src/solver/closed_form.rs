@@ -2,6 +2,7 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::small::{gram, mul};
 use crate::{GainMatrix, Hemisphere, Pose, SolveError, solver::nearest_rotation};
 
 /// Which eigenvalue of `Y` the pointing vector belongs to.
@@ -11,10 +12,11 @@ pub enum EigenvalueChoice {
     /// with the right gains; otherwise the cofactor rows of `Y − λI` mix in the other
     /// eigenvectors at first order in the error.
     Paper,
-    /// `λ = 2w/3` polished by Newton's method on `det(Y − λI) = 0` to the largest
+    /// `λ = 2w/3` polished by Halley's method on `det(Y − λI) = 0` to the largest
     /// eigenvalue of `Y`, so that the cofactor row is an exact eigenvector of `Y`
-    /// (the least-squares pointing vector). Identical to `Paper` on noise-free data;
-    /// costs a few nanoseconds.
+    /// (the least-squares pointing vector). Identical to `Paper` on noise-free data.
+    /// The polishing steps run in both modes, because they also check that `Y` has an
+    /// eigenvalue near `2w/3` at all.
     #[default]
     Polished,
 }
@@ -105,18 +107,20 @@ impl ClosedForm {
                 }
             }
         }
-        let f = s.component_div(gains.matrix());
-        let scale = f.amax();
-        if scale == 0.0 {
+        let f = s.component_mul(gains.reciprocal());
+        let amax = f.amax();
+        if amax == 0.0 {
             return Err(SolveError::ZeroSignal);
         }
-        if !scale.is_finite() {
-            return Err(SolveError::OutOfRange { scale });
+        if !amax.is_finite() {
+            return Err(SolveError::OutOfRange { scale: amax });
         }
-        let f = f / scale;
+        // Scale by a power of two near the largest element: exact, and no division.
+        let (scale, inv_scale) = power_of_two_scale(amax);
+        let f = f * inv_scale;
 
-        // Eq. 7–9, in units where max |F| = 1 (so w ≥ 1: no overflow, no underflow).
-        let y = f.transpose() * f;
+        // Eq. 7–9, in units where max |F| ∈ [1, 2) (so w ≥ 1: no over- or underflow).
+        let y = gram(&f);
         let w = y.trace();
         let r6 = 6.0 / w; // R⁶ in scaled units
         let r3 = libm::sqrt(r6);
@@ -131,13 +135,20 @@ impl ClosedForm {
         }
 
         // Eq. 10–12: the pointing vector from the largest cofactor row of Y − λI.
+        // A dipole field has an eigenvalue of Y at 2w/3 (eq. 11); without one near it the
+        // matrix is no dipole field, whatever the cofactors say.
         let lambda0 = 2.0 * w / 3.0;
+        let polished = polish_largest_eigenvalue(&y, lambda0).ok_or(SolveError::NotADipoleField)?;
         let lambda = match self.eigenvalue {
             EigenvalueChoice::Paper => lambda0,
-            EigenvalueChoice::Polished => polish_largest_eigenvalue(&y, lambda0),
+            EigenvalueChoice::Polished => polished,
         };
         let rows = symmetric_adjugate(&(y - Matrix3::identity() * lambda));
-        let norms = [rows[0].norm_squared(), rows[1].norm_squared(), rows[2].norm_squared()];
+        let norms = [
+            rows[0].norm_squared(),
+            rows[1].norm_squared(),
+            rows[2].norm_squared(),
+        ];
         let best = if norms[0] >= norms[1] && norms[0] >= norms[2] {
             0
         } else if norms[1] >= norms[2] {
@@ -153,12 +164,17 @@ impl ClosedForm {
 
         // Eq. 14–16: P = −R³ F (3I − (6/w) Y)/2.
         let m_inv = (Matrix3::identity() * 3.0 - y * r6) * 0.5;
-        let p_raw = f * m_inv * (-r3);
+        let p_raw = mul(&f, &m_inv) * (-r3);
         let sensor_from_transmitter =
             nearest_rotation(&p_raw).ok_or(SolveError::ImproperRotation { normalized_det })?;
 
-        // Undo the scaling: F ∝ 1/R³, so R = R_scaled · scale^(−1/3).
-        let distance_m = libm::pow(r6, 1.0 / 6.0) / libm::cbrt(scale);
+        // Undo the scaling: F ∝ 1/R³, so R = (R_scaled³ / scale)^(1/3).
+        let ratio = r3 / scale;
+        let distance_m = if ratio.is_finite() {
+            libm::cbrt(ratio)
+        } else {
+            libm::cbrt(r3) / libm::cbrt(scale)
+        };
         if !(distance_m.is_finite() && distance_m > 0.0) {
             return Err(SolveError::OutOfRange { scale });
         }
@@ -166,31 +182,56 @@ impl ClosedForm {
     }
 }
 
-/// Newton's method on `p(λ) = det(Y − λI)` from `λ0`, with `p'(λ) = −tr adj(Y − λI)`.
+/// `(2^k, 2^−k)` with `2^k ≤ x < 2^(k+1)`, for finite `x > 0`; subnormal `x` gets
+/// `k = −1022` and a larger factor below 1 is not needed (w ≥ 1 is not required then).
+#[inline]
+fn power_of_two_scale(x: f64) -> (f64, f64) {
+    let exponent = ((x.to_bits() >> 52) & 0x7ff) as i64; // biased; 0 for subnormals
+    let k = exponent.max(1) - 1023; // in [−1022, 1023]
+    let pow2 = |e: i64| f64::from_bits(((e + 1023) as u64) << 52);
+    // 2^−k for k = −1022 is 2^1022, representable; for k = 1023, 2^−1023 is subnormal:
+    // use 2^−1022 / 2 via two factors folded into one product.
+    let inv = if k == 1023 {
+        pow2(-1022) * 0.5
+    } else {
+        pow2(-k)
+    };
+    (pow2(k), inv)
+}
+
+/// Halley's method on the characteristic polynomial of `Y`,
+/// `p(λ) = det(Y − λI) = −λ³ + c₂λ² − c₁λ + c₀` (`c₂ = tr Y`, `c₁` the sum of the
+/// principal 2×2 minors, `c₀ = det Y`), from `λ0`.
 ///
 /// For data near a dipole field the eigenvalues of `Y` are near `(4, 1, 1)/R⁶`, so the
-/// root near `λ0 = 2w/3` is simple and isolated and Newton converges in two or three
-/// steps. Any step that leaves the neighbourhood falls back to `λ0`.
+/// root near `λ0 = 2w/3` is simple and isolated and Halley's cubically convergent step
+/// needs one or two iterations. `None` if there is no root within 25 % of `λ0`: then `Y` is not the `M²/R⁶`
+/// of any dipole field.
 #[inline]
-fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> f64 {
+fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> Option<f64> {
+    let (y00, y01, y02) = (y[(0, 0)], y[(0, 1)], y[(0, 2)]);
+    let (y11, y12, y22) = (y[(1, 1)], y[(1, 2)], y[(2, 2)]);
+    let c2 = y00 + y11 + y22;
+    let c1 = y00 * y11 - y01 * y01 + y00 * y22 - y02 * y02 + y11 * y22 - y12 * y12;
+    let c0 = y00 * (y11 * y22 - y12 * y12) - y01 * (y01 * y22 - y12 * y02)
+        + y02 * (y01 * y12 - y11 * y02);
     let mut lambda = lambda0;
-    for _ in 0..4 {
-        let a = y - Matrix3::identity() * lambda;
-        let adj = symmetric_adjugate(&a);
-        let det = a[(0, 0)] * adj[0][0] + a[(0, 1)] * adj[0][1] + a[(0, 2)] * adj[0][2];
-        let trace_adj = adj[0][0] + adj[1][1] + adj[2][2];
-        let step = det / trace_adj;
+    for _ in 0..8 {
+        let p = ((-lambda + c2) * lambda - c1) * lambda + c0;
+        let dp = (-3.0 * lambda + 2.0 * c2) * lambda - c1;
+        let ddp = -6.0 * lambda + 2.0 * c2;
+        let step = 2.0 * p * dp / (2.0 * dp * dp - p * ddp);
         if !step.is_finite() {
-            break;
+            return None;
         }
-        lambda += step;
-        if step.abs() <= 1e-15 * lambda0 {
+        lambda -= step;
+        if (lambda - lambda0).abs() > 0.25 * lambda0 {
+            return None;
+        }
+        // Cubic convergence: after a relative step of 1e-6 the remaining error is ~1e-18.
+        if step.abs() <= 1e-6 * lambda0 {
             break;
         }
     }
-    if lambda.is_finite() && (lambda - lambda0).abs() < 0.25 * lambda0 {
-        lambda
-    } else {
-        lambda0
-    }
+    Some(lambda)
 }

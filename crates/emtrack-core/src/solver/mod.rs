@@ -2,6 +2,7 @@
 
 mod closed_form;
 mod polar;
+mod small;
 
 pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
 pub use polar::nearest_rotation;

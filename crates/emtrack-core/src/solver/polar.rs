@@ -2,6 +2,8 @@
 
 use nalgebra::{Matrix3, Rotation3};
 
+use super::small::{gram, mul};
+
 /// Cofactor matrix, `cof(X) = det(X)·X⁻ᵀ`.
 fn cofactor(x: &Matrix3<f64>) -> Matrix3<f64> {
     let c0 = x.column(1).cross(&x.column(2));
@@ -19,14 +21,31 @@ const MAX_ITERATIONS: usize = 16;
 /// It is the solution of the orthogonal Procrustes problem: the maximum-likelihood
 /// rotation when `m` is a rotation plus isotropic Gaussian noise. It is computed by the
 /// scaled Newton iteration `X ← (γX + X⁻ᵀ/γ)/2`, `γ = (‖X⁻¹‖/‖X‖)^½` (Higham 1986),
-/// which converges quadratically: one step for an already orthogonal matrix, three to
-/// five for the ~1e-3 errors of noisy data, ten for a badly skewed one. SVD is the
-/// fallback if the iteration does not settle.
+/// which converges quadratically for any non-singular `m` (ten steps for a badly skewed
+/// one); when `m` is already within 10 % of orthogonal, the cheaper inverse-free
+/// Newton–Schulz iteration is used instead (none to four steps for noisy data). SVD is
+/// the fallback if an iteration does not settle.
 pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
     if !m.iter().all(|v| v.is_finite()) {
         return None;
     }
     let mut x = *m;
+    // Close to orthogonal (the usual case), the inverse-free Newton–Schulz iteration
+    // X ← X(3I − XᵀX)/2 converges quadratically to the same polar factor.
+    let mut e = gram(&x) - Matrix3::identity();
+    if e.norm_squared() < 0.01 && x.determinant() > 0.0 {
+        for _ in 0..MAX_ITERATIONS {
+            let err2 = e.norm_squared();
+            x -= mul(&x, &e) * 0.5;
+            // Quadratic convergence (E ← ¾E² + O(E³)): from ‖E‖ < 1e-8 this last step
+            // leaves ~1e-16, rounding level.
+            if err2 < 1e-16 {
+                return Some(Rotation3::from_matrix_unchecked(x));
+            }
+            e = gram(&x) - Matrix3::identity();
+        }
+        x = *m;
+    }
     for _ in 0..MAX_ITERATIONS {
         let cof = cofactor(&x);
         let det = x.column(0).dot(&cof.column(0));
