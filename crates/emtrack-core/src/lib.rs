@@ -43,6 +43,7 @@ pub mod hemisphere;
 pub mod model;
 pub mod pose;
 pub mod solver;
+pub mod tracker;
 
 pub use error::{GainError, SolveError};
 pub use gains::GainMatrix;
@@ -51,6 +52,7 @@ pub use hemisphere::Hemisphere;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{ClosedForm, EigenvalueChoice, closed_form, nearest_rotation};
+pub use tracker::{HemisphereMode, Solved, Tracker};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;

@@ -1,1 +1,24 @@
+//! # emtrack-io
+//!
+//! emtrack's file formats (SPEC §5): signal-matrix records in, pose records out,
+//! calibration files, and the textual forms of gains and hemispheres used on the
+//! command line.
+//!
+//! ```
+//! use emtrack_io::matrix_input::parse_line;
+//! let s = parse_line("1 2 3, 4 5 6, 7 8 9").unwrap().unwrap();
+//! assert_eq!(s[(1, 2)], 6.0); // row-major: S[1][2]
+//! assert!(parse_line("  # a comment").unwrap().is_none());
+//! ```
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
 
+pub mod args;
+pub mod calibration;
+pub mod matrix_input;
+pub mod pose_output;
+
+pub use args::{GainSource, parse_hemisphere};
+pub use calibration::{CalibrationError, CalibrationFile};
+pub use matrix_input::{InputError, MatrixReader, parse_line};
+pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};

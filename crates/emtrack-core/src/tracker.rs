@@ -1,0 +1,134 @@
+//! A stream of signal matrices in, poses out: gains, solver and the hemisphere rule in
+//! one place, so that every front end (files, captures, network) behaves the same.
+
+use nalgebra::Matrix3;
+
+use crate::{ClosedForm, GainMatrix, Hemisphere, Pose, SolveError, relative_residual};
+
+/// How the hemisphere is chosen along a stream (SPEC §2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HemisphereMode {
+    /// Always the same half-space.
+    Fixed(Hemisphere),
+    /// Start from this half-space, then keep the solution nearest the previous pose:
+    /// the sign of `p` with `p·p_prev ≥ 0`.
+    Auto(Hemisphere),
+}
+
+impl Default for HemisphereMode {
+    fn default() -> Self {
+        Self::Fixed(Hemisphere::PLUS_X)
+    }
+}
+
+/// A solved record: the pose and its relative model misfit `‖S − Ŝ‖/‖S‖`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Solved {
+    /// The pose.
+    pub pose: Pose,
+    /// `‖S − Ŝ(pose)‖_F / ‖S‖_F` with the tracker's gains.
+    pub residual: f64,
+}
+
+/// Turns signal matrices into poses, one after another.
+#[derive(Debug, Clone)]
+pub struct Tracker {
+    gains: GainMatrix,
+    solver: ClosedForm,
+    hemisphere: HemisphereMode,
+    previous: Option<Pose>,
+}
+
+impl Tracker {
+    /// A tracker with these gains, the default closed-form solver and hemisphere mode.
+    pub fn new(gains: GainMatrix, hemisphere: HemisphereMode) -> Self {
+        Self {
+            gains,
+            solver: ClosedForm::default(),
+            hemisphere,
+            previous: None,
+        }
+    }
+
+    /// The same with other solver options.
+    pub fn with_solver(mut self, solver: ClosedForm) -> Self {
+        self.solver = solver;
+        self
+    }
+
+    /// The gains in use.
+    pub fn gains(&self) -> &GainMatrix {
+        &self.gains
+    }
+
+    /// Solve the next matrix of the stream. A failed record leaves the continuity state
+    /// as it was.
+    pub fn solve(&mut self, s: &Matrix3<f64>) -> Result<Solved, SolveError> {
+        let hemisphere = match (self.hemisphere, &self.previous) {
+            (HemisphereMode::Fixed(h), _) | (HemisphereMode::Auto(h), None) => h,
+            (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
+        };
+        let pose = self.solver.solve(s, &self.gains, &hemisphere)?;
+        self.previous = Some(pose);
+        Ok(Solved {
+            pose,
+            residual: relative_residual(s, &self.gains, &pose),
+        })
+    }
+
+    /// Forget the previous pose (a new stream starts from the configured hemisphere).
+    pub fn reset(&mut self) {
+        self.previous = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{EulerAngles, SphericalPosition, signal_matrix};
+
+    #[test]
+    fn auto_follows_a_path_across_the_x_zero_plane() {
+        let gains = GainMatrix::paper_simulation();
+        let mut fixed = Tracker::new(gains, HemisphereMode::Fixed(Hemisphere::PLUS_X));
+        let mut auto = Tracker::new(gains, HemisphereMode::Auto(Hemisphere::PLUS_X));
+        let mut fixed_errors = 0;
+        for k in 0..=90 {
+            // α from 45° to 135°: x goes from positive to negative.
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(0.3, 45.0 + k as f64, 80.0),
+                EulerAngles::from_degrees(0.0, 10.0, 0.0),
+            );
+            let s = signal_matrix(&gains, &truth);
+            let a = auto.solve(&s).unwrap();
+            assert!(
+                (a.pose.position_m - truth.position_m).norm() < 1e-9,
+                "step {k}"
+            );
+            assert!(a.residual < 1e-12);
+            let f = fixed.solve(&s).unwrap();
+            if (f.pose.position_m - truth.position_m).norm() > 1e-6 {
+                fixed_errors += 1;
+            }
+        }
+        assert!(
+            fixed_errors > 40,
+            "the fixed +x hemisphere mirrors the x < 0 half"
+        );
+    }
+
+    #[test]
+    fn a_failed_record_keeps_continuity() {
+        let gains = GainMatrix::paper_simulation();
+        let mut t = Tracker::new(gains, HemisphereMode::Auto(Hemisphere::MINUS_Y));
+        let truth = Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, -60.0, 80.0),
+            EulerAngles::from_degrees(0.0, 0.0, 0.0),
+        );
+        let s = signal_matrix(&gains, &truth);
+        assert!(t.solve(&s).is_ok());
+        assert!(t.solve(&Matrix3::zeros()).is_err());
+        let p = t.solve(&s).unwrap().pose;
+        assert!((p.position_m - truth.position_m).norm() < 1e-9);
+    }
+}

@@ -1,0 +1,186 @@
+//! Calibration files (SPEC §5.2): TOML with `gains` (`G[r][t]`, rows receiver) and an
+//! optional `transmitter_offset_m`; any further keys are kept.
+
+use std::path::Path;
+
+use emtrack_core::{GainError, GainMatrix};
+
+/// A calibration file's content.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CalibrationFile {
+    /// `G[r][t]`.
+    pub gains: GainMatrix,
+    /// Transmitter centre in the lab frame, metres.
+    pub transmitter_offset_m: Option<[f64; 3]>,
+    /// Every other key (method, date, residual, …), kept as read.
+    pub extra: toml::Table,
+}
+
+/// Why a calibration file could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibrationError {
+    /// It could not be read or written.
+    #[error("{path}: {error}")]
+    Io {
+        /// File.
+        path: String,
+        /// The I/O error.
+        error: std::io::Error,
+    },
+    /// Not TOML, or not the expected shape.
+    #[error("{path}: {message}")]
+    Format {
+        /// File.
+        path: String,
+        /// What is wrong, with line and column where TOML knows them.
+        message: String,
+    },
+    /// The gains are not usable.
+    #[error("{path}: {error}")]
+    Gains {
+        /// File.
+        path: String,
+        /// Which element and why.
+        error: GainError,
+    },
+}
+
+#[derive(serde::Deserialize)]
+struct Raw {
+    gains: [[f64; 3]; 3],
+    transmitter_offset_m: Option<[f64; 3]>,
+    #[serde(flatten)]
+    extra: toml::Table,
+}
+
+impl CalibrationFile {
+    /// Gains alone.
+    pub fn new(gains: GainMatrix) -> Self {
+        Self {
+            gains,
+            transmitter_offset_m: None,
+            extra: toml::Table::new(),
+        }
+    }
+
+    /// Parses the text of a calibration file; `name` appears in errors.
+    pub fn from_toml_str(text: &str, name: &str) -> Result<Self, CalibrationError> {
+        let raw: Raw = toml::from_str(text).map_err(|e| CalibrationError::Format {
+            path: name.to_string(),
+            message: e.to_string().trim_end().replace('\n', " "),
+        })?;
+        let gains = GainMatrix::from_rows(raw.gains).map_err(|error| CalibrationError::Gains {
+            path: name.to_string(),
+            error,
+        })?;
+        if let Some(offset) = raw.transmitter_offset_m {
+            if !offset.iter().all(|v| v.is_finite()) {
+                return Err(CalibrationError::Format {
+                    path: name.to_string(),
+                    message: "transmitter_offset_m must be three finite numbers".into(),
+                });
+            }
+        }
+        Ok(Self {
+            gains,
+            transmitter_offset_m: raw.transmitter_offset_m,
+            extra: raw.extra,
+        })
+    }
+
+    /// Reads a calibration file.
+    pub fn load(path: &Path) -> Result<Self, CalibrationError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Io {
+            path: name.clone(),
+            error,
+        })?;
+        Self::from_toml_str(&text, &name)
+    }
+
+    /// The file's text: `gains`, `transmitter_offset_m` if any, then the other keys.
+    pub fn to_toml_string(&self) -> String {
+        let mut table = toml::Table::new();
+        let rows = self.gains.rows();
+        table.insert(
+            "gains".into(),
+            toml::Value::Array(
+                rows.iter()
+                    .map(|r| toml::Value::Array(r.iter().map(|&v| toml::Value::Float(v)).collect()))
+                    .collect(),
+            ),
+        );
+        if let Some(o) = self.transmitter_offset_m {
+            table.insert(
+                "transmitter_offset_m".into(),
+                toml::Value::Array(o.iter().map(|&v| toml::Value::Float(v)).collect()),
+            );
+        }
+        for (k, v) in &self.extra {
+            table.insert(k.clone(), v.clone());
+        }
+        toml::to_string(&table).expect("a TOML table of numbers and strings serializes")
+    }
+
+    /// Writes the file.
+    pub fn save(&self, path: &Path) -> Result<(), CalibrationError> {
+        std::fs::write(path, self.to_toml_string()).map_err(|error| CalibrationError::Io {
+            path: path.display().to_string(),
+            error,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SPEC_EXAMPLE: &str = r#"
+gains = [[299.76, 356.78, 400.54], [308.91, 367.66, 412.76], [316.12, 376.25, 422.40]]
+transmitter_offset_m = [0.0, 0.0, 0.0]   # optional: transmitter centre in the lab frame
+method = "three-point"
+"#;
+
+    #[test]
+    fn reads_the_spec_example_and_keeps_extra_keys() {
+        let c = CalibrationFile::from_toml_str(SPEC_EXAMPLE, "cal.toml").unwrap();
+        assert_eq!(c.gains, GainMatrix::paper_simulation());
+        assert_eq!(c.transmitter_offset_m, Some([0.0; 3]));
+        assert_eq!(c.extra["method"].as_str(), Some("three-point"));
+        let again = CalibrationFile::from_toml_str(&c.to_toml_string(), "x").unwrap();
+        assert_eq!(again, c);
+    }
+
+    #[test]
+    fn integers_are_numbers_too() {
+        let c = CalibrationFile::from_toml_str(
+            "gains = [[293, 299, 308], [313, 319, 329], [333, 340, 351]]",
+            "t",
+        )
+        .unwrap();
+        assert_eq!(c.gains, GainMatrix::paper_experiment());
+        assert_eq!(c.transmitter_offset_m, None);
+    }
+
+    #[test]
+    fn bad_files_name_the_file_and_the_reason() {
+        for (text, needle) in [
+            ("gains = [[1, 2], [3, 4]]", "t.toml"),
+            ("nothing = 1", "gains"),
+            ("gains = [[1,2,3],[4,5,6],[7,8,0]]", "G[2][2] is zero"),
+            ("gains = [[1,2,3],[4,5,6],[7,8,nan]]", "not finite"),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,9]]\ntransmitter_offset_m = [0, inf, 0]",
+                "finite",
+            ),
+            ("gains = [[1,2,3],[4,5,6],[7,8,9]", "t.toml"),
+            ("\u{0}\u{1}", "t.toml"),
+        ] {
+            let e = CalibrationFile::from_toml_str(text, "t.toml")
+                .unwrap_err()
+                .to_string();
+            assert!(e.starts_with("t.toml: "), "{e}");
+            assert!(e.contains(needle), "{text:?}: {e}");
+        }
+    }
+}

@@ -1,0 +1,289 @@
+//! Pose records (SPEC §5.1): JSON lines or CSV with a header, one record per input
+//! record, an `"error"` field where a record could not be solved.
+
+use std::io::Write;
+
+use emtrack_core::{Pose, angle::to_deg};
+use serde::Serialize;
+
+/// Output format of pose records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum OutputFormat {
+    /// One JSON object per line.
+    #[default]
+    Jsonl,
+    /// Comma-separated values with a header line.
+    Csv,
+}
+
+/// One output record: where it came from, then the pose or the error.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PoseRecord {
+    /// 1-based input line of a matrix file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub line: Option<u64>,
+    /// Frame number of a capture.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<u64>,
+    /// Start of the frame, seconds.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub t_s: Option<f64>,
+    /// The pose fields, absent for an error record.
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pub pose: Option<PoseFields>,
+    /// Why the record has no pose.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// The pose fields of SPEC §5.1, angles in degrees, lengths in metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PoseFields {
+    /// `R`.
+    pub r_m: f64,
+    /// `α`.
+    pub alpha_deg: f64,
+    /// `β`.
+    pub beta_deg: f64,
+    /// `p = R·u` in the transmitter frame.
+    pub position_m: [f64; 3],
+    /// `ψ`.
+    pub psi_deg: f64,
+    /// `θ`.
+    pub theta_deg: f64,
+    /// `φ`.
+    pub phi_deg: f64,
+    /// Attitude `Pᵀ` as `[w, x, y, z]`, `w ≥ 0`.
+    pub quat_wxyz: [f64; 4],
+    /// `‖S − Ŝ‖/‖S‖`.
+    pub residual: f64,
+}
+
+impl PoseFields {
+    /// The fields of a pose and its residual.
+    pub fn new(pose: &Pose, residual: f64) -> Self {
+        let sph = pose.spherical();
+        let e = pose.euler();
+        let p = pose.position_m;
+        Self {
+            r_m: sph.distance_m,
+            alpha_deg: to_deg(sph.azimuth_rad),
+            beta_deg: to_deg(sph.elevation_rad),
+            position_m: [p.x, p.y, p.z],
+            psi_deg: to_deg(e.yaw_rad),
+            theta_deg: to_deg(e.pitch_rad),
+            phi_deg: to_deg(e.roll_rad),
+            quat_wxyz: pose.quat_wxyz(),
+            residual,
+        }
+    }
+}
+
+impl PoseRecord {
+    /// A record with a pose.
+    pub fn pose(pose: &Pose, residual: f64) -> Self {
+        Self {
+            line: None,
+            frame: None,
+            t_s: None,
+            pose: Some(PoseFields::new(pose, residual)),
+            error: None,
+        }
+    }
+
+    /// A record with an error.
+    pub fn error(message: impl Into<String>) -> Self {
+        Self {
+            line: None,
+            frame: None,
+            t_s: None,
+            pose: None,
+            error: Some(message.into()),
+        }
+    }
+
+    /// The same record tagged with an input line.
+    pub fn at_line(mut self, line: u64) -> Self {
+        self.line = Some(line);
+        self
+    }
+
+    /// The same record tagged with a capture frame and its start time.
+    pub fn at_frame(mut self, frame: u64, t_s: f64) -> Self {
+        self.frame = Some(frame);
+        self.t_s = Some(t_s);
+        self
+    }
+}
+
+const CSV_HEADER: [&str; 18] = [
+    "line",
+    "frame",
+    "t_s",
+    "r_m",
+    "alpha_deg",
+    "beta_deg",
+    "position_x_m",
+    "position_y_m",
+    "position_z_m",
+    "psi_deg",
+    "theta_deg",
+    "phi_deg",
+    "quat_w",
+    "quat_x",
+    "quat_y",
+    "quat_z",
+    "residual",
+    "error",
+];
+
+/// Writes pose records in one format.
+pub struct PoseWriter<W: Write> {
+    format: OutputFormat,
+    jsonl: Option<W>,
+    csv: Option<csv::Writer<W>>,
+    header_done: bool,
+}
+
+impl<W: Write> PoseWriter<W> {
+    /// A writer of `format` onto `out`.
+    pub fn new(out: W, format: OutputFormat) -> Self {
+        match format {
+            OutputFormat::Jsonl => Self {
+                format,
+                jsonl: Some(out),
+                csv: None,
+                header_done: true,
+            },
+            OutputFormat::Csv => Self {
+                format,
+                jsonl: None,
+                csv: Some(csv::WriterBuilder::new().flexible(false).from_writer(out)),
+                header_done: false,
+            },
+        }
+    }
+
+    /// Writes one record (not flushed).
+    pub fn write(&mut self, record: &PoseRecord) -> std::io::Result<()> {
+        match self.format {
+            OutputFormat::Jsonl => {
+                let out = self.jsonl.as_mut().expect("jsonl writer");
+                serde_json::to_writer(&mut *out, record)?;
+                out.write_all(b"\n")
+            }
+            OutputFormat::Csv => {
+                let w = self.csv.as_mut().expect("csv writer");
+                if !self.header_done {
+                    w.write_record(CSV_HEADER).map_err(csv_io)?;
+                    self.header_done = true;
+                }
+                let opt = |v: Option<String>| v.unwrap_or_default();
+                let mut row: Vec<String> = vec![
+                    opt(record.line.map(|v| v.to_string())),
+                    opt(record.frame.map(|v| v.to_string())),
+                    opt(record.t_s.map(|v| v.to_string())),
+                ];
+                match &record.pose {
+                    Some(p) => {
+                        for v in [p.r_m, p.alpha_deg, p.beta_deg]
+                            .iter()
+                            .chain(&p.position_m)
+                            .chain(&[p.psi_deg, p.theta_deg, p.phi_deg])
+                            .chain(&p.quat_wxyz)
+                            .chain(&[p.residual])
+                        {
+                            row.push(v.to_string());
+                        }
+                    }
+                    None => row.extend(std::iter::repeat_n(String::new(), 14)),
+                }
+                row.push(record.error.clone().unwrap_or_default());
+                w.write_record(&row).map_err(csv_io)
+            }
+        }
+    }
+
+    /// Flushes the underlying writer.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        match (&mut self.jsonl, &mut self.csv) {
+            (Some(w), _) => w.flush(),
+            (_, Some(w)) => w.flush(),
+            _ => Ok(()),
+        }
+    }
+}
+
+fn csv_io(e: csv::Error) -> std::io::Error {
+    match e.into_kind() {
+        csv::ErrorKind::Io(e) => e,
+        other => std::io::Error::other(format!("{other:?}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emtrack_core::{EulerAngles, SphericalPosition};
+
+    fn station1() -> Pose {
+        Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 45.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        )
+    }
+
+    #[test]
+    fn jsonl_has_the_spec_keys() {
+        let mut out = Vec::new();
+        let mut w = PoseWriter::new(&mut out, OutputFormat::Jsonl);
+        w.write(&PoseRecord::pose(&station1(), 1e-16).at_line(3))
+            .unwrap();
+        w.write(&PoseRecord::error("signal matrix is all zeros").at_line(4))
+            .unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let text = String::from_utf8(out).unwrap();
+        let lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        for key in [
+            "r_m",
+            "alpha_deg",
+            "beta_deg",
+            "position_m",
+            "psi_deg",
+            "theta_deg",
+            "phi_deg",
+            "quat_wxyz",
+            "residual",
+            "line",
+        ] {
+            assert!(lines[0].get(key).is_some(), "{key}");
+        }
+        assert!((lines[0]["alpha_deg"].as_f64().unwrap() - 30.0).abs() < 1e-9);
+        assert!(lines[0].get("error").is_none());
+        assert_eq!(lines[1]["error"], "signal matrix is all zeros");
+        assert!(lines[1].get("r_m").is_none());
+    }
+
+    #[test]
+    fn csv_has_a_header_and_fixed_columns() {
+        let mut out = Vec::new();
+        let mut w = PoseWriter::new(&mut out, OutputFormat::Csv);
+        w.write(&PoseRecord::pose(&station1(), 0.0).at_line(1))
+            .unwrap();
+        w.write(&PoseRecord::error("bad, with a comma").at_line(2))
+            .unwrap();
+        w.flush().unwrap();
+        drop(w);
+        let text = String::from_utf8(out).unwrap();
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        assert_eq!(r.headers().unwrap().len(), 18);
+        let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
+        assert_eq!(rows.len(), 2);
+        assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);
+        assert_eq!(&rows[1][17], "bad, with a comma");
+    }
+}
