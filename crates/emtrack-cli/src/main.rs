@@ -1,1 +1,65 @@
-fn main() {}
+//! `emtrack`: the command line of the emtrack electromagnetic tracker (SPEC §4).
+//!
+//! A thin binary over `emtrack-core` and `emtrack-io`: parse arguments, run one
+//! command, print the error chain once, and exit 0 (success), 1 (runtime failure) or
+//! 2 (usage error).
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cli_args;
+mod cmd;
+mod sim;
+
+/// emtrack: an open six-degree-of-freedom electromagnetic tracker.
+///
+/// Without a command, runs the built-in demo.
+#[derive(Parser, Debug)]
+#[command(name = "emtrack", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// The paper's hardware simulated along a built-in trajectory and tracked with the
+    /// isotropic and the anisotropic model, with an accuracy summary.
+    Demo(cmd::demo::Args),
+    /// Reproduce the paper's Table 2 with the dipole model, beside the printed rows.
+    Paper(cmd::paper::Args),
+    /// Signal matrices of a pose (or of the built-in trajectory), one line each.
+    Simulate(cmd::simulate::Args),
+    /// Poses from signal matrices, one output record per input record.
+    Solve(cmd::solve::Args),
+    /// In-process throughput figures (median, one thread).
+    Bench(cmd::bench::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            // --help and --version print and succeed; usage errors exit 2.
+            let _ = e.print();
+            return ExitCode::from(if e.use_stderr() { 2 } else { 0 });
+        }
+    };
+    let result = match cli.command {
+        None => cmd::demo::run(&cmd::demo::Args::default()),
+        Some(Command::Demo(a)) => cmd::demo::run(&a),
+        Some(Command::Paper(a)) => cmd::paper::run(&a),
+        Some(Command::Simulate(a)) => cmd::simulate::run(&a),
+        Some(Command::Solve(a)) => cmd::solve::run(&a),
+        Some(Command::Bench(a)) => cmd::bench::run(&a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if cmd::is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("emtrack: error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

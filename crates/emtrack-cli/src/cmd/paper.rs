@@ -1,0 +1,232 @@
+//! `emtrack paper`: the paper's Table 2 reproduced with the dipole model.
+
+use emtrack_core::{
+    ClosedForm, EulerAngles, GainMatrix, Hemisphere, Pose, SphericalPosition, signal_matrix,
+};
+use serde::Serialize;
+
+/// Reproduce the paper's Table 2: for its two stations, the theoretical pose, and the
+/// poses the closed form finds from the dipole-model signals of Table 1's gains with the
+/// isotropic (362.36) and the anisotropic model, beside the paper's printed rows.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Print a JSON array of rows instead of tables.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// One row of Table 2.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Row {
+    pub station: u8,
+    pub model: &'static str,
+    pub source: &'static str,
+    pub r_m: f64,
+    pub alpha_deg: f64,
+    pub beta_deg: f64,
+    pub psi_deg: f64,
+    pub theta_deg: f64,
+    pub phi_deg: f64,
+    /// For a printed row outside the atan2 convention (θ > 90°): the same rotation as
+    /// (ψ, θ, φ) in emtrack's ranges.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub equivalent_psi_theta_phi_deg: Option<[f64; 3]>,
+}
+
+/// The paper's Table 2, as printed: (station, model, R, α, β, ψ, θ, φ).
+pub const PRINTED: [(u8, &str, [f64; 6]); 6] = [
+    (1, "theoretical", [0.30, 30.00, 45.00, 10.00, 30.00, 45.00]),
+    (1, "isotropic", [0.29, 37.61, 38.39, 13.42, 10.86, 49.79]),
+    (1, "anisotropic", [0.30, 30.00, 46.28, 10.27, 29.19, 45.82]),
+    (2, "theoretical", [0.40, 60.00, 130.00, -10.00, 120.00, 60.00]),
+    (2, "isotropic", [0.39, 65.95, 134.06, 2.01, 119.60, 89.57]),
+    (2, "anisotropic", [0.39, 59.34, 130.56, -11.41, 118.74, 62.05]),
+];
+
+fn truth(station: u8) -> Pose {
+    let v = PRINTED
+        .iter()
+        .find(|(s, m, _)| *s == station && *m == "theoretical")
+        .expect("two stations")
+        .2;
+    Pose::from_spherical_euler(
+        SphericalPosition::from_degrees(v[0], v[1], v[2]),
+        EulerAngles::from_degrees(v[3], v[4], v[5]),
+    )
+}
+
+fn row(station: u8, model: &'static str, pose: &Pose) -> Row {
+    let (r, a, b) = pose.spherical().to_degrees();
+    let (psi, theta, phi) = pose.euler().to_degrees();
+    Row {
+        station,
+        model,
+        source: "emtrack",
+        r_m: r,
+        alpha_deg: a,
+        beta_deg: b,
+        psi_deg: psi,
+        theta_deg: theta,
+        phi_deg: phi,
+        equivalent_psi_theta_phi_deg: None,
+    }
+}
+
+/// The emtrack rows: the dipole-model matrix of each station with Table 1's gains,
+/// solved by the paper's algorithm as printed (λ = 2w/3, eq. 11; then the projection
+/// onto the nearest rotation) with the anisotropic and with the isotropic gains.
+pub fn emtrack_rows(solver: ClosedForm) -> Vec<Row> {
+    let gains = GainMatrix::paper_simulation();
+    let isotropic = GainMatrix::paper_simulation_isotropic();
+    let mut rows = Vec::new();
+    for station in [1u8, 2] {
+        let t = truth(station);
+        let s = signal_matrix(&gains, &t);
+        rows.push(row(station, "theoretical", &t));
+        for (model, g) in [("isotropic", &isotropic), ("anisotropic", &gains)] {
+            let pose = solver
+                .solve(&s, g, &Hemisphere::PLUS_X)
+                .expect("the paper's stations are regular poses");
+            rows.push(row(station, model, &pose));
+        }
+    }
+    rows
+}
+
+/// The paper's printed rows.
+pub fn printed_rows() -> Vec<Row> {
+    PRINTED
+        .iter()
+        .map(|&(station, model, v)| {
+            let equivalent = (v[4].abs() > 90.0).then(|| {
+                let p = EulerAngles::from_degrees(v[3], v[4], v[5]).sensor_from_transmitter();
+                let (a, b, c) = EulerAngles::from_sensor_from_transmitter(&p).to_degrees();
+                [a, b, c]
+            });
+            Row {
+                station,
+                model,
+                source: "paper",
+                r_m: v[0],
+                alpha_deg: v[1],
+                beta_deg: v[2],
+                psi_deg: v[3],
+                theta_deg: v[4],
+                phi_deg: v[5],
+                equivalent_psi_theta_phi_deg: equivalent,
+            }
+        })
+        .collect()
+}
+
+fn print_row(label: &str, r: &Row) {
+    println!(
+        "  {label:<26} {:>6.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
+        r.r_m, r.alpha_deg, r.beta_deg, r.psi_deg, r.theta_deg, r.phi_deg
+    );
+}
+
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let ours = emtrack_rows(ClosedForm::paper());
+    let printed = printed_rows();
+    if args.json {
+        let mut all: Vec<&Row> = Vec::new();
+        for station in [1u8, 2] {
+            for model in ["theoretical", "isotropic", "anisotropic"] {
+                for rows in [&ours, &printed] {
+                    all.extend(rows.iter().filter(|r| r.station == station && r.model == model));
+                }
+            }
+        }
+        println!("{}", serde_json::to_string_pretty(&all)?);
+        return Ok(());
+    }
+    println!("The paper's Table 2, reproduced with the dipole model and Table 1's gains");
+    println!("(closed form as printed: λ = 2w/3, eq. 11; attitude projected onto the nearest rotation)\n");
+    for station in [1u8, 2] {
+        println!(
+            "Station {station}                      {:>6} {:>8} {:>8} {:>8} {:>8} {:>8}",
+            "R (m)", "α (°)", "β (°)", "ψ (°)", "θ (°)", "φ (°)"
+        );
+        for model in ["theoretical", "isotropic", "anisotropic"] {
+            let o = ours.iter().find(|r| r.station == station && r.model == model).unwrap();
+            let p = printed.iter().find(|r| r.station == station && r.model == model).unwrap();
+            print_row(&format!("{model} (emtrack)"), o);
+            print_row(&format!("{model} (paper)"), p);
+            if let Some([a, b, c]) = p.equivalent_psi_theta_phi_deg {
+                println!(
+                    "  {:<26} {:>6} {:>8} {:>8} {:>8.2} {:>8.2} {:>8.2}",
+                    "  ≡ in emtrack's ranges", "", "", "", a, b, c
+                );
+            }
+        }
+        let t = truth(station);
+        let iso = ours.iter().find(|r| r.station == station && r.model == "isotropic").unwrap();
+        let iso_pose = Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(iso.r_m, iso.alpha_deg, iso.beta_deg),
+            EulerAngles::from_degrees(iso.psi_deg, iso.theta_deg, iso.phi_deg),
+        );
+        println!(
+            "  isotropic error (emtrack): {:.1} mm in position, {:.2}° in attitude; anisotropic: exact\n",
+            (iso_pose.position_m - t.position_m).norm() * 1e3,
+            iso_pose.attitude_error_rad(&t).to_degrees()
+        );
+    }
+    println!(
+        "Station 2's θ = 120° lies outside the atan2 convention (θ ∈ [−90°, 90°]); the same\n\
+         rotation is (ψ, θ, φ) = (170°, 60°, −120°), which is what emtrack reports.\n\n\
+         Why the rows differ: the paper's isotropic and anisotropic rows come from a field\n\
+         computed by parallel FDTD (finite coils), not from the dipole model. With dipole\n\
+         signals the anisotropic model is exact, and the isotropic rows show the cost of\n\
+         replacing Table 1's unequal gains by their mean alone. That cost is most of the\n\
+         paper's isotropic error (α and β agree within about 1°); the rest, and the paper's\n\
+         anisotropic deviations (up to 1.3° in β and θ), are the FDTD field's departure from\n\
+         the dipole model."
+    );
+    let polished = emtrack_rows(ClosedForm::default());
+    println!("\nWith emtrack's default solver (λ polished to the exact largest eigenvalue of Y), the");
+    println!("isotropic rows are:");
+    for r in polished.iter().filter(|r| r.model == "isotropic") {
+        print_row(&format!("station {} isotropic", r.station), r);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn anisotropic_rows_are_the_theoretical_pose() {
+        for solver in [ClosedForm::paper(), ClosedForm::default()] {
+            let rows = emtrack_rows(solver);
+            for station in [1, 2] {
+                let t = rows.iter().find(|r| r.station == station && r.model == "theoretical").unwrap();
+                let a = rows.iter().find(|r| r.station == station && r.model == "anisotropic").unwrap();
+                for (x, y) in [
+                    (t.r_m, a.r_m),
+                    (t.alpha_deg, a.alpha_deg),
+                    (t.beta_deg, a.beta_deg),
+                    (t.psi_deg, a.psi_deg),
+                    (t.theta_deg, a.theta_deg),
+                    (t.phi_deg, a.phi_deg),
+                ] {
+                    assert!((x - y).abs() < 1e-9, "station {station}: {x} vs {y}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn station2_theoretical_is_reported_in_atan2_ranges() {
+        let rows = emtrack_rows(ClosedForm::paper());
+        let t = rows.iter().find(|r| r.station == 2 && r.model == "theoretical").unwrap();
+        assert!((t.psi_deg - 170.0).abs() < 1e-9);
+        assert!((t.theta_deg - 60.0).abs() < 1e-9);
+        assert!((t.phi_deg + 120.0).abs() < 1e-9);
+        let p = printed_rows();
+        let eq = p.iter().find(|r| r.station == 2 && r.model == "theoretical").unwrap();
+        let [a, b, c] = eq.equivalent_psi_theta_phi_deg.unwrap();
+        assert!((a - 170.0).abs() < 1e-9 && (b - 60.0).abs() < 1e-9 && (c + 120.0).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,93 @@
+//! `emtrack solve`: poses from signal matrices (SPEC §4, §5.1).
+
+use std::io::{BufRead, BufReader, Write};
+use std::path::PathBuf;
+
+use anyhow::Context;
+use emtrack_core::{HemisphereMode, Tracker};
+use emtrack_io::{
+    GainSource, MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput,
+};
+
+use crate::cli_args::{DEFAULT_METHOD, Format, Method, gains_value, hemisphere_value, load_gains};
+
+/// Poses from signal matrices: nine numbers row-major per line (commas and/or blanks;
+/// `#` comments), or JSON lines {"s": [[…],[…],[…]]}. One output record per input
+/// record, written as it is solved; a degenerate record gets an "error" field and the
+/// run goes on; a malformed line stops the run with its line number (exit 1).
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Gains: paper, paper-isotropic, paper-experiment, paper-experiment-isotropic, or
+    /// a calibration file (TOML).
+    #[arg(long, short, value_parser = gains_value, default_value = "paper")]
+    pub gains: GainSource,
+    /// Hemisphere of the sensor: +x -x +y -y +z -z, auto (continuity, from +x),
+    /// auto:H, or a vector x,y,z.
+    #[arg(long, value_parser = hemisphere_value, default_value = "+x", allow_hyphen_values = true)]
+    pub hemisphere: HemisphereMode,
+    /// Solver.
+    #[arg(long, value_enum, default_value = DEFAULT_METHOD)]
+    pub method: Method,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Jsonl)]
+    pub format: Format,
+    /// Input file, or - for standard input.
+    #[arg(default_value = "-")]
+    pub input: PathBuf,
+}
+
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let gains = load_gains(&args.gains)?;
+    let Method::ClosedForm = args.method;
+    let tracker = Tracker::new(gains, args.hemisphere);
+    let stdout = std::io::stdout().lock();
+    let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
+    if args.input.as_os_str() == "-" {
+        let stdin = std::io::stdin().lock();
+        solve_stream(MatrixReader::new(stdin, "<stdin>"), tracker, out, args.format)
+    } else {
+        let file = std::fs::File::open(&args.input)
+            .with_context(|| format!("cannot open {}", args.input.display()))?;
+        let reader = BufReader::with_capacity(64 * 1024, file);
+        solve_stream(
+            MatrixReader::new(reader, args.input.display().to_string()),
+            tracker,
+            out,
+            args.format,
+        )
+    }
+}
+
+/// Solves every record of `reader` onto `out`, flushing whenever the input has nothing
+/// more buffered (so a live pipe sees each pose at once and a file is written in
+/// blocks). Everything solved before a malformed line is written before the error.
+pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
+    mut reader: MatrixReader<R>,
+    mut tracker: Tracker,
+    out: W,
+    format: Format,
+) -> anyhow::Result<()> {
+    let mut writer = PoseWriter::new(out, format.into());
+    loop {
+        let item = reader.next();
+        let Some(item) = item else { break };
+        match item {
+            Ok((line, s)) => {
+                let record = match tracker.solve(&s) {
+                    Ok(solved) => PoseRecord::pose(&solved.pose, solved.residual),
+                    Err(e) => PoseRecord::error(e.to_string()),
+                };
+                writer.write(&record.at_line(line))?;
+                if reader.buffer_is_empty() {
+                    writer.flush()?;
+                }
+            }
+            Err(e) => {
+                writer.flush()?;
+                return Err(e.into());
+            }
+        }
+    }
+    writer.flush()?;
+    Ok(())
+}

@@ -1,0 +1,338 @@
+//! End-to-end tests of the `emtrack` binary against SPEC §4–5.
+
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Output, Stdio};
+
+use serde_json::Value;
+
+fn emtrack() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_emtrack"))
+}
+
+fn run(args: &[&str], stdin: &str) -> Output {
+    let mut child = emtrack()
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = child.stdin.take().unwrap();
+    let text = stdin.to_string();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(text.as_bytes());
+    });
+    let out = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    out
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8(o.stdout.clone()).unwrap()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8(o.stderr.clone()).unwrap()
+}
+
+fn jsonl(o: &Output) -> Vec<Value> {
+    stdout(o).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+fn tmp(name: &str, content: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("emtrack-cli-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, content).unwrap();
+    p
+}
+
+#[test]
+fn plain_emtrack_runs_the_demo() {
+    for args in [&[][..], &["demo"][..]] {
+        let o = run(args, "");
+        assert!(o.status.success(), "{}", stderr(&o));
+        let text = stdout(&o);
+        assert!(text.contains("isotropic (362.36"), "{text}");
+        assert!(text.contains("anisotropic (Table 1"), "{text}");
+    }
+}
+
+#[test]
+fn demo_anisotropic_beats_isotropic() {
+    let o = run(&["demo", "--poses", "300"], "");
+    let text = stdout(&o);
+    let rms = |label: &str| -> f64 {
+        let line = text.lines().find(|l| l.trim_start().starts_with(label)).unwrap();
+        let nums: Vec<f64> = line
+            .split_whitespace()
+            .filter_map(|t| t.parse().ok())
+            .collect();
+        nums[nums.len() - 4]
+    };
+    let iso = rms("isotropic (");
+    let aniso = rms("anisotropic (");
+    assert!(aniso > 0.0 && aniso * 20.0 < iso, "iso {iso} mm, aniso {aniso} mm");
+}
+
+#[test]
+fn simulate_then_solve_round_trips() {
+    let sim = run(&["simulate", "--pose", "0.3,30,45,10,30,45", "--count", "3"], "");
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    assert_eq!(stdout(&sim).lines().count(), 3);
+    let solved = run(&["solve"], &stdout(&sim));
+    assert!(solved.status.success(), "{}", stderr(&solved));
+    let recs = jsonl(&solved);
+    assert_eq!(recs.len(), 3);
+    for r in &recs {
+        for (key, want) in [
+            ("r_m", 0.3),
+            ("alpha_deg", 30.0),
+            ("beta_deg", 45.0),
+            ("psi_deg", 10.0),
+            ("theta_deg", 30.0),
+            ("phi_deg", 45.0),
+        ] {
+            assert!((r[key].as_f64().unwrap() - want).abs() < 1e-9, "{key}: {r}");
+        }
+        assert!(r["residual"].as_f64().unwrap() < 1e-12);
+        assert_eq!(r["quat_wxyz"].as_array().unwrap().len(), 4);
+        assert_eq!(r["position_m"].as_array().unwrap().len(), 3);
+    }
+    assert_eq!(recs[0]["line"], 1);
+}
+
+#[test]
+fn simulate_jsonl_and_trajectory_feed_solve() {
+    let sim = run(&["simulate", "--format", "jsonl", "--count", "50"], "");
+    assert!(sim.status.success());
+    let solved = run(&["solve", "--format", "csv"], &stdout(&sim));
+    assert!(solved.status.success(), "{}", stderr(&solved));
+    let text = stdout(&solved);
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("line,frame,t_s,r_m,alpha_deg"));
+    assert_eq!(lines.count(), 50);
+}
+
+#[test]
+fn noise_is_seeded() {
+    let a = run(&["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"], "");
+    let b = run(&["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"], "");
+    let c = run(&["simulate", "--noise", "0.1%", "--seed", "6", "--count", "4"], "");
+    assert_eq!(stdout(&a), stdout(&b));
+    assert_ne!(stdout(&a), stdout(&c));
+}
+
+#[test]
+fn malformed_line_stops_with_its_number_after_writing_the_rest() {
+    let good = stdout(&run(&["simulate", "--pose", "0.3,30,45,10,30,45"], ""));
+    let input = format!("# header\n{good}{good}1 2 3 oops\n{good}");
+    let o = run(&["solve"], &input);
+    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(jsonl(&o).len(), 2, "the records before the bad line are written");
+    let err = stderr(&o);
+    assert!(err.contains("<stdin>: line 4"), "{err}");
+    assert!(err.contains("\"oops\" is not a number"), "{err}");
+    assert_eq!(err.lines().count(), 1, "one clear line: {err}");
+}
+
+#[test]
+fn degenerate_records_get_an_error_field_and_the_run_goes_on() {
+    let good = stdout(&run(&["simulate", "--pose", "0.3,30,45,10,30,45"], ""));
+    let input = format!(
+        "0 0 0 0 0 0 0 0 0\nnan 1 2 3 4 5 6 7 8\n{good}1 1 1 1 1 1 1 1 1\n{}\n",
+        good.trim()
+            .split_whitespace()
+            .map(|v| format!("{}", -v.parse::<f64>().unwrap()))
+            .collect::<Vec<_>>()
+            .join(" ")
+    );
+    let o = run(&["solve"], &input);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let recs = jsonl(&o);
+    assert_eq!(recs.len(), 5);
+    assert!(recs[0]["error"].as_str().unwrap().contains("all zeros"));
+    assert!(recs[1]["error"].as_str().unwrap().contains("S[0][0] is not finite"));
+    assert!(recs[2].get("error").is_none() && recs[2].get("r_m").is_some());
+    assert!(recs[3]["error"].as_str().unwrap().contains("rank-deficient"));
+    assert!(recs[4]["error"].as_str().unwrap().contains("wrong sign"));
+    assert_eq!(recs[4]["line"], 5);
+}
+
+#[test]
+fn hemisphere_values_beginning_with_a_dash() {
+    let sim = stdout(&run(&["simulate", "--pose", "0.3,30,120,0,0,0"], "")); // z < 0
+    for (h, sign) in [("-z", -1.0), ("+z", 1.0), ("0.3,-0.1,-0.9", -1.0)] {
+        let o = run(&["solve", "--hemisphere", h], &sim);
+        assert!(o.status.success(), "{h}: {}", stderr(&o));
+        let z = jsonl(&o)[0]["position_m"][2].as_f64().unwrap();
+        assert!(z * sign > 0.0, "{h}: z = {z}");
+    }
+    let o = run(&["solve", "--hemisphere=-z"], &sim);
+    assert!(o.status.success());
+}
+
+#[test]
+fn usage_errors_exit_2() {
+    for args in [
+        &["solve", "--hemisphere", "sideways"][..],
+        &["solve", "--method", "magic"][..],
+        &["simulate", "--pose", "1,2"][..],
+        &["simulate", "--noise", "-3"][..],
+        &["frobnicate"][..],
+    ] {
+        let o = run(args, "");
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn runtime_errors_exit_1_and_name_the_input() {
+    let o = run(&["solve", "/no/such/file.txt"], "");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("/no/such/file.txt"), "{}", stderr(&o));
+    let o = run(&["solve", "--gains", "/no/such/cal.toml"], "");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("/no/such/cal.toml"));
+    let bad = tmp("bad.toml", "gains = [[1, 2, 3], [4, 5, 6], [7, 8, 0]]\n");
+    let o = run(&["solve", "--gains", bad.to_str().unwrap()], "");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("G[2][2] is zero"), "{}", stderr(&o));
+}
+
+#[test]
+fn calibration_file_gains_are_used() {
+    let cal = tmp(
+        "exp.toml",
+        "gains = [[293, 299, 308], [313, 319, 329], [333, 340, 351]]\nmethod = \"three-point\"\n",
+    );
+    let cal = cal.to_str().unwrap();
+    let sim = stdout(&run(
+        &["simulate", "--gains", cal, "--pose", "0.4,60,130,-10,120,60"],
+        "",
+    ));
+    let same = run(&["solve", "--gains", "paper-experiment"], &sim);
+    let file = run(&["solve", "--gains", cal], &sim);
+    assert_eq!(stdout(&same), stdout(&file));
+    let r = &jsonl(&file)[0];
+    assert!((r["psi_deg"].as_f64().unwrap() - 170.0).abs() < 1e-9);
+    assert!((r["theta_deg"].as_f64().unwrap() - 60.0).abs() < 1e-9);
+    assert!((r["phi_deg"].as_f64().unwrap() + 120.0).abs() < 1e-9);
+}
+
+#[test]
+fn solve_streams_one_record_at_a_time() {
+    let line = stdout(&run(&["simulate", "--pose", "0.3,30,45,10,30,45"], ""));
+    let mut child = emtrack()
+        .arg("solve")
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut input = child.stdin.take().unwrap();
+    let mut output = BufReader::new(child.stdout.take().unwrap());
+    for _ in 0..3 {
+        // The pose must arrive while stdin is still open.
+        input.write_all(line.as_bytes()).unwrap();
+        input.flush().unwrap();
+        let mut got = String::new();
+        output.read_line(&mut got).unwrap();
+        assert!(got.contains("\"r_m\""), "{got}");
+    }
+    drop(input);
+    assert!(child.wait().unwrap().success());
+}
+
+#[test]
+fn closed_output_pipe_is_not_an_error() {
+    let mut child = emtrack()
+        .args(["simulate", "--count", "200000"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    out.read_line(&mut first).unwrap();
+    drop(out);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success());
+    assert!(o.stderr.is_empty(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn every_command_has_help() {
+    for cmd in ["demo", "paper", "simulate", "solve", "bench"] {
+        let o = run(&[cmd, "--help"], "");
+        assert!(o.status.success(), "{cmd}");
+        assert!(stdout(&o).contains("Usage"), "{cmd}");
+    }
+}
+
+#[test]
+fn paper_json_rows() {
+    let o = run(&["paper", "--json"], "");
+    assert!(o.status.success());
+    let rows: Vec<Value> = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(rows.len(), 12);
+    let find = |station: u64, model: &str, source: &str| {
+        rows.iter()
+            .find(|r| r["station"] == station && r["model"] == model && r["source"] == source)
+            .unwrap_or_else(|| panic!("{station} {model} {source}"))
+            .clone()
+    };
+    let keys = ["r_m", "alpha_deg", "beta_deg", "psi_deg", "theta_deg", "phi_deg"];
+    for station in [1, 2] {
+        let t = find(station, "theoretical", "emtrack");
+        let a = find(station, "anisotropic", "emtrack");
+        for k in keys {
+            assert!((t[k].as_f64().unwrap() - a[k].as_f64().unwrap()).abs() < 1e-9);
+        }
+    }
+    // The paper's printed rows, Table 2.
+    let p = find(1, "isotropic", "paper");
+    assert_eq!(p["alpha_deg"], 37.61);
+    assert_eq!(p["phi_deg"], 49.79);
+    let p = find(2, "anisotropic", "paper");
+    assert_eq!(p["theta_deg"], 118.74);
+    // Station 2 in emtrack's convention.
+    let t = find(2, "theoretical", "emtrack");
+    assert!((t["theta_deg"].as_f64().unwrap() - 60.0).abs() < 1e-9);
+    let text = stdout(&run(&["paper"], ""));
+    assert!(text.contains("FDTD") && text.contains("170°, 60°, −120°"));
+}
+
+/// The isotropic rows of Table 2 as emtrack computes them (the paper's algorithm with
+/// λ = 2w/3 and the projection onto the nearest rotation, dipole signals of Table 1's
+/// gains solved with 362.36 on every pair). Pinned to the values of
+/// `emtrack paper --json` at the time of writing; `isotropic_rows_match_a_reference`
+/// in emtrack-core's tests derives the same numbers independently.
+#[test]
+fn paper_isotropic_rows_are_pinned() {
+    let rows: Vec<Value> = serde_json::from_str(&stdout(&run(&["paper", "--json"], ""))).unwrap();
+    let pinned: [(u64, [f64; 6]); 2] = [
+        (1, [0.298302, 37.7351, 37.3754, 15.4671, 11.9730, 44.6841]),
+        (2, [0.396383, 65.9840, 134.7304, -169.4276, 48.3532, -101.0921]),
+    ];
+    for (station, want) in pinned {
+        let r = rows
+            .iter()
+            .find(|r| r["station"] == station && r["model"] == "isotropic" && r["source"] == "emtrack")
+            .unwrap();
+        let keys = ["r_m", "alpha_deg", "beta_deg", "psi_deg", "theta_deg", "phi_deg"];
+        for (k, w) in keys.iter().zip(want) {
+            let got = r[k].as_f64().unwrap();
+            let tol = if *k == "r_m" { 1e-6 } else { 1e-4 };
+            assert!((got - w).abs() < tol, "station {station} {k}: {got} vs {w}");
+        }
+    }
+}
+
+#[test]
+fn bench_json_has_the_closed_form_figure() {
+    let o = run(&["bench", "--json", "--batches", "3"], "");
+    assert!(o.status.success());
+    let v: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    let ns = v["closed_form_ns"].as_f64().unwrap();
+    assert!(ns > 0.0 && ns < 1e6, "{ns}");
+}
