@@ -3,7 +3,9 @@
 use std::f64::consts::TAU;
 
 use emtrack_core::{
-    EulerAngles, GainMatrix, Pose, nalgebra::{Matrix3, Vector3}, signal_matrix,
+    EulerAngles, GainMatrix, Pose,
+    nalgebra::{Matrix3, Vector3},
+    signal_matrix,
 };
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
@@ -114,7 +116,11 @@ impl ErrorStats {
     }
     /// RMS (0 with no samples).
     pub fn rms(&self) -> f64 {
-        if self.n == 0 { 0.0 } else { (self.sum_sq / self.n as f64).sqrt() }
+        if self.n == 0 {
+            0.0
+        } else {
+            (self.sum_sq / self.n as f64).sqrt()
+        }
     }
     /// Max.
     pub fn max(&self) -> f64 {

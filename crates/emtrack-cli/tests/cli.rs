@@ -36,7 +36,10 @@ fn stderr(o: &Output) -> String {
 }
 
 fn jsonl(o: &Output) -> Vec<Value> {
-    stdout(o).lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+    stdout(o)
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
 }
 
 fn tmp(name: &str, content: &str) -> std::path::PathBuf {
@@ -63,7 +66,10 @@ fn demo_anisotropic_beats_isotropic() {
     let o = run(&["demo", "--poses", "300"], "");
     let text = stdout(&o);
     let rms = |label: &str| -> f64 {
-        let line = text.lines().find(|l| l.trim_start().starts_with(label)).unwrap();
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with(label))
+            .unwrap();
         let nums: Vec<f64> = line
             .split_whitespace()
             .filter_map(|t| t.parse().ok())
@@ -72,12 +78,18 @@ fn demo_anisotropic_beats_isotropic() {
     };
     let iso = rms("isotropic (");
     let aniso = rms("anisotropic (");
-    assert!(aniso > 0.0 && aniso * 20.0 < iso, "iso {iso} mm, aniso {aniso} mm");
+    assert!(
+        aniso > 0.0 && aniso * 20.0 < iso,
+        "iso {iso} mm, aniso {aniso} mm"
+    );
 }
 
 #[test]
 fn simulate_then_solve_round_trips() {
-    let sim = run(&["simulate", "--pose", "0.3,30,45,10,30,45", "--count", "3"], "");
+    let sim = run(
+        &["simulate", "--pose", "0.3,30,45,10,30,45", "--count", "3"],
+        "",
+    );
     assert!(sim.status.success(), "{}", stderr(&sim));
     assert_eq!(stdout(&sim).lines().count(), 3);
     let solved = run(&["solve"], &stdout(&sim));
@@ -110,15 +122,29 @@ fn simulate_jsonl_and_trajectory_feed_solve() {
     assert!(solved.status.success(), "{}", stderr(&solved));
     let text = stdout(&solved);
     let mut lines = text.lines();
-    assert!(lines.next().unwrap().starts_with("line,frame,t_s,r_m,alpha_deg"));
+    assert!(
+        lines
+            .next()
+            .unwrap()
+            .starts_with("line,frame,t_s,r_m,alpha_deg")
+    );
     assert_eq!(lines.count(), 50);
 }
 
 #[test]
 fn noise_is_seeded() {
-    let a = run(&["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"], "");
-    let b = run(&["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"], "");
-    let c = run(&["simulate", "--noise", "0.1%", "--seed", "6", "--count", "4"], "");
+    let a = run(
+        &["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"],
+        "",
+    );
+    let b = run(
+        &["simulate", "--noise", "0.1%", "--seed", "5", "--count", "4"],
+        "",
+    );
+    let c = run(
+        &["simulate", "--noise", "0.1%", "--seed", "6", "--count", "4"],
+        "",
+    );
     assert_eq!(stdout(&a), stdout(&b));
     assert_ne!(stdout(&a), stdout(&c));
 }
@@ -129,7 +155,11 @@ fn malformed_line_stops_with_its_number_after_writing_the_rest() {
     let input = format!("# header\n{good}{good}1 2 3 oops\n{good}");
     let o = run(&["solve"], &input);
     assert_eq!(o.status.code(), Some(1));
-    assert_eq!(jsonl(&o).len(), 2, "the records before the bad line are written");
+    assert_eq!(
+        jsonl(&o).len(),
+        2,
+        "the records before the bad line are written"
+    );
     let err = stderr(&o);
     assert!(err.contains("<stdin>: line 4"), "{err}");
     assert!(err.contains("\"oops\" is not a number"), "{err}");
@@ -141,8 +171,7 @@ fn degenerate_records_get_an_error_field_and_the_run_goes_on() {
     let good = stdout(&run(&["simulate", "--pose", "0.3,30,45,10,30,45"], ""));
     let input = format!(
         "0 0 0 0 0 0 0 0 0\nnan 1 2 3 4 5 6 7 8\n{good}1 1 1 1 1 1 1 1 1\n{}\n",
-        good.trim()
-            .split_whitespace()
+        good.split_whitespace()
             .map(|v| format!("{}", -v.parse::<f64>().unwrap()))
             .collect::<Vec<_>>()
             .join(" ")
@@ -152,9 +181,19 @@ fn degenerate_records_get_an_error_field_and_the_run_goes_on() {
     let recs = jsonl(&o);
     assert_eq!(recs.len(), 5);
     assert!(recs[0]["error"].as_str().unwrap().contains("all zeros"));
-    assert!(recs[1]["error"].as_str().unwrap().contains("S[0][0] is not finite"));
+    assert!(
+        recs[1]["error"]
+            .as_str()
+            .unwrap()
+            .contains("S[0][0] is not finite")
+    );
     assert!(recs[2].get("error").is_none() && recs[2].get("r_m").is_some());
-    assert!(recs[3]["error"].as_str().unwrap().contains("rank-deficient"));
+    assert!(
+        recs[3]["error"]
+            .as_str()
+            .unwrap()
+            .contains("rank-deficient")
+    );
     assert!(recs[4]["error"].as_str().unwrap().contains("wrong sign"));
     assert_eq!(recs[4]["line"], 5);
 }
@@ -208,7 +247,13 @@ fn calibration_file_gains_are_used() {
     );
     let cal = cal.to_str().unwrap();
     let sim = stdout(&run(
-        &["simulate", "--gains", cal, "--pose", "0.4,60,130,-10,120,60"],
+        &[
+            "simulate",
+            "--gains",
+            cal,
+            "--pose",
+            "0.4,60,130,-10,120,60",
+        ],
         "",
     ));
     let same = run(&["solve", "--gains", "paper-experiment"], &sim);
@@ -257,7 +302,11 @@ fn closed_output_pipe_is_not_an_error() {
     drop(out);
     let o = child.wait_with_output().unwrap();
     assert!(o.status.success());
-    assert!(o.stderr.is_empty(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 #[test]
@@ -281,7 +330,14 @@ fn paper_json_rows() {
             .unwrap_or_else(|| panic!("{station} {model} {source}"))
             .clone()
     };
-    let keys = ["r_m", "alpha_deg", "beta_deg", "psi_deg", "theta_deg", "phi_deg"];
+    let keys = [
+        "r_m",
+        "alpha_deg",
+        "beta_deg",
+        "psi_deg",
+        "theta_deg",
+        "phi_deg",
+    ];
     for station in [1, 2] {
         let t = find(station, "theoretical", "emtrack");
         let a = find(station, "anisotropic", "emtrack");
@@ -312,14 +368,26 @@ fn paper_isotropic_rows_are_pinned() {
     let rows: Vec<Value> = serde_json::from_str(&stdout(&run(&["paper", "--json"], ""))).unwrap();
     let pinned: [(u64, [f64; 6]); 2] = [
         (1, [0.298302, 37.7351, 37.3754, 15.4671, 11.9730, 44.6841]),
-        (2, [0.396383, 65.9840, 134.7304, -169.4276, 48.3532, -101.0921]),
+        (
+            2,
+            [0.396383, 65.9840, 134.7304, -169.4276, 48.3532, -101.0921],
+        ),
     ];
     for (station, want) in pinned {
         let r = rows
             .iter()
-            .find(|r| r["station"] == station && r["model"] == "isotropic" && r["source"] == "emtrack")
+            .find(|r| {
+                r["station"] == station && r["model"] == "isotropic" && r["source"] == "emtrack"
+            })
             .unwrap();
-        let keys = ["r_m", "alpha_deg", "beta_deg", "psi_deg", "theta_deg", "phi_deg"];
+        let keys = [
+            "r_m",
+            "alpha_deg",
+            "beta_deg",
+            "psi_deg",
+            "theta_deg",
+            "phi_deg",
+        ];
         for (k, w) in keys.iter().zip(want) {
             let got = r[k].as_f64().unwrap();
             let tol = if *k == "r_m" { 1e-6 } else { 1e-4 };

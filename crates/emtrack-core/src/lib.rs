@@ -56,3 +56,8 @@ pub use tracker::{HemisphereMode, Solved, Tracker};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;
+
+/// The workspace README's Rust examples, run as doctests.
+#[cfg(doctest)]
+#[doc = include_str!("../../../README.md")]
+pub struct ReadmeDoctests;

@@ -134,10 +134,10 @@ proptest! {
         v in prop::array::uniform9(any_finite()),
         g in prop::array::uniform9(any_finite()),
     ) {
-        if let Ok(gains) = GainMatrix::new(Matrix3::from_row_slice(&g)) {
-            if let Ok(p) = closed_form(&Matrix3::from_row_slice(&v), &gains, &Hemisphere::PLUS_Z) {
-                prop_assert!(finite_pose(&p));
-            }
+        if let Ok(gains) = GainMatrix::new(Matrix3::from_row_slice(&g))
+            && let Ok(p) = closed_form(&Matrix3::from_row_slice(&v), &gains, &Hemisphere::PLUS_Z)
+        {
+            prop_assert!(finite_pose(&p));
         }
     }
 

@@ -61,7 +61,8 @@ fn isotropic_rows_match_a_reference() {
     let iso = GainMatrix::paper_simulation_isotropic();
     for truth in stations() {
         let s = signal_matrix(&true_gains, &truth);
-        for (solver, paper_lambda) in [(ClosedForm::paper(), true), (ClosedForm::default(), false)] {
+        for (solver, paper_lambda) in [(ClosedForm::paper(), true), (ClosedForm::default(), false)]
+        {
             let ours = solver.solve(&s, &iso, &Hemisphere::PLUS_X).unwrap();
             let want = reference(&s, &iso, paper_lambda);
             assert!((ours.position_m - want.position_m).norm() < 1e-12);

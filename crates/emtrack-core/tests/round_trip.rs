@@ -90,6 +90,7 @@ fn dense_grid_anisotropic_paper_gains() {
         }
     }
     assert!(count > 10_000);
+    eprintln!("{count} poses; worst position {:.2e} m, attitude {:.2e} rad, quaternion {:.2e}", worst.0, worst.1, worst.2);
     assert!(
         worst.0 < TOL && worst.1 < TOL && worst.2 < TOL,
         "worst {worst:?}"
@@ -135,7 +136,8 @@ fn random_poses_from_5_cm_to_1_5_m() {
             },
             EulerAngles {
                 yaw_rad: rng.random_range(-3.2..3.2),
-                pitch_rad: rng.random_range(-1.5708..1.5708),
+                pitch_rad: rng
+                    .random_range(-std::f64::consts::FRAC_PI_2..=std::f64::consts::FRAC_PI_2),
                 roll_rad: rng.random_range(-3.2..3.2),
             },
         );

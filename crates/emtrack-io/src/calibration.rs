@@ -73,13 +73,13 @@ impl CalibrationFile {
             path: name.to_string(),
             error,
         })?;
-        if let Some(offset) = raw.transmitter_offset_m {
-            if !offset.iter().all(|v| v.is_finite()) {
-                return Err(CalibrationError::Format {
-                    path: name.to_string(),
-                    message: "transmitter_offset_m must be three finite numbers".into(),
-                });
-            }
+        if let Some(offset) = raw.transmitter_offset_m
+            && !offset.iter().all(|v| v.is_finite())
+        {
+            return Err(CalibrationError::Format {
+                path: name.to_string(),
+                message: "transmitter_offset_m must be three finite numbers".into(),
+            });
         }
         Ok(Self {
             gains,

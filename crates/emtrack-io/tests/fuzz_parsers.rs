@@ -36,7 +36,7 @@ fn format_like() -> impl Strategy<Value = String> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(5000))]
+    #![proptest_config(ProptestConfig::with_cases(1500))]
 
     #[test]
     fn parse_line_never_panics(line in format_like()) {

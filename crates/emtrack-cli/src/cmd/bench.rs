@@ -4,9 +4,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use emtrack_core::{
-    GainMatrix, Hemisphere, closed_form, nalgebra::Matrix3,
-};
+use emtrack_core::{GainMatrix, Hemisphere, closed_form, nalgebra::Matrix3};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
@@ -68,8 +66,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
     } else {
-        println!("emtrack bench (one thread, median of {} batches, 1024 noisy matrices each)", args.batches);
-        println!("  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)");
+        println!(
+            "emtrack bench (one thread, median of {} batches, 1024 noisy matrices each)",
+            args.batches
+        );
+        println!(
+            "  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)"
+        );
     }
     Ok(())
 }

@@ -51,8 +51,12 @@ pub fn track(args: &Args, true_gains: &GainMatrix, model_gains: &GainMatrix) -> 
         let s = simulate(true_gains, &truth, args.noise, &mut rng);
         match tracker.solve(&s) {
             Ok(solved) => {
-                summary.position_m.push((solved.pose.position_m - truth.position_m).norm());
-                summary.attitude_rad.push(solved.pose.attitude_error_rad(&truth));
+                summary
+                    .position_m
+                    .push((solved.pose.position_m - truth.position_m).norm());
+                summary
+                    .attitude_rad
+                    .push(solved.pose.attitude_error_rad(&truth));
             }
             Err(_) => summary.failures += 1,
         }
@@ -73,7 +77,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "  {} poses along a figure-eight 0.16–0.44 m in front of the transmitter,",
         args.poses
     );
-    println!("  turning ±60° yaw, ±40° pitch, ±90° roll; noise {}, seed {}", args.noise, args.seed);
+    println!(
+        "  turning ±60° yaw, ±40° pitch, ±90° roll; noise {}, seed {}",
+        args.noise, args.seed
+    );
     println!("  signal matrices → closed-form solver (paper eq. 7–17) → poses\n");
     println!(
         "  {:<34} {:>12} {:>12} {:>12} {:>12}",
@@ -100,7 +107,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         iso.position_m.rms() / aniso.position_m.rms(),
         iso.attitude_rad.rms() / aniso.attitude_rad.rms()
     );
-    println!("  what remains is measurement noise. ({:.2} s)", elapsed.as_secs_f64());
-    println!("\n  Next: `emtrack paper` (Table 2), `emtrack simulate --help`, `emtrack solve --help`.");
+    println!(
+        "  what remains is measurement noise. ({:.2} s)",
+        elapsed.as_secs_f64()
+    );
+    println!(
+        "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --help`, `emtrack solve --help`."
+    );
     Ok(())
 }

@@ -38,9 +38,17 @@ pub const PRINTED: [(u8, &str, [f64; 6]); 6] = [
     (1, "theoretical", [0.30, 30.00, 45.00, 10.00, 30.00, 45.00]),
     (1, "isotropic", [0.29, 37.61, 38.39, 13.42, 10.86, 49.79]),
     (1, "anisotropic", [0.30, 30.00, 46.28, 10.27, 29.19, 45.82]),
-    (2, "theoretical", [0.40, 60.00, 130.00, -10.00, 120.00, 60.00]),
+    (
+        2,
+        "theoretical",
+        [0.40, 60.00, 130.00, -10.00, 120.00, 60.00],
+    ),
     (2, "isotropic", [0.39, 65.95, 134.06, 2.01, 119.60, 89.57]),
-    (2, "anisotropic", [0.39, 59.34, 130.56, -11.41, 118.74, 62.05]),
+    (
+        2,
+        "anisotropic",
+        [0.39, 59.34, 130.56, -11.41, 118.74, 62.05],
+    ),
 ];
 
 fn truth(station: u8) -> Pose {
@@ -134,7 +142,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         for station in [1u8, 2] {
             for model in ["theoretical", "isotropic", "anisotropic"] {
                 for rows in [&ours, &printed] {
-                    all.extend(rows.iter().filter(|r| r.station == station && r.model == model));
+                    all.extend(
+                        rows.iter()
+                            .filter(|r| r.station == station && r.model == model),
+                    );
                 }
             }
         }
@@ -142,15 +153,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         return Ok(());
     }
     println!("The paper's Table 2, reproduced with the dipole model and Table 1's gains");
-    println!("(closed form as printed: λ = 2w/3, eq. 11; attitude projected onto the nearest rotation)\n");
+    println!(
+        "(closed form as printed: λ = 2w/3, eq. 11; attitude projected onto the nearest rotation)\n"
+    );
     for station in [1u8, 2] {
         println!(
             "Station {station}                      {:>6} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "R (m)", "α (°)", "β (°)", "ψ (°)", "θ (°)", "φ (°)"
         );
         for model in ["theoretical", "isotropic", "anisotropic"] {
-            let o = ours.iter().find(|r| r.station == station && r.model == model).unwrap();
-            let p = printed.iter().find(|r| r.station == station && r.model == model).unwrap();
+            let o = ours
+                .iter()
+                .find(|r| r.station == station && r.model == model)
+                .unwrap();
+            let p = printed
+                .iter()
+                .find(|r| r.station == station && r.model == model)
+                .unwrap();
             print_row(&format!("{model} (emtrack)"), o);
             print_row(&format!("{model} (paper)"), p);
             if let Some([a, b, c]) = p.equivalent_psi_theta_phi_deg {
@@ -161,7 +180,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             }
         }
         let t = truth(station);
-        let iso = ours.iter().find(|r| r.station == station && r.model == "isotropic").unwrap();
+        let iso = ours
+            .iter()
+            .find(|r| r.station == station && r.model == "isotropic")
+            .unwrap();
         let iso_pose = Pose::from_spherical_euler(
             SphericalPosition::from_degrees(iso.r_m, iso.alpha_deg, iso.beta_deg),
             EulerAngles::from_degrees(iso.psi_deg, iso.theta_deg, iso.phi_deg),
@@ -184,7 +206,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
          the dipole model."
     );
     let polished = emtrack_rows(ClosedForm::default());
-    println!("\nWith emtrack's default solver (λ polished to the exact largest eigenvalue of Y), the");
+    println!(
+        "\nWith emtrack's default solver (λ polished to the exact largest eigenvalue of Y), the"
+    );
     println!("isotropic rows are:");
     for r in polished.iter().filter(|r| r.model == "isotropic") {
         print_row(&format!("station {} isotropic", r.station), r);
@@ -201,8 +225,14 @@ mod tests {
         for solver in [ClosedForm::paper(), ClosedForm::default()] {
             let rows = emtrack_rows(solver);
             for station in [1, 2] {
-                let t = rows.iter().find(|r| r.station == station && r.model == "theoretical").unwrap();
-                let a = rows.iter().find(|r| r.station == station && r.model == "anisotropic").unwrap();
+                let t = rows
+                    .iter()
+                    .find(|r| r.station == station && r.model == "theoretical")
+                    .unwrap();
+                let a = rows
+                    .iter()
+                    .find(|r| r.station == station && r.model == "anisotropic")
+                    .unwrap();
                 for (x, y) in [
                     (t.r_m, a.r_m),
                     (t.alpha_deg, a.alpha_deg),
@@ -220,12 +250,18 @@ mod tests {
     #[test]
     fn station2_theoretical_is_reported_in_atan2_ranges() {
         let rows = emtrack_rows(ClosedForm::paper());
-        let t = rows.iter().find(|r| r.station == 2 && r.model == "theoretical").unwrap();
+        let t = rows
+            .iter()
+            .find(|r| r.station == 2 && r.model == "theoretical")
+            .unwrap();
         assert!((t.psi_deg - 170.0).abs() < 1e-9);
         assert!((t.theta_deg - 60.0).abs() < 1e-9);
         assert!((t.phi_deg + 120.0).abs() < 1e-9);
         let p = printed_rows();
-        let eq = p.iter().find(|r| r.station == 2 && r.model == "theoretical").unwrap();
+        let eq = p
+            .iter()
+            .find(|r| r.station == 2 && r.model == "theoretical")
+            .unwrap();
         let [a, b, c] = eq.equivalent_psi_theta_phi_deg.unwrap();
         assert!((a - 170.0).abs() < 1e-9 && (b - 60.0).abs() < 1e-9 && (c + 120.0).abs() < 1e-9);
     }

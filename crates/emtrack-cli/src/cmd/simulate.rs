@@ -49,12 +49,15 @@ fn parse_pose(text: &str) -> Result<Pose, String> {
         .collect::<Result<_, _>>()
         .map_err(|_| format!("{text:?}: expected six numbers R,ALPHA,BETA,PSI,THETA,PHI"))?;
     if v.len() != 6 {
-        return Err(format!("{text:?}: expected six numbers R,ALPHA,BETA,PSI,THETA,PHI, found {}", v.len()));
+        return Err(format!(
+            "{text:?}: expected six numbers R,ALPHA,BETA,PSI,THETA,PHI, found {}",
+            v.len()
+        ));
     }
     if !v.iter().all(|x| x.is_finite()) {
         return Err(format!("{text:?}: every value must be finite"));
     }
-    if !(v[0] > 0.0) {
+    if v[0] <= 0.0 {
         return Err(format!("{text:?}: R must be positive"));
     }
     Ok(Pose::from_spherical_euler(
@@ -91,7 +94,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 out.write_all(b"\n")?;
             }
             MatrixFormat::Jsonl => {
-                let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|t| s[(r, t)]));
+                let rows: [[f64; 3]; 3] =
+                    std::array::from_fn(|r| std::array::from_fn(|t| s[(r, t)]));
                 serde_json::to_writer(&mut out, &serde_json::json!({ "s": rows }))?;
                 out.write_all(b"\n")?;
             }

@@ -5,9 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use emtrack_core::{HemisphereMode, Tracker};
-use emtrack_io::{
-    GainSource, MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput,
-};
+use emtrack_io::{GainSource, MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput};
 
 use crate::cli_args::{DEFAULT_METHOD, Format, Method, gains_value, hemisphere_value, load_gains};
 
@@ -44,7 +42,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     if args.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();
-        solve_stream(MatrixReader::new(stdin, "<stdin>"), tracker, out, args.format)
+        solve_stream(
+            MatrixReader::new(stdin, "<stdin>"),
+            tracker,
+            out,
+            args.format,
+        )
     } else {
         let file = std::fs::File::open(&args.input)
             .with_context(|| format!("cannot open {}", args.input.display()))?;

@@ -127,7 +127,7 @@ impl ClosedForm {
 
         // det F = −det P · det M / R⁹ = 2/R⁹ for a dipole field (det M = −2).
         let normalized_det = f.determinant() * r3 * r3 * r3 / 2.0;
-        if !(normalized_det.abs() >= RANK_TOLERANCE) {
+        if normalized_det.is_nan() || normalized_det.abs() < RANK_TOLERANCE {
             return Err(SolveError::RankDeficient { normalized_det });
         }
         if normalized_det < 0.0 {
@@ -157,7 +157,7 @@ impl ClosedForm {
             2
         };
         let best_norm = libm::sqrt(norms[best]);
-        if !(best_norm > POINTING_TOLERANCE * lambda * lambda) {
+        if best_norm.is_nan() || best_norm <= POINTING_TOLERANCE * lambda * lambda {
             return Err(SolveError::NotADipoleField);
         }
         let u = hemisphere.choose(rows[best] / best_norm);

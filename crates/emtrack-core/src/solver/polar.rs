@@ -49,7 +49,7 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
     for _ in 0..MAX_ITERATIONS {
         let cof = cofactor(&x);
         let det = x.column(0).dot(&cof.column(0));
-        if !(det > 0.0) || !det.is_finite() {
+        if !det.is_finite() || det <= 0.0 {
             return None;
         }
         // X⁻ᵀ = cof/det; ‖X⁻¹‖_F = ‖cof‖_F/det.
@@ -66,7 +66,8 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
 }
 
 fn svd_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
-    if !(m.determinant() > 0.0) {
+    let det = m.determinant();
+    if det.is_nan() || det <= 0.0 {
         return None;
     }
     let svd = m.svd(true, true);
