@@ -90,7 +90,10 @@ fn dense_grid_anisotropic_paper_gains() {
         }
     }
     assert!(count > 10_000);
-    eprintln!("{count} poses; worst position {:.2e} m, attitude {:.2e} rad, quaternion {:.2e}", worst.0, worst.1, worst.2);
+    eprintln!(
+        "{count} poses; worst position {:.2e} m, attitude {:.2e} rad, quaternion {:.2e}",
+        worst.0, worst.1, worst.2
+    );
     assert!(
         worst.0 < TOL && worst.1 < TOL && worst.2 < TOL,
         "worst {worst:?}"
