@@ -1,7 +1,7 @@
 //! Argument types shared by several commands.
 
 use clap::ValueEnum;
-use emtrack_core::{GainMatrix, HemisphereMode};
+use emtrack_core::{GainMatrix, HemisphereMode, Tracker};
 use emtrack_io::{GainSource, OutputFormat, parse_hemisphere};
 
 /// `--gains G`: a named set or a calibration file.
@@ -30,6 +30,32 @@ pub enum Method {
 
 /// The default `--method` of `solve` (and later `track`, `serve`).
 pub const DEFAULT_METHOD: &str = "closed-form";
+
+/// The options every pose-producing command shares (`solve`, and the commands that
+/// track captures or stream): gains, hemisphere, method.
+#[derive(clap::Args, Debug, Clone)]
+pub struct TrackingArgs {
+    /// Gains: paper, paper-isotropic, paper-experiment, paper-experiment-isotropic, or
+    /// a calibration file (TOML, SPEC §5.2).
+    #[arg(long, short, value_parser = gains_value, default_value = "paper")]
+    pub gains: GainSource,
+    /// Hemisphere of the sensor: +x -x +y -y +z -z, auto (continuity, from +x),
+    /// auto:H, or a vector x,y,z.
+    #[arg(long, value_parser = hemisphere_value, default_value = "+x", allow_hyphen_values = true)]
+    pub hemisphere: HemisphereMode,
+    /// Solver.
+    #[arg(long, value_enum, default_value = DEFAULT_METHOD)]
+    pub method: Method,
+}
+
+impl TrackingArgs {
+    /// The tracker these options describe.
+    pub fn tracker(&self) -> anyhow::Result<Tracker> {
+        let gains = load_gains(&self.gains)?;
+        let Method::ClosedForm = self.method;
+        Ok(Tracker::new(gains, self.hemisphere))
+    }
+}
 
 /// `--format` of pose output.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]

@@ -4,10 +4,10 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use emtrack_core::{HemisphereMode, Tracker};
-use emtrack_io::{GainSource, MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput};
+use emtrack_core::Tracker;
+use emtrack_io::{MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput};
 
-use crate::cli_args::{DEFAULT_METHOD, Format, Method, gains_value, hemisphere_value, load_gains};
+use crate::cli_args::{Format, TrackingArgs};
 
 /// Poses from signal matrices: nine numbers row-major per line (commas and/or blanks;
 /// `#` comments), or JSON lines {"s": [[…],[…],[…]]}. One output record per input
@@ -15,17 +15,8 @@ use crate::cli_args::{DEFAULT_METHOD, Format, Method, gains_value, hemisphere_va
 /// run goes on; a malformed line stops the run with its line number (exit 1).
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Gains: paper, paper-isotropic, paper-experiment, paper-experiment-isotropic, or
-    /// a calibration file (TOML).
-    #[arg(long, short, value_parser = gains_value, default_value = "paper")]
-    pub gains: GainSource,
-    /// Hemisphere of the sensor: +x -x +y -y +z -z, auto (continuity, from +x),
-    /// auto:H, or a vector x,y,z.
-    #[arg(long, value_parser = hemisphere_value, default_value = "+x", allow_hyphen_values = true)]
-    pub hemisphere: HemisphereMode,
-    /// Solver.
-    #[arg(long, value_enum, default_value = DEFAULT_METHOD)]
-    pub method: Method,
+    #[command(flatten)]
+    pub tracking: TrackingArgs,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
@@ -35,9 +26,7 @@ pub struct Args {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let gains = load_gains(&args.gains)?;
-    let Method::ClosedForm = args.method;
-    let tracker = Tracker::new(gains, args.hemisphere);
+    let tracker = args.tracking.tracker()?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     if args.input.as_os_str() == "-" {
