@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod capture;
 mod cli_args;
 mod cmd;
 mod sim;
@@ -33,6 +34,9 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Poses from signal matrices, one output record per input record.
     Solve(cmd::solve::Args),
+    /// Poses from raw receiver samples (a WAV or raw f32 capture, or stdin), one record
+    /// per frame.
+    Track(cmd::track::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
 }
@@ -52,6 +56,7 @@ fn main() -> ExitCode {
         Some(Command::Paper(a)) => cmd::paper::run(&a),
         Some(Command::Simulate(a)) => cmd::simulate::run(&a),
         Some(Command::Solve(a)) => cmd::solve::run(&a),
+        Some(Command::Track(a)) => cmd::track::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
     };
     match result {

@@ -34,6 +34,9 @@ pub struct PoseRecord {
     /// Why the record has no pose.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// Saturated receiver samples in the frame of a capture (absent when none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub clipped: Option<u32>,
 }
 
 /// The pose fields of SPEC §5.1, angles in degrees, lengths in metres.
@@ -88,6 +91,7 @@ impl PoseRecord {
             t_s: None,
             pose: Some(PoseFields::new(pose, residual)),
             error: None,
+            clipped: None,
         }
     }
 
@@ -99,12 +103,19 @@ impl PoseRecord {
             t_s: None,
             pose: None,
             error: Some(message.into()),
+            clipped: None,
         }
     }
 
     /// The same record tagged with an input line.
     pub fn at_line(mut self, line: u64) -> Self {
         self.line = Some(line);
+        self
+    }
+
+    /// The same record flagged with `n` clipped samples (no flag for 0).
+    pub fn with_clipped(mut self, n: u32) -> Self {
+        self.clipped = (n > 0).then_some(n);
         self
     }
 
@@ -116,7 +127,8 @@ impl PoseRecord {
     }
 }
 
-const CSV_HEADER: [&str; 18] = [
+/// CSV columns; new columns are appended at the end so existing ones keep their index.
+const CSV_HEADER: [&str; 19] = [
     "line",
     "frame",
     "t_s",
@@ -135,6 +147,7 @@ const CSV_HEADER: [&str; 18] = [
     "quat_z",
     "residual",
     "error",
+    "clipped",
 ];
 
 /// Writes pose records in one format.
@@ -199,6 +212,7 @@ impl<W: Write> PoseWriter<W> {
                     None => row.extend(std::iter::repeat_n(String::new(), 14)),
                 }
                 row.push(record.error.clone().unwrap_or_default());
+                row.push(opt(record.clipped.map(|v| v.to_string())));
                 w.write_record(&row).map_err(csv_io)
             }
         }
@@ -280,7 +294,8 @@ mod tests {
         drop(w);
         let text = String::from_utf8(out).unwrap();
         let mut r = csv::Reader::from_reader(text.as_bytes());
-        assert_eq!(r.headers().unwrap().len(), 18);
+        assert_eq!(r.headers().unwrap().len(), 19);
+        assert_eq!(&r.headers().unwrap()[18], "clipped");
         let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
         assert_eq!(rows.len(), 2);
         assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);

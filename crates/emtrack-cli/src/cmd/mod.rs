@@ -5,6 +5,7 @@ pub mod demo;
 pub mod paper;
 pub mod simulate;
 pub mod solve;
+pub mod track;
 
 /// Whether the error is a closed output pipe (`emtrack … | head`): not a failure.
 pub fn is_broken_pipe(e: &anyhow::Error) -> bool {

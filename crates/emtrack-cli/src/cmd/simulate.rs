@@ -1,18 +1,28 @@
 //! `emtrack simulate`: signal matrices of a pose or of the built-in trajectory.
 
 use std::io::Write;
+use std::path::{Path, PathBuf};
 
-use anyhow::bail;
-use emtrack_core::{EulerAngles, Pose, SphericalPosition};
+use anyhow::{Context, bail};
+use emtrack_core::{EulerAngles, Pose, SphericalPosition, signal_matrix};
+use emtrack_dsp::{Gaussian, Impairments, Synthesizer};
 use emtrack_io::GainSource;
 use rand::{SeedableRng, rngs::StdRng};
 
+use crate::capture::{CaptureSink, DEFAULT_SAMPLE_RATE_HZ, FramingArgs, amplitude};
 use crate::cli_args::{gains_value, load_gains};
 use crate::sim::{Noise, demo_trajectory, simulate};
 
 /// Signal matrices S (nine numbers row-major per line, the input of `solve`) of one pose,
 /// or, without --pose, of the built-in trajectory (a figure-eight in front of the
 /// transmitter), with optional Gaussian measurement noise.
+///
+/// With --capture, writes instead the raw receiver samples of those poses (SPEC §5.3),
+/// one frame per pose, the input of `track`: a WAV file (32-bit float, or 16-bit PCM
+/// with --pcm16), or raw interleaved little-endian f32 with --raw-f32 (`-` for stdout).
+/// Samples are in signal units (S as volts): in slot t channel r carries
+/// S[r][t]·cos(2πF n/fs + φ0), plus --noise (σ per sample), --hum, --drift and a settle
+/// transient; samples saturate at ±--full-scale.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Pose as R,ALPHA,BETA,PSI,THETA,PHI (metres, degrees).
@@ -21,7 +31,8 @@ pub struct Args {
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
+    /// Noise: SIGMA in signal units, or P% of each matrix's largest element. With
+    /// --capture: per sample, SIGMA in signal units or P% of the full scale.
     #[arg(long, value_parser = Noise::parse, default_value = "0")]
     pub noise: Noise,
     /// Seed of the noise generator (same seed, same output).
@@ -34,6 +45,42 @@ pub struct Args {
     /// Output: text (nine numbers per line) or jsonl ({"s": [[…],[…],[…]]}).
     #[arg(long, value_enum, default_value = "text")]
     pub format: MatrixFormat,
+    /// Write a raw capture to this file (`-`: stdout, with --raw-f32) instead of matrices.
+    #[arg(long, value_name = "FILE|-")]
+    pub capture: Option<PathBuf>,
+    /// Capture as raw interleaved little-endian f32 instead of WAV.
+    #[arg(long)]
+    pub raw_f32: bool,
+    /// Capture as 16-bit PCM WAV (32767 = --full-scale) instead of 32-bit float.
+    #[arg(long)]
+    pub pcm16: bool,
+    /// Channels of the capture (3 receiver channels; more carry noise and hum only).
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub channels: usize,
+    #[command(flatten)]
+    pub framing: FramingArgs,
+    /// Mains hum amplitude (peak) on each receiver channel: signal units or P% of the
+    /// full scale.
+    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    pub hum: Noise,
+    /// Mains frequency, Hz.
+    #[arg(long, value_name = "HZ", default_value_t = 50.0)]
+    pub hum_hz: f64,
+    /// Slow drift (a 0.5 Hz sinusoid) amplitude: signal units or P% of the full scale.
+    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    pub drift: Noise,
+    /// Carrier phase φ0, degrees (the tracker does not know it).
+    #[arg(
+        long,
+        value_name = "DEG",
+        default_value_t = 0.0,
+        allow_hyphen_values = true
+    )]
+    pub phase_deg: f64,
+    /// Settle transient: the previous slot's coil rings down as exp(−m/τ) at the start of
+    /// each slot, τ in samples (0: none).
+    #[arg(long, value_name = "TAU", default_value_t = 0.0)]
+    pub transient_tau: f64,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -75,6 +122,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if poses.is_empty() {
         bail!("--count 0: nothing to simulate");
     }
+    if let Some(path) = &args.capture {
+        return write_capture(args, &gains, &poses, path);
+    }
+    if args.raw_f32 || args.pcm16 || args.hum != Noise::Absolute(0.0) {
+        bail!("--raw-f32, --pcm16 and --hum describe a capture: add --capture FILE");
+    }
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for pose in &poses {
@@ -102,6 +155,100 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
     }
     out.flush()?;
+    Ok(())
+}
+
+/// The impairments of a capture from the command line.
+pub fn impairments(
+    noise: Noise,
+    hum: Noise,
+    hum_hz: f64,
+    drift: Noise,
+    phase_deg: f64,
+    transient_tau: f64,
+    full_scale: f64,
+) -> anyhow::Result<Impairments> {
+    if !(hum_hz.is_finite() && hum_hz > 0.0) {
+        bail!("--hum-hz {hum_hz}: must be finite and positive");
+    }
+    if !phase_deg.is_finite() {
+        bail!("--phase-deg {phase_deg}: must be finite");
+    }
+    if !(transient_tau.is_finite() && transient_tau >= 0.0) {
+        bail!("--transient-tau {transient_tau}: must be finite and non-negative");
+    }
+    Ok(Impairments {
+        phase_rad: phase_deg.to_radians(),
+        noise_rms: amplitude(noise, full_scale),
+        hum_amplitude: amplitude(hum, full_scale),
+        hum_hz,
+        hum_phase_rad: 0.3,
+        drift_amplitude: amplitude(drift, full_scale),
+        transient_tau_samples: transient_tau,
+    })
+}
+
+fn write_capture(
+    args: &Args,
+    gains: &emtrack_core::GainMatrix,
+    poses: &[Pose],
+    path: &Path,
+) -> anyhow::Result<()> {
+    if args.channels < 3 {
+        bail!(
+            "--channels {}: the receiver needs 3 (x, y, z)",
+            args.channels
+        );
+    }
+    let fs = args.framing.sample_rate.unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
+    let framing = args.framing.framing(fs)?;
+    let full_scale = args.framing.full_scale;
+    let imp = impairments(
+        args.noise,
+        args.hum,
+        args.hum_hz,
+        args.drift,
+        args.phase_deg,
+        args.transient_tau,
+        full_scale,
+    )?;
+    let mut synth = Synthesizer::new(framing, imp)?;
+    let mut rng = Gaussian::new(args.seed);
+    let mut sink = CaptureSink::create(
+        &path.to_path_buf(),
+        args.raw_f32,
+        args.pcm16,
+        args.channels,
+        fs,
+        full_scale,
+    )?;
+    let channels = args.channels;
+    let offset = usize::try_from(framing.frame_offset_samples).context("--frame-offset")?;
+    let mut buf = vec![0.0f64; offset * channels];
+    synth.offset(channels, &mut rng, &mut buf);
+    sink.write(&buf, full_scale)?;
+    buf.resize(framing.frame_samples() * channels, 0.0);
+    let mut peak = 0.0f64;
+    for (k, pose) in poses.iter().enumerate() {
+        let s = signal_matrix(gains, pose);
+        peak = peak.max(s.amax());
+        synth.frame(k as u64, &s, channels, &mut rng, &mut buf);
+        sink.write(&buf, full_scale)?;
+    }
+    sink.finish()?;
+    let samples = offset + poses.len() * framing.frame_samples();
+    eprintln!(
+        "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
+        poses.len(),
+        samples as f64 / fs,
+        path.display(),
+        peak,
+        peak / full_scale * 100.0,
+        full_scale
+    );
+    if peak > full_scale {
+        eprintln!("emtrack: warning: amplitudes exceed --full-scale: samples saturate (clipped)");
+    }
     Ok(())
 }
 

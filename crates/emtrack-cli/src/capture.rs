@@ -1,0 +1,452 @@
+//! Raw receiver captures (SPEC §5.3): the framing flags shared by `track` and
+//! `simulate --capture`, and streaming readers of WAV and raw f32 captures.
+
+use std::io::{BufReader, Read, Write};
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use emtrack_dsp::{Detector, Framing};
+
+use crate::sim::Noise;
+
+/// Default full scale, in signal-matrix units (SPEC §2 "volts"): the paper's Table 1
+/// hardware peaks at about 2.1e5 on the built-in trajectory (R = 0.16 m), so 2.5e5
+/// leaves room for noise and hum.
+pub const DEFAULT_FULL_SCALE: f64 = 250_000.0;
+
+/// The framing flags (SPEC §5.3), with emtrack's defaults: 100 kHz, 10 kHz carrier,
+/// 200-sample slots, 40 settle samples, no offset.
+#[derive(clap::Args, Debug, Clone)]
+pub struct FramingArgs {
+    /// Sample rate, Hz (default 100000; a WAV file's header gives its own, and a
+    /// different --sample-rate is an error).
+    #[arg(long, value_name = "HZ")]
+    pub sample_rate: Option<f64>,
+    /// Carrier frequency, Hz. A slot must hold a whole number of carrier cycles.
+    #[arg(long, value_name = "F", default_value_t = 10_000.0)]
+    pub carrier_hz: f64,
+    /// Samples per slot (a frame is three slots: transmitter x, y, z).
+    #[arg(long, value_name = "N", default_value_t = 200)]
+    pub slot_samples: usize,
+    /// Samples of the capture before the first frame.
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    pub frame_offset: u64,
+    /// Transient samples at the start of each slot, not used.
+    #[arg(long, value_name = "M", default_value_t = 40)]
+    pub settle_samples: usize,
+    /// Full scale in signal units: 16-bit PCM maps 32767 to V; float samples are signal
+    /// units as they are; samples at ±V count as clipped.
+    #[arg(long, value_name = "V", default_value_t = DEFAULT_FULL_SCALE)]
+    pub full_scale: f64,
+}
+
+/// Default sample rate, Hz.
+pub const DEFAULT_SAMPLE_RATE_HZ: f64 = 100_000.0;
+
+impl FramingArgs {
+    /// The framing, with the sample rate given by the capture (WAV) or the flag.
+    pub fn framing(&self, sample_rate_hz: f64) -> anyhow::Result<Framing> {
+        if !(self.full_scale.is_finite() && self.full_scale > 0.0) {
+            bail!(
+                "--full-scale {}: must be finite and positive",
+                self.full_scale
+            );
+        }
+        let f = Framing {
+            sample_rate_hz,
+            carrier_hz: self.carrier_hz,
+            slot_samples: self.slot_samples,
+            settle_samples: self.settle_samples,
+            frame_offset_samples: self.frame_offset,
+        };
+        f.validate().context("framing")?;
+        Ok(f)
+    }
+
+    /// Clip level in signal units: just below the full scale (PCM 32767 and −32768,
+    /// and float samples at the rail, count; 32766 does not).
+    pub fn clip_level(&self) -> f64 {
+        self.full_scale * (1.0 - 1e-6)
+    }
+}
+
+/// `--detector`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum DetectorArg {
+    /// Least-squares fit of the carrier with a quadratic drift (and, on windows of
+    /// 5 ms or more, 50/60 Hz terms): rejects mains hum and drift.
+    #[default]
+    LeastSquares,
+    /// The textbook lock-in (for comparison: hum and drift leak into the amplitudes).
+    PlainLockIn,
+}
+
+impl From<DetectorArg> for Detector {
+    fn from(d: DetectorArg) -> Self {
+        match d {
+            DetectorArg::LeastSquares => Detector::default(),
+            DetectorArg::PlainLockIn => Detector::PlainLockIn,
+        }
+    }
+}
+
+/// Parses an amplitude: SIGMA in signal units or P% of the full scale.
+pub fn amplitude(noise: Noise, full_scale: f64) -> f64 {
+    match noise {
+        Noise::Absolute(v) => v,
+        Noise::Relative(r) => r * full_scale,
+    }
+}
+
+/// Where a capture error happened.
+#[derive(Debug, thiserror::Error)]
+#[error("{name}: {what} at sample offset {offset}{frame}")]
+pub struct CaptureError {
+    /// The capture's name (a path or `<stdin>`).
+    pub name: String,
+    /// Samples per channel read before the problem.
+    pub offset: u64,
+    /// `" (frame N)"` or empty.
+    pub frame: String,
+    /// What went wrong.
+    pub what: String,
+}
+
+enum Kind {
+    Raw(BufReader<Box<dyn Read>>),
+    WavF32(hound::WavIntoSamples<BufReader<Box<dyn Read>>, f32>),
+    Wav16(hound::WavIntoSamples<BufReader<Box<dyn Read>>, i16>, f32),
+}
+
+/// A capture read sample by sample in constant memory.
+pub struct Capture {
+    name: String,
+    kind: Kind,
+    channels: usize,
+    sample_rate_hz: f64,
+    /// Values (samples × channels) delivered so far.
+    values_read: u64,
+    bytes: Vec<u8>,
+    /// Samples per channel that a WAV header declares.
+    declared: Option<u64>,
+}
+
+/// How to open a capture.
+pub struct OpenOptions<'a> {
+    pub path: &'a Path,
+    pub raw_f32: bool,
+    pub channels: Option<usize>,
+    pub sample_rate_hz: Option<f64>,
+    pub full_scale: f64,
+}
+
+impl Capture {
+    /// Opens a WAV (32-bit float or 16-bit PCM) or raw f32 capture; `-` is stdin.
+    pub fn open(o: &OpenOptions<'_>) -> anyhow::Result<Self> {
+        let is_stdin = o.path.as_os_str() == "-";
+        let name = if is_stdin {
+            "<stdin>".to_string()
+        } else {
+            o.path.display().to_string()
+        };
+        let err = |what: String| CaptureError {
+            name: name.clone(),
+            offset: 0,
+            frame: String::new(),
+            what,
+        };
+        let input: Box<dyn Read> = if is_stdin {
+            Box::new(std::io::stdin())
+        } else {
+            Box::new(
+                std::fs::File::open(o.path)
+                    .with_context(|| format!("cannot open capture {name}"))?,
+            )
+        };
+        let reader = BufReader::with_capacity(256 * 1024, input);
+        if o.raw_f32 {
+            let channels = o.channels.unwrap_or(3);
+            if channels < 3 {
+                return Err(err(format!(
+                    "--channels {channels}: the receiver needs 3 (x, y, z; more may follow)"
+                ))
+                .into());
+            }
+            return Ok(Self {
+                name,
+                kind: Kind::Raw(reader),
+                channels,
+                sample_rate_hz: o.sample_rate_hz.unwrap_or(DEFAULT_SAMPLE_RATE_HZ),
+                values_read: 0,
+                bytes: Vec::new(),
+                declared: None,
+            });
+        }
+        let wav = hound::WavReader::new(reader)
+            .map_err(|e| err(format!("not a readable WAV capture ({e})")))?;
+        let spec = wav.spec();
+        let channels = spec.channels as usize;
+        if channels < 3 {
+            return Err(err(format!(
+                "{channels} channel(s): the receiver needs 3 (x, y, z; more may follow)"
+            ))
+            .into());
+        }
+        if let Some(c) = o.channels
+            && c != channels
+        {
+            return Err(err(format!("{channels} channels in the file, --channels {c}")).into());
+        }
+        let fs = spec.sample_rate as f64;
+        if let Some(r) = o.sample_rate_hz
+            && r != fs
+        {
+            return Err(err(format!(
+                "sample rate {fs} Hz in the file, --sample-rate {r}"
+            ))
+            .into());
+        }
+        let declared = Some(wav.len() as u64 / channels as u64);
+        let kind = match (spec.sample_format, spec.bits_per_sample) {
+            (hound::SampleFormat::Float, 32) => Kind::WavF32(wav.into_samples()),
+            (hound::SampleFormat::Int, 16) => {
+                Kind::Wav16(wav.into_samples(), (o.full_scale / 32767.0) as f32)
+            }
+            (f, b) => {
+                return Err(err(format!(
+                    "unsupported sample format ({b}-bit {f:?}): use 32-bit float or 16-bit PCM"
+                ))
+                .into());
+            }
+        };
+        Ok(Self {
+            name,
+            kind,
+            channels,
+            sample_rate_hz: fs,
+            values_read: 0,
+            bytes: Vec::new(),
+            declared,
+        })
+    }
+
+    /// The capture's name in messages.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Channels per sample.
+    pub fn channels(&self) -> usize {
+        self.channels
+    }
+
+    /// Sample rate, Hz.
+    pub fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+
+    /// Samples per channel delivered so far.
+    pub fn sample_offset(&self) -> u64 {
+        self.values_read / self.channels as u64
+    }
+
+    fn wav_error(&self, offset_values: u64, e: hound::Error) -> CaptureError {
+        let what = match (e, self.declared) {
+            (hound::Error::IoError(_), Some(n)) => {
+                format!(
+                    "truncated data: the file ends before the {n} samples its WAV header declares"
+                )
+            }
+            (e, _) => format!("unreadable data ({e})"),
+        };
+        self.error(offset_values, what)
+    }
+
+    fn error(&self, offset_values: u64, what: String) -> CaptureError {
+        CaptureError {
+            name: self.name.clone(),
+            offset: offset_values / self.channels as u64,
+            frame: String::new(),
+            what,
+        }
+    }
+
+    /// Fills `buf` (a whole number of samples × channels) in signal units; returns how
+    /// many values were read: `buf.len()`, or fewer (a whole number of samples) at the
+    /// end of the capture. Truncated data is an error.
+    pub fn fill(&mut self, buf: &mut [f32]) -> Result<usize, CaptureError> {
+        let n = match &mut self.kind {
+            Kind::Raw(r) => {
+                self.bytes.resize(buf.len() * 4, 0);
+                let mut got = 0;
+                while got < self.bytes.len() {
+                    match r.read(&mut self.bytes[got..]) {
+                        Ok(0) => break,
+                        Ok(k) => got += k,
+                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                        Err(e) => {
+                            let at = self.values_read + (got / 4) as u64;
+                            return Err(self.error(at, format!("read error ({e})")));
+                        }
+                    }
+                }
+                let sample_bytes = 4 * self.channels;
+                if got % sample_bytes != 0 {
+                    let at = self.values_read + (got / sample_bytes * self.channels) as u64;
+                    return Err(self.error(
+                        at,
+                        format!(
+                            "truncated data: the capture ends {} bytes into a {}-byte sample ({} channels of f32)",
+                            got % sample_bytes,
+                            sample_bytes,
+                            self.channels
+                        ),
+                    ));
+                }
+                for (v, b) in buf.iter_mut().zip(self.bytes[..got].chunks_exact(4)) {
+                    *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+                }
+                got / 4
+            }
+            Kind::WavF32(it) => {
+                let mut k = 0;
+                for v in buf.iter_mut() {
+                    match it.next() {
+                        Some(Ok(x)) => *v = x,
+                        Some(Err(e)) => {
+                            let at = self.values_read + k as u64;
+                            return Err(self.wav_error(at, e));
+                        }
+                        None => break,
+                    }
+                    k += 1;
+                }
+                k
+            }
+            Kind::Wav16(it, scale) => {
+                let scale = *scale;
+                let mut k = 0;
+                for v in buf.iter_mut() {
+                    match it.next() {
+                        Some(Ok(x)) => *v = x as f32 * scale,
+                        Some(Err(e)) => {
+                            let at = self.values_read + k as u64;
+                            return Err(self.wav_error(at, e));
+                        }
+                        None => break,
+                    }
+                    k += 1;
+                }
+                k
+            }
+        };
+        if n % self.channels != 0 {
+            let at = self.values_read + n as u64;
+            return Err(self.error(
+                at,
+                format!(
+                    "truncated data: the capture ends inside a sample ({} of {} channels)",
+                    n % self.channels,
+                    self.channels
+                ),
+            ));
+        }
+        self.values_read += n as u64;
+        Ok(n)
+    }
+}
+
+/// Where `simulate --capture` writes.
+pub enum CaptureSink {
+    Wav16(hound::WavWriter<std::io::BufWriter<std::fs::File>>, f64),
+    WavF32(hound::WavWriter<std::io::BufWriter<std::fs::File>>),
+    Raw(Box<dyn std::io::Write>),
+}
+
+impl CaptureSink {
+    /// A WAV file (16-bit PCM with the full scale, or 32-bit float) or raw f32
+    /// (a file, or `-` for stdout).
+    pub fn create(
+        path: &PathBuf,
+        raw_f32: bool,
+        pcm16: bool,
+        channels: usize,
+        sample_rate_hz: f64,
+        full_scale: f64,
+    ) -> anyhow::Result<Self> {
+        if raw_f32 {
+            if pcm16 {
+                bail!("--pcm16 writes WAV; raw captures are f32 (drop --raw-f32 or --pcm16)");
+            }
+            let w: Box<dyn std::io::Write> = if path.as_os_str() == "-" {
+                Box::new(std::io::BufWriter::new(std::io::stdout().lock()))
+            } else {
+                Box::new(std::io::BufWriter::new(
+                    std::fs::File::create(path)
+                        .with_context(|| format!("cannot create {}", path.display()))?,
+                ))
+            };
+            return Ok(Self::Raw(w));
+        }
+        if path.as_os_str() == "-" {
+            bail!(
+                "a WAV capture needs a file (it is finished by seeking); use --raw-f32 for stdout"
+            );
+        }
+        let rate = sample_rate_hz.round();
+        if rate != sample_rate_hz || !(1.0..=u32::MAX as f64).contains(&rate) {
+            bail!("--sample-rate {sample_rate_hz}: a WAV file needs a whole number of Hz");
+        }
+        let spec = hound::WavSpec {
+            channels: u16::try_from(channels).context("--channels")?,
+            sample_rate: rate as u32,
+            bits_per_sample: if pcm16 { 16 } else { 32 },
+            sample_format: if pcm16 {
+                hound::SampleFormat::Int
+            } else {
+                hound::SampleFormat::Float
+            },
+        };
+        let w = hound::WavWriter::create(path, spec)
+            .with_context(|| format!("cannot create {}", path.display()))?;
+        Ok(if pcm16 {
+            Self::Wav16(w, full_scale)
+        } else {
+            Self::WavF32(w)
+        })
+    }
+
+    /// Writes samples in signal units, saturating at ±full scale (the ADC's rails) and,
+    /// for 16-bit PCM, rounding to `round(x/V·32767)`.
+    pub fn write(&mut self, values: &[f64], full_scale: f64) -> anyhow::Result<()> {
+        match self {
+            Self::Wav16(w, fs) => {
+                for &v in values {
+                    let k = (v / *fs * 32767.0).round().clamp(-32768.0, 32767.0) as i16;
+                    w.write_sample(k)?;
+                }
+            }
+            Self::WavF32(w) => {
+                for &v in values {
+                    w.write_sample(v.clamp(-full_scale, full_scale) as f32)?;
+                }
+            }
+            Self::Raw(w) => {
+                for &v in values {
+                    w.write_all(&(v.clamp(-full_scale, full_scale) as f32).to_le_bytes())?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Finishes the file.
+    pub fn finish(self) -> anyhow::Result<()> {
+        match self {
+            Self::Wav16(w, _) => w.finalize()?,
+            Self::WavF32(w) => w.finalize()?,
+            Self::Raw(mut w) => w.flush()?,
+        }
+        Ok(())
+    }
+}
