@@ -15,7 +15,7 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// thread. `cargo bench` runs the criterion benchmarks of the same paths.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print {"closed_form_ns": …} only.
+    /// Print {"closed_form_ns": …, "demod_msamples_per_s": …} only.
     #[arg(long)]
     pub json: bool,
     /// Batches to take the median over.
@@ -26,6 +26,7 @@ pub struct Args {
 #[derive(Debug, Serialize)]
 struct Figures {
     closed_form_ns: f64,
+    demod_msamples_per_s: f64,
 }
 
 /// Median nanoseconds per call of `f` over `batches` batches of `inputs.len() × reps` calls.
@@ -52,6 +53,70 @@ fn median_ns(inputs: &[Matrix3<f64>], batches: usize, mut f: impl FnMut(&Matrix3
     samples[samples.len() / 2]
 }
 
+/// Median demodulation throughput, million channel-samples per second: 64 frames of a
+/// noisy, hummed float32 capture (default framing, 3 channels), each frame through the
+/// least-squares lock-in, the common phase, the sign and the clip check.
+fn demod_msamples_per_s(batches: usize) -> f64 {
+    use emtrack_dsp::{Demodulator, Detector, Framing, Gaussian, Impairments, Synthesizer};
+    let gains = GainMatrix::paper_simulation();
+    let framing = Framing::default();
+    let imp = Impairments {
+        phase_rad: 0.7,
+        noise_rms: 50.0,
+        hum_amplitude: 2500.0,
+        ..Impairments::default()
+    };
+    let Ok(mut synth) = Synthesizer::new(framing, imp) else {
+        return f64::NAN;
+    };
+    let Ok(demod) = Demodulator::new(framing, Detector::default()) else {
+        return f64::NAN;
+    };
+    let demod = demod.with_gains(&gains).with_clip_level(250_000.0);
+    let mut rng = Gaussian::new(5);
+    let mut frame = vec![0.0f64; demod.frame_len(3)];
+    let mut data: Vec<f32> = Vec::new();
+    for (k, pose) in demo_trajectory(64).iter().enumerate() {
+        synth.frame(
+            k as u64,
+            &emtrack_core::signal_matrix(&gains, pose),
+            3,
+            &mut rng,
+            &mut frame,
+        );
+        data.extend(frame.iter().map(|&v| v as f32));
+    }
+    let frames: Vec<&[f32]> = data.chunks_exact(demod.frame_len(3)).collect();
+    // median_ns is per frame here; a frame is frame_len(3) channel-samples.
+    let per_frame_ns = median_frames_ns(&frames, batches, |f| {
+        black_box(demod.demodulate(black_box(f), 3).ok());
+    });
+    demod.frame_len(3) as f64 / per_frame_ns * 1e3
+}
+
+/// Median nanoseconds per call of `f` over batches of all `inputs`.
+fn median_frames_ns(inputs: &[&[f32]], batches: usize, mut f: impl FnMut(&[f32])) -> f64 {
+    let start = Instant::now();
+    for s in inputs {
+        f(s);
+    }
+    let once = start.elapsed().as_secs_f64().max(1e-6);
+    let reps = ((0.01 / once).ceil() as usize).max(1);
+    let mut samples: Vec<f64> = (0..batches.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            for _ in 0..reps {
+                for s in inputs {
+                    f(s);
+                }
+            }
+            start.elapsed().as_secs_f64() * 1e9 / (reps * inputs.len()) as f64
+        })
+        .collect();
+    samples.sort_by(f64::total_cmp);
+    samples[samples.len() / 2]
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let gains = GainMatrix::paper_simulation();
     let mut rng = StdRng::seed_from_u64(7);
@@ -62,7 +127,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let closed_form_ns = median_ns(&inputs, args.batches, |s| {
         black_box(closed_form(s, &gains, &Hemisphere::PLUS_X).ok());
     });
-    let figures = Figures { closed_form_ns };
+    let demod_msamples_per_s = demod_msamples_per_s(args.batches);
+    let figures = Figures {
+        closed_form_ns,
+        demod_msamples_per_s,
+    };
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
     } else {
@@ -72,6 +141,13 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         );
         println!(
             "  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)"
+        );
+        println!(
+            "  demodulation (least squares, 3 channels, default framing): {demod_msamples_per_s:.0} M channel-samples/s  (target ≥ 300)"
+        );
+        println!(
+            "    = {:.0} three-axis sensors sampled at 100 kHz on one core",
+            demod_msamples_per_s * 1e6 / 3e5
         );
     }
     Ok(())

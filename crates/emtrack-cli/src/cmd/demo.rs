@@ -1,24 +1,30 @@
-//! `emtrack demo` (and plain `emtrack`): the paper's hardware simulated along the
-//! built-in trajectory, tracked with the isotropic and the anisotropic model.
+//! `emtrack demo` (and plain `emtrack`): the paper's hardware simulated end to end —
+//! raw receiver samples along the built-in trajectory, demodulated and tracked with the
+//! isotropic and the anisotropic model.
 
 use std::time::Instant;
 
-use emtrack_core::{GainMatrix, HemisphereMode, Tracker};
-use rand::{SeedableRng, rngs::StdRng};
+use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
+use emtrack_dsp::{Demodulator, Detector, Framing, Gaussian, Impairments, Synthesizer};
 
-use crate::sim::{ErrorStats, Noise, demo_trajectory, simulate};
+use crate::capture::{DEFAULT_FULL_SCALE, amplitude};
+use crate::sim::{ErrorStats, Noise, demo_trajectory};
 
-/// Simulate the paper's hardware (Table 1 gains) along a built-in trajectory with
-/// measurement noise, track it with the isotropic and the anisotropic model, and print
-/// an accuracy summary.
+/// Simulate the paper's hardware (Table 1 gains) along a built-in trajectory down to
+/// the receiver's raw samples (100 kHz, 16-bit, 10 kHz carrier with an unknown phase,
+/// white noise, 50 Hz hum and a settle transient), demodulate them, track them with the
+/// isotropic and the anisotropic model, and print an accuracy summary.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Number of poses along the trajectory.
+    /// Number of poses (frames) along the trajectory.
     #[arg(long, default_value_t = 2000)]
     pub poses: usize,
-    /// Measurement noise: SIGMA in signal units or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
+    /// White noise per sample: SIGMA in signal units or P% of the full scale.
+    #[arg(long, value_parser = Noise::parse, default_value = "0.02%")]
     pub noise: Noise,
+    /// 50 Hz mains hum (peak): signal units or P% of the full scale.
+    #[arg(long, value_parser = Noise::parse, default_value = "1%")]
+    pub hum: Noise,
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -28,7 +34,8 @@ impl Default for Args {
     fn default() -> Self {
         Self {
             poses: 2000,
-            noise: Noise::Relative(0.001),
+            noise: Noise::Relative(0.0002),
+            hum: Noise::Relative(0.01),
             seed: 1,
         }
     }
@@ -40,23 +47,77 @@ pub struct Summary {
     pub position_m: ErrorStats,
     pub attitude_rad: ErrorStats,
     pub failures: usize,
+    pub clipped_frames: usize,
 }
 
-/// Tracks the trajectory with `model_gains` from signals made with `true_gains`.
-pub fn track(args: &Args, true_gains: &GainMatrix, model_gains: &GainMatrix) -> Summary {
-    let mut rng = StdRng::seed_from_u64(args.seed);
+/// Carrier phase of the demo, degrees (the tracker does not know it).
+const PHASE_DEG: f64 = 47.0;
+/// Settle transient time constant of the demo, samples.
+const TRANSIENT_TAU: f64 = 4.0;
+
+/// The demo's capture: 16-bit samples (as f32 signal units), 3 channels.
+pub fn capture(args: &Args, framing: Framing, true_gains: &GainMatrix, truth: &[Pose]) -> Vec<f32> {
+    let fs = DEFAULT_FULL_SCALE;
+    let imp = Impairments {
+        phase_rad: PHASE_DEG.to_radians(),
+        noise_rms: amplitude(args.noise, fs),
+        hum_amplitude: amplitude(args.hum, fs),
+        hum_hz: 50.0,
+        transient_tau_samples: TRANSIENT_TAU,
+        ..Impairments::default()
+    };
+    let mut synth = Synthesizer::new(framing, imp).expect("the default framing is valid");
+    let mut rng = Gaussian::new(args.seed);
+    let mut frame = vec![0.0f64; framing.frame_samples() * 3];
+    let mut out = Vec::with_capacity(truth.len() * frame.len());
+    let step = fs / 32767.0;
+    for (k, pose) in truth.iter().enumerate() {
+        synth.frame(
+            k as u64,
+            &signal_matrix(true_gains, pose),
+            3,
+            &mut rng,
+            &mut frame,
+        );
+        out.extend(
+            frame
+                .iter()
+                .map(|&v| ((v / step).round().clamp(-32768.0, 32767.0) * step) as f32),
+        );
+    }
+    out
+}
+
+/// Demodulates and tracks the capture with `model_gains`.
+pub fn track(
+    samples: &[f32],
+    framing: Framing,
+    detector: Detector,
+    model_gains: &GainMatrix,
+    truth: &[Pose],
+) -> Summary {
+    let demod = Demodulator::new(framing, detector)
+        .expect("the default framing is valid")
+        .with_gains(model_gains)
+        .with_clip_level(DEFAULT_FULL_SCALE * (1.0 - 1e-6));
     let mut tracker = Tracker::new(*model_gains, HemisphereMode::default());
     let mut summary = Summary::default();
-    for truth in demo_trajectory(args.poses) {
-        let s = simulate(true_gains, &truth, args.noise, &mut rng);
-        match tracker.solve(&s) {
+    for (frame, truth) in samples.chunks_exact(demod.frame_len(3)).zip(truth) {
+        let Ok(d) = demod.demodulate(frame, 3) else {
+            summary.failures += 1;
+            continue;
+        };
+        if d.clipped_samples > 0 {
+            summary.clipped_frames += 1;
+        }
+        match tracker.solve(&d.s) {
             Ok(solved) => {
                 summary
                     .position_m
                     .push((solved.pose.position_m - truth.position_m).norm());
                 summary
                     .attitude_rad
-                    .push(solved.pose.attitude_error_rad(&truth));
+                    .push(solved.pose.attitude_error_rad(truth));
             }
             Err(_) => summary.failures += 1,
         }
@@ -67,21 +128,42 @@ pub fn track(args: &Args, true_gains: &GainMatrix, model_gains: &GainMatrix) -> 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.poses > 0, "--poses must be at least 1");
     let start = Instant::now();
+    let framing = Framing::default();
     let gains = GainMatrix::paper_simulation();
     let isotropic = GainMatrix::paper_simulation_isotropic();
-    let iso = track(args, &gains, &isotropic);
-    let aniso = track(args, &gains, &gains);
+    let truth = demo_trajectory(args.poses);
+    let samples = capture(args, framing, &gains, &truth);
+    let iso = track(&samples, framing, Detector::default(), &isotropic, &truth);
+    let aniso = track(&samples, framing, Detector::default(), &gains, &truth);
+    let plain = track(&samples, framing, Detector::PlainLockIn, &gains, &truth);
     let elapsed = start.elapsed();
+    let fs = DEFAULT_FULL_SCALE;
     println!("emtrack demo: the paper's hardware (Table 1 gains), dipole model, simulated");
     println!(
         "  {} poses along a figure-eight 0.16–0.44 m in front of the transmitter,",
         args.poses
     );
+    println!("  turning ±60° yaw, ±40° pitch, ±90° roll, one pose per 6 ms frame;");
     println!(
-        "  turning ±60° yaw, ±40° pitch, ±90° roll; noise {}, seed {}",
-        args.noise, args.seed
+        "  receiver sampled at {} kHz, 16-bit (full scale {fs}), {} kHz carrier, slots of {} samples",
+        framing.sample_rate_hz / 1e3,
+        framing.carrier_hz / 1e3,
+        framing.slot_samples
     );
-    println!("  signal matrices → closed-form solver (paper eq. 7–17) → poses\n");
+    println!(
+        "  ({} settle), carrier phase {PHASE_DEG}° unknown to the tracker; noise σ = {:.0} per sample,",
+        framing.settle_samples,
+        amplitude(args.noise, fs)
+    );
+    println!(
+        "  50 Hz hum {:.0} peak, settle transient τ = {TRANSIENT_TAU} samples; seed {}",
+        amplitude(args.hum, fs),
+        args.seed
+    );
+    println!(
+        "  {} raw samples → least-squares lock-in → signal matrices → closed form (eq. 7–17) → poses\n",
+        samples.len()
+    );
     println!(
         "  {:<34} {:>12} {:>12} {:>12} {:>12}",
         "model", "pos RMS mm", "pos max mm", "att RMS °", "att max °"
@@ -89,6 +171,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     for (name, s) in [
         ("isotropic (362.36 on every pair)", &iso),
         ("anisotropic (Table 1 gains)", &aniso),
+        ("  same, plain lock-in (hum leaks)", &plain),
     ] {
         println!(
             "  {:<34} {:>12.3} {:>12.3} {:>12.3} {:>12.3}",
@@ -101,6 +184,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         if s.failures > 0 {
             println!("    ({} poses could not be solved)", s.failures);
         }
+        if s.clipped_frames > 0 {
+            println!("    ({} frames had clipped samples)", s.clipped_frames);
+        }
     }
     println!(
         "\n  The anisotropic model cuts the position RMS by {:.0}× and the attitude RMS by {:.0}×;",
@@ -112,7 +198,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         elapsed.as_secs_f64()
     );
     println!(
-        "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --help`, `emtrack solve --help`."
+        "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track --capture c.wav`."
     );
     Ok(())
 }
