@@ -40,6 +40,22 @@ pub struct FramingArgs {
     pub full_scale: f64,
 }
 
+/// Most channels a capture may have.
+pub const MAX_CHANNELS: usize = 1024;
+
+/// `--channels N`: 1 to [`MAX_CHANNELS`] (fewer than 3 is refused with the capture's
+/// name when the capture is opened).
+pub fn channels_value(text: &str) -> Result<usize, String> {
+    let n: usize = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a channel count"))?;
+    if n > MAX_CHANNELS {
+        return Err(format!("{n} channels: at most {MAX_CHANNELS}"));
+    }
+    Ok(n)
+}
+
 /// Default sample rate, Hz.
 pub const DEFAULT_SAMPLE_RATE_HZ: f64 = 100_000.0;
 

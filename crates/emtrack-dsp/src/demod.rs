@@ -281,7 +281,7 @@ impl Demodulator {
 
     /// Values in one frame buffer of `channels` interleaved channels.
     pub fn frame_len(&self, channels: usize) -> usize {
-        self.framing.frame_samples() * channels
+        self.framing.frame_samples().saturating_mul(channels)
     }
 
     /// The in-phase and quadrature amplitudes `I[r][t]`, `Q[r][t]` of a frame, and the

@@ -51,6 +51,14 @@ pub enum ConfigError {
         /// Window length.
         window_samples: usize,
     },
+    /// A slot longer than [`MAX_SLOT_SAMPLES`].
+    #[error("slot of {slot_samples} samples is longer than the maximum {max}")]
+    SlotTooLong {
+        /// Slot length.
+        slot_samples: usize,
+        /// [`MAX_SLOT_SAMPLES`].
+        max: usize,
+    },
     /// The polynomial degree of the interference model is above the supported maximum.
     #[error("polynomial degree {degree} of the interference model is above the maximum {max}")]
     PolynomialDegree {
@@ -60,6 +68,10 @@ pub enum ConfigError {
         max: u8,
     },
 }
+
+/// Longest slot accepted, samples (about 168 s at 100 kHz): keeps every buffer size
+/// representable.
+pub const MAX_SLOT_SAMPLES: usize = 1 << 24;
 
 /// How a capture is cut into frames (SPEC §5.3): a frame is three slots (transmitter
 /// x, y, z), each `slot_samples` long, starting `frame_offset_samples` into the
@@ -97,7 +109,7 @@ impl Default for Framing {
 impl Framing {
     /// Samples (per channel) in one frame: `3N`.
     pub fn frame_samples(&self) -> usize {
-        3 * self.slot_samples
+        self.slot_samples.saturating_mul(3)
     }
 
     /// Samples of a slot used by the detector: `N − M`.
@@ -124,6 +136,12 @@ impl Framing {
     /// Checks the sample rate, the carrier (below Nyquist) and that a slot holds a
     /// whole number of carrier cycles (to 1e-9 of a cycle).
     pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.slot_samples > MAX_SLOT_SAMPLES {
+            return Err(ConfigError::SlotTooLong {
+                slot_samples: self.slot_samples,
+                max: MAX_SLOT_SAMPLES,
+            });
+        }
         let fs = self.sample_rate_hz;
         if !(fs.is_finite() && fs > 0.0) {
             return Err(ConfigError::SampleRate { sample_rate_hz: fs });

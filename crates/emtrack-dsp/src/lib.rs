@@ -46,5 +46,5 @@ pub use demod::{
     Demodulated, Demodulator, Detector, FrameError, Sample, common_phase, frame_buffer,
     resolve_sign,
 };
-pub use framing::{ConfigError, Framing};
+pub use framing::{ConfigError, Framing, MAX_SLOT_SAMPLES};
 pub use synth::{Gaussian, Impairments, Synthesizer};

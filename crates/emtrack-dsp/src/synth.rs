@@ -156,11 +156,12 @@ impl Synthesizer {
         v
     }
 
-    /// The `K` samples before the first frame (no carrier), `K · channels` values.
-    pub fn offset(&self, channels: usize, rng: &mut Gaussian, out: &mut [f64]) {
+    /// Samples before the first frame (no carrier) from sample `start` on, as many as
+    /// `out` holds (`out.len() / channels`); write `K` of them in pieces of any size.
+    pub fn offset(&self, start: u64, channels: usize, rng: &mut Gaussian, out: &mut [f64]) {
         for (n, chunk) in out.chunks_exact_mut(channels.max(1)).enumerate() {
             for (c, v) in chunk.iter_mut().enumerate() {
-                *v = self.background(n as u64, c, rng);
+                *v = self.background(start + n as u64, c, rng);
             }
         }
     }
@@ -178,7 +179,10 @@ impl Synthesizer {
     ) {
         let channels = channels.max(1);
         let n = self.framing.slot_samples;
-        let start = self.framing.frame_offset_samples + frame * self.framing.frame_samples() as u64;
+        let start = self
+            .framing
+            .frame_offset_samples
+            .wrapping_add(frame.wrapping_mul(self.framing.frame_samples() as u64));
         let previous = self.previous.unwrap_or(*s);
         for (idx, chunk) in out.chunks_exact_mut(channels).enumerate() {
             let t = (idx / n).min(2);

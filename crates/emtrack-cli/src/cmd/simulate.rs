@@ -3,7 +3,7 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use emtrack_core::{EulerAngles, Pose, SphericalPosition, signal_matrix};
 use emtrack_dsp::{Gaussian, Impairments, Synthesizer};
 use emtrack_io::GainSource;
@@ -55,7 +55,7 @@ pub struct Args {
     #[arg(long)]
     pub pcm16: bool,
     /// Channels of the capture (3 receiver channels; more carry noise and hum only).
-    #[arg(long, value_name = "N", default_value_t = 3)]
+    #[arg(long, value_name = "N", default_value_t = 3, value_parser = crate::capture::channels_value)]
     pub channels: usize,
     #[command(flatten)]
     pub framing: FramingArgs,
@@ -223,10 +223,15 @@ fn write_capture(
         full_scale,
     )?;
     let channels = args.channels;
-    let offset = usize::try_from(framing.frame_offset_samples).context("--frame-offset")?;
-    let mut buf = vec![0.0f64; offset * channels];
-    synth.offset(channels, &mut rng, &mut buf);
-    sink.write(&buf, full_scale)?;
+    let offset = framing.frame_offset_samples;
+    let mut buf = vec![0.0f64; 4096 * channels];
+    let mut done = 0u64;
+    while done < offset {
+        let n = (offset - done).min(4096) as usize;
+        synth.offset(done, channels, &mut rng, &mut buf[..n * channels]);
+        sink.write(&buf[..n * channels], full_scale)?;
+        done += n as u64;
+    }
     buf.resize(framing.frame_samples() * channels, 0.0);
     let mut peak = 0.0f64;
     for (k, pose) in poses.iter().enumerate() {
@@ -236,11 +241,11 @@ fn write_capture(
         sink.write(&buf, full_scale)?;
     }
     sink.finish()?;
-    let samples = offset + poses.len() * framing.frame_samples();
+    let samples = offset as f64 + (poses.len() * framing.frame_samples()) as f64;
     eprintln!(
         "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
         poses.len(),
-        samples as f64 / fs,
+        samples / fs,
         path.display(),
         peak,
         peak / full_scale * 100.0,

@@ -27,7 +27,7 @@ pub struct Args {
     #[arg(long)]
     pub raw_f32: bool,
     /// Channels of a raw capture (default 3); for WAV, must match the header if given.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = crate::capture::channels_value)]
     pub channels: Option<usize>,
     #[command(flatten)]
     pub framing: FramingArgs,
