@@ -88,6 +88,7 @@ fn issue4_float32_wav_any_phase_round_trip_and_raw_stdin_is_identical() {
     let n = 40;
     let t = truth(n);
     let wav = path("f32.wav");
+    let (mut worst_m, mut worst_rad) = (0.0f64, 0.0f64);
     for phase in ["0", "123.4", "-97", "180"] {
         let count = n.to_string();
         ok(&run(
@@ -111,6 +112,8 @@ fn issue4_float32_wav_any_phase_round_trip_and_raw_stdin_is_identical() {
         assert_eq!(poses.len(), n);
         for (k, (p, q)) in poses.iter().zip(&t).enumerate() {
             assert_eq!(p["frame"], k as u64);
+            worst_m = worst_m.max(position_error(p, q));
+            worst_rad = worst_rad.max(attitude_error(p, q));
             let t_s = p["t_s"].as_f64().unwrap();
             assert!((t_s - (17.0 + 600.0 * k as f64) / 1e5).abs() < 1e-12);
             assert!(
@@ -155,6 +158,9 @@ fn issue4_float32_wav_any_phase_round_trip_and_raw_stdin_is_identical() {
         );
         assert_eq!(ok(&piped).stdout, tracked.stdout, "φ0 {phase}");
     }
+    eprintln!(
+        "float32 WAV round trip: worst position {worst_m:.2e} m, attitude {worst_rad:.2e} rad"
+    );
 }
 
 fn position_rms(args: &[&str], detector: &str, t: &[Value]) -> f64 {
