@@ -392,3 +392,13 @@ fn issue4_live_stdin_gets_each_pose_before_the_stream_ends() {
     assert!(line.contains("\"frame\":1"));
     assert!(child.wait().unwrap().success());
 }
+
+#[test]
+fn track_has_help_and_bench_reports_demodulation() {
+    let o = run(&["track", "--help"], b"");
+    assert!(String::from_utf8_lossy(&ok(&o).stdout).contains("--settle-samples"));
+    let o = run(&["bench", "--json", "--batches", "1"], b"");
+    let v: Value = serde_json::from_str(String::from_utf8_lossy(&ok(&o).stdout).trim()).unwrap();
+    let m = v["demod_msamples_per_s"].as_f64().unwrap();
+    assert!(m > 0.0 && m.is_finite(), "{m}");
+}
