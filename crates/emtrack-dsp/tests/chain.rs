@@ -343,3 +343,40 @@ proptest! {
         let _ = Synthesizer::new(framing, Impairments::default());
     }
 }
+
+#[test]
+fn issue4_sound_card_slots_reject_hum_with_explicit_mains_terms() {
+    // 48 kHz, 20 ms slots: the window holds most of a mains cycle, which no low-order
+    // polynomial follows; the explicit 50/60 Hz columns remove it.
+    let framing = Framing {
+        sample_rate_hz: 48_000.0,
+        carrier_hz: 6_000.0,
+        slot_samples: 960,
+        settle_samples: 96,
+        frame_offset_samples: 0,
+    };
+    let gains = GainMatrix::paper_simulation();
+    for hum_hz in [50.0, 60.0] {
+        let imp = Impairments {
+            phase_rad: 0.4,
+            hum_amplitude: 2500.0,
+            hum_hz,
+            ..Impairments::default()
+        };
+        let worst = |detector| {
+            chain(framing, imp, detector, &gains, &poses()[..6], 1)
+                .into_iter()
+                .map(|(s, got)| (got - s).norm() / s.norm())
+                .fold(0.0f64, f64::max)
+        };
+        let ls = worst(Detector::default());
+        let poly_only = worst(Detector::LeastSquares {
+            poly_degree: 2,
+            mains: false,
+        });
+        let plain = worst(Detector::PlainLockIn);
+        assert!(ls < 1e-9, "{hum_hz} Hz: {ls:e}");
+        // Without the mains columns a few ppm of the hum gets through.
+        assert!(poly_only > 1e-7 && plain > 1e-7, "{poly_only:e} {plain:e}");
+    }
+}
