@@ -26,10 +26,22 @@ pub fn hemisphere_value(text: &str) -> Result<HemisphereMode, String> {
 pub enum Method {
     /// The paper's closed form (eq. 7–17), attitude projected onto the nearest rotation.
     ClosedForm,
+    /// The closed form refined to the maximum-likelihood pose (Levenberg–Marquardt on
+    /// the six pose parameters); adds position_std_m and attitude_std_rad.
+    Refined,
 }
 
-/// The default `--method` of `solve` (and later `track`, `serve`).
-pub const DEFAULT_METHOD: &str = "closed-form";
+impl From<Method> for emtrack_core::Method {
+    fn from(m: Method) -> Self {
+        match m {
+            Method::ClosedForm => Self::ClosedForm,
+            Method::Refined => Self::Refined,
+        }
+    }
+}
+
+/// The default `--method` of `solve`, `track` and `serve`.
+pub const DEFAULT_METHOD: &str = "refined";
 
 /// The options every pose-producing command shares (`solve`, and the commands that
 /// track captures or stream): gains, hemisphere, method.
@@ -52,8 +64,7 @@ impl TrackingArgs {
     /// The tracker these options describe.
     pub fn tracker(&self) -> anyhow::Result<Tracker> {
         let gains = load_gains(&self.gains)?;
-        let Method::ClosedForm = self.method;
-        Ok(Tracker::new(gains, self.hemisphere))
+        Ok(Tracker::new(gains, self.hemisphere).with_method(self.method.into()))
     }
 }
 

@@ -51,8 +51,10 @@ pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
-pub use solver::{ClosedForm, EigenvalueChoice, closed_form, nearest_rotation};
-pub use tracker::{HemisphereMode, Solved, Tracker};
+pub use solver::{
+    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
+};
+pub use tracker::{HemisphereMode, Method, Solved, Tracker, Uncertainty};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;

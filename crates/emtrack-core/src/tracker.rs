@@ -3,7 +3,26 @@
 
 use nalgebra::Matrix3;
 
-use crate::{ClosedForm, GainMatrix, Hemisphere, Pose, SolveError, relative_residual};
+use crate::{ClosedForm, GainMatrix, Hemisphere, Pose, Refine, SolveError, relative_residual};
+
+/// Which solver a tracker runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Method {
+    /// The paper's closed form (eq. 7–17) with the nearest-rotation projection.
+    ClosedForm,
+    /// The closed form refined to the maximum-likelihood pose ([`Refine`]).
+    #[default]
+    Refined,
+}
+
+/// One-sigma uncertainty of a refined pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Uncertainty {
+    /// Standard deviation of the position along x, y, z (m).
+    pub position_std_m: [f64; 3],
+    /// Standard deviation of the attitude about the transmitter x, y, z axes (rad).
+    pub attitude_std_rad: [f64; 3],
+}
 
 /// How the hemisphere is chosen along a stream (SPEC §2).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -28,32 +47,48 @@ pub struct Solved {
     pub pose: Pose,
     /// `‖S − Ŝ(pose)‖_F / ‖S‖_F` with the tracker's gains.
     pub residual: f64,
+    /// From the refinement's `σ̂²(JᵀJ)⁻¹`; `None` for the closed form.
+    pub uncertainty: Option<Uncertainty>,
 }
 
 /// Turns signal matrices into poses, one after another.
 #[derive(Debug, Clone)]
 pub struct Tracker {
     gains: GainMatrix,
-    solver: ClosedForm,
+    method: Method,
+    refine: Refine,
     hemisphere: HemisphereMode,
     previous: Option<Pose>,
 }
 
 impl Tracker {
-    /// A tracker with these gains, the default closed-form solver and hemisphere mode.
+    /// A tracker with these gains and hemisphere mode, and the default method
+    /// ([`Method::Refined`]).
     pub fn new(gains: GainMatrix, hemisphere: HemisphereMode) -> Self {
         Self {
             gains,
-            solver: ClosedForm::default(),
+            method: Method::default(),
+            refine: Refine::default(),
             hemisphere,
             previous: None,
         }
     }
 
-    /// The same with other solver options.
-    pub fn with_solver(mut self, solver: ClosedForm) -> Self {
-        self.solver = solver;
+    /// The same with another method.
+    pub fn with_method(mut self, method: Method) -> Self {
+        self.method = method;
         self
+    }
+
+    /// The same with other closed-form options (also the refinement's start).
+    pub fn with_solver(mut self, solver: ClosedForm) -> Self {
+        self.refine.start = solver;
+        self
+    }
+
+    /// The method in use.
+    pub fn method(&self) -> Method {
+        self.method
     }
 
     /// The gains in use.
@@ -68,11 +103,22 @@ impl Tracker {
             (HemisphereMode::Fixed(h), _) | (HemisphereMode::Auto(h), None) => h,
             (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
         };
-        let pose = self.solver.solve(s, &self.gains, &hemisphere)?;
+        let (pose, uncertainty) = match self.method {
+            Method::ClosedForm => (self.refine.start.solve(s, &self.gains, &hemisphere)?, None),
+            Method::Refined => {
+                let r = self.refine.solve(s, &self.gains, &hemisphere)?;
+                let u = Uncertainty {
+                    position_std_m: r.position_std_m(),
+                    attitude_std_rad: r.attitude_std_rad(),
+                };
+                (r.pose, Some(u))
+            }
+        };
         self.previous = Some(pose);
         Ok(Solved {
             pose,
             residual: relative_residual(s, &self.gains, &pose),
+            uncertainty,
         })
     }
 
@@ -89,9 +135,17 @@ mod tests {
 
     #[test]
     fn auto_follows_a_path_across_the_x_zero_plane() {
+        for method in [Method::ClosedForm, Method::Refined] {
+            auto_follows(method);
+        }
+    }
+
+    fn auto_follows(method: Method) {
         let gains = GainMatrix::paper_simulation();
-        let mut fixed = Tracker::new(gains, HemisphereMode::Fixed(Hemisphere::PLUS_X));
-        let mut auto = Tracker::new(gains, HemisphereMode::Auto(Hemisphere::PLUS_X));
+        let mut fixed =
+            Tracker::new(gains, HemisphereMode::Fixed(Hemisphere::PLUS_X)).with_method(method);
+        let mut auto =
+            Tracker::new(gains, HemisphereMode::Auto(Hemisphere::PLUS_X)).with_method(method);
         let mut fixed_errors = 0;
         for k in 0..=90 {
             // α from 45° to 135°: x goes from positive to negative.

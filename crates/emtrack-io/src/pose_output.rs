@@ -3,7 +3,7 @@
 
 use std::io::Write;
 
-use emtrack_core::{Pose, angle::to_deg};
+use emtrack_core::{Pose, Solved, angle::to_deg};
 use serde::Serialize;
 
 /// Output format of pose records.
@@ -57,6 +57,12 @@ pub struct PoseFields {
     pub quat_wxyz: [f64; 4],
     /// `‖S − Ŝ‖/‖S‖`.
     pub residual: f64,
+    /// One-sigma position uncertainty along x, y, z (refined method).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_std_m: Option<[f64; 3]>,
+    /// One-sigma attitude uncertainty about the transmitter x, y, z axes (refined method).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attitude_std_rad: Option<[f64; 3]>,
 }
 
 impl PoseFields {
@@ -75,6 +81,8 @@ impl PoseFields {
             phi_deg: to_deg(e.roll_rad),
             quat_wxyz: pose.quat_wxyz(),
             residual,
+            position_std_m: None,
+            attitude_std_rad: None,
         }
     }
 }
@@ -87,6 +95,22 @@ impl PoseRecord {
             frame: None,
             t_s: None,
             pose: Some(PoseFields::new(pose, residual)),
+            error: None,
+        }
+    }
+
+    /// A record of a solved matrix: pose, residual and, if known, uncertainty.
+    pub fn solved(solved: &Solved) -> Self {
+        let mut fields = PoseFields::new(&solved.pose, solved.residual);
+        if let Some(u) = solved.uncertainty {
+            fields.position_std_m = Some(u.position_std_m);
+            fields.attitude_std_rad = Some(u.attitude_std_rad);
+        }
+        Self {
+            line: None,
+            frame: None,
+            t_s: None,
+            pose: Some(fields),
             error: None,
         }
     }
@@ -116,7 +140,7 @@ impl PoseRecord {
     }
 }
 
-const CSV_HEADER: [&str; 18] = [
+const CSV_HEADER: [&str; 24] = [
     "line",
     "frame",
     "t_s",
@@ -135,6 +159,12 @@ const CSV_HEADER: [&str; 18] = [
     "quat_z",
     "residual",
     "error",
+    "position_std_x_m",
+    "position_std_y_m",
+    "position_std_z_m",
+    "attitude_std_x_rad",
+    "attitude_std_y_rad",
+    "attitude_std_z_rad",
 ];
 
 /// Writes pose records in one format.
@@ -199,6 +229,14 @@ impl<W: Write> PoseWriter<W> {
                     None => row.extend(std::iter::repeat_n(String::new(), 14)),
                 }
                 row.push(record.error.clone().unwrap_or_default());
+                let stds = record
+                    .pose
+                    .as_ref()
+                    .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
+                match stds {
+                    Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
+                    None => row.extend(std::iter::repeat_n(String::new(), 6)),
+                }
                 w.write_record(&row).map_err(csv_io)
             }
         }
@@ -280,7 +318,7 @@ mod tests {
         drop(w);
         let text = String::from_utf8(out).unwrap();
         let mut r = csv::Reader::from_reader(text.as_bytes());
-        assert_eq!(r.headers().unwrap().len(), 18);
+        assert_eq!(r.headers().unwrap().len(), 24);
         let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
         assert_eq!(rows.len(), 2);
         assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);

@@ -66,7 +66,7 @@ pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
         match item {
             Ok((line, s)) => {
                 let record = match tracker.solve(&s) {
-                    Ok(solved) => PoseRecord::pose(&solved.pose, solved.residual),
+                    Ok(solved) => PoseRecord::solved(&solved),
                     Err(e) => PoseRecord::error(e.to_string()),
                 };
                 writer.write(&record.at_line(line))?;

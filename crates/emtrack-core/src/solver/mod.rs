@@ -2,7 +2,9 @@
 
 mod closed_form;
 mod polar;
+mod refine;
 mod small;
 
 pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
 pub use polar::nearest_rotation;
+pub use refine::{CramerRao, Jacobian, Refine, Refined, field_matrix, model_and_jacobian};

@@ -1,0 +1,246 @@
+//! Maximum-likelihood refinement of a pose: Levenberg–Marquardt on the six pose
+//! parameters, the rotation updated on the manifold, with an analytic Jacobian.
+
+use nalgebra::{Cholesky, Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
+
+use crate::{GainMatrix, Hemisphere, Pose, SolveError, solver::ClosedForm};
+
+/// 9 residuals × 6 parameters: `∂vec(Ŝ)/∂(p, ε)`, `vec` column-major.
+pub type Jacobian = SMatrix<f64, 9, 6>;
+
+/// The dipole field matrix `B(p) = (3ppᵀ − R²I)/R⁵ = −M/R³`: column `t` is the field of
+/// transmitter axis `t` at `p`, in the transmitter frame, so that `Ŝ = G ∘ (P·B)`.
+///
+/// # Reference
+/// The paper, eq. 3–6.
+#[inline]
+pub fn field_matrix(p: &Vector3<f64>) -> Matrix3<f64> {
+    let r2 = p.norm_squared();
+    let r = libm::sqrt(r2);
+    let inv_r5 = 1.0 / (r2 * r2 * r);
+    (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5
+}
+
+/// The model `Ŝ(pose)` and its Jacobian with respect to the position `p` (metres) and a
+/// small rotation `ε` of the attitude in the transmitter frame, `Pᵀ ← exp([ε]×)·Pᵀ`
+/// (so `P ← P·exp(−[ε]×)`).
+///
+/// With `C = P·B(p)`:
+/// `∂Ŝ/∂p_k = G ∘ (P·∂B/∂p_k)`,
+/// `∂B/∂p_k = [3(e_k pᵀ + p e_kᵀ) − 2p_k I]/R⁵ − 5 p_k B/R²`, and
+/// `∂Ŝ/∂ε_k = G ∘ (−P[e_k]×B) = G ∘ (−[q_k]× C)` with `q_k = P e_k`
+/// (because `P[a]×Pᵀ = [Pa]×`).
+///
+/// # Reference
+/// The paper, eq. 6 (the model being differentiated).
+pub fn model_and_jacobian(gains: &GainMatrix, pose: &Pose) -> (Matrix3<f64>, Jacobian) {
+    let g = gains.matrix();
+    let p = pose.position_m;
+    let pm = pose.sensor_from_transmitter.matrix();
+    let r2 = p.norm_squared();
+    let r = libm::sqrt(r2);
+    let inv_r5 = 1.0 / (r2 * r2 * r);
+    let b = (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5;
+    let c = pm * b;
+    let s_hat = g.component_mul(&c);
+    let mut j = Jacobian::zeros();
+    for k in 0..3 {
+        let mut e = Vector3::zeros();
+        e[k] = 1.0;
+        let db = (e * p.transpose() + p * e.transpose()) * (3.0 * inv_r5)
+            - Matrix3::identity() * (2.0 * p[k] * inv_r5)
+            - b * (5.0 * p[k] / r2);
+        let d = g.component_mul(&(pm * db));
+        j.column_mut(k).copy_from_slice(d.as_slice());
+        let q = pm.column(k);
+        let mut d = Matrix3::zeros();
+        for t in 0..3 {
+            // −q × C_t
+            d.set_column(t, &(-q.cross(&c.column(t))));
+        }
+        let d = g.component_mul(&d);
+        j.column_mut(3 + k).copy_from_slice(d.as_slice());
+    }
+    (s_hat, j)
+}
+
+/// Applies a step `(Δp, Δε)` to a pose.
+#[inline]
+fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
+    let dp = Vector3::new(step[0], step[1], step[2]);
+    let de = Vector3::new(step[3], step[4], step[5]);
+    Pose::new(
+        pose.position_m + dp,
+        pose.sensor_from_transmitter * Rotation3::new(-de),
+    )
+}
+
+/// Options of the refinement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refine {
+    /// Closed-form options for the start.
+    pub start: ClosedForm,
+    /// At most this many accepted Levenberg–Marquardt steps.
+    pub max_iterations: usize,
+}
+
+impl Default for Refine {
+    fn default() -> Self {
+        Self {
+            start: ClosedForm::default(),
+            max_iterations: 8,
+        }
+    }
+}
+
+/// A refined pose with its uncertainty.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Refined {
+    /// The maximum-likelihood pose.
+    pub pose: Pose,
+    /// Covariance of `(p, ε)` (metres, radians; `ε` in the transmitter frame), from
+    /// `σ̂²(JᵀJ)⁻¹` with `σ̂² = ‖S − Ŝ‖²/(9 − 6)`.
+    pub covariance: Matrix6<f64>,
+    /// Accepted steps taken.
+    pub iterations: usize,
+    /// `‖S − Ŝ‖²` at the start (closed form) and at the end.
+    pub cost_start: f64,
+    /// See `cost_start`.
+    pub cost: f64,
+}
+
+impl Refined {
+    /// Standard deviations of the position along x, y, z (m).
+    pub fn position_std_m(&self) -> [f64; 3] {
+        core::array::from_fn(|i| libm::sqrt(self.covariance[(i, i)].max(0.0)))
+    }
+    /// Standard deviations of the attitude about the transmitter x, y, z axes (rad).
+    pub fn attitude_std_rad(&self) -> [f64; 3] {
+        core::array::from_fn(|i| libm::sqrt(self.covariance[(3 + i, 3 + i)].max(0.0)))
+    }
+}
+
+fn cost_of(s: &Matrix3<f64>, s_hat: &Matrix3<f64>) -> f64 {
+    (s - s_hat).norm_squared()
+}
+
+impl Refine {
+    /// The pose minimizing `‖S − Ŝ(pose)‖²_F` — the maximum-likelihood estimate under
+    /// iid Gaussian noise on the nine signals — by Levenberg–Marquardt from the closed
+    /// form, then put in the hemisphere (`Ŝ` is even in `p`, so `(−p, P)` fits equally).
+    ///
+    /// Fixed-size types throughout; at most `max_iterations` accepted steps (two or
+    /// three from the closed form in practice); converged when a step changes the cost
+    /// by less than 1e-12 of itself or moves the pose by less than 1e-12 (relative).
+    ///
+    /// # Reference
+    /// The paper, eq. 6 (model) and eq. 7–17 (the start).
+    pub fn solve(
+        &self,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+    ) -> Result<Refined, SolveError> {
+        let start = self.start.solve(s, gains, hemisphere)?;
+        Ok(self.refine_from(s, gains, hemisphere, start))
+    }
+
+    /// Refinement from a given start pose.
+    pub fn refine_from(
+        &self,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+        start: Pose,
+    ) -> Refined {
+        let mut pose = start;
+        let (mut s_hat, mut j) = model_and_jacobian(gains, &pose);
+        let cost_start = cost_of(s, &s_hat);
+        let mut cost = cost_start;
+        let mut jtj = j.tr_mul(&j);
+        let mut mu = 0.0;
+        let mut iterations = 0;
+        let mut rejections = 0;
+        while iterations < self.max_iterations && rejections < 8 && cost > 0.0 {
+            let r = s - s_hat;
+            let r = SMatrix::<f64, 9, 1>::from_column_slice(r.as_slice());
+            let g = j.tr_mul(&r);
+            let mut a = jtj;
+            for i in 0..6 {
+                a[(i, i)] *= 1.0 + mu;
+            }
+            let Some(chol) = Cholesky::new(a) else {
+                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+                rejections += 1;
+                continue;
+            };
+            let step = chol.solve(&g);
+            let candidate = apply(&pose, &step);
+            let (cand_s_hat, cand_j) = model_and_jacobian(gains, &candidate);
+            let cand_cost = cost_of(s, &cand_s_hat);
+            if cand_cost.is_finite() && cand_cost <= cost {
+                let decrease = cost - cand_cost;
+                pose = candidate;
+                s_hat = cand_s_hat;
+                j = cand_j;
+                jtj = j.tr_mul(&j);
+                cost = cand_cost;
+                mu *= 0.1;
+                iterations += 1;
+                let moved = step.fixed_rows::<3>(0).norm() / pose.position_m.norm()
+                    + step.fixed_rows::<3>(3).norm();
+                if decrease <= 1e-12 * cost || moved < 1e-12 {
+                    break;
+                }
+            } else {
+                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+                rejections += 1;
+            }
+        }
+        if pose.position_m.dot(hemisphere.direction()) < 0.0 {
+            pose.position_m = -pose.position_m;
+        }
+        let sigma2 = cost / 3.0;
+        let covariance = jtj
+            .try_inverse()
+            .map(|inv| inv * sigma2)
+            .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
+        Refined {
+            pose,
+            covariance,
+            iterations,
+            cost_start,
+            cost,
+        }
+    }
+}
+
+/// The Cramér–Rao bound of a pose: the covariance no unbiased estimator can beat under
+/// iid Gaussian noise of standard deviation `sigma` on each of the nine signals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CramerRao {
+    /// `σ²(JᵀJ)⁻¹` over `(p, ε)`.
+    pub covariance: Matrix6<f64>,
+}
+
+impl CramerRao {
+    /// The bound at `pose`: Fisher information `JᵀJ/σ²` of the model's Jacobian, inverted.
+    /// `None` where the information is singular.
+    pub fn new(gains: &GainMatrix, pose: &Pose, sigma: f64) -> Option<Self> {
+        let (_, j) = model_and_jacobian(gains, pose);
+        let inv = j.tr_mul(&j).try_inverse()?;
+        Some(Self {
+            covariance: inv * (sigma * sigma),
+        })
+    }
+
+    /// Bound on the RMS 3-D position error, `√tr Σ_pp` (m).
+    pub fn position_rms_m(&self) -> f64 {
+        libm::sqrt(self.covariance.fixed_view::<3, 3>(0, 0).trace())
+    }
+
+    /// Bound on the RMS attitude error angle, `√tr Σ_εε` (rad).
+    pub fn attitude_rms_rad(&self) -> f64 {
+        libm::sqrt(self.covariance.fixed_view::<3, 3>(3, 3).trace())
+    }
+}
