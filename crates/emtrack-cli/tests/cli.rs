@@ -108,6 +108,9 @@ fn simulate_then_solve_round_trips() {
             assert!((r[key].as_f64().unwrap() - want).abs() < 1e-9, "{key}: {r}");
         }
         assert!(r["residual"].as_f64().unwrap() < 1e-12);
+        // The default method is refined: it reports the pose's uncertainty.
+        assert_eq!(r["position_std_m"].as_array().unwrap().len(), 3);
+        assert_eq!(r["attitude_std_rad"].as_array().unwrap().len(), 3);
         assert_eq!(r["quat_wxyz"].as_array().unwrap().len(), 4);
         assert_eq!(r["position_m"].as_array().unwrap().len(), 3);
     }
@@ -401,6 +404,76 @@ fn bench_json_has_the_closed_form_figure() {
     let o = run(&["bench", "--json", "--batches", "3"], "");
     assert!(o.status.success());
     let v: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    let ns = v["closed_form_ns"].as_f64().unwrap();
-    assert!(ns > 0.0 && ns < 1e6, "{ns}");
+    for key in ["closed_form_ns", "refined_ns"] {
+        let ns = v[key].as_f64().unwrap();
+        assert!(ns > 0.0 && ns < 1e6, "{key}: {ns}");
+    }
+}
+
+#[test]
+fn closed_form_method_has_no_uncertainty_and_refined_is_at_least_as_good() {
+    let sim = stdout(&run(
+        &[
+            "simulate",
+            "--pose",
+            "0.4,46.65,128.16,-106.34,12.92,-129.44",
+            "--noise",
+            "0.1%",
+            "--count",
+            "300",
+            "--seed",
+            "4",
+        ],
+        "",
+    ));
+    let truth = [0.4f64, 46.65, 128.16];
+    let rms = |method: &str| {
+        let o = run(&["solve", "--method", method], &sim);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let recs = jsonl(&o);
+        assert_eq!(recs[0].get("position_std_m").is_some(), method == "refined");
+        let (r, a, b) = (truth[0], truth[1].to_radians(), truth[2].to_radians());
+        let p = [r * b.sin() * a.cos(), r * b.sin() * a.sin(), r * b.cos()];
+        let mse: f64 = recs
+            .iter()
+            .map(|rec| {
+                (0..3)
+                    .map(|i| (rec["position_m"][i].as_f64().unwrap() - p[i]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / recs.len() as f64;
+        mse.sqrt()
+    };
+    let closed = rms("closed-form");
+    let refined = rms("refined");
+    assert!(
+        refined < closed,
+        "refined {refined} vs closed form {closed}"
+    );
+}
+
+#[test]
+fn issue5_auto_hemisphere_follows_a_crossing_of_x_zero() {
+    // α from 60° to 120° at β = 80°: the sensor crosses the x = 0 plane.
+    let mut input = String::new();
+    for k in 0..=30 {
+        let alpha = 60.0 + 2.0 * k as f64;
+        let pose = format!("0.3,{alpha},80,5,10,15");
+        input.push_str(&stdout(&run(&["simulate", "--pose", &pose], "")));
+    }
+    let xs = |h: &str| -> Vec<f64> {
+        jsonl(&run(&["solve", "--hemisphere", h], &input))
+            .iter()
+            .map(|r| r["position_m"][0].as_f64().unwrap())
+            .collect()
+    };
+    let auto = xs("auto");
+    for (k, x) in auto.iter().enumerate() {
+        let alpha = (60.0 + 2.0 * k as f64).to_radians();
+        let want = 0.3 * 80f64.to_radians().sin() * alpha.cos();
+        assert!((x - want).abs() < 1e-9, "step {k}: {x} vs {want}");
+    }
+    // A fixed +x hemisphere mirrors every pose past the plane.
+    assert!(xs("+x").iter().all(|x| *x >= 0.0));
 }

@@ -1,10 +1,10 @@
-//! Criterion benchmark of the closed-form solver (SPEC §7: ≤ 150 ns per pose with the
-//! orthonormalized attitude).
+//! Criterion benchmarks of the solvers (SPEC §7: closed-form pose with the
+//! orthonormalized attitude ≤ 150 ns, refined pose ≤ 1.5 µs).
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use emtrack_core::{
-    EulerAngles, GainMatrix, Hemisphere, Pose, SphericalPosition, closed_form, nalgebra::Matrix3,
-    signal_matrix,
+    EulerAngles, GainMatrix, Hemisphere, Pose, Refine, SphericalPosition, closed_form,
+    nalgebra::Matrix3, signal_matrix,
 };
 use std::hint::black_box;
 
@@ -44,6 +44,12 @@ fn bench(c: &mut Criterion) {
                 &gains,
                 &Hemisphere::PLUS_X,
             ))
+        })
+    });
+    c.bench_function("refined_pose", |b| {
+        b.iter(|| {
+            i = (i + 1) & 1023;
+            black_box(Refine::default().solve(black_box(&inputs[i]), &gains, &Hemisphere::PLUS_X))
         })
     });
     c.bench_function("closed_form_pose_and_angles", |b| {

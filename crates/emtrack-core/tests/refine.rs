@@ -2,8 +2,7 @@
 //! recovery, and efficiency against the Cramér–Rao bound under noise.
 
 use emtrack_core::{
-    ClosedForm, CramerRao, EulerAngles, GainMatrix, Hemisphere, Pose, Refine,
-    SphericalPosition,
+    ClosedForm, CramerRao, EulerAngles, GainMatrix, Hemisphere, Pose, Refine, SphericalPosition,
     nalgebra::{Matrix3, Rotation3, Vector3},
     signal_matrix,
     solver::model_and_jacobian,
@@ -45,7 +44,11 @@ fn analytic_jacobian_matches_central_differences() {
             assert!((s0 - signal_matrix(&gains, &p0)).amax() < 1e-12 * s0.amax());
             let scale = s0.amax();
             for k in 0..6 {
-                let h = if k < 3 { 1e-6 * p0.position_m.norm() } else { 1e-6 };
+                let h = if k < 3 {
+                    1e-6 * p0.position_m.norm()
+                } else {
+                    1e-6
+                };
                 let shifted = |sign: f64| {
                     let mut e = Vector3::zeros();
                     e[k % 3] = sign * h;
@@ -53,14 +56,18 @@ fn analytic_jacobian_matches_central_differences() {
                         Pose::new(p0.position_m + e, p0.sensor_from_transmitter)
                     } else {
                         // Pᵀ ← exp([ε]×)·Pᵀ, i.e. P ← P·exp(−[ε]×).
-                        Pose::new(p0.position_m, p0.sensor_from_transmitter * Rotation3::new(-e))
+                        Pose::new(
+                            p0.position_m,
+                            p0.sensor_from_transmitter * Rotation3::new(-e),
+                        )
                     }
                 };
                 let fd: Matrix3<f64> = (signal_matrix(&gains, &shifted(1.0))
                     - signal_matrix(&gains, &shifted(-1.0)))
                     / (2.0 * h);
                 let col = Matrix3::from_column_slice(j.column(k).as_slice());
-                let err = (fd - col).amax() / (scale / if k < 3 { p0.position_m.norm() } else { 1.0 });
+                let err =
+                    (fd - col).amax() / (scale / if k < 3 { p0.position_m.norm() } else { 1.0 });
                 assert!(err < 1e-7, "parameter {k}: relative error {err}");
             }
         }
@@ -72,7 +79,9 @@ fn noise_free_refinement_stays_exact_and_recovers_from_a_bad_start() {
     let gains = full_rank_gains();
     let truth = pose(0.4, 60.0, 130.0, -10.0, 120.0, 60.0);
     let s = signal_matrix(&gains, &truth);
-    let r = Refine::default().solve(&s, &gains, &Hemisphere::PLUS_X).unwrap();
+    let r = Refine::default()
+        .solve(&s, &gains, &Hemisphere::PLUS_X)
+        .unwrap();
     assert!((r.pose.position_m - truth.position_m).norm() < 1e-12);
     assert!(r.pose.attitude_error_rad(&truth) < 1e-12);
     // 2 cm and 10° off: still converges to the truth.
@@ -92,9 +101,13 @@ fn refined_pose_respects_the_hemisphere() {
     let gains = GainMatrix::paper_simulation();
     let truth = pose(0.3, 120.0, 60.0, 0.0, 0.0, 0.0); // x < 0
     let s = signal_matrix(&gains, &truth);
-    let r = Refine::default().solve(&s, &gains, &Hemisphere::MINUS_X).unwrap();
+    let r = Refine::default()
+        .solve(&s, &gains, &Hemisphere::MINUS_X)
+        .unwrap();
     assert!((r.pose.position_m - truth.position_m).norm() < 1e-12);
-    let r = Refine::default().solve(&s, &gains, &Hemisphere::PLUS_X).unwrap();
+    let r = Refine::default()
+        .solve(&s, &gains, &Hemisphere::PLUS_X)
+        .unwrap();
     assert!((r.pose.position_m + truth.position_m).norm() < 1e-12);
 }
 
@@ -173,7 +186,11 @@ fn refined_is_efficient_the_paper_closed_form_is_not() {
             assert!(r[1] < 1.05 && r[1] > 0.95, "pose {i} attitude {r:?}");
         }
         // σ̂ has 3 degrees of freedom: its mean is ~0.92 of σ.
-        assert!(e.std_ratio > 0.8 && e.std_ratio < 1.1, "pose {i}: {}", e.std_ratio);
+        assert!(
+            e.std_ratio > 0.8 && e.std_ratio < 1.1,
+            "pose {i}: {}",
+            e.std_ratio
+        );
         if i == 0 {
             // A refinement that did nothing would score like its start.
             assert!(e.paper[0] > 1.3, "paper closed form {:?}", e.paper);
@@ -211,7 +228,14 @@ fn scan_closed_form_efficiency() {
             ca += c.attitude_error_rad(&truth).powi(2);
         }
         let nf = n as f64;
-        results.push(((cp / nf).sqrt() / crb.position_rms_m(), (pp / nf).sqrt() / crb.position_rms_m(), (ca / nf).sqrt() / crb.attitude_rms_rad(), k, truth.spherical().to_degrees(), truth.euler().to_degrees()));
+        results.push((
+            (cp / nf).sqrt() / crb.position_rms_m(),
+            (pp / nf).sqrt() / crb.position_rms_m(),
+            (ca / nf).sqrt() / crb.attitude_rms_rad(),
+            k,
+            truth.spherical().to_degrees(),
+            truth.euler().to_degrees(),
+        ));
     }
     results.sort_by(|a, b| b.0.total_cmp(&a.0));
     for r in results.iter().take(8) {

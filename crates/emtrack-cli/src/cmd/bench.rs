@@ -4,7 +4,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use emtrack_core::{GainMatrix, Hemisphere, closed_form, nalgebra::Matrix3};
+use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, nalgebra::Matrix3};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
@@ -15,7 +15,7 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// thread. `cargo bench` runs the criterion benchmarks of the same paths.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print {"closed_form_ns": …} only.
+    /// Print {"closed_form_ns": …, "refined_ns": …} only.
     #[arg(long)]
     pub json: bool,
     /// Batches to take the median over.
@@ -26,6 +26,7 @@ pub struct Args {
 #[derive(Debug, Serialize)]
 struct Figures {
     closed_form_ns: f64,
+    refined_ns: f64,
 }
 
 /// Median nanoseconds per call of `f` over `batches` batches of `inputs.len() × reps` calls.
@@ -62,7 +63,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let closed_form_ns = median_ns(&inputs, args.batches, |s| {
         black_box(closed_form(s, &gains, &Hemisphere::PLUS_X).ok());
     });
-    let figures = Figures { closed_form_ns };
+    let refine = Refine::default();
+    let refined_ns = median_ns(&inputs, args.batches, |s| {
+        black_box(refine.solve(s, &gains, &Hemisphere::PLUS_X).ok());
+    });
+    let figures = Figures {
+        closed_form_ns,
+        refined_ns,
+    };
     if args.json {
         println!("{}", serde_json::to_string(&figures)?);
     } else {
@@ -72,6 +80,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         );
         println!(
             "  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)"
+        );
+        println!(
+            "  refined (maximum-likelihood) pose:          {refined_ns:.1} ns  (target ≤ 1500 ns)"
         );
     }
     Ok(())

@@ -1,8 +1,9 @@
 //! Maximum-likelihood refinement of a pose: Levenberg–Marquardt on the six pose
 //! parameters, the rotation updated on the manifold, with an analytic Jacobian.
 
-use nalgebra::{Cholesky, Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
 
+use super::small::{Cholesky6, mul};
 use crate::{GainMatrix, Hemisphere, Pose, SolveError, solver::ClosedForm};
 
 /// 9 residuals × 6 parameters: `∂vec(Ŝ)/∂(p, ε)`, `vec` column-major.
@@ -41,27 +42,54 @@ pub fn model_and_jacobian(gains: &GainMatrix, pose: &Pose) -> (Matrix3<f64>, Jac
     let r = libm::sqrt(r2);
     let inv_r5 = 1.0 / (r2 * r2 * r);
     let b = (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5;
-    let c = pm * b;
+    let c = mul(pm, &b);
     let s_hat = g.component_mul(&c);
+    // P·∂B/∂p_k = 3/R⁵ (q_k pᵀ + (Pp) e_kᵀ) − 2p_k/R⁵ P − 5p_k/R² C: no matrix product.
+    let w = pm * p;
     let mut j = Jacobian::zeros();
+    let three_inv_r5 = 3.0 * inv_r5;
     for k in 0..3 {
-        let mut e = Vector3::zeros();
-        e[k] = 1.0;
-        let db = (e * p.transpose() + p * e.transpose()) * (3.0 * inv_r5)
-            - Matrix3::identity() * (2.0 * p[k] * inv_r5)
-            - b * (5.0 * p[k] / r2);
-        let d = g.component_mul(&(pm * db));
-        j.column_mut(k).copy_from_slice(d.as_slice());
-        let q = pm.column(k);
-        let mut d = Matrix3::zeros();
+        let a = 2.0 * p[k] * inv_r5;
+        let bk = 5.0 * p[k] / r2;
         for t in 0..3 {
-            // −q × C_t
-            d.set_column(t, &(-q.cross(&c.column(t))));
+            for i in 0..3 {
+                let mut v = three_inv_r5 * pm[(i, k)] * p[t] - a * pm[(i, t)] - bk * c[(i, t)];
+                if t == k {
+                    v += three_inv_r5 * w[i];
+                }
+                j[(3 * t + i, k)] = g[(i, t)] * v;
+            }
         }
-        let d = g.component_mul(&d);
-        j.column_mut(3 + k).copy_from_slice(d.as_slice());
+        // ∂Ŝ/∂ε_k, column t: G ∘ (C_t × q_k).
+        let q = pm.column(k);
+        for t in 0..3 {
+            let x = c.column(t).cross(&q);
+            for i in 0..3 {
+                j[(3 * t + i, 3 + k)] = g[(i, t)] * x[i];
+            }
+        }
     }
     (s_hat, j)
+}
+
+/// `JᵀJ` and `Jᵀr` (21 + 6 dot products of length 9).
+#[inline]
+fn normal_equations(j: &Jacobian, r: &Matrix3<f64>) -> (Matrix6<f64>, Vector6<f64>) {
+    let js = j.as_slice();
+    let rs = r.as_slice();
+    let col = |k: usize| &js[9 * k..9 * k + 9];
+    let dot = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut a = Matrix6::zeros();
+    let mut g = Vector6::zeros();
+    for i in 0..6 {
+        g[i] = dot(col(i), rs);
+        for k in i..6 {
+            let v = dot(col(i), col(k));
+            a[(i, k)] = v;
+            a[(k, i)] = v;
+        }
+    }
+    (a, g)
 }
 
 /// Applies a step `(Δp, Δε)` to a pose.
@@ -120,18 +148,15 @@ impl Refined {
     }
 }
 
-fn cost_of(s: &Matrix3<f64>, s_hat: &Matrix3<f64>) -> f64 {
-    (s - s_hat).norm_squared()
-}
-
 impl Refine {
     /// The pose minimizing `‖S − Ŝ(pose)‖²_F` — the maximum-likelihood estimate under
     /// iid Gaussian noise on the nine signals — by Levenberg–Marquardt from the closed
     /// form, then put in the hemisphere (`Ŝ` is even in `p`, so `(−p, P)` fits equally).
     ///
-    /// Fixed-size types throughout; at most `max_iterations` accepted steps (two or
-    /// three from the closed form in practice); converged when a step changes the cost
-    /// by less than 1e-12 of itself or moves the pose by less than 1e-12 (relative).
+    /// Fixed-size types throughout; at most `max_iterations` accepted steps (one or two
+    /// from the closed form in practice); converged when the Gauss–Newton step's
+    /// predicted decrease of the cost is below 1e-6 of the cost (a step of ~1e-3 of a
+    /// standard deviation, which is then taken without another evaluation).
     ///
     /// # Reference
     /// The paper, eq. 6 (model) and eq. 7–17 (the start).
@@ -154,44 +179,47 @@ impl Refine {
         start: Pose,
     ) -> Refined {
         let mut pose = start;
-        let (mut s_hat, mut j) = model_and_jacobian(gains, &pose);
-        let cost_start = cost_of(s, &s_hat);
+        let (s_hat, j) = model_and_jacobian(gains, &pose);
+        let mut residual = s - s_hat;
+        let cost_start = residual.norm_squared();
         let mut cost = cost_start;
-        let mut jtj = j.tr_mul(&j);
+        let (mut jtj, mut jtr) = normal_equations(&j, &residual);
         let mut mu = 0.0;
         let mut iterations = 0;
         let mut rejections = 0;
-        while iterations < self.max_iterations && rejections < 8 && cost > 0.0 {
-            let r = s - s_hat;
-            let r = SMatrix::<f64, 9, 1>::from_column_slice(r.as_slice());
-            let g = j.tr_mul(&r);
+        while iterations < self.max_iterations && rejections < 8 {
             let mut a = jtj;
             for i in 0..6 {
                 a[(i, i)] *= 1.0 + mu;
             }
-            let Some(chol) = Cholesky::new(a) else {
+            let Some(chol) = Cholesky6::new(&a) else {
                 mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
                 rejections += 1;
                 continue;
             };
-            let step = chol.solve(&g);
+            let step = chol.solve(&jtr);
+            // Predicted decrease of ‖r‖² for this step: 2gᵀΔ − ΔᵀJᵀJΔ ≈ |Δ|²_{JᵀJ}, while
+            // the cost is ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard
+            // deviation: it is taken without evaluating the model again, and we stop.
+            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+            if predicted.is_nan() || predicted <= 1e-6 * cost {
+                if predicted.is_finite() && predicted >= 0.0 {
+                    pose = apply(&pose, &step);
+                    cost -= predicted;
+                }
+                break;
+            }
             let candidate = apply(&pose, &step);
             let (cand_s_hat, cand_j) = model_and_jacobian(gains, &candidate);
-            let cand_cost = cost_of(s, &cand_s_hat);
-            if cand_cost.is_finite() && cand_cost <= cost {
-                let decrease = cost - cand_cost;
+            let cand_residual = s - cand_s_hat;
+            let cand_cost = cand_residual.norm_squared();
+            if cand_cost <= cost {
                 pose = candidate;
-                s_hat = cand_s_hat;
-                j = cand_j;
-                jtj = j.tr_mul(&j);
+                residual = cand_residual;
                 cost = cand_cost;
+                (jtj, jtr) = normal_equations(&cand_j, &residual);
                 mu *= 0.1;
                 iterations += 1;
-                let moved = step.fixed_rows::<3>(0).norm() / pose.position_m.norm()
-                    + step.fixed_rows::<3>(3).norm();
-                if decrease <= 1e-12 * cost || moved < 1e-12 {
-                    break;
-                }
             } else {
                 mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
                 rejections += 1;
@@ -200,10 +228,9 @@ impl Refine {
         if pose.position_m.dot(hemisphere.direction()) < 0.0 {
             pose.position_m = -pose.position_m;
         }
-        let sigma2 = cost / 3.0;
-        let covariance = jtj
-            .try_inverse()
-            .map(|inv| inv * sigma2)
+        let sigma2 = cost.max(0.0) / 3.0;
+        let covariance = Cholesky6::new(&jtj)
+            .map(|c| c.inverse() * sigma2)
             .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
         Refined {
             pose,
