@@ -35,6 +35,9 @@ enum Command {
     Solve(cmd::solve::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
+    /// Accuracy study over a workspace grid: isotropic, closed form, refined, and the
+    /// Cramér–Rao bound.
+    Evaluate(cmd::evaluate::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +56,7 @@ fn main() -> ExitCode {
         Some(Command::Simulate(a)) => cmd::simulate::run(&a),
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
+        Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -477,3 +477,88 @@ fn issue5_auto_hemisphere_follows_a_crossing_of_x_zero() {
     // A fixed +x hemisphere mirrors every pose past the plane.
     assert!(xs("+x").iter().all(|x| *x >= 0.0));
 }
+
+#[test]
+fn issue5_evaluate_reports_every_method_against_the_bound() {
+    let dir = std::env::temp_dir().join(format!("emtrack-eval-{}", std::process::id()));
+    let args = [
+        "evaluate",
+        "--workspace",
+        "0.10,0.20,-0.05,0.05,0,0",
+        "--trials",
+        "60",
+        "--orientations",
+        "2",
+        "--json",
+        "--plot",
+        dir.to_str().unwrap(),
+    ];
+    let o = run(&args, "");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["points"], 9);
+    let methods = v["methods"].as_array().unwrap();
+    assert_eq!(methods.len(), 3);
+    let by = |name: &str| {
+        methods
+            .iter()
+            .find(|m| m["method"] == name)
+            .unwrap()
+            .clone()
+    };
+    let refined = by("refined (ML)");
+    let iso = by("isotropic closed form");
+    let ratio = refined["position_rms_over_crb"].as_f64().unwrap();
+    assert!(ratio > 0.85 && ratio < 1.15, "refined/CRB {ratio}");
+    assert!(iso["position_rms_over_crb"].as_f64().unwrap() > 10.0);
+    for key in [
+        "position_rms_mm",
+        "position_p95_mm",
+        "position_max_mm",
+        "attitude_rms_deg",
+        "attitude_p95_deg",
+        "attitude_max_deg",
+        "distance_rms_mm",
+        "jitter_mm",
+        "attitude_rms_over_crb",
+        "hemisphere_flips",
+        "failures",
+    ] {
+        assert!(refined.get(key).is_some(), "{key}");
+    }
+    for plot in ["error_vs_distance.svg", "error_map_z0.svg"] {
+        let svg = std::fs::read_to_string(dir.join(plot)).unwrap();
+        assert!(
+            svg.starts_with("<svg")
+                && svg.contains("Cramér–Rao") == (plot == "error_vs_distance.svg")
+        );
+    }
+    // Deterministic with the seed.
+    let again = run(&args, "");
+    assert_eq!(stdout(&o), stdout(&again));
+    // Markdown by default.
+    let md = stdout(&run(&args[..7], ""));
+    assert!(md.contains("| refined (ML) |"), "{md}");
+}
+
+#[test]
+fn issue5_evaluate_counts_hemisphere_flips() {
+    // One point behind the +x hemisphere: every trial is reported as its mirror image.
+    let o = run(
+        &[
+            "evaluate",
+            "--workspace=-0.1,-0.1,0.05,0.05,0.2,0.2",
+            "--trials",
+            "5",
+            "--orientations",
+            "2",
+            "--json",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for m in v["methods"].as_array().unwrap() {
+        assert_eq!(m["hemisphere_flips"], 10, "{m}");
+    }
+}

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod demo;
+pub mod evaluate;
 pub mod paper;
 pub mod simulate;
 pub mod solve;

@@ -56,6 +56,8 @@ pub(crate) struct Cholesky6 {
     l: [[f64; 6]; 6],
 }
 
+// Index loops mirror the textbook recurrences; iterator forms would obscure them.
+#[allow(clippy::needless_range_loop)]
 impl Cholesky6 {
     /// `None` unless `a` is (numerically) positive definite.
     #[inline]
