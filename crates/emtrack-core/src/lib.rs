@@ -36,6 +36,7 @@
 extern crate std;
 
 pub mod angle;
+pub mod calibration;
 pub mod error;
 pub mod gains;
 pub mod hardware;
