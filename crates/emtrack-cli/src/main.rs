@@ -35,6 +35,8 @@ enum Command {
     Solve(cmd::solve::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
+    /// Measure the gains: three known points (the paper), hardware, or known poses.
+    Calibrate(cmd::calibrate::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
         Some(Command::Simulate(a)) => cmd::simulate::run(&a),
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
+        Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -116,19 +116,62 @@ impl CalibrationFile {
                 toml::Value::Array(o.iter().map(|&v| toml::Value::Float(v)).collect()),
             );
         }
+        // `gains` and the offset first (toml's tables are sorted), then the other keys.
+        let mut text = toml::to_string(&table).expect("a TOML table of numbers serializes");
+        let mut rest = toml::Table::new();
         for (k, v) in &self.extra {
-            table.insert(k.clone(), v.clone());
+            if k != "gains" && k != "transmitter_offset_m" {
+                rest.insert(k.clone(), v.clone());
+            }
         }
-        toml::to_string(&table).expect("a TOML table of numbers and strings serializes")
+        text.push_str(&toml::to_string(&rest).expect("a TOML table of plain values serializes"));
+        text
     }
 
-    /// Writes the file.
+    /// Writes the file atomically: to a temporary file beside it, then renamed over the
+    /// target, so a failed run never leaves half a file.
     pub fn save(&self, path: &Path) -> Result<(), CalibrationError> {
-        std::fs::write(path, self.to_toml_string()).map_err(|error| CalibrationError::Io {
+        let io = |error| CalibrationError::Io {
             path: path.display().to_string(),
             error,
-        })
+        };
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+        let result =
+            std::fs::write(&tmp, self.to_toml_string()).and_then(|()| std::fs::rename(&tmp, path));
+        if result.is_err() {
+            let _ = std::fs::remove_file(&tmp);
+        }
+        result.map_err(io)
     }
+}
+
+/// A time as RFC 3339 UTC, to the second (`2026-12-14T17:05:16Z`), from std alone.
+pub fn rfc3339_utc(time: std::time::SystemTime) -> String {
+    let secs = time
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
+    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        rem / 60 % 60,
+        rem % 60
+    )
 }
 
 #[cfg(test)]
@@ -149,6 +192,31 @@ method = "three-point"
         assert_eq!(c.extra["method"].as_str(), Some("three-point"));
         let again = CalibrationFile::from_toml_str(&c.to_toml_string(), "x").unwrap();
         assert_eq!(again, c);
+    }
+
+    #[test]
+    fn rfc3339() {
+        use std::time::{Duration, UNIX_EPOCH};
+        assert_eq!(rfc3339_utc(UNIX_EPOCH), "1970-01-01T00:00:00Z");
+        let t = UNIX_EPOCH + Duration::from_secs(1_797_267_916);
+        assert_eq!(rfc3339_utc(t), "2026-12-14T17:05:16Z");
+        let leap = UNIX_EPOCH + Duration::from_secs(951_782_400); // 2000-02-29
+        assert_eq!(rfc3339_utc(leap), "2000-02-29T00:00:00Z");
+    }
+
+    #[test]
+    fn save_is_atomic_and_round_trips() {
+        let dir = std::env::temp_dir().join(format!("emtrack-io-cal-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("cal.toml");
+        let mut c = CalibrationFile::new(GainMatrix::paper_experiment());
+        c.extra
+            .insert("method".into(), toml::Value::String("points".into()));
+        c.save(&p).unwrap();
+        assert_eq!(CalibrationFile::load(&p).unwrap(), c);
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+        assert!(c.save(&dir.join("no/such/dir/cal.toml")).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -15,10 +15,12 @@
 
 pub mod args;
 pub mod calibration;
+pub mod hardware_file;
 pub mod matrix_input;
+pub mod points_input;
 pub mod pose_output;
 
 pub use args::{GainSource, parse_hemisphere};
-pub use calibration::{CalibrationError, CalibrationFile};
+pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};
 pub use matrix_input::{InputError, MatrixReader, parse_line};
 pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};
