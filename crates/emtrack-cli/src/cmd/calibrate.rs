@@ -318,6 +318,13 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         vec3(&res.closed_form_offset_m),
     );
     cal.save(&args.output)?;
+    let worst = fit.gain_std_err.component_div(&fit.gains.abs()).max();
+    if worst > 0.05 {
+        eprintln!(
+            "emtrack: warning: {name}: some gains are determined only to ±{:.0} % (relative standard error): the three points are noisy or the offset is small; see gain_std_err",
+            100.0 * worst
+        );
+    }
 
     let mut out = std::io::stdout().lock();
     writeln!(
@@ -803,10 +810,10 @@ pub fn study(seed: u64, trials: usize) -> String {
                 offset_text,
                 1e3 * rms(cell.pos_sq, cell.pose_n),
                 rms(cell.att_sq, cell.pose_n).to_degrees(),
-                if failed_fits + cell.failures == 0 {
-                    "0".to_string()
-                } else {
-                    format!("{failed_fits} fits, {} poses", cell.failures)
+                match (failed_fits, cell.failures) {
+                    (0, 0) => "0".to_string(),
+                    (f, 0) => format!("{f} of {trials} fits refused"),
+                    (f, p) => format!("{f} of {trials} fits refused, {p} poses unsolved"),
                 }
             ));
         }
@@ -822,20 +829,21 @@ pub fn study(seed: u64, trials: usize) -> String {
     );
     md.push_str("| --- | --- | --- | --- | --- | --- | --- |\n");
     for d in [
+        [50.0, 30.0, 150.0],
+        [50.0, 30.0, 80.0],
         [50.0, 30.0, 40.0],
-        [30.0, 20.0, 20.0],
-        [30.0, 20.0, 10.0],
-        [30.0, 20.0, 5.0],
-        [30.0, 20.0, 1.0],
-        [30.0, 20.0, 0.1],
-        [30.0, 20.0, 0.01],
-        [30.0, 20.0, 0.0],
-        [10.0, 20.0, 40.0],
-        [1.0, 20.0, 40.0],
-        [0.0, 20.0, 40.0],
-        [30.0, 0.0, 40.0],
-        [30.0, 290.0, 40.0],
-        [30.0, 300.0, 40.0],
+        [50.0, 30.0, 20.0],
+        [50.0, 30.0, 10.0],
+        [50.0, 30.0, 5.0],
+        [50.0, 30.0, 1.0],
+        [50.0, 30.0, 0.1],
+        [50.0, 30.0, 0.0],
+        [10.0, 30.0, 40.0],
+        [1.0, 30.0, 40.0],
+        [0.0, 30.0, 40.0],
+        [50.0, 0.0, 40.0],
+        [50.0, 200.0, 40.0],
+        [50.0, 300.0, 40.0],
     ] {
         let off = Vector3::new(d[0], d[1], d[2]) / 1e3;
         let s = three_point_signals(&g, &setup, &off);
