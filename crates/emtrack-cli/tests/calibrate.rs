@@ -212,6 +212,66 @@ fn issue3_three_point_round_trip_table1_and_table3() {
 }
 
 #[test]
+fn issue3_three_point_signed_gains_keep_their_signs() {
+    let d = dir("tp-signed");
+    // A reversed transmitter z coil: column z negative.
+    let truth = d.join("truth.toml");
+    std::fs::write(
+        &truth,
+        "gains = [[293, 299, -308], [313, 319, -329], [333, 340, -351]]\n",
+    )
+    .unwrap();
+    let data = ok(
+        &[
+            "calibrate",
+            "simulate-three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            "--offset",
+            "0.05,0.03,-0.04",
+            "--gains",
+            s(&truth),
+        ],
+        "",
+    );
+    let cal = d.join("cal.toml");
+    let args = [
+        "calibrate",
+        "three-point",
+        "--a",
+        "0.2",
+        "--b",
+        "0.3",
+        "-",
+        "-o",
+        s(&cal),
+    ];
+    // It cannot be told from a reversed receiver z coil with +Δz: refused, asks for the sign.
+    let o = run(&args, &data);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--offset-z-sign"), "{err}");
+    assert!(!cal.exists());
+    let mut with_sign = args.to_vec();
+    with_sign.extend(["--offset-z-sign", "-"]);
+    ok(&with_sign, &data);
+    let t = toml_file(&cal);
+    let want = [
+        [293.0, 299.0, -308.0],
+        [313.0, 319.0, -329.0],
+        [333.0, 340.0, -351.0],
+    ];
+    assert!(max_rel(&matrix(&t["gains"]), &want) < 1e-6);
+    assert!((vector(&t["transmitter_offset_m"])[2] + 0.04).abs() < 1e-6);
+    // A failed run leaves an existing file alone.
+    let before = std::fs::read_to_string(&cal).unwrap();
+    assert_eq!(run(&args, "1 2 3 4 5 6 7 8 9\n").status.code(), Some(1));
+    assert_eq!(std::fs::read_to_string(&cal).unwrap(), before);
+}
+
+#[test]
 fn issue3_three_point_degenerate_setups_write_no_file() {
     let d = dir("tp-bad");
     let sim = |a: &str, offset: &str| {

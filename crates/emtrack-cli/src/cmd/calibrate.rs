@@ -290,7 +290,12 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
             ZSign::Negative => OffsetZSign::Negative,
         },
     };
-    let res = three_point(&s, &setup).map_err(|e| anyhow::anyhow!("{name}: three-point: {e}"))?;
+    let res = three_point(&s, &setup).map_err(|e| match e {
+        emtrack_core::calibration::ThreePointError::ZSignAmbiguous => {
+            anyhow::anyhow!("{name}: three-point: {e} (--offset-z-sign + or -)")
+        }
+        e => anyhow::anyhow!("{name}: three-point: {e}"),
+    })?;
     let fit = &res.fit;
     let mut cal = CalibrationFile::new(gains_of(&fit.gains, &name)?);
     cal.transmitter_offset_m = Some([fit.offset_m.x, fit.offset_m.y, fit.offset_m.z]);
