@@ -340,6 +340,34 @@ fn issue3_points_40_noisy_poses_full_rank_one_and_offset() {
 }
 
 #[test]
+fn issue3_points_large_offset_is_found() {
+    // An offset as large as the distances: LM from Δ = 0 alone stalls; the gain-free
+    // offset estimate (closed form with unit gains) starts it in the right basin.
+    let mut rng = StdRng::seed_from_u64(8);
+    let poses = random_poses(40, &mut rng);
+    for offset in [Vector3::new(0.3, 0.3, 0.3), Vector3::new(-0.5, 0.2, 0.4)] {
+        let obs = observations(&table1(), &poses, &offset, 1e-3, &mut rng);
+        let rough = emtrack_core::calibration::offset_estimate(&obs).unwrap();
+        assert!((rough - offset).norm() < 0.1 * offset.norm(), "{rough}");
+        for model in [GainModel::Full, GainModel::RankOne] {
+            let fit = PointsFit {
+                model,
+                fit_offset: true,
+                ..PointsFit::default()
+            }
+            .fit(&obs)
+            .unwrap();
+            assert!(
+                (fit.offset_m - offset).norm() < 1e-3,
+                "{model:?}: {}",
+                fit.offset_m
+            );
+            assert!(rms_rel(&fit.gains, &table1()) <= 1e-3);
+        }
+    }
+}
+
+#[test]
 fn issue3_points_noise_free_is_exact() {
     let mut rng = StdRng::seed_from_u64(5);
     let poses = random_poses(12, &mut rng);

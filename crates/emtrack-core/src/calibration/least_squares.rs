@@ -5,6 +5,7 @@
 use nalgebra::{Cholesky, Matrix3, Rotation3, SMatrix, SVector, SymmetricEigen, Vector3};
 
 use super::FitError;
+use crate::{GainMatrix, Hemisphere, closed_form};
 
 type Vec12 = SVector<f64, 12>;
 type Mat12 = SMatrix<f64, 12, 12>;
@@ -331,7 +332,47 @@ impl PointsFit {
 
     /// Fits the observations. Refuses non-finite input, too few points, and
     /// observations that leave a parameter undetermined (singular normal equations).
+    ///
+    /// With `fit_offset` (and no initial gains), Levenberg–Marquardt runs from the
+    /// initial offset and from [`offset_estimate`]'s, and the better fit is kept: from
+    /// `Δ = 0` alone it can stall in a local minimum when the offset is comparable to
+    /// the distances.
     pub fn fit(&self, obs: &[Observation]) -> Result<FitResult, FitError> {
+        let first = self.fit_once(obs);
+        let invalid = matches!(
+            first,
+            Err(FitError::TooFewPoints { .. }
+                | FitError::NonFinite { .. }
+                | FitError::ZeroSignal { .. }
+                | FitError::AtCentre { .. })
+        );
+        if !self.fit_offset || self.initial_gains.is_some() || invalid {
+            return first;
+        }
+        let Some(d) = offset_estimate(obs) else {
+            return first;
+        };
+        if (d - self.initial_offset_m).norm() <= 1e-12 * d.norm() {
+            return first;
+        }
+        let second = Self {
+            initial_offset_m: d,
+            ..*self
+        }
+        .fit_once(obs);
+        match (first, second) {
+            (Ok(a), Ok(b)) => Ok(if b.residual_rms < a.residual_rms {
+                b
+            } else {
+                a
+            }),
+            (Ok(a), Err(_)) => Ok(a),
+            (Err(_), Ok(b)) => Ok(b),
+            (Err(e), Err(_)) => Err(e),
+        }
+    }
+
+    fn fit_once(&self, obs: &[Observation]) -> Result<FitResult, FitError> {
         let unknowns = self.unknowns();
         if obs.len() < self.min_points() {
             return Err(FitError::TooFewPoints {
@@ -601,4 +642,57 @@ impl PointsFit {
         }
         theta
     }
+}
+
+/// A rough transmitter offset from lab positions `q_i`, without gains: each matrix is
+/// solved with unit isotropic gains (closed form), which gives the direction of
+/// `p_i = q_i − Δ` up to the hemisphere sign and its length up to a common scale `λ`
+/// (`R ∝ G^{1/3}`); then `q_i ≈ λ σ_i p̂_i + Δ` is solved by least squares for `λ` and
+/// `Δ`, alternating with the signs `σ_i = sign(p̂_i·(q_i − Δ))`. Points the closed form
+/// cannot solve (e.g. strongly anisotropic gains) are skipped; `None` with fewer than
+/// two usable points or a non-positive scale.
+pub fn offset_estimate(obs: &[Observation]) -> Option<Vector3<f64>> {
+    let unit = GainMatrix::isotropic(1.0).ok()?;
+    let solve = |o: &Observation| closed_form(&o.s, &unit, &Hemisphere::PLUS_X).ok();
+    let mut delta = Vector3::zeros();
+    for _ in 0..8 {
+        // Means and cross sums over the usable points with the current signs.
+        let (mut n, mut qm, mut vm) = (0.0, Vector3::zeros(), Vector3::zeros());
+        for o in obs {
+            if let Some(p) = solve(o) {
+                let v = p.position_m * sign(p.position_m.dot(&(o.position_m - delta)));
+                n += 1.0;
+                qm += o.position_m;
+                vm += v;
+            }
+        }
+        if n < 2.0 {
+            return None;
+        }
+        qm /= n;
+        vm /= n;
+        let (mut num, mut den) = (0.0, 0.0);
+        for o in obs {
+            if let Some(p) = solve(o) {
+                let v = p.position_m * sign(p.position_m.dot(&(o.position_m - delta)));
+                num += (v - vm).dot(&(o.position_m - qm));
+                den += (v - vm).norm_squared();
+            }
+        }
+        let lambda = num / den;
+        if !(lambda > 0.0 && lambda.is_finite()) {
+            return None;
+        }
+        let next = qm - vm * lambda;
+        let done = (next - delta).norm() <= 1e-12 * (1.0 + next.norm());
+        delta = next;
+        if done {
+            break;
+        }
+    }
+    delta.iter().all(|v| v.is_finite()).then_some(delta)
+}
+
+fn sign(x: f64) -> f64 {
+    if x < 0.0 { -1.0 } else { 1.0 }
 }

@@ -26,7 +26,7 @@ mod three_point;
 
 pub use least_squares::{
     FitResult, GainModel, Observation, Param, PointsFit, Weighting, coupling_gradient,
-    point_residual,
+    offset_estimate, point_residual,
 };
 pub use three_point::{
     OffsetZSign, ThreePointError, ThreePointResult, ThreePointSetup, three_point,
