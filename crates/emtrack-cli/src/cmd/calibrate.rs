@@ -691,6 +691,8 @@ pub const STUDY_A_M: f64 = 0.2;
 pub const STUDY_B_M: f64 = 0.3;
 /// The transmitter offset of the study's three-point setup, metres.
 pub const STUDY_OFFSET_M: [f64; 3] = [0.05, 0.03, 0.04];
+/// The larger Δz of the study's second three-point row, metres.
+pub const STUDY_FAR_DZ_M: f64 = 0.15;
 
 #[derive(Default)]
 struct Cell {
@@ -747,15 +749,22 @@ pub fn study(seed: u64, trials: usize) -> String {
     let mut md = String::new();
     md.push_str(&format!(
         "Gains of Table 1; noise Gaussian, σ = the given fraction of each matrix's largest element; {trials} trials per row (seed {seed}).\n\
-         Three points: a = {STUDY_A_M} m, b = {STUDY_B_M} m, offset ({}, {}, {}) m. Known poses: random, 0.15–0.5 m, any direction and orientation, full 3×3 fit.\n\
+         Three points: a = {STUDY_A_M} m, b = {STUDY_B_M} m, offset ({}, {}, {}) m (and Δz = {STUDY_FAR_DZ_M} m). Known poses: random, 0.15–0.5 m, any direction and orientation, full 3×3 fit.\n\
          Pose errors: the 200 noise-free poses of the demo trajectory solved with the estimated gains (closed form).\n\n",
         offset.x, offset.y, offset.z
     ));
     md.push_str("| noise | method | gain error RMS (%) | gain error max (%) | offset error RMS (mm) | position RMS (mm) | attitude RMS (°) | failed |\n");
     md.push_str("| --- | --- | --- | --- | --- | --- | --- | --- |\n");
     for (ni, noise) in [1e-4, 1e-3, 1e-2].into_iter().enumerate() {
-        let methods = ["three points", "10 poses", "40 poses", "200 poses"];
-        for (mi, method) in methods.iter().enumerate() {
+        let far = Vector3::new(offset.x, offset.y, STUDY_FAR_DZ_M);
+        let methods: [(&str, Option<Vector3<f64>>, usize); 5] = [
+            ("three points", Some(offset), 0),
+            ("three points, Δz = 150 mm", Some(far), 0),
+            ("10 poses", None, 10),
+            ("40 poses", None, 40),
+            ("200 poses", None, 200),
+        ];
+        for (mi, &(method, three, n)) in methods.iter().enumerate() {
             let mut rng = StdRng::seed_from_u64(
                 seed.wrapping_mul(1000)
                     .wrapping_add(10 * ni as u64 + mi as u64),
@@ -763,12 +772,12 @@ pub fn study(seed: u64, trials: usize) -> String {
             let mut cell = Cell::default();
             let mut failed_fits = 0;
             for _ in 0..trials {
-                let est = if mi == 0 {
-                    let s = three_point_signals(&g, &setup, &offset)
+                let est = if let Some(off) = three {
+                    let s = three_point_signals(&g, &setup, &off)
                         .map(|m| Noise::Relative(noise).apply(&m, &mut rng));
                     match three_point(&s, &setup) {
                         Ok(r) => {
-                            cell.offset_sq += (r.fit.offset_m - offset).norm_squared();
+                            cell.offset_sq += (r.fit.offset_m - off).norm_squared();
                             cell.offset_n += 1;
                             r.fit.gains
                         }
@@ -778,7 +787,6 @@ pub fn study(seed: u64, trials: usize) -> String {
                         }
                     }
                 } else {
-                    let n = [0, 10, 40, 200][mi];
                     let obs: Vec<Observation> = random_poses(n, &mut rng)
                         .into_iter()
                         .map(|p| Observation {
@@ -801,7 +809,7 @@ pub fn study(seed: u64, trials: usize) -> String {
                     Err(_) => failed_fits += 1,
                 }
             }
-            let offset_text = if mi == 0 {
+            let offset_text = if three.is_some() {
                 format!("{:.3}", 1e3 * rms(cell.offset_sq, cell.offset_n))
             } else {
                 "—".into()

@@ -696,3 +696,63 @@ pub fn offset_estimate(obs: &[Observation]) -> Option<Vector3<f64>> {
 fn sign(x: f64) -> f64 {
     if x < 0.0 { -1.0 } else { 1.0 }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The analytic residual Jacobian (through `Jᵀe`, the cost gradient `2Jᵀe`) against
+    /// central finite differences of the cost, for every model with the offset.
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let obs: [Observation; 4] = core::array::from_fn(|i| {
+            let x = i as f64;
+            Observation {
+                position_m: Vector3::new(0.2 + 0.05 * x, -0.1 + 0.07 * x, 0.15 - 0.04 * x),
+                sensor_from_transmitter: Rotation3::from_euler_angles(0.3 * x, -0.2, 0.5 - x),
+                s: Matrix3::from_fn(|r, t| 1e3 * (1.0 + (r * 3 + t) as f64 + x).sin()),
+            }
+        });
+        for model in [GainModel::Full, GainModel::RankOne] {
+            let fit = PointsFit {
+                model,
+                fit_offset: true,
+                ..PointsFit::default()
+            };
+            let mut active = [true; 12];
+            if model == GainModel::RankOne {
+                active[3] = false;
+                active[6..9].fill(false);
+            }
+            let problem = Problem {
+                fit: &fit,
+                obs: &obs,
+                active,
+            };
+            let mut theta = Vec12::from_fn(|i, _| 300.0 + 10.0 * i as f64);
+            if model == GainModel::RankOne {
+                theta[3] = 1.0;
+                theta[4] = 1.2;
+                theta[5] = 0.9;
+            }
+            theta[9] = 0.01;
+            theta[10] = -0.02;
+            theta[11] = 0.03;
+            let (_, h, grad) = problem.evaluate(&theta, true);
+            for i in (0..12).filter(|&i| active[i]) {
+                let step = 1e-6 * theta[i].abs().max(1e-3);
+                let mut tp = theta;
+                let mut tm = theta;
+                tp[i] += step;
+                tm[i] -= step;
+                let fd = (problem.evaluate(&tp, false).0 - problem.evaluate(&tm, false).0)
+                    / (2.0 * step);
+                let an = 2.0 * grad[i];
+                assert!(
+                    (fd - an).abs() <= 1e-5 * an.abs().max(1e-3 * libm::sqrt(h[(i, i)])),
+                    "{model:?} θ[{i}]: finite differences {fd}, analytic {an}"
+                );
+            }
+        }
+    }
+}
