@@ -478,34 +478,8 @@ fn issue3_points_refuses_too_few_and_bad_lines() {
     }
 }
 
-const HARDWARE: &str = r#"
-# The units are in the keys.
-carrier_hz = 10000.0
-[[transmitter]]
-turns = 100
-area_m2 = 1e-3
-current_a = 1.0
-[[transmitter]]
-turns = 110
-area_m2 = 1e-3
-current_a = 1.0
-[[transmitter]]
-turns = 100
-area_m2 = 1.2e-3
-current_a = 0.5
-[[receiver]]
-turns = 500
-area_m2 = 1e-4
-amplifier_gain = 1000
-[[receiver]]
-turns = 500
-area_m2 = 1e-4
-amplifier_gain = 1100
-[[receiver]]
-turns = 450
-area_m2 = 1e-4
-amplifier_gain = 1000
-"#;
+/// The example of the docs is the one tested.
+const HARDWARE: &str = include_str!("../../../docs/hardware.example.toml");
 
 #[test]
 fn issue3_hardware_gains() {
