@@ -36,6 +36,11 @@ pub enum Sub {
     /// frequency, amplifier gains.
     Hardware(HardwareArgs),
     /// Least squares from known poses: JSON lines {"position_m", "quat_wxyz", "s"}.
+    ///
+    /// Fits the nine gains (at least 2 points), the rank-one K·Cᵀ (at least 1), and with
+    /// --fit-offset the transmitter offset (12 or 8 unknowns); writes the standard errors,
+    /// the residual RMS and the points that do not fit (weighted residual above 5× the
+    /// median; excluded and refitted unless --keep-outliers), with their line numbers.
     Points(PointsArgs),
     /// Signal matrices of the three-point setup (the input of `calibrate three-point`).
     SimulateThreePoint(SimThreePointArgs),
