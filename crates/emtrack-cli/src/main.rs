@@ -38,6 +38,8 @@ enum Command {
     /// Accuracy study over a workspace grid: isotropic, closed form, refined, and the
     /// Cramér–Rao bound.
     Evaluate(cmd::evaluate::Args),
+    /// Measure the gains: three known points (the paper), hardware, or known poses.
+    Calibrate(cmd::calibrate::Args),
 }
 
 fn main() -> ExitCode {
@@ -57,6 +59,7 @@ fn main() -> ExitCode {
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
         Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
+        Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
