@@ -39,6 +39,11 @@ enum Command {
     Track(cmd::track::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
+    /// Accuracy study over a workspace grid: isotropic, closed form, refined, and the
+    /// Cramér–Rao bound.
+    Evaluate(cmd::evaluate::Args),
+    /// Measure the gains: three known points (the paper), hardware, or known poses.
+    Calibrate(cmd::calibrate::Args),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +63,8 @@ fn main() -> ExitCode {
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Track(a)) => cmd::track::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
+        Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
+        Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

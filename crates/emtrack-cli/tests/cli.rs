@@ -108,6 +108,9 @@ fn simulate_then_solve_round_trips() {
             assert!((r[key].as_f64().unwrap() - want).abs() < 1e-9, "{key}: {r}");
         }
         assert!(r["residual"].as_f64().unwrap() < 1e-12);
+        // The default method is refined: it reports the pose's uncertainty.
+        assert_eq!(r["position_std_m"].as_array().unwrap().len(), 3);
+        assert_eq!(r["attitude_std_rad"].as_array().unwrap().len(), 3);
         assert_eq!(r["quat_wxyz"].as_array().unwrap().len(), 4);
         assert_eq!(r["position_m"].as_array().unwrap().len(), 3);
     }
@@ -401,6 +404,161 @@ fn bench_json_has_the_closed_form_figure() {
     let o = run(&["bench", "--json", "--batches", "3"], "");
     assert!(o.status.success());
     let v: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    let ns = v["closed_form_ns"].as_f64().unwrap();
-    assert!(ns > 0.0 && ns < 1e6, "{ns}");
+    for key in ["closed_form_ns", "refined_ns"] {
+        let ns = v[key].as_f64().unwrap();
+        assert!(ns > 0.0 && ns < 1e6, "{key}: {ns}");
+    }
+}
+
+#[test]
+fn closed_form_method_has_no_uncertainty_and_refined_is_at_least_as_good() {
+    let sim = stdout(&run(
+        &[
+            "simulate",
+            "--pose",
+            "0.4,46.65,128.16,-106.34,12.92,-129.44",
+            "--noise",
+            "0.1%",
+            "--count",
+            "300",
+            "--seed",
+            "4",
+        ],
+        "",
+    ));
+    let truth = [0.4f64, 46.65, 128.16];
+    let rms = |method: &str| {
+        let o = run(&["solve", "--method", method], &sim);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let recs = jsonl(&o);
+        assert_eq!(recs[0].get("position_std_m").is_some(), method == "refined");
+        let (r, a, b) = (truth[0], truth[1].to_radians(), truth[2].to_radians());
+        let p = [r * b.sin() * a.cos(), r * b.sin() * a.sin(), r * b.cos()];
+        let mse: f64 = recs
+            .iter()
+            .map(|rec| {
+                (0..3)
+                    .map(|i| (rec["position_m"][i].as_f64().unwrap() - p[i]).powi(2))
+                    .sum::<f64>()
+            })
+            .sum::<f64>()
+            / recs.len() as f64;
+        mse.sqrt()
+    };
+    let closed = rms("closed-form");
+    let refined = rms("refined");
+    assert!(
+        refined < closed,
+        "refined {refined} vs closed form {closed}"
+    );
+}
+
+#[test]
+fn issue5_auto_hemisphere_follows_a_crossing_of_x_zero() {
+    // α from 60° to 120° at β = 80°: the sensor crosses the x = 0 plane.
+    let mut input = String::new();
+    for k in 0..=30 {
+        let alpha = 60.0 + 2.0 * k as f64;
+        let pose = format!("0.3,{alpha},80,5,10,15");
+        input.push_str(&stdout(&run(&["simulate", "--pose", &pose], "")));
+    }
+    let xs = |h: &str| -> Vec<f64> {
+        jsonl(&run(&["solve", "--hemisphere", h], &input))
+            .iter()
+            .map(|r| r["position_m"][0].as_f64().unwrap())
+            .collect()
+    };
+    let auto = xs("auto");
+    for (k, x) in auto.iter().enumerate() {
+        let alpha = (60.0 + 2.0 * k as f64).to_radians();
+        let want = 0.3 * 80f64.to_radians().sin() * alpha.cos();
+        assert!((x - want).abs() < 1e-9, "step {k}: {x} vs {want}");
+    }
+    // A fixed +x hemisphere mirrors every pose past the plane.
+    assert!(xs("+x").iter().all(|x| *x >= 0.0));
+}
+
+#[test]
+fn issue5_evaluate_reports_every_method_against_the_bound() {
+    let dir = std::env::temp_dir().join(format!("emtrack-eval-{}", std::process::id()));
+    let args = [
+        "evaluate",
+        "--workspace",
+        "0.10,0.20,-0.05,0.05,0,0",
+        "--trials",
+        "60",
+        "--orientations",
+        "2",
+        "--json",
+        "--plot",
+        dir.to_str().unwrap(),
+    ];
+    let o = run(&args, "");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["points"], 9);
+    let methods = v["methods"].as_array().unwrap();
+    assert_eq!(methods.len(), 3);
+    let by = |name: &str| {
+        methods
+            .iter()
+            .find(|m| m["method"] == name)
+            .unwrap()
+            .clone()
+    };
+    let refined = by("refined (ML)");
+    let iso = by("isotropic closed form");
+    let ratio = refined["position_rms_over_crb"].as_f64().unwrap();
+    assert!(ratio > 0.85 && ratio < 1.15, "refined/CRB {ratio}");
+    assert!(iso["position_rms_over_crb"].as_f64().unwrap() > 10.0);
+    for key in [
+        "position_rms_mm",
+        "position_p95_mm",
+        "position_max_mm",
+        "attitude_rms_deg",
+        "attitude_p95_deg",
+        "attitude_max_deg",
+        "distance_rms_mm",
+        "jitter_mm",
+        "attitude_rms_over_crb",
+        "hemisphere_flips",
+        "failures",
+    ] {
+        assert!(refined.get(key).is_some(), "{key}");
+    }
+    for plot in ["error_vs_distance.svg", "error_map_z0.svg"] {
+        let svg = std::fs::read_to_string(dir.join(plot)).unwrap();
+        assert!(
+            svg.starts_with("<svg")
+                && svg.contains("Cramér–Rao") == (plot == "error_vs_distance.svg")
+        );
+    }
+    // Deterministic with the seed.
+    let again = run(&args, "");
+    assert_eq!(stdout(&o), stdout(&again));
+    // Markdown by default.
+    let md = stdout(&run(&args[..7], ""));
+    assert!(md.contains("| refined (ML) |"), "{md}");
+}
+
+#[test]
+fn issue5_evaluate_counts_hemisphere_flips() {
+    // One point behind the +x hemisphere: every trial is reported as its mirror image.
+    let o = run(
+        &[
+            "evaluate",
+            "--workspace=-0.1,-0.1,0.05,0.05,0.2,0.2",
+            "--trials",
+            "5",
+            "--orientations",
+            "2",
+            "--json",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for m in v["methods"].as_array().unwrap() {
+        assert_eq!(m["hemisphere_flips"], 10, "{m}");
+    }
 }

@@ -36,6 +36,7 @@
 extern crate std;
 
 pub mod angle;
+pub mod calibration;
 pub mod error;
 pub mod gains;
 pub mod hardware;
@@ -51,8 +52,10 @@ pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
-pub use solver::{ClosedForm, EigenvalueChoice, closed_form, nearest_rotation};
-pub use tracker::{HemisphereMode, Solved, Tracker};
+pub use solver::{
+    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
+};
+pub use tracker::{HemisphereMode, Method, Solved, Tracker, Uncertainty};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;

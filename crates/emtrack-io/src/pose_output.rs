@@ -3,7 +3,7 @@
 
 use std::io::Write;
 
-use emtrack_core::{Pose, angle::to_deg};
+use emtrack_core::{Pose, Solved, angle::to_deg};
 use serde::Serialize;
 
 /// Output format of pose records.
@@ -60,6 +60,12 @@ pub struct PoseFields {
     pub quat_wxyz: [f64; 4],
     /// `‖S − Ŝ‖/‖S‖`.
     pub residual: f64,
+    /// One-sigma position uncertainty along x, y, z (refined method).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_std_m: Option<[f64; 3]>,
+    /// One-sigma attitude uncertainty about the transmitter x, y, z axes (refined method).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub attitude_std_rad: Option<[f64; 3]>,
 }
 
 impl PoseFields {
@@ -78,6 +84,8 @@ impl PoseFields {
             phi_deg: to_deg(e.roll_rad),
             quat_wxyz: pose.quat_wxyz(),
             residual,
+            position_std_m: None,
+            attitude_std_rad: None,
         }
     }
 }
@@ -90,6 +98,23 @@ impl PoseRecord {
             frame: None,
             t_s: None,
             pose: Some(PoseFields::new(pose, residual)),
+            error: None,
+            clipped: None,
+        }
+    }
+
+    /// A record of a solved matrix: pose, residual and, if known, uncertainty.
+    pub fn solved(solved: &Solved) -> Self {
+        let mut fields = PoseFields::new(&solved.pose, solved.residual);
+        if let Some(u) = solved.uncertainty {
+            fields.position_std_m = Some(u.position_std_m);
+            fields.attitude_std_rad = Some(u.attitude_std_rad);
+        }
+        Self {
+            line: None,
+            frame: None,
+            t_s: None,
+            pose: Some(fields),
             error: None,
             clipped: None,
         }
@@ -128,7 +153,7 @@ impl PoseRecord {
 }
 
 /// CSV columns; new columns are appended at the end so existing ones keep their index.
-const CSV_HEADER: [&str; 19] = [
+const CSV_HEADER: [&str; 25] = [
     "line",
     "frame",
     "t_s",
@@ -147,6 +172,12 @@ const CSV_HEADER: [&str; 19] = [
     "quat_z",
     "residual",
     "error",
+    "position_std_x_m",
+    "position_std_y_m",
+    "position_std_z_m",
+    "attitude_std_x_rad",
+    "attitude_std_y_rad",
+    "attitude_std_z_rad",
     "clipped",
 ];
 
@@ -212,6 +243,14 @@ impl<W: Write> PoseWriter<W> {
                     None => row.extend(std::iter::repeat_n(String::new(), 14)),
                 }
                 row.push(record.error.clone().unwrap_or_default());
+                let stds = record
+                    .pose
+                    .as_ref()
+                    .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
+                match stds {
+                    Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
+                    None => row.extend(std::iter::repeat_n(String::new(), 6)),
+                }
                 row.push(opt(record.clipped.map(|v| v.to_string())));
                 w.write_record(&row).map_err(csv_io)
             }
@@ -294,8 +333,8 @@ mod tests {
         drop(w);
         let text = String::from_utf8(out).unwrap();
         let mut r = csv::Reader::from_reader(text.as_bytes());
-        assert_eq!(r.headers().unwrap().len(), 19);
-        assert_eq!(&r.headers().unwrap()[18], "clipped");
+        assert_eq!(r.headers().unwrap().len(), 25);
+        assert_eq!(&r.headers().unwrap()[24], "clipped");
         let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
         assert_eq!(rows.len(), 2);
         assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);

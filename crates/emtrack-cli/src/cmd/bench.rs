@@ -4,7 +4,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
-use emtrack_core::{GainMatrix, Hemisphere, closed_form, nalgebra::Matrix3};
+use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, nalgebra::Matrix3};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
@@ -15,7 +15,7 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// thread. `cargo bench` runs the criterion benchmarks of the same paths.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print {"closed_form_ns": …, "demod_msamples_per_s": …} only.
+    /// Print {"closed_form_ns": …, "refined_ns": …, "demod_msamples_per_s": …} only.
     #[arg(long)]
     pub json: bool,
     /// Batches to take the median over.
@@ -26,6 +26,7 @@ pub struct Args {
 #[derive(Debug, Serialize)]
 struct Figures {
     closed_form_ns: f64,
+    refined_ns: f64,
     demod_msamples_per_s: f64,
 }
 
@@ -127,9 +128,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let closed_form_ns = median_ns(&inputs, args.batches, |s| {
         black_box(closed_form(s, &gains, &Hemisphere::PLUS_X).ok());
     });
+    let refine = Refine::default();
+    let refined_ns = median_ns(&inputs, args.batches, |s| {
+        black_box(refine.solve(s, &gains, &Hemisphere::PLUS_X).ok());
+    });
     let demod_msamples_per_s = demod_msamples_per_s(args.batches);
     let figures = Figures {
         closed_form_ns,
+        refined_ns,
         demod_msamples_per_s,
     };
     if args.json {
@@ -141,6 +147,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         );
         println!(
             "  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)"
+        );
+        println!(
+            "  refined (maximum-likelihood) pose:          {refined_ns:.1} ns  (target ≤ 1500 ns)"
         );
         println!(
             "  demodulation (least squares, 3 channels, default framing): {demod_msamples_per_s:.0} M channel-samples/s  (target ≥ 300)"

@@ -1,7 +1,9 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod calibrate;
 pub mod demo;
+pub mod evaluate;
 pub mod paper;
 pub mod simulate;
 pub mod solve;

@@ -107,7 +107,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             let t_s = framing.frame_start_s(frame);
             let record = match demod.demodulate(&frame_buf, channels) {
                 Ok(d) => match tracker.solve(&d.s) {
-                    Ok(solved) => PoseRecord::pose(&solved.pose, solved.residual),
+                    Ok(solved) => PoseRecord::solved(&solved),
                     Err(e) => PoseRecord::error(e.to_string()),
                 }
                 .with_clipped(d.clipped_samples),
