@@ -145,7 +145,15 @@ pub struct Capture {
     bytes: Vec<u8>,
     /// Samples per channel that a WAV header declares.
     declared: Option<u64>,
+    /// The header declares a placeholder length (a stream written before its end was
+    /// known, as sound-card recorders piping to stdout do): the data ends at EOF.
+    streaming: bool,
 }
+
+/// Data-chunk sizes at or above this (0x7FFF_F000 bytes, as written by recorders that
+/// stream to a pipe: 0x7FFFFFFF, 0xFFFFFFFF, …) are taken as "until the end of the
+/// stream" rather than a promise.
+const STREAMING_DATA_BYTES: u64 = 0x7FFF_F000;
 
 /// How to open a capture.
 pub struct OpenOptions<'a> {
@@ -196,6 +204,7 @@ impl Capture {
                 values_read: 0,
                 bytes: Vec::new(),
                 declared: None,
+                streaming: false,
             });
         }
         let wav = hound::WavReader::new(reader)
@@ -223,6 +232,8 @@ impl Capture {
             .into());
         }
         let declared = Some(wav.len() as u64 / channels as u64);
+        let streaming =
+            wav.len() as u64 * (spec.bits_per_sample as u64 / 8) >= STREAMING_DATA_BYTES;
         let kind = match (spec.sample_format, spec.bits_per_sample) {
             (hound::SampleFormat::Float, 32) => Kind::WavF32(wav.into_samples()),
             (hound::SampleFormat::Int, 16) => {
@@ -243,6 +254,7 @@ impl Capture {
             values_read: 0,
             bytes: Vec::new(),
             declared,
+            streaming,
         })
     }
 
@@ -329,6 +341,12 @@ impl Capture {
                 for v in buf.iter_mut() {
                     match it.next() {
                         Some(Ok(x)) => *v = x,
+                        Some(Err(hound::Error::IoError(_)))
+                            if self.streaming
+                                && (self.values_read + k as u64) % self.channels as u64 == 0 =>
+                        {
+                            break;
+                        }
                         Some(Err(e)) => {
                             let at = self.values_read + k as u64;
                             return Err(self.wav_error(at, e));
@@ -345,6 +363,12 @@ impl Capture {
                 for v in buf.iter_mut() {
                     match it.next() {
                         Some(Ok(x)) => *v = x as f32 * scale,
+                        Some(Err(hound::Error::IoError(_)))
+                            if self.streaming
+                                && (self.values_read + k as u64) % self.channels as u64 == 0 =>
+                        {
+                            break;
+                        }
                         Some(Err(e)) => {
                             let at = self.values_read + k as u64;
                             return Err(self.wav_error(at, e));

@@ -402,3 +402,22 @@ fn track_has_help_and_bench_reports_demodulation() {
     let m = v["demod_msamples_per_s"].as_f64().unwrap();
     assert!(m > 0.0 && m.is_finite(), "{m}");
 }
+
+#[test]
+fn issue4_streamed_wav_with_a_placeholder_length_ends_at_eof() {
+    // Recorders that pipe WAV to stdout cannot know the length and write a placeholder
+    // (hound accepts one that is a whole number of samples; for 0xFFFFFFFF itself it
+    // refuses the header, and raw f32 is the way to pipe).
+    let wav = path("stream.wav");
+    ok(&run(&["simulate", "--capture", &wav, "--count", "3"], b""));
+    let mut bytes = std::fs::read(&wav).unwrap();
+    let data = bytes.windows(4).position(|w| w == b"data").unwrap();
+    bytes[data + 4..data + 8].copy_from_slice(&(u32::MAX / 12 * 12).to_le_bytes());
+    let o = run(&["track", "--capture", "-"], &bytes);
+    assert_eq!(jsonl(ok(&o)).len(), 3, "{}", stderr(&o));
+    // Cut inside a sample: still truncated.
+    bytes.truncate(bytes.len() - 5);
+    let o = run(&["track", "--capture", "-"], &bytes);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("<stdin>") && stderr(&o).contains("sample offset 1799"));
+}
