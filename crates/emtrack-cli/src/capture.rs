@@ -343,7 +343,8 @@ impl Capture {
                         Some(Ok(x)) => *v = x,
                         Some(Err(hound::Error::IoError(_)))
                             if self.streaming
-                                && (self.values_read + k as u64) % self.channels as u64 == 0 =>
+                                && (self.values_read + k as u64)
+                                    .is_multiple_of(self.channels as u64) =>
                         {
                             break;
                         }
@@ -365,7 +366,8 @@ impl Capture {
                         Some(Ok(x)) => *v = x as f32 * scale,
                         Some(Err(hound::Error::IoError(_)))
                             if self.streaming
-                                && (self.values_read + k as u64) % self.channels as u64 == 0 =>
+                                && (self.values_read + k as u64)
+                                    .is_multiple_of(self.channels as u64) =>
                         {
                             break;
                         }
