@@ -1,25 +1,19 @@
 //! `emtrack track`: poses from raw receiver samples (SPEC §4, §5.3).
 
-use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use emtrack_dsp::Demodulator;
+use emtrack_core::Tracker;
+use emtrack_dsp::{Demodulator, Framing};
 use emtrack_io::{PoseRecord, PoseWriter};
 
 use crate::capture::{Capture, CaptureError, DetectorArg, FramingArgs, OpenOptions};
 use crate::cli_args::{Format, TrackingArgs};
 
-/// Poses from a raw capture: a WAV file (32-bit float, or 16-bit PCM scaled by
-/// --full-scale) or raw interleaved little-endian f32 (--raw-f32 --channels N
-/// --sample-rate HZ); `-` reads standard input, for an acquisition program piping
-/// samples live. Channels 0, 1, 2 are receiver x, y, z. A frame is three slots
-/// (transmitter x, y, z) of --slot-samples each, from --frame-offset on; the first
-/// --settle-samples of a slot are skipped; the carrier phase need not be known. One
-/// record per frame with "frame" and "t_s", written and flushed as soon as the frame is
-/// complete; frames with saturated samples carry "clipped": N.
-#[derive(clap::Args, Debug)]
-pub struct Args {
+/// The capture options of every command that tracks a capture (`track`, and later a
+/// capture as the pose source of `serve`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct CaptureArgs {
     /// The capture: a file, or - for standard input.
     #[arg(long, value_name = "FILE|-")]
     pub capture: PathBuf,
@@ -34,6 +28,20 @@ pub struct Args {
     /// Amplitude detector.
     #[arg(long, value_enum, default_value_t = DetectorArg::LeastSquares)]
     pub detector: DetectorArg,
+}
+
+/// Poses from a raw capture: a WAV file (32-bit float, or 16-bit PCM scaled by
+/// --full-scale) or raw interleaved little-endian f32 (--raw-f32 --channels N
+/// --sample-rate HZ); `-` reads standard input, for an acquisition program piping
+/// samples live. Channels 0, 1, 2 are receiver x, y, z. A frame is three slots
+/// (transmitter x, y, z) of --slot-samples each, from --frame-offset on; the first
+/// --settle-samples of a slot are skipped; the carrier phase need not be known. One
+/// record per frame with "frame" and "t_s", written and flushed as soon as the frame is
+/// complete; frames with saturated samples carry "clipped": N.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    pub source: CaptureArgs,
     #[command(flatten)]
     pub tracking: TrackingArgs,
     /// Output format.
@@ -41,87 +49,140 @@ pub struct Args {
     pub format: Format,
 }
 
+/// A capture turned into pose records frame by frame, in bounded memory.
+pub struct CapturePoses {
+    capture: Capture,
+    demod: Demodulator,
+    tracker: Tracker,
+    framing: Framing,
+    buf: Vec<f32>,
+    frame: u64,
+    offset_skipped: bool,
+    done: bool,
+    live: bool,
+}
+
+impl CapturePoses {
+    /// Opens the capture and sets up the demodulator and the tracker.
+    pub fn open(source: &CaptureArgs, tracking: &TrackingArgs) -> anyhow::Result<Self> {
+        let tracker = tracking.tracker()?;
+        let gains = *tracker.gains();
+        let capture = Capture::open(&OpenOptions {
+            path: &source.capture,
+            raw_f32: source.raw_f32,
+            channels: source.channels,
+            sample_rate_hz: source.framing.sample_rate,
+            full_scale: source.framing.full_scale,
+        })?;
+        let framing = source
+            .framing
+            .framing(capture.sample_rate_hz())
+            .with_context(|| capture.name().to_string())?;
+        let demod = Demodulator::new(framing, source.detector.into())
+            .with_context(|| format!("{}: framing", capture.name()))?
+            .with_gains(&gains)
+            .with_clip_level(source.framing.clip_level());
+        let buf = vec![0.0f32; demod.frame_len(capture.channels())];
+        Ok(Self {
+            capture,
+            demod,
+            tracker,
+            framing,
+            buf,
+            frame: 0,
+            offset_skipped: false,
+            done: false,
+            live: source.capture.as_os_str() == "-",
+        })
+    }
+
+    /// Whether the capture is standard input (flush every pose).
+    pub fn is_live(&self) -> bool {
+        self.live
+    }
+
+    fn skip_offset(&mut self) -> Result<bool, CaptureError> {
+        let channels = self.capture.channels();
+        let mut left = self.framing.frame_offset_samples;
+        let piece = self.buf.len() / channels;
+        while left > 0 {
+            let n = (left.min(piece as u64)) as usize;
+            let got = self.capture.fill(&mut self.buf[..n * channels])?;
+            if got < n * channels {
+                eprintln!(
+                    "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
+                    self.capture.name(),
+                    self.capture.sample_offset(),
+                    self.framing.frame_offset_samples
+                );
+                return Ok(false);
+            }
+            left -= n as u64;
+        }
+        Ok(true)
+    }
+
+    /// The next frame's record (`frame`, `t_s`, the pose or an error, `clipped`), or
+    /// `None` at the end of the capture (a trailing partial frame is reported on stderr).
+    /// Truncated or unreadable data is an error naming the capture and sample offset.
+    pub fn next_record(&mut self) -> anyhow::Result<Option<PoseRecord>> {
+        if self.done {
+            return Ok(None);
+        }
+        if !self.offset_skipped {
+            self.offset_skipped = true;
+            if !self.skip_offset()? {
+                self.done = true;
+                return Ok(None);
+            }
+        }
+        let frame = self.frame;
+        let channels = self.capture.channels();
+        let got = self.capture.fill(&mut self.buf).map_err(|mut e| {
+            e.frame = format!(" (frame {frame})");
+            e
+        })?;
+        if got < self.buf.len() {
+            self.done = true;
+            if got > 0 {
+                eprintln!(
+                    "emtrack: {}: trailing partial frame {frame} ({} of {} samples from sample offset {}) is not a pose",
+                    self.capture.name(),
+                    got / channels,
+                    self.framing.frame_samples(),
+                    self.capture.sample_offset() - (got / channels) as u64,
+                );
+            }
+            return Ok(None);
+        }
+        let t_s = self.framing.frame_start_s(frame);
+        let record = match self.demod.demodulate(&self.buf, channels) {
+            Ok(d) => match self.tracker.solve(&d.s) {
+                Ok(solved) => PoseRecord::solved(&solved),
+                Err(e) => PoseRecord::error(e.to_string()),
+            }
+            .with_clipped(d.clipped_samples),
+            Err(e) => PoseRecord::error(e.to_string()),
+        };
+        self.frame += 1;
+        Ok(Some(record.at_frame(frame, t_s)))
+    }
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let mut tracker = args.tracking.tracker()?;
-    let gains = *tracker.gains();
-    let mut capture = Capture::open(&OpenOptions {
-        path: &args.capture,
-        raw_f32: args.raw_f32,
-        channels: args.channels,
-        sample_rate_hz: args.framing.sample_rate,
-        full_scale: args.framing.full_scale,
-    })?;
-    let framing = args
-        .framing
-        .framing(capture.sample_rate_hz())
-        .with_context(|| capture.name().to_string())?;
-    let demod = Demodulator::new(framing, args.detector.into())
-        .with_context(|| format!("{}: framing", capture.name()))?
-        .with_gains(&gains)
-        .with_clip_level(args.framing.clip_level());
-    let live = args.capture.as_os_str() == "-";
-    let channels = capture.channels();
+    let mut poses = CapturePoses::open(&args.source, &args.tracking)?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     let mut writer = PoseWriter::new(out, args.format.into());
     let result = (|| -> anyhow::Result<()> {
-        // Skip the frame offset in bounded pieces.
-        let mut skip = vec![0.0f32; 4096 * channels];
-        let mut left = framing.frame_offset_samples;
-        while left > 0 {
-            let n = (left as usize).min(4096);
-            let got = capture.fill(&mut skip[..n * channels])?;
-            if got < n * channels {
-                eprintln!(
-                    "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
-                    capture.name(),
-                    capture.sample_offset(),
-                    framing.frame_offset_samples
-                );
-                return Ok(());
-            }
-            left -= n as u64;
-        }
-        let mut frame_buf = vec![0.0f32; demod.frame_len(channels)];
-        let mut frame: u64 = 0;
-        loop {
-            let got = capture
-                .fill(&mut frame_buf)
-                .map_err(|mut e: CaptureError| {
-                    e.frame = format!(" (frame {frame})");
-                    e
-                })?;
-            if got == 0 {
-                break;
-            }
-            if got < frame_buf.len() {
-                eprintln!(
-                    "emtrack: {}: trailing partial frame {frame} ({} of {} samples from sample offset {}) is not a pose",
-                    capture.name(),
-                    got / channels,
-                    framing.frame_samples(),
-                    capture.sample_offset() - (got / channels) as u64,
-                );
-                break;
-            }
-            let t_s = framing.frame_start_s(frame);
-            let record = match demod.demodulate(&frame_buf, channels) {
-                Ok(d) => match tracker.solve(&d.s) {
-                    Ok(solved) => PoseRecord::solved(&solved),
-                    Err(e) => PoseRecord::error(e.to_string()),
-                }
-                .with_clipped(d.clipped_samples),
-                Err(e) => PoseRecord::error(e.to_string()),
-            };
-            writer.write(&record.at_frame(frame, t_s))?;
-            if live {
+        while let Some(record) = poses.next_record()? {
+            writer.write(&record)?;
+            if poses.is_live() {
                 writer.flush()?;
             }
-            frame += 1;
         }
         Ok(())
     })();
     writer.flush()?;
-    std::io::stdout().flush()?;
     result
 }
