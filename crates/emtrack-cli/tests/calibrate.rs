@@ -293,6 +293,7 @@ fn issue3_three_point_degenerate_setups_write_no_file() {
     let lines: Vec<&str> = good.lines().filter(|l| !l.starts_with('#')).collect();
     let cases: Vec<(String, &str, &str)> = vec![
         (sim("0.2", "0.05,0.03,0"), "0.2", "Δz is zero"),
+        (sim("0.2", "0,0.03,0.04"), "0.2", "Δx is zero"),
         (sim("0.2", "0.05,0.3,0.04"), "0.2", "b − Δy is zero"),
         (sim("0.2", "0.05,0.03,0.04"), "0", "a must be"),
         (
@@ -338,6 +339,28 @@ fn issue3_three_point_degenerate_setups_write_no_file() {
         assert_eq!(err.trim_end().lines().count(), 1, "case {i}: {err}");
         assert!(!cal.exists(), "case {i}: no file on error");
     }
+    // Δx = 0 is still determined by P1 and P2: with --allow-zero-dx it calibrates.
+    let file = d.join("dx0.txt");
+    std::fs::write(&file, sim("0.2", "0,0.03,0.04")).unwrap();
+    let cal = d.join("dx0.toml");
+    let o = run(
+        &[
+            "calibrate",
+            "three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            "--allow-zero-dx",
+            s(&file),
+            "--output",
+            s(&cal),
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::remove_file(&cal).unwrap();
+    std::fs::remove_file(&file).unwrap();
     // A usage error exits 2.
     let o = run(&["calibrate", "three-point", "--a", "0.2", "-"], "");
     assert_eq!(o.status.code(), Some(2));

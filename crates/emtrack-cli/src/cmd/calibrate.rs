@@ -64,6 +64,11 @@ pub struct ThreePointArgs {
     /// the sign with fewer negative gains and refuses a tie).
     #[arg(long, value_enum, default_value = "auto", allow_hyphen_values = true)]
     pub offset_z_sign: ZSign,
+    /// Calibrate even when the offset's x coordinate is zero. The paper's eq. 20 divides
+    /// by Δx and is undefined there, so emtrack refuses by default; P1 and P2 (x = ±a)
+    /// still determine every gain, and with this flag the least-squares fit uses them.
+    #[arg(long)]
+    pub allow_zero_dx: bool,
     /// Input: three signal matrices (SPEC §5.1), or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
@@ -71,6 +76,10 @@ pub struct ThreePointArgs {
     #[arg(long, short)]
     pub output: PathBuf,
 }
+
+/// Below this |Δx| (or three of its standard errors) the offset's x coordinate counts as
+/// zero, as Δz does in the core's check.
+const ZERO_DX_M: f64 = 1e-3;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ZSign {
@@ -302,6 +311,14 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         e => anyhow::anyhow!("{name}: three-point: {e}"),
     })?;
     let fit = &res.fit;
+    let dx = fit.offset_m.x;
+    if !args.allow_zero_dx && (dx.abs() < ZERO_DX_M || dx.abs() < 3.0 * fit.offset_std_err_m.x) {
+        bail!(
+            "{name}: three-point: transmitter offset Δx is zero or too small (Δx ≈ {dx:.2e} m): \
+             the paper's eq. 20 divides by Δx and is undefined; offset the transmitter along x, \
+             or pass --allow-zero-dx to fit the gains from P1 and P2 (x = ±a) alone"
+        );
+    }
     let mut cal = CalibrationFile::new(gains_of(&fit.gains, &name)?);
     cal.transmitter_offset_m = Some([fit.offset_m.x, fit.offset_m.y, fit.offset_m.z]);
     provenance(&mut cal, "three-point", &name);
