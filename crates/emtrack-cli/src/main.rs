@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod cli_args;
 mod cmd;
+mod igtl_server;
 mod sim;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
@@ -33,6 +34,9 @@ enum Command {
     Simulate(cmd::simulate::Args),
     /// Poses from signal matrices, one output record per input record.
     Solve(cmd::solve::Args),
+    /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory or
+    /// a file of signal matrices.
+    Serve(cmd::serve::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
 }
@@ -52,6 +56,7 @@ fn main() -> ExitCode {
         Some(Command::Paper(a)) => cmd::paper::run(&a),
         Some(Command::Simulate(a)) => cmd::simulate::run(&a),
         Some(Command::Solve(a)) => cmd::solve::run(&a),
+        Some(Command::Serve(a)) => cmd::serve::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
     };
     match result {

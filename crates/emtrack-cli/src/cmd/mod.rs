@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod demo;
 pub mod paper;
+pub mod serve;
 pub mod simulate;
 pub mod solve;
 

@@ -1,0 +1,855 @@
+//! The OpenIGTLink server (SPEC §6): every pose to every connected client as a
+//! `TRANSFORM`, without ever blocking the pose source.
+//!
+//! Threads and `std::net` only:
+//!
+//! * an accept thread (the listener is polled every 20 ms so that shutdown needs no
+//!   wake-up trick);
+//! * per client, a writer thread fed through a bounded queue (`sync_channel` with
+//!   `try_send`): [`IgtlServer::publish`] encodes each pose once and offers the same
+//!   bytes to every queue. A queue that is full means the client has stopped reading
+//!   (its kernel socket buffers are full too): that client is dropped and logged, the
+//!   source and the other clients carry on;
+//! * per client, a reader thread that decodes what the client sends
+//!   ([`emtrack_igtl::StreamDecoder`], bodies limited to 1 MiB): `GET_TRANS`,
+//!   `GET_POSITION` and `GET_STATUS` are answered, other types are ignored as the
+//!   protocol says, and a stream that is not OpenIGTLink (bad header, CRC mismatch,
+//!   oversized body) drops that client only.
+//!
+//! Any pose source plugs in through [`PoseSink`]: `serve` with the demo trajectory or a
+//! matrix file today, `track --igtl` and `serve --capture` later.
+
+use std::collections::BTreeSet;
+use std::io::{Read, Write};
+use std::net::{Shutdown, SocketAddr, TcpListener, TcpStream};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use emtrack_core::Pose;
+use emtrack_igtl::{
+    Message, MetadataEntry, Packet, Position, Status, StreamDecoder, Timestamp, Transform,
+    encode, status_code, type_names,
+};
+
+/// Something that takes the tracker's poses as they are produced: the OpenIGTLink
+/// server, and whatever else streams poses later.
+pub trait PoseSink {
+    /// Hands over one pose; `t_s` is the frame time in seconds from the start of the
+    /// stream. Must not block on slow consumers.
+    fn publish(&self, pose: &Pose, t_s: f64);
+}
+
+/// How the server runs.
+#[derive(Debug, Clone)]
+pub struct ServerConfig {
+    /// Address to bind (port 0: any free port; see [`IgtlServer::local_addr`]).
+    pub listen: SocketAddr,
+    /// Device name of the pose messages (at most 20 bytes).
+    pub device_name: String,
+    /// Header version of the stream: 1 (default) or 2 (extended header, metadata
+    /// `TransformStatus = OK`).
+    pub header_version: u16,
+    /// Messages queued per client before a client that does not keep up is dropped.
+    pub queue_messages: usize,
+    /// Largest body accepted from a client.
+    pub max_incoming_body_bytes: u64,
+    /// Clients served at once; further connections are closed at once.
+    pub max_clients: usize,
+    /// A write to a client that blocks longer than this drops the client.
+    pub write_timeout: Duration,
+    /// Unix time (s) of frame time 0: header timestamps are `epoch + t_s`. `None`: the
+    /// time the server started.
+    pub epoch_unix_s: Option<f64>,
+}
+
+impl ServerConfig {
+    /// Defaults for a listen address: device `SensorToTracker`, header version 1, 1024
+    /// queued messages per client (20 s at 50 Hz), 1 MiB incoming bodies, 64 clients,
+    /// 5 s write timeout.
+    pub fn new(listen: SocketAddr) -> Self {
+        Self {
+            listen,
+            device_name: "SensorToTracker".to_string(),
+            header_version: 1,
+            queue_messages: 1024,
+            max_incoming_body_bytes: 1 << 20,
+            max_clients: 64,
+            write_timeout: Duration::from_secs(5),
+            epoch_unix_s: None,
+        }
+    }
+}
+
+/// Counters of a server's life.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ServerStats {
+    /// Poses published.
+    pub published: u64,
+    /// Clients accepted.
+    pub connected: u64,
+    /// Clients dropped because their queue was full or a write failed or timed out.
+    pub dropped_slow: u64,
+    /// Clients dropped because they sent something that is not OpenIGTLink.
+    pub dropped_protocol: u64,
+    /// Queries answered.
+    pub queries_answered: u64,
+}
+
+#[derive(Default)]
+struct Counters {
+    published: AtomicU64,
+    connected: AtomicU64,
+    dropped_slow: AtomicU64,
+    dropped_protocol: AtomicU64,
+    queries_answered: AtomicU64,
+}
+
+struct Client {
+    id: u64,
+    peer: SocketAddr,
+    queue: SyncSender<Arc<[u8]>>,
+    socket: TcpStream,
+}
+
+/// Threads of a client, joined at shutdown (or reaped once finished).
+struct ClientThreads {
+    socket: TcpStream,
+    writer: JoinHandle<()>,
+    reader: JoinHandle<()>,
+}
+
+struct Shared {
+    config: ServerConfig,
+    epoch_unix_s: f64,
+    clients: Mutex<Vec<Client>>,
+    threads: Mutex<Vec<ClientThreads>>,
+    latest: Mutex<Option<(Pose, f64)>>,
+    stop: AtomicBool,
+    next_id: AtomicU64,
+    counters: Counters,
+    started: Instant,
+}
+
+/// Why a client leaves.
+enum Leave {
+    Closed,
+    ReadFailed(std::io::Error),
+    WriteFailed(std::io::Error),
+    QueueFull,
+    Protocol(emtrack_igtl::DecodeError),
+    Internal,
+}
+
+/// A running OpenIGTLink server. Dropping it shuts it down as [`IgtlServer::shutdown`].
+pub struct IgtlServer {
+    shared: Arc<Shared>,
+    #[allow(dead_code, reason = "read by local_addr()")]
+    local_addr: SocketAddr,
+    accept: Option<JoinHandle<()>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    // A panicking client thread must not take the server down with it.
+    m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// The `TRANSFORM` of a pose: rotation `Pᵀ` (the attitude, sensor to transmitter) and
+/// translation `1000·p` (millimetres).
+///
+/// # Reference
+/// SPEC §2 and §6; OpenIGTLink `transform.md` (column order, millimetres).
+pub fn transform_of(pose: &Pose) -> Transform {
+    let attitude = pose.transmitter_from_sensor();
+    let m = attitude.matrix();
+    let r = [
+        [m[(0, 0)], m[(0, 1)], m[(0, 2)]],
+        [m[(1, 0)], m[(1, 1)], m[(1, 2)]],
+        [m[(2, 0)], m[(2, 1)], m[(2, 2)]],
+    ];
+    let p = pose.position_m * 1000.0;
+    Transform::from_rotation_translation(r, [p.x, p.y, p.z])
+}
+
+/// The `POSITION` of a pose: `1000·p` and the attitude quaternion `Pᵀ` in the
+/// protocol's order `ox, oy, oz, w`.
+///
+/// # Reference
+/// SPEC §2; OpenIGTLink `position.md`.
+pub fn position_of(pose: &Pose) -> Position {
+    let [w, x, y, z] = pose.quat_wxyz();
+    let p = pose.position_m * 1000.0;
+    Position {
+        position_mm: [p.x as f32, p.y as f32, p.z as f32],
+        quaternion_xyzw: [x as f32, y as f32, z as f32, w as f32],
+    }
+}
+
+impl Shared {
+    fn log(&self, text: std::fmt::Arguments<'_>) {
+        eprintln!("emtrack: igtl: {text}");
+    }
+
+    fn timestamp(&self, t_s: f64) -> Timestamp {
+        Timestamp::from_unix_s(self.epoch_unix_s + t_s)
+    }
+
+    /// A data packet of ours in header version `version`.
+    fn packet(&self, message: Message, t_s: f64, version: u16) -> Packet {
+        let mut p = Packet::new(&self.config.device_name, message)
+            .with_version(version)
+            .with_timestamp(self.timestamp(t_s));
+        if version >= 2 {
+            let key = match p.message {
+                Message::Position(_) => "PositionStatus",
+                _ => "TransformStatus",
+            };
+            p.metadata = vec![MetadataEntry::text(key, "OK")];
+        }
+        p
+    }
+
+    /// Removes a client (once: later calls for the same id do nothing) and closes its
+    /// socket. Returns whether it was still there.
+    fn remove(&self, id: u64, why: Leave) -> bool {
+        let client = {
+            let mut clients = lock(&self.clients);
+            match clients.iter().position(|c| c.id == id) {
+                Some(i) => clients.swap_remove(i),
+                None => return false,
+            }
+        };
+        let _ = client.socket.shutdown(Shutdown::Both);
+        let peer = client.peer;
+        match why {
+            Leave::Closed => self.log(format_args!("client {id} ({peer}) disconnected")),
+            Leave::ReadFailed(e) => {
+                self.log(format_args!("client {id} ({peer}) disconnected: {e}"))
+            }
+            Leave::WriteFailed(e) => {
+                self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
+                self.log(format_args!("client {id} ({peer}) dropped: write failed: {e}"))
+            }
+            Leave::QueueFull => {
+                self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
+                self.log(format_args!(
+                    "client {id} ({peer}) dropped: not reading ({} messages queued)",
+                    self.config.queue_messages
+                ))
+            }
+            Leave::Internal => self.log(format_args!("client {id} ({peer}) closed")),
+            Leave::Protocol(e) => {
+                self.counters
+                    .dropped_protocol
+                    .fetch_add(1, Ordering::Relaxed);
+                self.log(format_args!(
+                    "client {id} ({peer}) dropped: not OpenIGTLink: {e}"
+                ))
+            }
+        }
+        true
+    }
+
+    /// Queues bytes for one client; a full queue drops it.
+    fn send_to(&self, id: u64, bytes: Arc<[u8]>) {
+        let full = {
+            let clients = lock(&self.clients);
+            match clients.iter().find(|c| c.id == id) {
+                Some(c) => matches!(c.queue.try_send(bytes), Err(TrySendError::Full(_))),
+                None => false,
+            }
+        };
+        if full {
+            self.remove(id, Leave::QueueFull);
+        }
+    }
+
+    /// The answer to a query, per OpenIGTLink `query.md`: a message of the asked type
+    /// with the query's device name; an empty device name asks for any device; a null
+    /// body when there is no such data.
+    fn answer(&self, query: &Packet) -> Option<Packet> {
+        let ours = query.device_name.is_empty() || query.device_name == self.config.device_name;
+        let latest = *lock(&self.latest);
+        let (data_type, reply) = match query.message {
+            Message::GetTransform => (
+                type_names::TRANSFORM,
+                latest.map(|(pose, t)| (Message::Transform(transform_of(&pose)), t)),
+            ),
+            Message::GetPosition => (
+                type_names::POSITION,
+                latest.map(|(pose, t)| (Message::Position(position_of(&pose)), t)),
+            ),
+            Message::GetStatus => {
+                let published = self.counters.published.load(Ordering::Relaxed);
+                let status = if latest.is_some() {
+                    Status::new(
+                        status_code::OK,
+                        "OK",
+                        &format!("emtrack: {published} poses streamed"),
+                    )
+                } else {
+                    Status::new(
+                        status_code::NOT_READY,
+                        "NotReady",
+                        "emtrack: no pose yet",
+                    )
+                };
+                let t = latest.map_or(0.0, |(_, t)| t);
+                (type_names::STATUS, Some((Message::Status(status), t)))
+            }
+            _ => return None,
+        };
+        let version = query.version;
+        Some(match reply {
+            Some((message, t)) if ours => self.packet(message, t, version),
+            _ => {
+                let name = if ours {
+                    self.config.device_name.as_str()
+                } else {
+                    query.device_name.as_str()
+                };
+                Packet::new(
+                    name,
+                    Message::Empty {
+                        type_name: data_type.to_string(),
+                    },
+                )
+                .with_version(version)
+            }
+        })
+    }
+}
+
+impl IgtlServer {
+    /// Binds, logs `listening on ADDR` on stderr, and starts accepting clients.
+    pub fn bind(config: ServerConfig) -> std::io::Result<Self> {
+        if config.device_name.len() > emtrack_igtl::DEVICE_NAME_SIZE {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "device name longer than 20 bytes",
+            ));
+        }
+        let listener = TcpListener::bind(config.listen)?;
+        listener.set_nonblocking(true)?;
+        let local_addr = listener.local_addr()?;
+        let epoch_unix_s = config.epoch_unix_s.unwrap_or_else(|| {
+            SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64())
+        });
+        let shared = Arc::new(Shared {
+            config,
+            epoch_unix_s,
+            clients: Mutex::new(Vec::new()),
+            threads: Mutex::new(Vec::new()),
+            latest: Mutex::new(None),
+            stop: AtomicBool::new(false),
+            next_id: AtomicU64::new(1),
+            counters: Counters::default(),
+            started: Instant::now(),
+        });
+        let scope = if local_addr.ip().is_loopback() {
+            ""
+        } else {
+            " (not loopback: reachable from the network)"
+        };
+        shared.log(format_args!(
+            "listening on {local_addr}{scope}, device {}, header version {}",
+            shared.config.device_name, shared.config.header_version
+        ));
+        let s = Arc::clone(&shared);
+        let accept = std::thread::Builder::new()
+            .name("igtl-accept".into())
+            .spawn(move || accept_loop(&s, &listener))?;
+        Ok(Self {
+            shared,
+            local_addr,
+            accept: Some(accept),
+        })
+    }
+
+    /// The bound address (with the actual port when bound to port 0).
+    #[allow(dead_code, reason = "for embedding front ends and the tests; serve logs it")]
+    pub fn local_addr(&self) -> SocketAddr {
+        self.local_addr
+    }
+
+    /// Clients connected now.
+    pub fn client_count(&self) -> usize {
+        lock(&self.shared.clients).len()
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> ServerStats {
+        let c = &self.shared.counters;
+        ServerStats {
+            published: c.published.load(Ordering::Relaxed),
+            connected: c.connected.load(Ordering::Relaxed),
+            dropped_slow: c.dropped_slow.load(Ordering::Relaxed),
+            dropped_protocol: c.dropped_protocol.load(Ordering::Relaxed),
+            queries_answered: c.queries_answered.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Stops accepting, gives every client up to `flush` to receive what is queued for
+    /// it, closes every connection, joins every thread, and logs a summary.
+    pub fn shutdown_with(mut self, flush: Duration) -> ServerStats {
+        self.stop(flush)
+    }
+
+    /// [`IgtlServer::shutdown_with`] two seconds.
+    pub fn shutdown(self) -> ServerStats {
+        self.shutdown_with(Duration::from_secs(2))
+    }
+
+    fn stop(&mut self, flush: Duration) -> ServerStats {
+        let Some(accept) = self.accept.take() else {
+            return self.stats();
+        };
+        let s = &self.shared;
+        s.stop.store(true, Ordering::SeqCst);
+        let _ = accept.join();
+        // Dropping the queues lets each writer send what is left, then close.
+        let remaining: Vec<Client> = std::mem::take(&mut *lock(&s.clients));
+        let count = remaining.len();
+        drop(remaining);
+        let threads: Vec<ClientThreads> = std::mem::take(&mut *lock(&s.threads));
+        let deadline = Instant::now() + flush;
+        while Instant::now() < deadline && threads.iter().any(|t| !t.writer.is_finished()) {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        for t in &threads {
+            let _ = t.socket.shutdown(Shutdown::Both);
+        }
+        for t in threads {
+            let _ = t.writer.join();
+            let _ = t.reader.join();
+        }
+        let stats = self.stats();
+        let elapsed_s = s.started.elapsed().as_secs_f64();
+        s.log(format_args!(
+            "stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
+             shutdown, {} dropped as slow, {} for protocol errors",
+            stats.published,
+            elapsed_s,
+            stats.published as f64 / elapsed_s.max(1e-9),
+            stats.connected,
+            count,
+            stats.dropped_slow,
+            stats.dropped_protocol
+        ));
+        stats
+    }
+}
+
+impl Drop for IgtlServer {
+    fn drop(&mut self) {
+        self.stop(Duration::from_millis(200));
+    }
+}
+
+impl PoseSink for IgtlServer {
+    fn publish(&self, pose: &Pose, t_s: f64) {
+        let s = &self.shared;
+        *lock(&s.latest) = Some((*pose, t_s));
+        s.counters.published.fetch_add(1, Ordering::Relaxed);
+        let packet = s.packet(
+            Message::Transform(transform_of(pose)),
+            t_s,
+            s.config.header_version,
+        );
+        let bytes: Arc<[u8]> = match encode(&packet) {
+            Ok(b) => b.into(),
+            // The device name was checked at bind; nothing else can fail.
+            Err(e) => {
+                s.log(format_args!("cannot encode pose: {e}"));
+                return;
+            }
+        };
+        let mut full = Vec::new();
+        {
+            let clients = lock(&s.clients);
+            for c in clients.iter() {
+                if let Err(TrySendError::Full(_)) = c.queue.try_send(Arc::clone(&bytes)) {
+                    full.push(c.id);
+                }
+            }
+        }
+        for id in full {
+            s.remove(id, Leave::QueueFull);
+        }
+    }
+}
+
+fn accept_loop(s: &Arc<Shared>, listener: &TcpListener) {
+    while !s.stop.load(Ordering::SeqCst) {
+        match listener.accept() {
+            Ok((stream, peer)) => {
+                if let Err(e) = start_client(s, stream, peer) {
+                    s.log(format_args!("cannot serve {peer}: {e}"));
+                }
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                reap_finished(s);
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => {
+                // Out of file descriptors and the like: wait, then try again.
+                s.log(format_args!("accept failed: {e}"));
+                std::thread::sleep(Duration::from_millis(100));
+            }
+        }
+    }
+}
+
+/// Joins the threads of clients that are gone.
+fn reap_finished(s: &Shared) {
+    let mut threads = lock(&s.threads);
+    let mut i = 0;
+    while i < threads.len() {
+        if threads[i].writer.is_finished() && threads[i].reader.is_finished() {
+            let t = threads.swap_remove(i);
+            let _ = t.writer.join();
+            let _ = t.reader.join();
+        } else {
+            i += 1;
+        }
+    }
+}
+
+fn start_client(s: &Arc<Shared>, stream: TcpStream, peer: SocketAddr) -> std::io::Result<()> {
+    stream.set_nonblocking(false)?;
+    if lock(&s.clients).len() >= s.config.max_clients {
+        s.log(format_args!(
+            "refused {peer}: already {} clients",
+            s.config.max_clients
+        ));
+        let _ = stream.shutdown(Shutdown::Both);
+        return Ok(());
+    }
+    let _ = stream.set_nodelay(true);
+    stream.set_write_timeout(Some(s.config.write_timeout))?;
+    let id = s.next_id.fetch_add(1, Ordering::Relaxed);
+    let (queue, rx) = sync_channel::<Arc<[u8]>>(s.config.queue_messages.max(1));
+    let writer_stream = stream.try_clone()?;
+    let reader_stream = stream.try_clone()?;
+    let socket = stream.try_clone()?;
+    // Registered before the threads start, so that a pose published from now on is
+    // queued for this client.
+    lock(&s.clients).push(Client {
+        id,
+        peer,
+        queue,
+        socket: stream,
+    });
+    s.counters.connected.fetch_add(1, Ordering::Relaxed);
+    s.log(format_args!("client {id} ({peer}) connected"));
+    let sw = Arc::clone(s);
+    let writer = std::thread::Builder::new()
+        .name(format!("igtl-write-{id}"))
+        .spawn(move || writer_loop(&sw, id, writer_stream, &rx));
+    let sr = Arc::clone(s);
+    let reader = std::thread::Builder::new()
+        .name(format!("igtl-read-{id}"))
+        .spawn(move || reader_loop(&sr, id, reader_stream));
+    match (writer, reader) {
+        (Ok(writer), Ok(reader)) => {
+            lock(&s.threads).push(ClientThreads {
+                socket,
+                writer,
+                reader,
+            });
+            Ok(())
+        }
+        (writer, reader) => {
+            // Closing the queue and the socket ends whichever thread did start.
+            s.remove(id, Leave::Internal);
+            for handle in [writer.ok(), reader.ok()].into_iter().flatten() {
+                let _ = handle.join();
+            }
+            Err(std::io::Error::other("cannot start the client's threads"))
+        }
+    }
+}
+
+/// Sends queued messages, several per system call when they have piled up. Ends when
+/// the queue is closed (client removed or server stopping) or a write fails.
+fn writer_loop(s: &Shared, id: u64, mut stream: TcpStream, rx: &Receiver<Arc<[u8]>>) {
+    let mut batch: Vec<u8> = Vec::with_capacity(64 * 1024);
+    while let Ok(first) = rx.recv() {
+        batch.clear();
+        batch.extend_from_slice(&first);
+        while batch.len() < 60 * 1024 {
+            match rx.try_recv() {
+                Ok(more) => batch.extend_from_slice(&more),
+                Err(_) => break,
+            }
+        }
+        if let Err(e) = stream.write_all(&batch) {
+            s.remove(id, Leave::WriteFailed(e));
+            return;
+        }
+    }
+    // Everything queued was sent: end the stream cleanly.
+    let _ = stream.flush();
+    let _ = stream.shutdown(Shutdown::Write);
+}
+
+/// Reads and answers what the client sends.
+fn reader_loop(s: &Shared, id: u64, mut stream: TcpStream) {
+    let mut decoder = StreamDecoder::new(s.config.max_incoming_body_bytes);
+    let mut buf = [0u8; 4096];
+    let mut ignored: BTreeSet<String> = BTreeSet::new();
+    loop {
+        let n = match stream.read(&mut buf) {
+            Ok(0) => {
+                s.remove(id, Leave::Closed);
+                return;
+            }
+            Ok(n) => n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e) => {
+                s.remove(id, Leave::ReadFailed(e));
+                return;
+            }
+        };
+        decoder.push(&buf[..n]);
+        loop {
+            match decoder.next_packet() {
+                Ok(Some(packet)) => match s.answer(&packet) {
+                    Some(reply) => {
+                        if let Ok(bytes) = encode(&reply) {
+                            s.counters.queries_answered.fetch_add(1, Ordering::Relaxed);
+                            s.send_to(id, bytes.into());
+                        }
+                    }
+                    None => {
+                        let t = packet.message.type_name();
+                        if ignored.len() < 32 && !ignored.contains(t) {
+                            ignored.insert(t.to_string());
+                            s.log(format_args!("client {id}: ignoring {t} messages"));
+                        }
+                    }
+                },
+                Ok(None) => break,
+                Err(e) => {
+                    s.remove(id, Leave::Protocol(e));
+                    return;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emtrack_core::{EulerAngles, SphericalPosition};
+    use emtrack_igtl::decode;
+
+    fn pose() -> Pose {
+        Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 45.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        )
+    }
+
+    fn loopback() -> ServerConfig {
+        ServerConfig::new("127.0.0.1:0".parse().unwrap())
+    }
+
+    fn read_packet(stream: &mut TcpStream) -> Packet {
+        let mut d = StreamDecoder::new(1 << 16);
+        let mut buf = [0u8; 512];
+        loop {
+            if let Some(p) = d.next_packet().unwrap() {
+                return p;
+            }
+            let n = stream.read(&mut buf).unwrap();
+            assert!(n > 0, "server closed the connection");
+            d.push(&buf[..n]);
+        }
+    }
+
+    fn wait_for(mut f: impl FnMut() -> bool) {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while !f() {
+            assert!(Instant::now() < deadline, "timed out");
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    #[test]
+    fn transform_is_the_attitude_in_millimetres() {
+        let p = pose();
+        let t = transform_of(&p);
+        let pt = p.sensor_from_transmitter.matrix().transpose();
+        let r = t.rotation();
+        for i in 0..3 {
+            for j in 0..3 {
+                assert!((f64::from(r[i][j]) - pt[(i, j)]).abs() < 1e-7);
+            }
+        }
+        let mm = t.translation_mm();
+        for i in 0..3 {
+            assert!((f64::from(mm[i]) - 1000.0 * p.position_m[i]).abs() < 1e-4);
+        }
+        // Columns first on the wire: R11 R21 R31 = first column of Pᵀ = first row of P.
+        assert!((f64::from(t.matrix[1]) - p.sensor_from_transmitter[(0, 1)]).abs() < 1e-7);
+        let q = position_of(&p);
+        let [w, x, ..] = p.quat_wxyz();
+        assert_eq!(q.quaternion_xyzw[3], w as f32);
+        assert_eq!(q.quaternion_xyzw[0], x as f32);
+    }
+
+    #[test]
+    fn queries_are_answered() {
+        let server = IgtlServer::bind(loopback()).unwrap();
+        let mut c = TcpStream::connect(server.local_addr()).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        wait_for(|| server.client_count() == 1);
+        // Before any pose: status "not ready", an empty TRANSFORM.
+        c.write_all(&encode(&Packet::new("", Message::GetStatus)).unwrap())
+            .unwrap();
+        match read_packet(&mut c).message {
+            Message::Status(st) => assert_eq!(st.code, status_code::NOT_READY),
+            m => panic!("{m:?}"),
+        }
+        c.write_all(&encode(&Packet::new("", Message::GetTransform)).unwrap())
+            .unwrap();
+        let p = read_packet(&mut c);
+        assert_eq!(p.device_name, "SensorToTracker");
+        assert!(matches!(p.message, Message::Empty { .. }));
+        server.publish(&pose(), 0.25);
+        let streamed = read_packet(&mut c);
+        assert!(matches!(streamed.message, Message::Transform(_)));
+        // GET_TRANS of our device or of any device: the latest pose. Of another: empty.
+        for (name, want_data) in [("", true), ("SensorToTracker", true), ("Other", false)] {
+            c.write_all(&encode(&Packet::new(name, Message::GetTransform)).unwrap())
+                .unwrap();
+            let p = read_packet(&mut c);
+            match p.message {
+                Message::Transform(t) => {
+                    assert!(want_data);
+                    assert_eq!(t, transform_of(&pose()));
+                    assert_eq!(p.timestamp, streamed.timestamp);
+                }
+                Message::Empty { type_name } => {
+                    assert!(!want_data);
+                    assert_eq!(type_name, "TRANSFORM");
+                    assert_eq!(p.device_name, "Other");
+                }
+                m => panic!("{m:?}"),
+            }
+        }
+        // GET_STATUS in header version 2 is answered in version 2.
+        c.write_all(&encode(&Packet::new("", Message::GetStatus).with_version(2)).unwrap())
+            .unwrap();
+        let p = read_packet(&mut c);
+        assert_eq!(p.version, 2);
+        match p.message {
+            Message::Status(st) => assert_eq!((st.code, st.error_name.as_str()), (1, "OK")),
+            m => panic!("{m:?}"),
+        }
+        c.write_all(&encode(&Packet::new("", Message::GetPosition)).unwrap())
+            .unwrap();
+        match read_packet(&mut c).message {
+            Message::Position(q) => assert_eq!(q, position_of(&pose())),
+            m => panic!("{m:?}"),
+        }
+        // Unknown types are ignored: the connection stays and the stream goes on.
+        let unknown = Packet::new(
+            "x",
+            Message::Unknown {
+                type_name: "STRING".into(),
+                body: vec![0, 3, 0, 1, b'a'],
+            },
+        );
+        c.write_all(&encode(&unknown).unwrap()).unwrap();
+        server.publish(&pose(), 0.5);
+        assert!(matches!(read_packet(&mut c).message, Message::Transform(_)));
+        let stats = server.shutdown();
+        assert_eq!(stats.queries_answered, 7);
+        assert_eq!(stats.dropped_protocol, 0);
+        // The server closed the stream after the last message.
+        let mut rest = Vec::new();
+        c.read_to_end(&mut rest).unwrap();
+        assert!(rest.is_empty());
+    }
+
+    #[test]
+    fn garbage_drops_only_that_client() {
+        let server = IgtlServer::bind(loopback()).unwrap();
+        let mut good = TcpStream::connect(server.local_addr()).unwrap();
+        good.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        let mut bad = TcpStream::connect(server.local_addr()).unwrap();
+        bad.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        wait_for(|| server.client_count() == 2);
+        bad.write_all(b"GET / HTTP/1.1\r\nHost: localhost:18944\r\n\r\nxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx")
+            .unwrap();
+        wait_for(|| server.stats().dropped_protocol == 1);
+        let mut rest = Vec::new();
+        // Closed by the server (EOF or reset).
+        let _ = bad.read_to_end(&mut rest);
+        server.publish(&pose(), 0.0);
+        assert!(matches!(read_packet(&mut good).message, Message::Transform(_)));
+        assert_eq!(server.client_count(), 1);
+        // A valid header with a wrong CRC drops the client too.
+        let mut bad_crc = TcpStream::connect(server.local_addr()).unwrap();
+        wait_for(|| server.client_count() == 2);
+        let mut bytes = encode(&Packet::new("", Message::Status(Status::new(1, "OK", ""))))
+            .unwrap();
+        let last = bytes.len() - 2;
+        bytes[last] ^= 0x55;
+        bad_crc.write_all(&bytes).unwrap();
+        wait_for(|| server.stats().dropped_protocol == 2);
+        server.publish(&pose(), 0.1);
+        assert!(matches!(read_packet(&mut good).message, Message::Transform(_)));
+    }
+
+    #[test]
+    fn a_silent_client_is_dropped_and_never_blocks_the_source() {
+        let mut config = loopback();
+        config.queue_messages = 16;
+        let server = IgtlServer::bind(config).unwrap();
+        let _silent = TcpStream::connect(server.local_addr()).unwrap();
+        wait_for(|| server.client_count() == 1);
+        let start = Instant::now();
+        // 106 bytes each: ~21 MB, more than any loopback socket buffers.
+        let mut n = 0;
+        while server.stats().dropped_slow == 0 && n < 200_000 {
+            server.publish(&pose(), n as f64 * 1e-3);
+            n += 1;
+        }
+        let elapsed = start.elapsed();
+        assert_eq!(server.stats().dropped_slow, 1, "after {n} poses");
+        assert_eq!(server.client_count(), 0);
+        // Publishing never waited for the client.
+        assert!(elapsed < Duration::from_secs(5), "{elapsed:?}");
+        let stats = server.shutdown();
+        assert_eq!(stats.published, n);
+    }
+
+    #[test]
+    fn version_2_stream_carries_transform_status() {
+        let mut config = loopback();
+        config.header_version = 2;
+        config.device_name = "Probe".into();
+        config.epoch_unix_s = Some(1_700_000_000.0);
+        let server = IgtlServer::bind(config).unwrap();
+        let mut c = TcpStream::connect(server.local_addr()).unwrap();
+        c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        wait_for(|| server.client_count() == 1);
+        server.publish(&pose(), 2.5);
+        let p = read_packet(&mut c);
+        assert_eq!(p.version, 2);
+        assert_eq!(p.device_name, "Probe");
+        assert_eq!(p.metadata_value("TransformStatus"), Some("OK"));
+        assert_eq!(p.timestamp, Timestamp::from_unix_s(1_700_000_002.5));
+        let bytes = encode(&p).unwrap();
+        assert_eq!(decode(&bytes).unwrap().0, p);
+    }
+}
