@@ -811,26 +811,63 @@ mod tests {
     }
 
     #[test]
-    fn a_silent_client_is_dropped_and_never_blocks_the_source() {
+    fn a_silent_client_is_dropped_and_never_blocks_the_source_or_the_others() {
         let mut config = loopback();
-        config.queue_messages = 16;
+        config.queue_messages = 256;
         let server = IgtlServer::bind(config).unwrap();
         let _silent = TcpStream::connect(server.local_addr()).unwrap();
-        wait_for(|| server.client_count() == 1);
+        let mut reading = TcpStream::connect(server.local_addr()).unwrap();
+        reading
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        wait_for(|| server.client_count() == 2);
+        let reader = std::thread::spawn(move || {
+            let mut d = StreamDecoder::new(1 << 16);
+            let mut buf = vec![0u8; 64 * 1024];
+            let mut n = 0u64;
+            loop {
+                match reading.read(&mut buf) {
+                    Ok(0) | Err(_) => return n,
+                    Ok(k) => d.push(&buf[..k]),
+                }
+                while let Some(p) = d.next_packet().unwrap() {
+                    assert!(matches!(p.message, Message::Transform(_)));
+                    n += 1;
+                }
+            }
+        });
+        // Bursts of 32 poses every millisecond (32 kHz), 106 bytes each, until the
+        // silent client's socket buffers and queue are full.
         let start = Instant::now();
-        // 106 bytes each: ~21 MB, more than any loopback socket buffers.
-        let mut n = 0;
-        while server.stats().dropped_slow == 0 && n < 200_000 {
+        let mut n = 0u64;
+        let mut longest_publish = Duration::ZERO;
+        while server.stats().dropped_slow == 0 && n < 400_000 {
+            for _ in 0..32 {
+                let t0 = Instant::now();
+                server.publish(&pose(), n as f64 * 1e-3);
+                longest_publish = longest_publish.max(t0.elapsed());
+                n += 1;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        for _ in 0..1000 {
             server.publish(&pose(), n as f64 * 1e-3);
             n += 1;
         }
         let elapsed = start.elapsed();
         assert_eq!(server.stats().dropped_slow, 1, "after {n} poses");
-        assert_eq!(server.client_count(), 0);
-        // Publishing never waited for the client.
-        assert!(elapsed < Duration::from_secs(5), "{elapsed:?}");
+        assert_eq!(server.client_count(), 1, "the reading client stays");
+        // Publishing never waited for a client.
+        assert!(longest_publish < Duration::from_millis(100), "{longest_publish:?}");
         let stats = server.shutdown();
         assert_eq!(stats.published, n);
+        let received = reader.join().unwrap();
+        assert_eq!(received, n, "the reading client lost poses");
+        eprintln!(
+            "silent client dropped after {n} poses ({:.1} MB) in {elapsed:?}; longest publish \
+             {longest_publish:?}",
+            n as f64 * 106e-6
+        );
     }
 
     #[test]
