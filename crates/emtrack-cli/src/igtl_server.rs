@@ -30,8 +30,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use emtrack_core::Pose;
 use emtrack_igtl::{
-    Message, MetadataEntry, Packet, Position, Status, StreamDecoder, Timestamp, Transform,
-    encode, status_code, type_names,
+    Message, MetadataEntry, Packet, Position, Status, StreamDecoder, Timestamp, Transform, encode,
+    status_code, type_names,
 };
 
 /// Something that takes the tracker's poses as they are produced: the OpenIGTLink
@@ -230,7 +230,9 @@ impl Shared {
             }
             Leave::WriteFailed(e) => {
                 self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
-                self.log(format_args!("client {id} ({peer}) dropped: write failed: {e}"))
+                self.log(format_args!(
+                    "client {id} ({peer}) dropped: write failed: {e}"
+                ))
             }
             Leave::QueueFull => {
                 self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
@@ -290,11 +292,7 @@ impl Shared {
                         &format!("emtrack: {published} poses streamed"),
                     )
                 } else {
-                    Status::new(
-                        status_code::NOT_READY,
-                        "NotReady",
-                        "emtrack: no pose yet",
-                    )
+                    Status::new(status_code::NOT_READY, "NotReady", "emtrack: no pose yet")
                 };
                 let t = latest.map_or(0.0, |(_, t)| t);
                 (type_names::STATUS, Some((Message::Status(status), t)))
@@ -371,7 +369,10 @@ impl IgtlServer {
     }
 
     /// The bound address (with the actual port when bound to port 0).
-    #[allow(dead_code, reason = "for embedding front ends and the tests; serve logs it")]
+    #[allow(
+        dead_code,
+        reason = "for embedding front ends and the tests; serve logs it"
+    )]
     pub fn local_addr(&self) -> SocketAddr {
         self.local_addr
     }
@@ -694,8 +695,8 @@ mod tests {
             }
         }
         let mm = t.translation_mm();
-        for i in 0..3 {
-            assert!((f64::from(mm[i]) - 1000.0 * p.position_m[i]).abs() < 1e-4);
+        for (i, v) in mm.iter().enumerate() {
+            assert!((f64::from(*v) - 1000.0 * p.position_m[i]).abs() < 1e-4);
         }
         // Columns first on the wire: R11 R21 R31 = first column of Pᵀ = first row of P.
         assert!((f64::from(t.matrix[1]) - p.sensor_from_transmitter[(0, 1)]).abs() < 1e-7);
@@ -784,30 +785,39 @@ mod tests {
     fn garbage_drops_only_that_client() {
         let server = IgtlServer::bind(loopback()).unwrap();
         let mut good = TcpStream::connect(server.local_addr()).unwrap();
-        good.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+        good.set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
         let mut bad = TcpStream::connect(server.local_addr()).unwrap();
         bad.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
         wait_for(|| server.client_count() == 2);
-        bad.write_all(b"GET / HTTP/1.1\r\nHost: localhost:18944\r\n\r\nxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx")
-            .unwrap();
+        bad.write_all(
+            b"GET / HTTP/1.1\r\nHost: localhost:18944\r\n\r\nxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx",
+        )
+        .unwrap();
         wait_for(|| server.stats().dropped_protocol == 1);
         let mut rest = Vec::new();
         // Closed by the server (EOF or reset).
         let _ = bad.read_to_end(&mut rest);
         server.publish(&pose(), 0.0);
-        assert!(matches!(read_packet(&mut good).message, Message::Transform(_)));
+        assert!(matches!(
+            read_packet(&mut good).message,
+            Message::Transform(_)
+        ));
         assert_eq!(server.client_count(), 1);
         // A valid header with a wrong CRC drops the client too.
         let mut bad_crc = TcpStream::connect(server.local_addr()).unwrap();
         wait_for(|| server.client_count() == 2);
-        let mut bytes = encode(&Packet::new("", Message::Status(Status::new(1, "OK", ""))))
-            .unwrap();
+        let mut bytes =
+            encode(&Packet::new("", Message::Status(Status::new(1, "OK", "")))).unwrap();
         let last = bytes.len() - 2;
         bytes[last] ^= 0x55;
         bad_crc.write_all(&bytes).unwrap();
         wait_for(|| server.stats().dropped_protocol == 2);
         server.publish(&pose(), 0.1);
-        assert!(matches!(read_packet(&mut good).message, Message::Transform(_)));
+        assert!(matches!(
+            read_packet(&mut good).message,
+            Message::Transform(_)
+        ));
     }
 
     #[test]
@@ -858,7 +868,10 @@ mod tests {
         assert_eq!(server.stats().dropped_slow, 1, "after {n} poses");
         assert_eq!(server.client_count(), 1, "the reading client stays");
         // Publishing never waited for a client.
-        assert!(longest_publish < Duration::from_millis(100), "{longest_publish:?}");
+        assert!(
+            longest_publish < Duration::from_millis(100),
+            "{longest_publish:?}"
+        );
         let stats = server.shutdown();
         assert_eq!(stats.published, n);
         let received = reader.join().unwrap();
