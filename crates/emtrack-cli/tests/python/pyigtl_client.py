@@ -135,6 +135,8 @@ def check_transform(matrix, expected, p_matrix):
 
 
 def pyigtl_receive(port, device="SensorToTracker"):
+    # pyigtl's receive loop polls with a 10 ms socket timeout and only looks at stop()
+    # between bursts: the servers here stream at 20 Hz so that stop() returns promptly.
     client = pyigtl.OpenIGTLinkClient(host="127.0.0.1", port=port)
     try:
         message = client.wait_for_message(device, timeout=TIMEOUT_S)
@@ -147,7 +149,7 @@ def pyigtl_receive(port, device="SensorToTracker"):
 def test_pyigtl_receives_exact_pose(emtrack, directory):
     expected, p_matrix, s = expected_transform()
     path = write_one_matrix_file(directory, s)
-    server = Server(emtrack, ["--input", path, "--loop", "--rate-hz", "100",
+    server = Server(emtrack, ["--input", path, "--loop", "--rate-hz", "20",
                               "--count", "2000", "--wait-clients", "1"])
     try:
         message = pyigtl_receive(server.port)
@@ -168,7 +170,7 @@ def test_pyigtl_receives_exact_pose(emtrack, directory):
 def test_header_version_2_metadata(emtrack, directory):
     expected, p_matrix, s = expected_transform()
     path = write_one_matrix_file(directory, s)
-    server = Server(emtrack, ["--input", path, "--loop", "--rate-hz", "100",
+    server = Server(emtrack, ["--input", path, "--loop", "--rate-hz", "20",
                               "--count", "2000", "--wait-clients", "1",
                               "--igtl-version", "2", "--device", "Probe"])
     try:
