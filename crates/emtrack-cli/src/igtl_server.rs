@@ -196,17 +196,14 @@ impl Shared {
         Timestamp::from_unix_s(self.epoch_unix_s + t_s)
     }
 
-    /// A data packet of ours in header version `version`.
+    /// A data packet of ours in header version `version`; in version 2 a TRANSFORM
+    /// carries the metadata `TransformStatus = OK`.
     fn packet(&self, message: Message, t_s: f64, version: u16) -> Packet {
         let mut p = Packet::new(&self.config.device_name, message)
             .with_version(version)
             .with_timestamp(self.timestamp(t_s));
-        if version >= 2 {
-            let key = match p.message {
-                Message::Position(_) => "PositionStatus",
-                _ => "TransformStatus",
-            };
-            p.metadata = vec![MetadataEntry::text(key, "OK")];
+        if version >= 2 && matches!(p.message, Message::Transform(_)) {
+            p.metadata = vec![MetadataEntry::text("TransformStatus", "OK")];
         }
         p
     }
