@@ -17,9 +17,6 @@ pub enum DecodeError {
     /// The type name is empty or not printable ASCII.
     #[error("type name is empty or not printable ASCII")]
     InvalidTypeName,
-    /// The device name is not UTF-8 text.
-    #[error("device name is not UTF-8 text")]
-    InvalidDeviceName,
     /// The body is larger than the receiver accepts.
     #[error("body of {size} bytes exceeds the limit of {limit} bytes")]
     BodyTooLarge {

@@ -1,6 +1,6 @@
 //! The 58-byte message header, its timestamp, and the extended header of version 2.
 
-use alloc::string::{String, ToString};
+use alloc::string::String;
 
 use crate::{DEVICE_NAME_SIZE, DecodeError, EXTENDED_HEADER_SIZE, EncodeError, HEADER_SIZE};
 use crate::{TYPE_NAME_SIZE, codec::be};
@@ -128,7 +128,8 @@ pub(crate) fn valid_type_name(name: &[u8]) -> bool {
 }
 
 impl Header {
-    /// Parses the first 58 bytes of `bytes`, checking the version and the names. The
+    /// Parses the first 58 bytes of `bytes`, checking the version and the type name
+    /// (device names that are not UTF-8 are decoded with replacement characters). The
     /// body is not looked at.
     pub fn parse(bytes: &[u8]) -> Result<Self, DecodeError> {
         let h: &[u8; HEADER_SIZE] = bytes
@@ -146,10 +147,10 @@ impl Header {
         if !valid_type_name(type_name) {
             return Err(DecodeError::InvalidTypeName);
         }
+        // Only a name: bytes that are not UTF-8 (a Latin-1 name, say) are replaced
+        // rather than refused.
         let device = field_text(&h[14..14 + DEVICE_NAME_SIZE]);
-        let device_name = core::str::from_utf8(device)
-            .map_err(|_| DecodeError::InvalidDeviceName)?
-            .to_string();
+        let device_name = String::from_utf8_lossy(device).into_owned();
         Ok(Self {
             version,
             // Checked to be ASCII above.
@@ -317,7 +318,7 @@ mod tests {
         assert_eq!(Header::parse(&b), Err(DecodeError::InvalidTypeName));
         let mut b = good;
         b[14] = 0xff;
-        assert_eq!(Header::parse(&b), Err(DecodeError::InvalidDeviceName));
+        assert_eq!(Header::parse(&b).unwrap().device_name, "\u{fffd}");
         assert!(matches!(
             Header::parse(&good[..57]),
             Err(DecodeError::Truncated { needed: 58, .. })
