@@ -134,3 +134,30 @@ impl IgtlArgs {
         c
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn listen_addresses() {
+        assert_eq!(
+            listen_value("18944").unwrap(),
+            "127.0.0.1:18944".parse().unwrap()
+        );
+        assert_eq!(listen_value("[::1]:0").unwrap(), "[::1]:0".parse().unwrap());
+        assert!(listen_value("0.0.0.0:18944").is_ok());
+        assert!(listen_value("localhost:18944").unwrap().ip().is_loopback());
+        assert!(listen_value("nowhere").is_err());
+        assert!(listen_value("127.0.0.1:99999").is_err());
+    }
+
+    #[test]
+    fn device_names() {
+        assert_eq!(device_value("SensorToTracker").unwrap(), "SensorToTracker");
+        assert!(device_value("").is_err());
+        assert!(device_value("ABCDEFGHIJKLMNOPQRSTU").is_err());
+        assert!(device_value("with space").is_err());
+        assert!(device_value("ABCDEFGHIJKLMNOPQRST").is_ok());
+    }
+}
