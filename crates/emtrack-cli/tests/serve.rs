@@ -216,6 +216,9 @@ fn load_test_good_silent_garbage_and_unknown_clients() {
         &POSES.to_string(),
         "--wait-clients",
         "5",
+        // 0.8 s of slack at 5 kHz: the reading clients share two busy cores with CI.
+        "--client-queue",
+        "4096",
     ]);
     let addr = server.addr;
     let started = Instant::now();
