@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod capture;
 mod cli_args;
 mod cmd;
+mod igtl_server;
 mod sim;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
@@ -37,6 +38,9 @@ enum Command {
     /// Poses from raw receiver samples (a WAV or raw f32 capture, or stdin), one record
     /// per frame.
     Track(cmd::track::Args),
+    /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory or
+    /// a file of signal matrices.
+    Serve(cmd::serve::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
     /// Accuracy study over a workspace grid: isotropic, closed form, refined, and the
@@ -62,6 +66,7 @@ fn main() -> ExitCode {
         Some(Command::Simulate(a)) => cmd::simulate::run(&a),
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Track(a)) => cmd::track::run(&a),
+        Some(Command::Serve(a)) => cmd::serve::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
         Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
         Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),
