@@ -430,3 +430,131 @@ fn stdin_source_streams_solved_matrices() {
     let log = drain.join().unwrap().join("\n");
     assert!(log.contains("stopped: 40 poses"), "{log}");
 }
+
+/// Starts `emtrack ARGS` with piped stdin and stdout, returns the child, the OpenIGTLink
+/// address it printed on stderr, and a thread collecting the rest of stderr; waits for
+/// `clients` connections (as logged) after connecting them with `connect_clients`.
+fn spawn_with_address(args: &[&str]) -> (Child, SocketAddr, std::sync::mpsc::Receiver<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let addr: SocketAddr = loop {
+        let line = rx
+            .recv_timeout(Duration::from_secs(20))
+            .expect("address line");
+        if let Some(rest) = line.split("listening on ").nth(1) {
+            break rest.split([',', ' ']).next().unwrap().parse().unwrap();
+        }
+    };
+    (child, addr, rx)
+}
+
+fn wait_for_log(rx: &std::sync::mpsc::Receiver<String>, needle: &str) {
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(line) = rx.recv_timeout(Duration::from_millis(100))
+            && line.contains(needle)
+        {
+            return;
+        }
+    }
+    panic!("no log line containing {needle:?}");
+}
+
+fn capture_bytes(frames: &str) -> Vec<u8> {
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-cap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join(format!("cap-{frames}.wav"));
+    let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+        .args([
+            "simulate",
+            "--capture",
+            path.to_str().unwrap(),
+            "--count",
+            frames,
+            "--noise",
+            "0.01%",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    std::fs::read(&path).unwrap()
+}
+
+#[test]
+fn issue6_track_igtl_records_and_streams_at_once() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let wav = capture_bytes("40");
+    let (mut child, addr, log) =
+        spawn_with_address(&["track", "--capture", "-", "--igtl", "127.0.0.1:0"]);
+    let mut c = connect(addr);
+    wait_for_log(&log, "connected");
+    let mut stdin = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || {
+        stdin.write_all(&wav).unwrap();
+    });
+    let mut stdout = child.stdout.take().unwrap();
+    let records = std::thread::spawn(move || {
+        let mut text = String::new();
+        stdout.read_to_string(&mut text).unwrap();
+        text
+    });
+    let got = read_all(&mut c);
+    writer.join().unwrap();
+    assert!(child.wait().unwrap().success());
+    let text = records.join().unwrap();
+    assert_eq!(text.lines().count(), 40, "one record per frame");
+    assert!(
+        text.lines()
+            .all(|l| l.contains("\"frame\"") && l.contains("\"r_m\""))
+    );
+    assert_eq!(got.transforms, 40, "every pose streamed");
+}
+
+#[test]
+fn issue6_serve_capture_streams_a_capture_file() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let wav = capture_bytes("30");
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-cap-{}", std::process::id()));
+    let path = dir.join("serve-input.wav");
+    std::fs::write(&path, &wav).unwrap();
+    let mut server = Server::start(&[
+        "--capture",
+        path.to_str().unwrap(),
+        "--rate-hz",
+        "0",
+        "--wait-clients",
+        "1",
+    ]);
+    let mut c = connect(server.addr);
+    let got = read_all(&mut c);
+    assert_eq!(
+        server.wait(Duration::from_secs(30)),
+        Some(0),
+        "{}",
+        server.log_text()
+    );
+    assert_eq!(got.transforms, 30, "{}", server.log_text());
+    // Live from standard input too.
+    let (mut child, addr, log) =
+        spawn_with_address(&["serve", "--listen", "127.0.0.1:0", "--capture", "-"]);
+    let mut c = connect(addr);
+    wait_for_log(&log, "connected");
+    let mut stdin = child.stdin.take().unwrap();
+    stdin.write_all(&wav).unwrap();
+    drop(stdin);
+    let got = read_all(&mut c);
+    assert!(child.wait().unwrap().success());
+    assert_eq!(got.transforms, 30);
+}

@@ -2,7 +2,7 @@
 
 use std::io::BufReader;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, sync_channel};
@@ -14,6 +14,7 @@ use emtrack_io::MatrixReader;
 use rand::{SeedableRng, rngs::StdRng};
 
 use crate::cli_args::{IgtlArgs, TrackingArgs, listen_value};
+use crate::cmd::track::{CaptureArgs, CapturePoses};
 use crate::igtl_server::{IgtlServer, PoseSink};
 use crate::sim::{Noise, demo_trajectory, simulate};
 
@@ -33,9 +34,17 @@ pub struct Args {
     #[command(flatten)]
     pub igtl: IgtlArgs,
     /// Signal matrices to track and stream (nine numbers per line, as for `solve`), or -
-    /// for standard input (live). Without it: the built-in demo trajectory.
-    #[arg(long)]
+    /// for standard input (live). Without it (and without --capture): the built-in demo
+    /// trajectory.
+    #[arg(long, conflicts_with = "capture")]
     pub input: Option<PathBuf>,
+    /// A raw capture to demodulate, track and stream (as for `track`: WAV, or raw f32
+    /// with --raw-f32), or - for standard input (live). A file is paced at its own frame
+    /// rate unless --rate-hz is given.
+    #[arg(long, value_name = "FILE|-")]
+    pub capture: Option<PathBuf>,
+    #[command(flatten)]
+    pub capture_options: CaptureArgs,
     #[command(flatten)]
     pub tracking: TrackingArgs,
     /// Poses per second for the demo and file sources (0: as fast as possible).
@@ -153,7 +162,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         bail!("--rate-hz {r}: must be a finite number ≥ 0");
     }
     let stdin = args.input.as_ref().is_some_and(|p| p.as_os_str() == "-");
-    if stdin && args.repeat {
+    let capture_stdin = args.capture.as_ref().is_some_and(|p| p.as_os_str() == "-");
+    if (stdin || capture_stdin) && args.repeat {
         bail!("--loop needs a file: standard input cannot be replayed");
     }
     let tracker = args.tracking.tracker()?;
@@ -171,10 +181,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         limit: args.count,
         done: 0,
     };
-    let result = match &args.input {
-        None => stream_demo(args, tracker, &server, &stop, &mut budget),
-        Some(_) if stdin => stream_stdin(args, tracker, &server, &stop, &mut budget),
-        Some(path) => stream_file(args, path, tracker, &server, &stop, &mut budget),
+    let result = match (&args.input, &args.capture) {
+        (_, Some(path)) => stream_capture(args, path, &server, &stop, &mut budget),
+        (None, None) => stream_demo(args, tracker, &server, &stop, &mut budget),
+        (Some(_), None) if stdin => stream_stdin(args, tracker, &server, &stop, &mut budget),
+        (Some(path), None) => stream_file(args, path, tracker, &server, &stop, &mut budget),
     };
     if stop.load(Ordering::Relaxed) {
         eprintln!("emtrack: signal received, shutting down");
@@ -298,4 +309,55 @@ fn stream_stdin(
         }
     }
     Ok(())
+}
+
+/// A capture: demodulated and tracked frame by frame (as `track` does), each pose
+/// published with its frame time. A file is paced at its frame rate (or --rate-hz);
+/// standard input is taken as it comes, so a live acquisition is streamed as it is
+/// recorded.
+fn stream_capture(
+    args: &Args,
+    path: &Path,
+    sink: &dyn PoseSink,
+    stop: &AtomicBool,
+    budget: &mut Budget,
+) -> anyhow::Result<()> {
+    let live = path.as_os_str() == "-";
+    let mut skipped = Skipped { n: 0 };
+    loop {
+        let mut poses = CapturePoses::open(path, &args.capture_options, &args.tracking)?;
+        let rate = if live {
+            args.rate_hz
+        } else {
+            Some(args.rate_hz.unwrap_or_else(|| poses.frame_rate_hz()))
+        };
+        let mut pacer = Pacer::new(rate);
+        let mut frames = 0u64;
+        while let Some(frame) = poses.next_frame()? {
+            if budget.exhausted() {
+                return Ok(());
+            }
+            frames += 1;
+            if pacer.next(stop).is_none() {
+                return Ok(());
+            }
+            match (&frame.pose, &frame.record.error) {
+                (Some(pose), _) => {
+                    sink.publish(pose, frame.t_s);
+                    budget.done += 1;
+                }
+                (None, error) => skipped.report(
+                    &path.display().to_string(),
+                    frame.record.frame.unwrap_or(0),
+                    &error.as_deref().unwrap_or("no pose"),
+                ),
+            }
+        }
+        if frames == 0 {
+            bail!("{}: no complete frame", path.display());
+        }
+        if !args.repeat || budget.exhausted() || stop.load(Ordering::Relaxed) {
+            return Ok(());
+        }
+    }
 }

@@ -1,22 +1,21 @@
 //! `emtrack track`: poses from raw receiver samples (SPEC §4, §5.3).
 
-use std::path::PathBuf;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use emtrack_core::Tracker;
+use emtrack_core::{Pose, Tracker};
 use emtrack_dsp::{Demodulator, Framing};
 use emtrack_io::{PoseRecord, PoseWriter};
 
 use crate::capture::{Capture, CaptureError, DetectorArg, FramingArgs, OpenOptions};
-use crate::cli_args::{Format, TrackingArgs};
+use crate::cli_args::{Format, IgtlArgs, TrackingArgs, listen_value};
+use crate::igtl_server::{IgtlServer, PoseSink};
 
-/// The capture options of every command that tracks a capture (`track`, and later a
-/// capture as the pose source of `serve`).
+/// How to read a capture, shared by every command that tracks one (`track`, and `serve`
+/// with a capture as its pose source); the path itself is each command's own argument.
 #[derive(clap::Args, Debug, Clone)]
 pub struct CaptureArgs {
-    /// The capture: a file, or - for standard input.
-    #[arg(long, value_name = "FILE|-")]
-    pub capture: PathBuf,
     /// The capture is raw interleaved little-endian f32, not WAV.
     #[arg(long)]
     pub raw_f32: bool,
@@ -40,6 +39,9 @@ pub struct CaptureArgs {
 /// complete; frames with saturated samples carry "clipped": N.
 #[derive(clap::Args, Debug)]
 pub struct Args {
+    /// The capture: a file, or - for standard input.
+    #[arg(long, value_name = "FILE|-")]
+    pub capture: PathBuf,
     #[command(flatten)]
     pub source: CaptureArgs,
     #[command(flatten)]
@@ -47,6 +49,22 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
+    /// Also stream every pose over OpenIGTLink, listening on this address (HOST:PORT or
+    /// a port on loopback), while the records are written.
+    #[arg(long, value_name = "ADDR", value_parser = listen_value)]
+    pub igtl: Option<SocketAddr>,
+    #[command(flatten)]
+    pub igtl_options: IgtlArgs,
+}
+
+/// One frame of a capture: its record, and the pose to stream if it has one.
+pub struct Frame {
+    /// The output record.
+    pub record: PoseRecord,
+    /// The solved pose (`None` for an error record).
+    pub pose: Option<Pose>,
+    /// Start of the frame, seconds.
+    pub t_s: f64,
 }
 
 /// A capture turned into pose records frame by frame, in bounded memory.
@@ -64,11 +82,15 @@ pub struct CapturePoses {
 
 impl CapturePoses {
     /// Opens the capture and sets up the demodulator and the tracker.
-    pub fn open(source: &CaptureArgs, tracking: &TrackingArgs) -> anyhow::Result<Self> {
+    pub fn open(
+        path: &Path,
+        source: &CaptureArgs,
+        tracking: &TrackingArgs,
+    ) -> anyhow::Result<Self> {
         let tracker = tracking.tracker()?;
         let gains = *tracker.gains();
         let capture = Capture::open(&OpenOptions {
-            path: &source.capture,
+            path,
             raw_f32: source.raw_f32,
             channels: source.channels,
             sample_rate_hz: source.framing.sample_rate,
@@ -92,7 +114,7 @@ impl CapturePoses {
             frame: 0,
             offset_skipped: false,
             done: false,
-            live: source.capture.as_os_str() == "-",
+            live: path.as_os_str() == "-",
         })
     }
 
@@ -122,10 +144,16 @@ impl CapturePoses {
         Ok(true)
     }
 
-    /// The next frame's record (`frame`, `t_s`, the pose or an error, `clipped`), or
-    /// `None` at the end of the capture (a trailing partial frame is reported on stderr).
-    /// Truncated or unreadable data is an error naming the capture and sample offset.
-    pub fn next_record(&mut self) -> anyhow::Result<Option<PoseRecord>> {
+    /// The frame rate of the capture (frames per second).
+    pub fn frame_rate_hz(&self) -> f64 {
+        1.0 / (self.framing.frame_start_s(1) - self.framing.frame_start_s(0))
+    }
+
+    /// The next frame: its record (`frame`, `t_s`, the pose or an error, `clipped`) and,
+    /// when solved, its pose; `None` at the end of the capture (a trailing partial frame
+    /// is reported on stderr). Truncated or unreadable data is an error naming the
+    /// capture and sample offset.
+    pub fn next_frame(&mut self) -> anyhow::Result<Option<Frame>> {
         if self.done {
             return Ok(None);
         }
@@ -156,33 +184,54 @@ impl CapturePoses {
             return Ok(None);
         }
         let t_s = self.framing.frame_start_s(frame);
-        let record = match self.demod.demodulate(&self.buf, channels) {
-            Ok(d) => match self.tracker.solve(&d.s) {
-                Ok(solved) => PoseRecord::solved(&solved),
-                Err(e) => PoseRecord::error(e.to_string()),
+        let (record, pose) = match self.demod.demodulate(&self.buf, channels) {
+            Ok(d) => {
+                let (record, pose) = match self.tracker.solve(&d.s) {
+                    Ok(solved) => (PoseRecord::solved(&solved), Some(solved.pose)),
+                    Err(e) => (PoseRecord::error(e.to_string()), None),
+                };
+                (record.with_clipped(d.clipped_samples), pose)
             }
-            .with_clipped(d.clipped_samples),
-            Err(e) => PoseRecord::error(e.to_string()),
+            Err(e) => (PoseRecord::error(e.to_string()), None),
         };
         self.frame += 1;
-        Ok(Some(record.at_frame(frame, t_s)))
+        Ok(Some(Frame {
+            record: record.at_frame(frame, t_s),
+            pose,
+            t_s,
+        }))
     }
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let mut poses = CapturePoses::open(&args.source, &args.tracking)?;
+    // The server first: a capture on standard input blocks until its header arrives,
+    // and a client should be able to connect before that.
+    let server = match args.igtl {
+        Some(addr) => Some(
+            IgtlServer::bind(args.igtl_options.config(addr))
+                .with_context(|| format!("--igtl: cannot listen on {addr}"))?,
+        ),
+        None => None,
+    };
+    let mut poses = CapturePoses::open(&args.capture, &args.source, &args.tracking)?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     let mut writer = PoseWriter::new(out, args.format.into());
     let result = (|| -> anyhow::Result<()> {
-        while let Some(record) = poses.next_record()? {
-            writer.write(&record)?;
-            if poses.is_live() {
+        while let Some(frame) = poses.next_frame()? {
+            writer.write(&frame.record)?;
+            if poses.is_live() || server.is_some() {
                 writer.flush()?;
+            }
+            if let (Some(server), Some(pose)) = (&server, &frame.pose) {
+                server.publish(pose, frame.t_s);
             }
         }
         Ok(())
     })();
     writer.flush()?;
+    if let Some(server) = server {
+        server.shutdown();
+    }
     result
 }
