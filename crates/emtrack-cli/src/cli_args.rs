@@ -1,8 +1,12 @@
 //! Argument types shared by several commands.
 
+use std::path::PathBuf;
+
 use clap::ValueEnum;
-use emtrack_core::{GainMatrix, HemisphereMode, Tracker};
-use emtrack_io::{GainSource, OutputFormat, parse_hemisphere};
+use emtrack_core::{CoilModel, DEFAULT_DISTORTION_THRESHOLD, GainMatrix, HemisphereMode, Tracker};
+use emtrack_io::{GainSource, OutputFormat, load_coils, parse_hemisphere};
+
+use crate::sim::Noise;
 
 /// `--gains G`: a named set or a calibration file.
 pub fn gains_value(text: &str) -> Result<GainSource, String> {
@@ -58,13 +62,62 @@ pub struct TrackingArgs {
     /// Solver.
     #[arg(long, value_enum, default_value = DEFAULT_METHOD)]
     pub method: Method,
+    /// Forward model of the refinement: dipole (the paper's) or characterized (the
+    /// coils of --coils: gains, axes, centres, finite sizes).
+    #[arg(long, value_enum, default_value = "dipole")]
+    pub model: ModelKind,
+    /// Coil characterization file (TOML, docs/design.md). Its gain matrix replaces
+    /// --gains; with --model dipole only that gain matrix is used.
+    #[arg(long, value_name = "FILE")]
+    pub coils: Option<PathBuf>,
+    /// Measurement noise assumed by the distortion indicator: SIGMA (signal units) or
+    /// P% of each matrix's largest element.
+    #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
+    pub noise_sigma: Noise,
+    /// Flag a record as "distorted" above this distortion (default: the χ²₃ 99.9 %
+    /// quantile, a 0.1 % false-alarm rate on clean data).
+    #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD)]
+    pub distortion_threshold: f64,
+}
+
+/// `--model`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum ModelKind {
+    /// Concentric orthogonal point dipoles with the gain matrix (the paper, eq. 6).
+    #[default]
+    Dipole,
+    /// The characterized coils of --coils.
+    Characterized,
+}
+
+/// Loads `--coils FILE`.
+pub fn load_coil_model(path: &std::path::Path) -> anyhow::Result<CoilModel> {
+    load_coils(path).map_err(|e| anyhow::anyhow!("--coils {e}"))
 }
 
 impl TrackingArgs {
     /// The tracker these options describe.
     pub fn tracker(&self) -> anyhow::Result<Tracker> {
-        let gains = load_gains(&self.gains)?;
-        Ok(Tracker::new(gains, self.hemisphere).with_method(self.method.into()))
+        let coils = self.coils.as_deref().map(load_coil_model).transpose()?;
+        let gains = match &coils {
+            Some(c) => *c.gains(),
+            None => load_gains(&self.gains)?,
+        };
+        anyhow::ensure!(
+            self.distortion_threshold > 0.0,
+            "--distortion-threshold must be positive"
+        );
+        let tracker = Tracker::new(gains, self.hemisphere)
+            .with_method(self.method.into())
+            .with_noise(self.noise_sigma.into())
+            .with_distortion_threshold(self.distortion_threshold);
+        Ok(match (self.model, coils) {
+            (ModelKind::Dipole, _) => tracker,
+            (ModelKind::Characterized, Some(c)) => tracker.with_model(c),
+            (ModelKind::Characterized, None) => {
+                anyhow::bail!("--model characterized needs --coils FILE")
+            }
+        })
     }
 }
 

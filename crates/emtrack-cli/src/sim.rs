@@ -61,6 +61,15 @@ impl Noise {
     }
 }
 
+impl From<Noise> for emtrack_core::NoiseLevel {
+    fn from(n: Noise) -> Self {
+        match n {
+            Noise::Absolute(s) => Self::Absolute(s),
+            Noise::Relative(r) => Self::Relative(r),
+        }
+    }
+}
+
 impl std::fmt::Display for Noise {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

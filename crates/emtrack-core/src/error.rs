@@ -69,4 +69,8 @@ pub enum SolveError {
         /// Largest `|S ⊘ G|` element.
         scale: f64,
     },
+    /// The forward model could not be evaluated at the start pose (a receiver point on
+    /// a transmitter coil, or a non-finite prediction).
+    #[error("the forward model is undefined at this pose (receiver on a transmitter coil?)")]
+    ModelUndefined,
 }

@@ -36,6 +36,10 @@
 extern crate std;
 
 pub mod angle;
+pub mod coils;
+pub mod elliptic;
+pub mod field;
+pub mod forward;
 pub mod error;
 pub mod gains;
 pub mod hardware;
@@ -45,7 +49,9 @@ pub mod pose;
 pub mod solver;
 pub mod tracker;
 
+pub use coils::{Coil, CoilError, CoilModel, CoilShape, Sphere};
 pub use error::{GainError, SolveError};
+pub use forward::{DipoleModel, FieldModel, central_difference_jacobian};
 pub use gains::GainMatrix;
 pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
@@ -54,7 +60,10 @@ pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{
     ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
 };
-pub use tracker::{HemisphereMode, Method, Solved, Tracker, Uncertainty};
+pub use tracker::{
+    DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, Method, NoiseLevel, Solved, Tracker, Uncertainty,
+    distortion,
+};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;

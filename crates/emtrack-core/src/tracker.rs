@@ -3,7 +3,10 @@
 
 use nalgebra::Matrix3;
 
-use crate::{ClosedForm, GainMatrix, Hemisphere, Pose, Refine, SolveError, relative_residual};
+use crate::{
+    ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError,
+    relative_residual,
+};
 
 /// Which solver a tracker runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -40,6 +43,58 @@ impl Default for HemisphereMode {
     }
 }
 
+/// The measurement noise the tracker assumes, for the distortion indicator.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NoiseLevel {
+    /// iid Gaussian with this standard deviation, in signal units.
+    Absolute(f64),
+    /// iid Gaussian with this standard deviation relative to the largest `|S|` element
+    /// of each matrix (`Relative(0.001)` is 0.1 %).
+    Relative(f64),
+}
+
+impl Default for NoiseLevel {
+    /// 0.1 % of the largest element, the project's default noise everywhere.
+    fn default() -> Self {
+        Self::Relative(1e-3)
+    }
+}
+
+impl NoiseLevel {
+    /// The standard deviation for a matrix `s`.
+    pub fn sigma_for(&self, s: &Matrix3<f64>) -> f64 {
+        match *self {
+            Self::Absolute(sigma) => sigma,
+            Self::Relative(fraction) => fraction * s.amax(),
+        }
+    }
+}
+
+/// The default distortion threshold, `√(q/3)` with `q = 16.266` the 99.9 % quantile of
+/// χ² with 3 degrees of freedom: a clean record (noise as assumed, model exact) is
+/// flagged with probability 0.1 %.
+///
+/// # Reference
+/// Abramowitz & Stegun, Table 26.8 (χ² percentage points).
+pub const DEFAULT_DISTORTION_THRESHOLD: f64 = 2.328_53;
+
+/// The distortion indicator `√(χ²/3)`, `χ² = ‖S − Ŝ‖²_F/σ²`: after the maximum-likelihood
+/// fit, 9 signals − 6 pose parameters leave 3 degrees of freedom, so on clean data
+/// `χ²` is χ²₃-distributed and the indicator is about 1 (0 for a perfect fit); a field
+/// the model does not explain (metal nearby, a wrong model) makes it large.
+/// `None` for `σ ≤ 0` or non-finite input.
+///
+/// # Reference
+/// Standard χ² goodness of fit of a least-squares estimate, e.g. Bar-Shalom, Li,
+/// Kirubarajan, *Estimation with Applications to Tracking and Navigation* (2001) §2.6.
+pub fn distortion(s: &Matrix3<f64>, s_hat: &Matrix3<f64>, sigma: f64) -> Option<f64> {
+    if !(sigma > 0.0 && sigma.is_finite()) {
+        return None;
+    }
+    let d = libm::sqrt((s - s_hat).norm_squared() / (sigma * sigma) / 3.0);
+    d.is_finite().then_some(d)
+}
+
 /// A solved record: the pose and its relative model misfit `‖S − Ŝ‖/‖S‖`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Solved {
@@ -49,6 +104,11 @@ pub struct Solved {
     pub residual: f64,
     /// From the refinement's `σ̂²(JᵀJ)⁻¹`; `None` for the closed form.
     pub uncertainty: Option<Uncertainty>,
+    /// The distortion indicator [`distortion`] with the tracker's noise level; `None`
+    /// without a noise level.
+    pub distortion: Option<f64>,
+    /// Whether `distortion` exceeds the tracker's threshold.
+    pub distorted: bool,
 }
 
 /// Turns signal matrices into poses, one after another.
@@ -59,6 +119,9 @@ pub struct Tracker {
     refine: Refine,
     hemisphere: HemisphereMode,
     previous: Option<Pose>,
+    model: Option<CoilModel>,
+    noise: NoiseLevel,
+    distortion_threshold: f64,
 }
 
 impl Tracker {
@@ -71,7 +134,38 @@ impl Tracker {
             refine: Refine::default(),
             hemisphere,
             previous: None,
+            model: None,
+            noise: NoiseLevel::default(),
+            distortion_threshold: DEFAULT_DISTORTION_THRESHOLD,
         }
+    }
+
+    /// The same tracking against a characterized model ([`CoilModel`]): the refinement
+    /// minimizes the misfit under that model, starting from the closed form under the
+    /// dipole model with the model's gains (which replace the tracker's). The closed-form
+    /// method still uses the dipole model with these gains.
+    pub fn with_model(mut self, model: CoilModel) -> Self {
+        self.gains = *model.gains();
+        self.model = Some(model);
+        self
+    }
+
+    /// The same with another assumed noise level (for the distortion indicator).
+    pub fn with_noise(mut self, noise: NoiseLevel) -> Self {
+        self.noise = noise;
+        self
+    }
+
+    /// The same with another distortion threshold (default
+    /// [`DEFAULT_DISTORTION_THRESHOLD`]).
+    pub fn with_distortion_threshold(mut self, threshold: f64) -> Self {
+        self.distortion_threshold = threshold;
+        self
+    }
+
+    /// The characterized model, if any.
+    pub fn model(&self) -> Option<&CoilModel> {
+        self.model.as_ref()
     }
 
     /// The same with another method.
@@ -103,10 +197,13 @@ impl Tracker {
             (HemisphereMode::Fixed(h), _) | (HemisphereMode::Auto(h), None) => h,
             (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
         };
-        let (pose, uncertainty) = match self.method {
-            Method::ClosedForm => (self.refine.start.solve(s, &self.gains, &hemisphere)?, None),
-            Method::Refined => {
-                let r = self.refine.solve(s, &self.gains, &hemisphere)?;
+        let (pose, uncertainty) = match (self.method, &self.model) {
+            (Method::ClosedForm, _) => (self.refine.start.solve(s, &self.gains, &hemisphere)?, None),
+            (Method::Refined, model) => {
+                let r = match model {
+                    None => self.refine.solve(s, &self.gains, &hemisphere)?,
+                    Some(m) => self.refine.solve_model(s, m, &self.gains, &hemisphere)?,
+                };
                 let u = Uncertainty {
                     position_std_m: r.position_std_m(),
                     attitude_std_rad: r.attitude_std_rad(),
@@ -115,10 +212,28 @@ impl Tracker {
             }
         };
         self.previous = Some(pose);
+        let (residual, distortion) = match &self.model {
+            None => {
+                let s_hat = crate::signal_matrix(&self.gains, &pose);
+                (
+                    relative_residual(s, &self.gains, &pose),
+                    distortion(s, &s_hat, self.noise.sigma_for(s)),
+                )
+            }
+            Some(m) => match FieldModel::signals(m, &pose) {
+                Some(s_hat) => (
+                    (s - s_hat).norm() / s.norm(),
+                    distortion(s, &s_hat, self.noise.sigma_for(s)),
+                ),
+                None => (f64::NAN, None),
+            },
+        };
         Ok(Solved {
             pose,
-            residual: relative_residual(s, &self.gains, &pose),
+            residual,
             uncertainty,
+            distortion,
+            distorted: distortion.is_some_and(|d| d > self.distortion_threshold),
         })
     }
 

@@ -15,10 +15,12 @@
 
 pub mod args;
 pub mod calibration;
+pub mod coils;
 pub mod matrix_input;
 pub mod pose_output;
 
 pub use args::{GainSource, parse_hemisphere};
 pub use calibration::{CalibrationError, CalibrationFile};
+pub use coils::{CoilsError, coils_from_toml_str, load_coils};
 pub use matrix_input::{InputError, MatrixReader, parse_line};
 pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};

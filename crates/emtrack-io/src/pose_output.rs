@@ -63,6 +63,13 @@ pub struct PoseFields {
     /// One-sigma attitude uncertainty about the transmitter x, y, z axes (refined method).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub attitude_std_rad: Option<[f64; 3]>,
+    /// Distortion indicator `√(χ²/3)` after the fit (0 for a perfect fit, about 1 on
+    /// clean data with the assumed noise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distortion: Option<f64>,
+    /// Whether `distortion` exceeds the threshold (the field is not what the model says).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub distorted: Option<bool>,
 }
 
 impl PoseFields {
@@ -83,6 +90,8 @@ impl PoseFields {
             residual,
             position_std_m: None,
             attitude_std_rad: None,
+            distortion: None,
+            distorted: None,
         }
     }
 }
@@ -105,6 +114,10 @@ impl PoseRecord {
         if let Some(u) = solved.uncertainty {
             fields.position_std_m = Some(u.position_std_m);
             fields.attitude_std_rad = Some(u.attitude_std_rad);
+        }
+        if let Some(d) = solved.distortion {
+            fields.distortion = Some(d);
+            fields.distorted = Some(solved.distorted);
         }
         Self {
             line: None,
@@ -140,7 +153,7 @@ impl PoseRecord {
     }
 }
 
-const CSV_HEADER: [&str; 24] = [
+const CSV_HEADER: [&str; 26] = [
     "line",
     "frame",
     "t_s",
@@ -165,6 +178,8 @@ const CSV_HEADER: [&str; 24] = [
     "attitude_std_x_rad",
     "attitude_std_y_rad",
     "attitude_std_z_rad",
+    "distortion",
+    "distorted",
 ];
 
 /// Writes pose records in one format.
@@ -237,6 +252,9 @@ impl<W: Write> PoseWriter<W> {
                     Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
                     None => row.extend(std::iter::repeat_n(String::new(), 6)),
                 }
+                let p = record.pose.as_ref();
+                row.push(opt(p.and_then(|p| p.distortion).map(|v| v.to_string())));
+                row.push(opt(p.and_then(|p| p.distorted).map(|v| v.to_string())));
                 w.write_record(&row).map_err(csv_io)
             }
         }
@@ -318,7 +336,7 @@ mod tests {
         drop(w);
         let text = String::from_utf8(out).unwrap();
         let mut r = csv::Reader::from_reader(text.as_bytes());
-        assert_eq!(r.headers().unwrap().len(), 24);
+        assert_eq!(r.headers().unwrap().len(), 26);
         let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
         assert_eq!(rows.len(), 2);
         assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);

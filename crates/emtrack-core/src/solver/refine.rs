@@ -4,7 +4,7 @@
 use nalgebra::{Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
 
 use super::small::{Cholesky6, mul};
-use crate::{GainMatrix, Hemisphere, Pose, SolveError, solver::ClosedForm};
+use crate::{FieldModel, GainMatrix, Hemisphere, Pose, SolveError, solver::ClosedForm};
 
 /// 9 residuals × 6 parameters: `∂vec(Ŝ)/∂(p, ε)`, `vec` column-major.
 pub type Jacobian = SMatrix<f64, 9, 6>;
@@ -242,6 +242,116 @@ impl Refine {
     }
 }
 
+impl Refine {
+    /// The pose minimizing `‖S − Ŝ(pose)‖²_F` under any forward model (e.g. the
+    /// characterized coils, [`crate::CoilModel`]), by Levenberg–Marquardt from the
+    /// closed form under the dipole model with `start_gains` (for a characterized model,
+    /// its [`FieldModel::dipole_gains`]). [`Refine::solve`] is the special case of the
+    /// dipole model, kept separate for speed.
+    ///
+    /// A model that is not even in `p` (non-concentric coils) has no exact mirror
+    /// solution: if the refined pose leaves the hemisphere, it is refined again from the
+    /// mirrored start and the better fit is kept. At most `max(max_iterations, 16)`
+    /// accepted steps. `SolveError::ModelUndefined` if the model cannot be evaluated at
+    /// the start.
+    ///
+    /// # Reference
+    /// Nocedal & Wright, *Numerical Optimization*, 2nd ed., §10.3 (Levenberg–Marquardt);
+    /// the paper, eq. 7–17 (the start).
+    pub fn solve_model<M: FieldModel + ?Sized>(
+        &self,
+        s: &Matrix3<f64>,
+        model: &M,
+        start_gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+    ) -> Result<Refined, SolveError> {
+        let start = self.start.solve(s, start_gains, hemisphere)?;
+        let first = self
+            .refine_model_from(s, model, start)
+            .ok_or(SolveError::ModelUndefined)?;
+        if first.pose.position_m.dot(hemisphere.direction()) >= 0.0 {
+            return Ok(first);
+        }
+        let mirrored = Pose::new(-start.position_m, start.sensor_from_transmitter);
+        let second = self.refine_model_from(s, model, mirrored);
+        Ok(match second {
+            Some(r) if r.pose.position_m.dot(hemisphere.direction()) >= 0.0 => r,
+            _ => {
+                let mut r = first;
+                r.pose.position_m = -r.pose.position_m;
+                r
+            }
+        })
+    }
+
+    /// Levenberg–Marquardt under `model` from `start` (no hemisphere rule). `None` if the
+    /// model is undefined at the start.
+    pub fn refine_model_from<M: FieldModel + ?Sized>(
+        &self,
+        s: &Matrix3<f64>,
+        model: &M,
+        start: Pose,
+    ) -> Option<Refined> {
+        let mut pose = start;
+        let (s_hat, j) = model.signals_and_jacobian(&pose)?;
+        let mut residual = s - s_hat;
+        let cost_start = residual.norm_squared();
+        let mut cost = cost_start;
+        let floor = (1e-15 * s.norm()) * (1e-15 * s.norm());
+        let (mut jtj, mut jtr) = normal_equations(&j, &residual);
+        let mut mu = 0.0;
+        let mut iterations = 0;
+        let mut rejections = 0;
+        let max_iterations = self.max_iterations.max(16);
+        while iterations < max_iterations && rejections < 8 && cost > floor {
+            let mut a = jtj;
+            for i in 0..6 {
+                a[(i, i)] *= 1.0 + mu;
+            }
+            let Some(chol) = Cholesky6::new(&a) else {
+                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+                rejections += 1;
+                continue;
+            };
+            let step = chol.solve(&jtr);
+            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+            if predicted.is_nan() || predicted <= 1e-9 * cost {
+                break;
+            }
+            let candidate = apply(&pose, &step);
+            let cand = model.signals(&candidate).map(|m| s - m);
+            match cand {
+                Some(cand_residual) if cand_residual.norm_squared() <= cost => {
+                    let Some((cand_s_hat, cand_j)) = model.signals_and_jacobian(&candidate) else {
+                        break;
+                    };
+                    pose = candidate;
+                    residual = s - cand_s_hat;
+                    cost = residual.norm_squared();
+                    (jtj, jtr) = normal_equations(&cand_j, &residual);
+                    mu *= 0.1;
+                    iterations += 1;
+                }
+                _ => {
+                    mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+                    rejections += 1;
+                }
+            }
+        }
+        let sigma2 = cost.max(0.0) / 3.0;
+        let covariance = Cholesky6::new(&jtj)
+            .map(|c| c.inverse() * sigma2)
+            .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
+        Some(Refined {
+            pose,
+            covariance,
+            iterations,
+            cost_start,
+            cost,
+        })
+    }
+}
+
 /// The Cramér–Rao bound of a pose: the covariance no unbiased estimator can beat under
 /// iid Gaussian noise of standard deviation `sigma` on each of the nine signals.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -255,6 +365,15 @@ impl CramerRao {
     /// `None` where the information is singular.
     pub fn new(gains: &GainMatrix, pose: &Pose, sigma: f64) -> Option<Self> {
         let (_, j) = model_and_jacobian(gains, pose);
+        let inv = j.tr_mul(&j).try_inverse()?;
+        Some(Self {
+            covariance: inv * (sigma * sigma),
+        })
+    }
+
+    /// The bound under any forward model (its Jacobian at `pose`).
+    pub fn from_model<M: FieldModel + ?Sized>(model: &M, pose: &Pose, sigma: f64) -> Option<Self> {
+        let (_, j) = model.signals_and_jacobian(pose)?;
         let inv = j.tr_mul(&j).try_inverse()?;
         Some(Self {
             covariance: inv * (sigma * sigma),
