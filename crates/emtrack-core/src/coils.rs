@@ -262,7 +262,11 @@ impl CoilModel {
 
     /// The paper's model: concentric, orthogonal point dipoles with gains `G`.
     pub fn ideal(gains: GainMatrix) -> Self {
-        Self::new(gains, [0, 1, 2].map(Coil::ideal), [0, 1, 2].map(Coil::ideal))
+        Self::new(
+            gains,
+            [0, 1, 2].map(Coil::ideal),
+            [0, 1, 2].map(Coil::ideal),
+        )
     }
 
     /// Gains `G[r][t]`.

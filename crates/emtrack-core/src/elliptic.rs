@@ -191,7 +191,10 @@ mod tests {
         for m in [1e-6, 0.1, 0.3, 0.5, 0.77, 0.999] {
             let (k, e) = (ellip_k(m).unwrap(), ellip_e(m).unwrap());
             let (k1, e1) = (ellip_k(1.0 - m).unwrap(), ellip_e(1.0 - m).unwrap());
-            assert!((e * k1 + e1 * k - k * k1 - FRAC_PI_2).abs() < 1e-14, "m = {m}");
+            assert!(
+                (e * k1 + e1 * k - k * k1 - FRAC_PI_2).abs() < 1e-14,
+                "m = {m}"
+            );
         }
     }
 

@@ -143,7 +143,9 @@ mod tests {
     #[test]
     fn loop_on_axis_is_the_closed_form() {
         let a = 0.01;
-        for z in [-1e3, -1.0, -0.03, -1e-3, 0.0, 1e-9, 1e-3, 0.005, 0.02, 10.0, 1e4] {
+        for z in [
+            -1e3, -1.0, -0.03, -1e-3, 0.0, 1e-9, 1e-3, 0.005, 0.02, 10.0, 1e4,
+        ] {
             let (fz, fr) = loop_field_cylindrical(a, 0.0, z).unwrap();
             let exact = 2.0 / libm::pow(a * a + z * z, 1.5);
             assert!(((fz - exact) / exact).abs() < 1e-14, "z = {z}");

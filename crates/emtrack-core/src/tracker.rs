@@ -198,7 +198,9 @@ impl Tracker {
             (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
         };
         let (pose, uncertainty) = match (self.method, &self.model) {
-            (Method::ClosedForm, _) => (self.refine.start.solve(s, &self.gains, &hemisphere)?, None),
+            (Method::ClosedForm, _) => {
+                (self.refine.start.solve(s, &self.gains, &hemisphere)?, None)
+            }
             (Method::Refined, model) => {
                 let r = match model {
                     None => self.refine.solve(s, &self.gains, &hemisphere)?,

@@ -85,12 +85,16 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
             Some(_) => Err(format!("{name}: {key} must be finite and non-zero")),
         }
     };
-    let gain = factor(raw.gain, "gain")? * factor(raw.area_m2, "area_m2")? * factor(raw.turns, "turns")?;
+    let gain =
+        factor(raw.gain, "gain")? * factor(raw.area_m2, "area_m2")? * factor(raw.turns, "turns")?;
     let axis = raw
         .axis
         .map(Vector3::from)
         .unwrap_or_else(|| *Coil::ideal(index).axis());
-    let centre = raw.centre_m.map(Vector3::from).unwrap_or_else(Vector3::zeros);
+    let centre = raw
+        .centre_m
+        .map(Vector3::from)
+        .unwrap_or_else(Vector3::zeros);
     let shape = match raw.shape.as_deref().unwrap_or("point") {
         "point" => CoilShape::Point,
         "circle" => CoilShape::Circle {
@@ -100,7 +104,9 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
         },
         "rectangle" => {
             let (Some(width_m), Some(height_m)) = (raw.width_m, raw.height_m) else {
-                return Err(format!("{name}: shape \"rectangle\" needs width_m and height_m"));
+                return Err(format!(
+                    "{name}: shape \"rectangle\" needs width_m and height_m"
+                ));
             };
             let width_axis = raw
                 .width_axis

@@ -250,8 +250,10 @@ impl Refine {
     /// dipole model, kept separate for speed.
     ///
     /// A model that is not even in `p` (non-concentric coils) has no exact mirror
-    /// solution: if the refined pose leaves the hemisphere, it is refined again from the
-    /// mirrored start and the better fit is kept. At most `max(max_iterations, 16)`
+    /// solution: if the refined pose is outside the hemisphere or within 0.1·R of its
+    /// plane, it is refined again from its mirror image and the better fit is kept —
+    /// unless that one is outside the hemisphere and the one inside fits within a factor
+    /// four of it (far from the plane the hemisphere rule decides, as for the dipole). At most `max(max_iterations, 16)`
     /// accepted steps. `SolveError::ModelUndefined` if the model cannot be evaluated at
     /// the start.
     ///
@@ -269,19 +271,30 @@ impl Refine {
         let first = self
             .refine_model_from(s, model, start)
             .ok_or(SolveError::ModelUndefined)?;
-        if first.pose.position_m.dot(hemisphere.direction()) >= 0.0 {
+        let h = hemisphere.direction();
+        let side = |r: &Refined| r.pose.position_m.dot(h);
+        if side(&first) >= 0.1 * first.pose.position_m.norm() {
             return Ok(first);
         }
-        let mirrored = Pose::new(-start.position_m, start.sensor_from_transmitter);
-        let second = self.refine_model_from(s, model, mirrored);
-        Ok(match second {
-            Some(r) if r.pose.position_m.dot(hemisphere.direction()) >= 0.0 => r,
-            _ => {
-                let mut r = first;
-                r.pose.position_m = -r.pose.position_m;
-                r
-            }
-        })
+        // Outside the hemisphere or near its plane: also refine from the mirror image.
+        let mirrored = Pose::new(-first.pose.position_m, first.pose.sensor_from_transmitter);
+        let Some(second) = self.refine_model_from(s, model, mirrored) else {
+            return Ok(first);
+        };
+        let (best, other) = if second.cost < first.cost {
+            (second, first)
+        } else {
+            (first, second)
+        };
+        // The better fit, unless it is outside the hemisphere and the other, inside, fits
+        // within a factor 4 of it.
+        Ok(
+            if side(&best) < 0.0 && side(&other) >= 0.0 && !(best.cost < 0.25 * other.cost) {
+                other
+            } else {
+                best
+            },
+        )
     }
 
     /// Levenberg–Marquardt under `model` from `start` (no hemisphere rule). `None` if the
