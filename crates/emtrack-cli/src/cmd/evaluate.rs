@@ -7,8 +7,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, ensure};
 use emtrack_core::{
-    ClosedForm, CramerRao, EulerAngles, GainMatrix, Hemisphere, Pose, Refine, nalgebra::Vector3,
-    signal_matrix,
+    ClosedForm, CoilModel, CramerRao, EulerAngles, GainMatrix, Hemisphere, Pose, Refine,
+    nalgebra::Vector3,
 };
 use emtrack_io::GainSource;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -16,7 +16,7 @@ use rand::{SeedableRng, rngs::StdRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::cli_args::{gains_value, load_gains};
+use crate::cli_args::{ModelKind, gains_value, load_coil_model, load_gains};
 use crate::sim::Noise;
 
 /// Accuracy study: a grid of positions over a workspace (default a 50 mm grid over
@@ -56,6 +56,14 @@ pub struct Args {
     /// Write SVG plots into this directory (error versus distance, error map on z = 0).
     #[arg(long)]
     pub plot: Option<PathBuf>,
+    /// Simulated hardware: a coil characterization file (TOML) instead of point dipoles
+    /// with --gains; its gain matrix is then the gains.
+    #[arg(long, value_name = "FILE")]
+    pub coils: Option<PathBuf>,
+    /// Forward model of the refined method (and of the Cramér–Rao bound): dipole, or
+    /// characterized (the --coils model, exact for the simulated hardware).
+    #[arg(long, value_enum, default_value = "dipole")]
+    pub model: ModelKind,
 }
 
 fn parse_box(text: &str) -> Result<[f64; 6], String> {
@@ -118,8 +126,11 @@ struct Item {
     failures: [usize; 3],
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_item(
     args: &Args,
+    hardware: &CoilModel,
+    characterized: bool,
     gains: &GainMatrix,
     iso: &GainMatrix,
     hemisphere: &Hemisphere,
@@ -131,9 +142,26 @@ fn run_item(
         position_m,
         orientation(orientation_index).sensor_from_transmitter(),
     );
-    let s = signal_matrix(gains, &truth);
-    let sigma = args.noise.sigma_for(&s);
-    let crb = CramerRao::new(gains, &truth, sigma.max(f64::MIN_POSITIVE));
+    let Some(s) = hardware.signals(&truth) else {
+        // A grid point on a coil: every trial fails.
+        return Item {
+            point,
+            distance_m: position_m.norm(),
+            crb_position_m: f64::NAN,
+            crb_attitude_rad: f64::NAN,
+            estimates: Default::default(),
+            position_err: Default::default(),
+            attitude_err: Default::default(),
+            flips: [0; 3],
+            failures: [args.trials; 3],
+        };
+    };
+    let sigma = args.noise.sigma_for(&s).max(f64::MIN_POSITIVE);
+    let crb = if characterized {
+        CramerRao::from_model(hardware, &truth, sigma)
+    } else {
+        CramerRao::new(gains, &truth, sigma)
+    };
     let mut rng = StdRng::seed_from_u64(
         args.seed
             ^ (point as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
@@ -156,7 +184,12 @@ fn run_item(
         let results = [
             ClosedForm::default().solve(&noisy, iso, hemisphere),
             ClosedForm::default().solve(&noisy, gains, hemisphere),
-            refine.solve(&noisy, gains, hemisphere).map(|r| r.pose),
+            if characterized {
+                refine.solve_model(&noisy, hardware, gains, hemisphere)
+            } else {
+                refine.solve(&noisy, gains, hemisphere)
+            }
+            .map(|r| r.pose),
         ];
         for (m, r) in results.into_iter().enumerate() {
             match r {
@@ -202,6 +235,9 @@ pub struct MethodStats {
 #[derive(Debug, Serialize)]
 struct Report {
     gains: String,
+    /// The simulated hardware (a coil file, or "point dipoles") and the refined model.
+    hardware: String,
+    model: String,
     noise: String,
     trials: usize,
     grid_mm: f64,
@@ -245,7 +281,16 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.grid_mm.is_finite() && args.grid_mm > 0.0,
         "--grid-mm must be a positive number"
     );
-    let gains = load_gains(&args.gains)?;
+    let hardware = match &args.coils {
+        Some(path) => load_coil_model(path)?,
+        None => CoilModel::ideal(load_gains(&args.gains)?),
+    };
+    ensure!(
+        args.model == ModelKind::Dipole || args.coils.is_some(),
+        "--model characterized needs --coils FILE"
+    );
+    let characterized = args.model == ModelKind::Characterized;
+    let gains = *hardware.gains();
     let iso = gains
         .isotropic_mean()
         .context("isotropic mean of the gains")?;
@@ -291,7 +336,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let items: Vec<Item> = work
         .par_iter()
         .map(|&(i, o)| {
-            let item = run_item(args, &gains, &iso, &hemisphere, i, o, points[i]);
+            let item = run_item(
+                args,
+                &hardware,
+                characterized,
+                &gains,
+                &iso,
+                &hemisphere,
+                i,
+                o,
+                points[i],
+            );
             bar.inc(1);
             item
         })
@@ -369,10 +424,30 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             failures: items.iter().map(|it| it.failures[m]).sum(),
         });
     }
-    let crb_pos: Vec<f64> = items.iter().map(|it| it.crb_position_m).collect();
-    let crb_att: Vec<f64> = items.iter().map(|it| it.crb_attitude_rad).collect();
+    let crb_pos: Vec<f64> = items
+        .iter()
+        .map(|it| it.crb_position_m)
+        .filter(|v| v.is_finite())
+        .collect();
+    let crb_att: Vec<f64> = items
+        .iter()
+        .map(|it| it.crb_attitude_rad)
+        .filter(|v| v.is_finite())
+        .collect();
     let report = Report {
-        gains: args.gains.to_string(),
+        gains: match &args.coils {
+            Some(p) => format!("{} (coil file)", p.display()),
+            None => args.gains.to_string(),
+        },
+        hardware: match &args.coils {
+            Some(p) => p.display().to_string(),
+            None => "point dipoles".into(),
+        },
+        model: if characterized {
+            "characterized".into()
+        } else {
+            "dipole".into()
+        },
         noise: args.noise.to_string(),
         trials: args.trials,
         grid_mm: args.grid_mm,
@@ -419,6 +494,10 @@ fn print_markdown(r: &Report) {
         r.orientations,
         r.trials,
         r.seed
+    );
+    println!(
+        "Simulated hardware: {}; refined (ML) and the bound use the {} model.",
+        r.hardware, r.model
     );
     println!(
         "Cramér–Rao bound (RMS over the grid): position {:.3} mm, attitude {:.4}°.\n",

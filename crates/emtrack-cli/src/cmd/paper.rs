@@ -1,7 +1,8 @@
 //! `emtrack paper`: the paper's Table 2 reproduced with the dipole model.
 
 use emtrack_core::{
-    ClosedForm, EulerAngles, GainMatrix, Hemisphere, Pose, SphericalPosition, signal_matrix,
+    ClosedForm, Coil, CoilModel, CoilShape, EulerAngles, GainMatrix, Hemisphere, Pose,
+    SphericalPosition, nalgebra::Vector3, signal_matrix,
 };
 use serde::Serialize;
 
@@ -13,6 +14,11 @@ pub struct Args {
     /// Print a JSON array of rows instead of tables.
     #[arg(long)]
     pub json: bool,
+    /// Also compute the table with finite transmitter coils: circular loops of this
+    /// radius (metres) on the three axes, instead of point dipoles, and compare the
+    /// deviations with the paper's anisotropic rows (plus a scan of radii).
+    #[arg(long, value_name = "RADIUS_M")]
+    pub finite_coils: Option<f64>,
 }
 
 /// One row of Table 2.
@@ -101,6 +107,173 @@ pub fn emtrack_rows(solver: ClosedForm) -> Vec<Row> {
     rows
 }
 
+/// Table 1's gains with three circular transmitter loops of radius `radius_m` on the
+/// coordinate axes at the origin, and a point receiver (point dipoles for radius 0).
+pub fn finite_transmitter(radius_m: f64) -> Option<CoilModel> {
+    if radius_m == 0.0 {
+        return Some(CoilModel::ideal(GainMatrix::paper_simulation()));
+    }
+    let shape = CoilShape::Circle { radius_m };
+    let mut tx = [Coil::ideal(0); 3];
+    for (i, c) in tx.iter_mut().enumerate() {
+        *c = Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).ok()?;
+    }
+    Some(CoilModel::new(
+        GainMatrix::paper_simulation(),
+        tx,
+        [0, 1, 2].map(Coil::ideal),
+    ))
+}
+
+/// The emtrack rows from the finite-transmitter field: the signals of each station
+/// under [`finite_transmitter`], solved by the paper's dipole-model algorithm with the
+/// anisotropic and the isotropic gains (models "anisotropic-finite", "isotropic-finite").
+pub fn finite_rows(solver: ClosedForm, radius_m: f64) -> Option<Vec<Row>> {
+    let model = finite_transmitter(radius_m)?;
+    let gains = GainMatrix::paper_simulation();
+    let isotropic = GainMatrix::paper_simulation_isotropic();
+    let mut rows = Vec::new();
+    for station in [1u8, 2] {
+        let s = model.signals(&truth(station))?;
+        for (name, g) in [("isotropic-finite", &isotropic), ("anisotropic-finite", &gains)] {
+            let pose = solver.solve(&s, g, &Hemisphere::PLUS_X).ok()?;
+            rows.push(row(station, name, &pose));
+        }
+    }
+    Some(rows)
+}
+
+/// A row's pose (any Euler angles, also θ outside ±90°).
+fn row_pose(r: &Row) -> Pose {
+    Pose::from_spherical_euler(
+        SphericalPosition::from_degrees(r.r_m, r.alpha_deg, r.beta_deg),
+        EulerAngles::from_degrees(r.psi_deg, r.theta_deg, r.phi_deg),
+    )
+}
+
+/// Deviation of a row from the station's theoretical pose: the angle between the
+/// pointing vectors and the attitude error, degrees (independent of R, which the paper
+/// prints to two decimals only).
+pub fn deviation_deg(r: &Row) -> (f64, f64) {
+    let t = truth(r.station);
+    let p = row_pose(r);
+    let cos = p.position_m.normalize().dot(&t.position_m.normalize());
+    (
+        cos.clamp(-1.0, 1.0).acos().to_degrees(),
+        p.attitude_error_rad(&t).to_degrees(),
+    )
+}
+
+/// RMS over both stations of (direction, attitude) differences between the finite-coil
+/// anisotropic rows and the paper's anisotropic rows, degrees, as rotation angles
+/// between the poses.
+pub fn mismatch_to_paper_deg(finite: &[Row]) -> (f64, f64) {
+    let printed = printed_rows();
+    let (mut d2, mut a2) = (0.0, 0.0);
+    for station in [1u8, 2] {
+        let f = finite
+            .iter()
+            .find(|r| r.station == station && r.model == "anisotropic-finite")
+            .expect("two stations");
+        let p = printed
+            .iter()
+            .find(|r| r.station == station && r.model == "anisotropic")
+            .expect("two stations");
+        let (fp, pp) = (row_pose(f), row_pose(p));
+        let cos = fp.position_m.normalize().dot(&pp.position_m.normalize());
+        d2 += cos.clamp(-1.0, 1.0).acos().to_degrees().powi(2);
+        a2 += fp.attitude_error_rad(&pp).to_degrees().powi(2);
+    }
+    ((d2 / 2.0).sqrt(), (a2 / 2.0).sqrt())
+}
+
+fn print_finite(radius_m: f64) -> anyhow::Result<()> {
+    let rows = finite_rows(ClosedForm::paper(), radius_m)
+        .ok_or_else(|| anyhow::anyhow!("--finite-coils {radius_m}: not a usable radius"))?;
+    let printed = printed_rows();
+    println!(
+        "\nWith finite transmitter coils (circular loops of radius {:.1} mm, exact loop field;\n\
+         point receiver; solved with the dipole-model closed form as printed):\n",
+        radius_m * 1e3
+    );
+    for station in [1u8, 2] {
+        println!(
+            "Station {station}                      {:>6} {:>8} {:>8} {:>8} {:>8} {:>8}   dir. dev.  att. dev.",
+            "R (m)", "α (°)", "β (°)", "ψ (°)", "θ (°)", "φ (°)"
+        );
+        for (label, r) in [
+            (
+                "isotropic, finite coils",
+                rows.iter()
+                    .find(|r| r.station == station && r.model == "isotropic-finite"),
+            ),
+            (
+                "isotropic (paper)",
+                printed
+                    .iter()
+                    .find(|r| r.station == station && r.model == "isotropic"),
+            ),
+            (
+                "anisotropic, finite coils",
+                rows.iter()
+                    .find(|r| r.station == station && r.model == "anisotropic-finite"),
+            ),
+            (
+                "anisotropic (paper)",
+                printed
+                    .iter()
+                    .find(|r| r.station == station && r.model == "anisotropic"),
+            ),
+        ] {
+            let r = r.expect("both stations");
+            let (d, a) = deviation_deg(r);
+            println!(
+                "  {label:<26} {:>6.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}   {d:>7.3}°  {a:>7.3}°",
+                r.r_m, r.alpha_deg, r.beta_deg, r.psi_deg, r.theta_deg, r.phi_deg
+            );
+        }
+        println!();
+    }
+    println!("Deviation from the theoretical pose (pointing direction, attitude) of the anisotropic");
+    println!("rows versus the loop radius (the paper's: station 1 and 2 above):");
+    println!("  radius mm   st.1 dir °  st.1 att °   st.2 dir °  st.2 att °   RMS mismatch to paper dir °, att °");
+    for radius in [0.0, 0.01, 0.02, 0.025, 0.03, 0.035, 0.04, 0.05, 0.075, 0.1, radius_m] {
+        let Some(r) = finite_rows(ClosedForm::paper(), radius) else {
+            continue;
+        };
+        let dev = |st: u8| {
+            deviation_deg(
+                r.iter()
+                    .find(|x| x.station == st && x.model == "anisotropic-finite")
+                    .expect("two stations"),
+            )
+        };
+        let ((d1, a1), (d2, a2)) = (dev(1), dev(2));
+        let (md, ma) = mismatch_to_paper_deg(&r);
+        println!(
+            "  {:>9.1}   {d1:>10.3}  {a1:>10.3}   {d2:>10.3}  {a2:>10.3}   {md:>10.3}  {ma:>7.3}",
+            radius * 1e3
+        );
+    }
+    let (best_mm, best) = (1..=100)
+        .filter_map(|mm| {
+            let r = finite_rows(ClosedForm::paper(), mm as f64 * 1e-3)?;
+            Some((mm, mismatch_to_paper_deg(&r)))
+        })
+        .min_by(|a, b| a.1.0.total_cmp(&b.1.0))
+        .ok_or_else(|| anyhow::anyhow!("no usable radius"))?;
+    let point = mismatch_to_paper_deg(
+        &finite_rows(ClosedForm::paper(), 0.0).ok_or_else(|| anyhow::anyhow!("point dipoles"))?,
+    );
+    println!(
+        "\nBest-fitting loop radius for the pointing direction (1 mm steps): {best_mm} mm, RMS direction\n\
+         mismatch to the paper's anisotropic rows {:.3}° (point dipoles: {:.3}°); attitude mismatch\n\
+         {:.3}° (point dipoles: {:.3}°).",
+        best.0, point.0, best.1, point.1
+    );
+    Ok(())
+}
+
 /// The paper's printed rows.
 pub fn printed_rows() -> Vec<Row> {
     PRINTED
@@ -137,7 +310,18 @@ fn print_row(label: &str, r: &Row) {
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let ours = emtrack_rows(ClosedForm::paper());
     let printed = printed_rows();
+    if let Some(radius) = args.finite_coils {
+        anyhow::ensure!(
+            radius.is_finite() && radius > 0.0 && radius < 0.25,
+            "--finite-coils {radius}: the loop radius must be between 0 and 0.25 m (inside the stations)"
+        );
+    }
     if args.json {
+        let finite = match args.finite_coils {
+            Some(radius) => finite_rows(ClosedForm::paper(), radius)
+                .ok_or_else(|| anyhow::anyhow!("--finite-coils {radius}: not a usable radius"))?,
+            None => Vec::new(),
+        };
         let mut all: Vec<&Row> = Vec::new();
         for station in [1u8, 2] {
             for model in ["theoretical", "isotropic", "anisotropic"] {
@@ -148,6 +332,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                     );
                 }
             }
+            all.extend(finite.iter().filter(|r| r.station == station));
         }
         println!("{}", serde_json::to_string_pretty(&all)?);
         return Ok(());
@@ -212,6 +397,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     println!("isotropic rows are:");
     for r in polished.iter().filter(|r| r.model == "isotropic") {
         print_row(&format!("station {} isotropic", r.station), r);
+    }
+    if let Some(radius) = args.finite_coils {
+        print_finite(radius)?;
     }
     Ok(())
 }
