@@ -135,7 +135,10 @@ pub fn finite_rows(solver: ClosedForm, radius_m: f64) -> Option<Vec<Row>> {
     let mut rows = Vec::new();
     for station in [1u8, 2] {
         let s = model.signals(&truth(station))?;
-        for (name, g) in [("isotropic-finite", &isotropic), ("anisotropic-finite", &gains)] {
+        for (name, g) in [
+            ("isotropic-finite", &isotropic),
+            ("anisotropic-finite", &gains),
+        ] {
             let pose = solver.solve(&s, g, &Hemisphere::PLUS_X).ok()?;
             rows.push(row(station, name, &pose));
         }
@@ -234,10 +237,16 @@ fn print_finite(radius_m: f64) -> anyhow::Result<()> {
         }
         println!();
     }
-    println!("Deviation from the theoretical pose (pointing direction, attitude) of the anisotropic");
+    println!(
+        "Deviation from the theoretical pose (pointing direction, attitude) of the anisotropic"
+    );
     println!("rows versus the loop radius (the paper's: station 1 and 2 above):");
-    println!("  radius mm   st.1 dir °  st.1 att °   st.2 dir °  st.2 att °   RMS mismatch to paper dir °, att °");
-    for radius in [0.0, 0.01, 0.02, 0.025, 0.03, 0.035, 0.04, 0.05, 0.075, 0.1, radius_m] {
+    println!(
+        "  radius mm   st.1 dir °  st.1 att °   st.2 dir °  st.2 att °   RMS mismatch to paper dir °, att °"
+    );
+    for radius in [
+        0.0, 0.01, 0.02, 0.025, 0.03, 0.035, 0.04, 0.05, 0.075, 0.1, radius_m,
+    ] {
         let Some(r) = finite_rows(ClosedForm::paper(), radius) else {
             continue;
         };

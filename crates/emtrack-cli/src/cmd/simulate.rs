@@ -59,7 +59,9 @@ fn parse_sphere(text: &str) -> Result<Sphere, String> {
         .collect::<Result<_, _>>()
         .map_err(|_| format!("{text:?}: expected X,Y,Z,RADIUS_M[,K]"))?;
     if !(v.len() == 4 || v.len() == 5) || !v.iter().all(|x| x.is_finite()) {
-        return Err(format!("{text:?}: expected four or five finite numbers X,Y,Z,RADIUS_M[,K]"));
+        return Err(format!(
+            "{text:?}: expected four or five finite numbers X,Y,Z,RADIUS_M[,K]"
+        ));
     }
     if v[3] <= 0.0 {
         return Err(format!("{text:?}: the radius must be positive"));
