@@ -3,10 +3,7 @@
 
 use nalgebra::Matrix3;
 
-use crate::{
-    ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError,
-    relative_residual,
-};
+use crate::{ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError};
 
 /// Which solver a tracker runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -216,9 +213,10 @@ impl Tracker {
         self.previous = Some(pose);
         let (residual, distortion) = match &self.model {
             None => {
+                // relative_residual(s, gains, pose), with Ŝ computed once.
                 let s_hat = crate::signal_matrix(&self.gains, &pose);
                 (
-                    relative_residual(s, &self.gains, &pose),
+                    (s - s_hat).norm() / s.norm(),
                     distortion(s, &s_hat, self.noise.sigma_for(s)),
                 )
             }

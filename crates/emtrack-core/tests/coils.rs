@@ -568,3 +568,44 @@ fn issue7_distortion_flag_catches_a_sphere_that_moves_the_pose() {
         }
     }
 }
+
+mod props {
+    use super::*;
+    use emtrack_core::elliptic::{ellip_cos2, ellip_d, ellip_e, ellip_k};
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(2000))]
+
+        #[test]
+        fn loop_field_never_panics(a in any::<f64>(), rho in any::<f64>(), z in any::<f64>()) {
+            if let Some((fz, fr)) = loop_field_cylindrical(a, rho, z) {
+                prop_assert!(fz.is_finite() && fr.is_finite());
+            }
+        }
+
+        #[test]
+        fn elliptic_never_panic(m in any::<f64>()) {
+            let _ = (ellip_k(m), ellip_e(m), ellip_d(m), ellip_cos2(m));
+        }
+
+        #[test]
+        fn loop_matches_the_dipole_far_away(x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0) {
+            let d = Vector3::new(x, y, z);
+            prop_assume!(d.norm() > 0.1);
+            let a = 1e-3;
+            let n = Vector3::new(0.0, 0.0, 1.0);
+            let b = circular_loop_field(a, &n, &d).unwrap();
+            let dip = dipole_field(&n, &d).unwrap();
+            // Octupole correction (a/r)² times a factor of order one.
+            let tol = 4.0 * (a / d.norm()).powi(2);
+            prop_assert!((b - dip).norm() <= tol * dip.norm(), "{} vs {}", b, dip);
+        }
+
+        #[test]
+        fn distortion_never_panics(v in prop::array::uniform9(any::<f64>()), sigma in any::<f64>()) {
+            let s = Matrix3::from_column_slice(&v);
+            let _ = emtrack_core::distortion(&s, &Matrix3::zeros(), sigma);
+        }
+    }
+}
