@@ -18,7 +18,7 @@
 /// # Reference
 /// Carlson 1995, algorithm for `R_F`; DLMF 19.36.1.
 pub fn carlson_rf(x: f64, y: f64, z: f64) -> Option<f64> {
-    if !(x >= 0.0 && y >= 0.0 && z >= 0.0) || !(x + y + z).is_finite() {
+    if !(x >= 0.0 && y >= 0.0 && z >= 0.0 && (x + y + z).is_finite()) {
         return None;
     }
     if (x == 0.0) as u8 + (y == 0.0) as u8 + (z == 0.0) as u8 > 1 {
@@ -50,7 +50,7 @@ pub fn carlson_rf(x: f64, y: f64, z: f64) -> Option<f64> {
 /// # Reference
 /// Carlson 1995, algorithm for `R_D`; DLMF 19.36.2.
 pub fn carlson_rd(x: f64, y: f64, z: f64) -> Option<f64> {
-    if !(x >= 0.0 && y >= 0.0 && z > 0.0 && x + y > 0.0) || !(x + y + z).is_finite() {
+    if !(x >= 0.0 && y >= 0.0 && z > 0.0 && x + y > 0.0 && (x + y + z).is_finite()) {
         return None;
     }
     const ERRTOL: f64 = 5e-4;
@@ -95,7 +95,7 @@ pub fn carlson_rd(x: f64, y: f64, z: f64) -> Option<f64> {
 /// # Reference
 /// DLMF 19.25.1.
 pub fn ellip_k(m: f64) -> Option<f64> {
-    if !(m < 1.0) {
+    if m.is_nan() || m >= 1.0 {
         return None;
     }
     carlson_rf(0.0, 1.0 - m, 1.0)
@@ -120,7 +120,7 @@ pub fn ellip_e(m: f64) -> Option<f64> {
 /// # Reference
 /// DLMF 19.25.1 (with 19.2.6's notation `D(k)`).
 pub fn ellip_d(m: f64) -> Option<f64> {
-    if !(m < 1.0) {
+    if m.is_nan() || m >= 1.0 {
         return None;
     }
     Some(carlson_rd(0.0, 1.0 - m, 1.0)? / 3.0)
@@ -134,7 +134,7 @@ pub fn ellip_d(m: f64) -> Option<f64> {
 /// # Reference
 /// Derived here from the binomial series; cf. DLMF 19.5.1 for the series of `K`.
 pub fn ellip_cos2(m: f64) -> Option<f64> {
-    if !(m < 1.0) {
+    if m.is_nan() || m >= 1.0 {
         return None;
     }
     if m.abs() < 0.05 {

@@ -19,7 +19,7 @@ use crate::elliptic::{ellip_cos2, ellip_d};
 #[inline]
 pub fn dipole_field(n: &Vector3<f64>, d: &Vector3<f64>) -> Option<Vector3<f64>> {
     let r2 = d.norm_squared();
-    if !(r2 > 0.0) || !r2.is_finite() {
+    if !r2.is_finite() || r2 <= 0.0 {
         return None;
     }
     let inv_r5 = 1.0 / (r2 * r2 * libm::sqrt(r2));
@@ -55,7 +55,7 @@ pub fn loop_field_cylindrical(a: f64, rho: f64, z: f64) -> Option<(f64, f64)> {
     let two_a_rho = 2.0 * a * rho;
     let alpha2 = (a - rho) * (a - rho) + z * z; // = a² + r² − 2aρ, without cancellation
     let beta2 = a * a + r2 + two_a_rho;
-    if !(alpha2 > 0.0) || !beta2.is_finite() {
+    if alpha2.is_nan() || alpha2 <= 0.0 || !beta2.is_finite() {
         return None;
     }
     let m = 2.0 * two_a_rho / beta2;
@@ -96,7 +96,7 @@ pub fn circular_loop_field(a: f64, n: &Vector3<f64>, d: &Vector3<f64>) -> Option
 fn segment_field(r1: &Vector3<f64>, r2: &Vector3<f64>) -> Option<Vector3<f64>> {
     let (l1, l2) = (r1.norm(), r2.norm());
     let den = l1 * l2 * (l1 * l2 + r1.dot(r2));
-    if !(den > 0.0) {
+    if den.is_nan() || den <= 0.0 {
         return None;
     }
     Some(r1.cross(r2) * ((l1 + l2) / den))

@@ -289,7 +289,10 @@ impl Refine {
         // The better fit, unless it is outside the hemisphere and the other, inside, fits
         // within a factor 4 of it.
         Ok(
-            if side(&best) < 0.0 && side(&other) >= 0.0 && !(best.cost < 0.25 * other.cost) {
+            if side(&best) < 0.0
+                && side(&other) >= 0.0
+                && (best.cost.is_nan() || best.cost >= 0.25 * other.cost)
+            {
                 other
             } else {
                 best
