@@ -137,6 +137,14 @@ pub fn ellip_cos2(m: f64) -> Option<f64> {
     if m.is_nan() || m >= 1.0 {
         return None;
     }
+    ellip_cos2_with_d(m, ellip_d(m)?)
+}
+
+/// [`ellip_cos2`] when `D(m)` is already known (saves one `R_D`).
+pub fn ellip_cos2_with_d(m: f64, d: f64) -> Option<f64> {
+    if m.is_nan() || m >= 1.0 {
+        return None;
+    }
     if m.abs() < 0.05 {
         let mut c = 0.5; // c_1
         let mut mn = m; // m^n
@@ -153,7 +161,7 @@ pub fn ellip_cos2(m: f64) -> Option<f64> {
         }
         Some(-core::f64::consts::FRAC_PI_2 * sum)
     } else {
-        Some(ellip_k(m)? - 2.0 * ellip_d(m)?)
+        Some(ellip_k(m)? - 2.0 * d)
     }
 }
 

@@ -9,7 +9,7 @@ use core::f64::consts::PI;
 
 use nalgebra::Vector3;
 
-use crate::elliptic::{ellip_cos2, ellip_d};
+use crate::elliptic::{ellip_cos2_with_d, ellip_d};
 
 /// Field of a point dipole of unit moment along unit vector `n`, at offset `d` from it:
 /// `(3d(n·d) − n|d|²)/|d|⁵`. `None` at `d = 0`.
@@ -60,7 +60,7 @@ pub fn loop_field_cylindrical(a: f64, rho: f64, z: f64) -> Option<(f64, f64)> {
     }
     let m = 2.0 * two_a_rho / beta2;
     let d = ellip_d(m)?;
-    let f2 = ellip_cos2(m)?;
+    let f2 = ellip_cos2_with_d(m, d)?;
     let beta = libm::sqrt(beta2);
     let pre = 4.0 / (PI * a * alpha2 * beta);
     let fz = pre * (2.0 * a * d * ((a * a + z * z) - rho * rho) / beta2 + (a - rho) * f2);

@@ -22,6 +22,13 @@ pub trait FieldModel {
 
     /// The gains of the dipole approximation of this model (for the closed-form start).
     fn dipole_gains(&self) -> &GainMatrix;
+
+    /// A cheap approximation of the Jacobian for the refinement's iterations, if the
+    /// model has one (the exact [`FieldModel::signals_and_jacobian`] is then evaluated
+    /// once at the end, for the last step and the covariance). Default: none.
+    fn approximate_jacobian(&self, _pose: &Pose) -> Option<Jacobian> {
+        None
+    }
 }
 
 /// The Jacobian of any model by central differences: steps `1e-6·R` in position and
@@ -89,5 +96,14 @@ impl FieldModel for CoilModel {
     }
     fn dipole_gains(&self) -> &GainMatrix {
         self.gains()
+    }
+    /// The analytic dipole Jacobian with the model's gains (non-ideal models only): for
+    /// nearly ideal coils it is within a few per cent of the exact one.
+    fn approximate_jacobian(&self, pose: &Pose) -> Option<Jacobian> {
+        if self.is_ideal() {
+            return None;
+        }
+        let (_, j) = model_and_jacobian(self.gains(), pose);
+        j.iter().all(|v| v.is_finite()).then_some(j)
     }
 }

@@ -308,64 +308,135 @@ impl Refine {
         model: &M,
         start: Pose,
     ) -> Option<Refined> {
-        let mut pose = start;
-        let (s_hat, j) = model.signals_and_jacobian(&pose)?;
-        let mut residual = s - s_hat;
-        let cost_start = residual.norm_squared();
-        let mut cost = cost_start;
         let floor = (1e-15 * s.norm()) * (1e-15 * s.norm());
-        let (mut jtj, mut jtr) = normal_equations(&j, &residual);
-        let mut mu = 0.0;
-        let mut iterations = 0;
-        let mut rejections = 0;
         let max_iterations = self.max_iterations.max(16);
-        while iterations < max_iterations && rejections < 8 && cost > floor {
-            let mut a = jtj;
-            for i in 0..6 {
-                a[(i, i)] *= 1.0 + mu;
-            }
-            let Some(chol) = Cholesky6::new(&a) else {
-                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
-                rejections += 1;
-                continue;
-            };
-            let step = chol.solve(&jtr);
-            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
-            if predicted.is_nan() || predicted <= 1e-9 * cost {
-                break;
-            }
-            let candidate = apply(&pose, &step);
-            let cand = model.signals(&candidate).map(|m| s - m);
-            match cand {
-                Some(cand_residual) if cand_residual.norm_squared() <= cost => {
-                    let Some((cand_s_hat, cand_j)) = model.signals_and_jacobian(&candidate) else {
-                        break;
-                    };
-                    pose = candidate;
-                    residual = s - cand_s_hat;
-                    cost = residual.norm_squared();
-                    (jtj, jtr) = normal_equations(&cand_j, &residual);
-                    mu *= 0.1;
-                    iterations += 1;
+        let exact = |p: &Pose| model.signals_and_jacobian(p);
+        // Phase 1: with the model's cheap approximate Jacobian, if it has one (quasi-
+        // Newton: each step costs one model evaluation; converges linearly at the rate of
+        // the Jacobian's relative error, a few per cent for nearly ideal coils).
+        let mut state = if model.approximate_jacobian(&start).is_some() {
+            let approx = |p: &Pose| Some((model.signals(p)?, model.approximate_jacobian(p)?));
+            lm(s, model, start, &approx, max_iterations, floor, 1e-9)?
+        } else {
+            lm(s, model, start, &exact, max_iterations, floor, 1e-9)?
+        };
+        if model.approximate_jacobian(&state.pose).is_some() {
+            // Phase 2: the exact Jacobian at the approximate fixed point. A small
+            // Gauss–Newton step (predicted decrease ≤ 1 % of the cost: within ~0.1σ)
+            // is taken as is; otherwise the exact LM continues from here.
+            let (s_hat, j) = exact(&state.pose)?;
+            let residual = s - s_hat;
+            let cost = residual.norm_squared();
+            let (jtj, jtr) = normal_equations(&j, &residual);
+            let step = Cholesky6::new(&jtj).map(|c| c.solve(&jtr));
+            let predicted = step.map(|st| 2.0 * jtr.dot(&st) - (jtj * st).dot(&st));
+            match (step, predicted) {
+                // At the rounding floor (noise-free data) there is nothing left to do.
+                _ if cost <= 100.0 * floor => {
+                    state.cost = cost;
+                    state.jtj = jtj;
+                }
+                (Some(st), Some(pr)) if pr.is_finite() && pr >= 0.0 && pr <= 1e-2 * cost => {
+                    state.pose = apply(&state.pose, &st);
+                    state.cost = cost - pr;
+                    state.jtj = jtj;
                 }
                 _ => {
-                    mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
-                    rejections += 1;
+                    let cost_start = state.cost_start;
+                    let iterations = state.iterations;
+                    state = lm(s, model, state.pose, &exact, max_iterations, floor, 1e-9)?;
+                    state.cost_start = cost_start;
+                    state.iterations += iterations;
                 }
             }
         }
-        let sigma2 = cost.max(0.0) / 3.0;
-        let covariance = Cholesky6::new(&jtj)
+        let sigma2 = state.cost.max(0.0) / 3.0;
+        let covariance = Cholesky6::new(&state.jtj)
             .map(|c| c.inverse() * sigma2)
             .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
         Some(Refined {
-            pose,
+            pose: state.pose,
             covariance,
-            iterations,
-            cost_start,
-            cost,
+            iterations: state.iterations,
+            cost_start: state.cost_start,
+            cost: state.cost,
         })
     }
+}
+
+/// The state at the end of a Levenberg–Marquardt run.
+struct LmState {
+    pose: Pose,
+    cost: f64,
+    cost_start: f64,
+    jtj: Matrix6<f64>,
+    iterations: usize,
+}
+
+/// Levenberg–Marquardt on `‖s − Ŝ‖²` with residuals from `model` and Jacobians from
+/// `jac` (which also returns `Ŝ`), until the predicted decrease is below `rel_stop` of
+/// the cost. `None` if `jac` fails at the start.
+#[allow(clippy::type_complexity)]
+fn lm<M: FieldModel + ?Sized>(
+    s: &Matrix3<f64>,
+    model: &M,
+    start: Pose,
+    jac: &dyn Fn(&Pose) -> Option<(Matrix3<f64>, Jacobian)>,
+    max_iterations: usize,
+    floor: f64,
+    rel_stop: f64,
+) -> Option<LmState> {
+    let mut pose = start;
+    let (s_hat, j) = jac(&pose)?;
+    let mut residual = s - s_hat;
+    let cost_start = residual.norm_squared();
+    let mut cost = cost_start;
+    let (mut jtj, mut jtr) = normal_equations(&j, &residual);
+    let mut mu = 0.0;
+    let mut iterations = 0;
+    let mut rejections = 0;
+    while iterations < max_iterations && rejections < 8 && cost > floor {
+        let mut a = jtj;
+        for i in 0..6 {
+            a[(i, i)] *= 1.0 + mu;
+        }
+        let Some(chol) = Cholesky6::new(&a) else {
+            mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+            rejections += 1;
+            continue;
+        };
+        let step = chol.solve(&jtr);
+        let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+        if predicted.is_nan() || predicted <= rel_stop * cost {
+            break;
+        }
+        let candidate = apply(&pose, &step);
+        let cand = model.signals(&candidate).map(|m| s - m);
+        match cand {
+            Some(cand_residual) if cand_residual.norm_squared() <= cost => {
+                let Some((cand_s_hat, cand_j)) = jac(&candidate) else {
+                    break;
+                };
+                pose = candidate;
+                residual = s - cand_s_hat;
+                cost = residual.norm_squared();
+                (jtj, jtr) = normal_equations(&cand_j, &residual);
+                mu *= 0.1;
+                iterations += 1;
+            }
+            _ => {
+                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
+                rejections += 1;
+            }
+        }
+    }
+    Some(LmState {
+        pose,
+        cost,
+        cost_start,
+        jtj,
+        iterations,
+    })
 }
 
 /// The Cramér–Rao bound of a pose: the covariance no unbiased estimator can beat under
