@@ -14,6 +14,12 @@
 //!
 //! Angles are radians and distances metres throughout the API.
 //!
+//! Beyond the paper ([`coils`], [`field`], [`forward`]): characterized coils with their
+//! own gains, axes, centres and finite sizes ([`CoilModel`]; the exact field of a
+//! circular loop from Carlson's elliptic integrals, [`elliptic`]), refinement that is
+//! exact for such a model ([`Refine::solve_model`], [`Tracker::with_model`]), and a
+//! distortion indicator on every solved record ([`distortion`]).
+//!
 //! ```
 //! use emtrack_core::{closed_form, signal_matrix, EulerAngles, GainMatrix, Hemisphere, Pose,
 //!                    SphericalPosition};

@@ -609,3 +609,64 @@ mod props {
         }
     }
 }
+
+#[test]
+fn rectangular_coils_are_tracked_exactly_too() {
+    let tx_shape = CoilShape::Rectangle {
+        width_m: 0.02,
+        height_m: 0.012,
+        width_axis: Vector3::new(0.0, 1.0, 1.0),
+    };
+    let rx_shape = CoilShape::Rectangle {
+        width_m: 0.006,
+        height_m: 0.004,
+        width_axis: Vector3::new(1.0, 1.0, 0.0),
+    };
+    let tx = [0, 1, 2].map(|i| {
+        Coil::new(
+            i,
+            *Coil::ideal(i).axis() + Vector3::new(0.004, -0.003, 0.002),
+            Vector3::zeros(),
+            tx_shape,
+        )
+        .unwrap()
+    });
+    let rx = [0, 1, 2].map(|i| {
+        Coil::new(
+            i,
+            *Coil::ideal(i).axis(),
+            Vector3::new(0.0, 1e-4, 0.0),
+            rx_shape,
+        )
+        .unwrap()
+    });
+    let model = CoilModel::new(GainMatrix::paper_experiment(), tx, rx);
+    for truth in [
+        pose(0.06, 30.0, 60.0, 10.0, 20.0, 30.0),
+        pose(0.4, -20.0, 100.0, 150.0, -70.0, 5.0),
+    ] {
+        let s = model.signals(&truth).unwrap();
+        let r = Refine::default()
+            .solve_model(&s, &model, model.gains(), &Hemisphere::PLUS_X)
+            .unwrap();
+        assert!((r.pose.position_m - truth.position_m).norm() < 1e-9);
+        assert!(r.pose.attitude_error_rad(&truth) < 1e-9);
+    }
+    // The receiver's rectangle quadrature converges to the point receiver as (size/r)².
+    let g = GainMatrix::isotropic(1.0).unwrap();
+    let p = pose(0.1, 10.0, 70.0, 0.0, 0.0, 0.0);
+    let point = CoilModel::ideal(g).signals(&p).unwrap();
+    let diff = |w: f64| {
+        let shape = CoilShape::Rectangle {
+            width_m: w,
+            height_m: 0.7 * w,
+            width_axis: Vector3::x(),
+        };
+        let rx = [0, 1, 2]
+            .map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
+        let m = CoilModel::new(g, [0, 1, 2].map(Coil::ideal), rx);
+        (m.signals(&p).unwrap() - point).amax() / point.amax()
+    };
+    let ratio = diff(0.008) / diff(0.0008);
+    assert!((ratio - 100.0).abs() < 2.0, "{ratio}");
+}
