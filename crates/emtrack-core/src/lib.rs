@@ -14,6 +14,12 @@
 //!
 //! Angles are radians and distances metres throughout the API.
 //!
+//! Beyond the paper ([`coils`], [`field`], [`forward`]): characterized coils with their
+//! own gains, axes, centres and finite sizes ([`CoilModel`]; the exact field of a
+//! circular loop from Carlson's elliptic integrals, [`elliptic`]), refinement that is
+//! exact for such a model ([`Refine::solve_model`], [`Tracker::with_model`]), and a
+//! distortion indicator on every solved record ([`distortion`]).
+//!
 //! ```
 //! use emtrack_core::{closed_form, signal_matrix, EulerAngles, GainMatrix, Hemisphere, Pose,
 //!                    SphericalPosition};
@@ -37,7 +43,11 @@ extern crate std;
 
 pub mod angle;
 pub mod calibration;
+pub mod coils;
+pub mod elliptic;
 pub mod error;
+pub mod field;
+pub mod forward;
 pub mod gains;
 pub mod hardware;
 pub mod hemisphere;
@@ -46,7 +56,9 @@ pub mod pose;
 pub mod solver;
 pub mod tracker;
 
+pub use coils::{Coil, CoilError, CoilModel, CoilShape, Sphere};
 pub use error::{GainError, SolveError};
+pub use forward::{DipoleModel, FieldModel, central_difference_jacobian};
 pub use gains::GainMatrix;
 pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
@@ -55,7 +67,10 @@ pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{
     ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
 };
-pub use tracker::{HemisphereMode, Method, Solved, Tracker, Uncertainty};
+pub use tracker::{
+    DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, Method, NoiseLevel, Solved, Tracker, Uncertainty,
+    distortion,
+};
 
 /// Re-export of the nalgebra version the core is built against.
 pub use nalgebra;

@@ -3,15 +3,15 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use anyhow::bail;
-use emtrack_core::{EulerAngles, Pose, SphericalPosition, signal_matrix};
+use anyhow::{Context, bail};
+use emtrack_core::{CoilModel, EulerAngles, Pose, Sphere, SphericalPosition, nalgebra::Vector3};
 use emtrack_dsp::{Gaussian, Impairments, Synthesizer};
 use emtrack_io::GainSource;
 use rand::{SeedableRng, rngs::StdRng};
 
 use crate::capture::{CaptureSink, DEFAULT_SAMPLE_RATE_HZ, FramingArgs, amplitude};
-use crate::cli_args::{gains_value, load_gains};
-use crate::sim::{Noise, demo_trajectory, simulate};
+use crate::cli_args::{gains_value, load_coil_model, load_gains};
+use crate::sim::{Noise, demo_trajectory};
 
 /// Signal matrices S (nine numbers row-major per line, the input of `solve`) of one pose,
 /// or, without --pose, of the built-in trajectory (a figure-eight in front of the
@@ -42,6 +42,15 @@ pub struct Args {
     /// (default 200).
     #[arg(long)]
     pub count: Option<usize>,
+    /// Simulated hardware: a coil characterization file (TOML, docs/design.md) instead
+    /// of the point-dipole model with --gains.
+    #[arg(long, value_name = "FILE")]
+    pub coils: Option<PathBuf>,
+    /// A field distorter: a sphere at X,Y,Z (transmitter frame, m) of RADIUS_M, with
+    /// response K = (μr−1)/(μr+2) (default 1, ferromagnetic; −0.5 for a conductor at
+    /// high frequency), seen as the induced dipole of the transmitter's field. Repeatable.
+    #[arg(long, allow_hyphen_values = true, value_parser = parse_sphere, value_name = "X,Y,Z,RADIUS_M[,K]")]
+    pub sphere: Vec<Sphere>,
     /// Output: text (nine numbers per line) or jsonl ({"s": [[…],[…],[…]]}).
     #[arg(long, value_enum, default_value = "text")]
     pub format: MatrixFormat,
@@ -89,6 +98,31 @@ pub enum MatrixFormat {
     Jsonl,
 }
 
+fn parse_sphere(text: &str) -> Result<Sphere, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{text:?}: expected X,Y,Z,RADIUS_M[,K]"))?;
+    if !(v.len() == 4 || v.len() == 5) || !v.iter().all(|x| x.is_finite()) {
+        return Err(format!(
+            "{text:?}: expected four or five finite numbers X,Y,Z,RADIUS_M[,K]"
+        ));
+    }
+    if v[3] <= 0.0 {
+        return Err(format!("{text:?}: the radius must be positive"));
+    }
+    let response = v.get(4).copied().unwrap_or(1.0);
+    if !(-0.5..=1.0).contains(&response) {
+        return Err(format!("{text:?}: K = (μr−1)/(μr+2) lies in [−0.5, 1]"));
+    }
+    Ok(Sphere {
+        centre_m: Vector3::new(v[0], v[1], v[2]),
+        radius_m: v[3],
+        response,
+    })
+}
+
 fn parse_pose(text: &str) -> Result<Pose, String> {
     let v: Vec<f64> = text
         .split(',')
@@ -114,7 +148,10 @@ fn parse_pose(text: &str) -> Result<Pose, String> {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    let gains = load_gains(&args.gains)?;
+    let model = match &args.coils {
+        Some(path) => load_coil_model(path)?,
+        None => CoilModel::ideal(load_gains(&args.gains)?),
+    };
     let poses = match args.pose {
         Some(p) => vec![p; args.count.unwrap_or(1)],
         None => demo_trajectory(args.count.unwrap_or(200)),
@@ -123,7 +160,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         bail!("--count 0: nothing to simulate");
     }
     if let Some(path) = &args.capture {
-        return write_capture(args, &gains, &poses, path);
+        return write_capture(args, &model, &poses, path);
     }
     if args.raw_f32 || args.pcm16 || args.hum != Noise::Absolute(0.0) {
         bail!("--raw-f32, --pcm16 and --hum describe a capture: add --capture FILE");
@@ -131,7 +168,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for pose in &poses {
-        let s = simulate(&gains, pose, args.noise, &mut rng);
+        let s = args
+            .noise
+            .apply(&model_signals(args, &model, pose)?, &mut rng);
         match args.format {
             MatrixFormat::Text => {
                 let mut first = true;
@@ -188,9 +227,27 @@ pub fn impairments(
     })
 }
 
+/// The noise-free signal matrix of a pose: the coil model's, plus the field scattered by
+/// every `--sphere`.
+fn model_signals(
+    args: &Args,
+    model: &CoilModel,
+    pose: &Pose,
+) -> anyhow::Result<emtrack_core::nalgebra::Matrix3<f64>> {
+    let mut s = model
+        .signals(pose)
+        .context("the simulated pose lies on a coil")?;
+    for sphere in &args.sphere {
+        s += sphere
+            .scattered_signals(model, pose)
+            .context("a --sphere lies on a coil or the sensor")?;
+    }
+    Ok(s)
+}
+
 fn write_capture(
     args: &Args,
-    gains: &emtrack_core::GainMatrix,
+    model: &CoilModel,
     poses: &[Pose],
     path: &Path,
 ) -> anyhow::Result<()> {
@@ -235,7 +292,7 @@ fn write_capture(
     buf.resize(framing.frame_samples() * channels, 0.0);
     let mut peak = 0.0f64;
     for (k, pose) in poses.iter().enumerate() {
-        let s = signal_matrix(gains, pose);
+        let s = model_signals(args, model, pose)?;
         peak = peak.max(s.amax());
         synth.frame(k as u64, &s, channels, &mut rng, &mut buf);
         sink.write(&buf, full_scale)?;
@@ -269,5 +326,10 @@ mod tests {
         assert!(parse_pose("-0.3,30,45,10,30,45").is_err());
         assert!(parse_pose("0.3,30,45,10,30,nan").is_err());
         assert!(parse_pose("0.3,-30,45,-10,-30,-45").is_ok());
+        assert!(parse_sphere("0.3,0.05,-0.02,0.01").is_ok());
+        assert_eq!(parse_sphere("0,0,0,0.01,-0.5").unwrap().response, -0.5);
+        assert!(parse_sphere("0,0,0,0").is_err());
+        assert!(parse_sphere("0,0,0,0.01,2").is_err());
+        assert!(parse_sphere("0,0,0").is_err());
     }
 }
