@@ -50,6 +50,9 @@ pub fn channels_value(text: &str) -> Result<usize, String> {
         .trim()
         .parse()
         .map_err(|_| format!("{text:?} is not a channel count"))?;
+    if n < 3 {
+        return Err(format!("{n} channels: the receiver needs 3 (x, y, z)"));
+    }
     if n > MAX_CHANNELS {
         return Err(format!("{n} channels: at most {MAX_CHANNELS}"));
     }
@@ -63,10 +66,11 @@ impl FramingArgs {
     /// The framing, with the sample rate given by the capture (WAV) or the flag.
     pub fn framing(&self, sample_rate_hz: f64) -> anyhow::Result<Framing> {
         if !(self.full_scale.is_finite() && self.full_scale > 0.0) {
-            bail!(
+            return Err(crate::cli_args::UsageError(format!(
                 "--full-scale {}: must be finite and positive",
                 self.full_scale
-            );
+            ))
+            .into());
         }
         let f = Framing {
             sample_rate_hz,

@@ -8,6 +8,19 @@ use emtrack_io::{GainSource, OutputFormat, load_coils, parse_hemisphere};
 
 use crate::sim::Noise;
 
+/// A value that parsed but makes no sense for the command (found after clap's parsing):
+/// reported like clap's own usage errors, with exit status 2 (SPEC §4).
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
 /// `--gains G`: a named set or a calibration file.
 pub fn gains_value(text: &str) -> Result<GainSource, String> {
     Ok(GainSource::parse(text))

@@ -76,7 +76,12 @@ fn main() -> ExitCode {
         Err(e) if cmd::is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("emtrack: error: {e:#}");
-            ExitCode::from(1)
+            // An option value that clap accepted but the command cannot use (a carrier of
+            // 0 Hz, a slot without whole carrier cycles, …) is a usage error too.
+            let usage = e
+                .chain()
+                .any(|c| c.is::<cli_args::UsageError>() || c.is::<emtrack_dsp::ConfigError>());
+            ExitCode::from(if usage { 2 } else { 1 })
         }
     }
 }

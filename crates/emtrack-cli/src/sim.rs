@@ -35,6 +35,11 @@ impl Noise {
         if !(v.is_finite() && v >= 0.0) {
             return Err(format!("{text:?}: noise must be finite and non-negative"));
         }
+        if relative && v > 1e6 {
+            return Err(format!(
+                "{text:?}: a relative noise above 1e6 % is not a noise level"
+            ));
+        }
         Ok(if relative {
             Self::Relative(v / 100.0)
         } else {
@@ -56,8 +61,12 @@ impl Noise {
         if sigma == 0.0 {
             return *s;
         }
-        let normal = Normal::new(0.0, sigma).expect("sigma is finite and positive");
-        s.map(|v| v + normal.sample(rng))
+        match Normal::new(0.0, sigma) {
+            Ok(normal) => s.map(|v| v + normal.sample(rng)),
+            // σ overflowed (an enormous relative level on enormous signals): the matrix is
+            // all noise of infinite size, which the solver reports as non-finite.
+            Err(_) => s.map(|_| f64::NAN),
+        }
     }
 }
 
@@ -84,23 +93,25 @@ impl std::fmt::Display for Noise {
 /// turning through ±60° of yaw, ±40° of pitch and ±90° of roll. It stays in the `+x`
 /// half-space, the default hemisphere. Sample `k` is at `t = k / rate`.
 pub fn demo_trajectory(n: usize) -> Vec<Pose> {
-    (0..n)
-        .map(|k| {
-            let s = k as f64 / n.max(1) as f64; // one loop over the whole trajectory
-            let a = TAU * s;
-            let position_m = Vector3::new(
-                0.30 + 0.14 * a.sin(),
-                0.15 * (2.0 * a).sin(),
-                0.10 * a.cos(),
-            );
-            let e = EulerAngles::from_degrees(
-                60.0 * a.sin(),
-                40.0 * (2.0 * a + 0.3).sin(),
-                90.0 * (a + 1.0).sin(),
-            );
-            Pose::new(position_m, e.sensor_from_transmitter())
-        })
-        .collect()
+    (0..n).map(|k| demo_pose(k, n)).collect()
+}
+
+/// Sample `k` of the `n`-sample built-in trajectory (see [`demo_trajectory`]), for
+/// callers that stream it without holding it in memory.
+pub fn demo_pose(k: usize, n: usize) -> Pose {
+    let s = k as f64 / n.max(1) as f64; // one loop over the whole trajectory
+    let a = TAU * s;
+    let position_m = Vector3::new(
+        0.30 + 0.14 * a.sin(),
+        0.15 * (2.0 * a).sin(),
+        0.10 * a.cos(),
+    );
+    let e = EulerAngles::from_degrees(
+        60.0 * a.sin(),
+        40.0 * (2.0 * a + 0.3).sin(),
+        90.0 * (a + 1.0).sin(),
+    );
+    Pose::new(position_m, e.sensor_from_transmitter())
 }
 
 /// Noise-free or noisy signal matrices of poses.

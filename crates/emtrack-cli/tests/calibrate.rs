@@ -295,7 +295,6 @@ fn issue3_three_point_degenerate_setups_write_no_file() {
         (sim("0.2", "0.05,0.03,0"), "0.2", "Δz is zero"),
         (sim("0.2", "0,0.03,0.04"), "0.2", "Δx is zero"),
         (sim("0.2", "0.05,0.3,0.04"), "0.2", "b − Δy is zero"),
-        (sim("0.2", "0.05,0.03,0.04"), "0", "a must be"),
         (
             format!("{}\n{}\n{}\n", lines[0], lines[1], lines[1]),
             "0.2",
@@ -361,6 +360,25 @@ fn issue3_three_point_degenerate_setups_write_no_file() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_file(&cal).unwrap();
     std::fs::remove_file(&file).unwrap();
+    // a = 0 (or NaN) is refused while parsing the arguments: a usage error, exit 2.
+    for a in ["0", "nan"] {
+        let o = run(
+            &[
+                "calibrate",
+                "three-point",
+                "--a",
+                a,
+                "--b",
+                "0.3",
+                "-",
+                "--output",
+                s(&d.join("x.toml")),
+            ],
+            "",
+        );
+        assert_eq!(o.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&o.stderr).contains("non-zero distance"));
+    }
     // A usage error exits 2.
     let o = run(&["calibrate", "three-point", "--a", "0.2", "-"], "");
     assert_eq!(o.status.code(), Some(2));

@@ -562,3 +562,87 @@ fn issue5_evaluate_counts_hemisphere_flips() {
         assert_eq!(m["hemisphere_flips"], 10, "{m}");
     }
 }
+
+#[test]
+fn review_paper_json_rows_have_exactly_the_issue_keys() {
+    let rows: Vec<Value> = serde_json::from_str(&stdout(&run(&["paper", "--json"], ""))).unwrap();
+    let mut want = vec![
+        "station",
+        "model",
+        "source",
+        "r_m",
+        "alpha_deg",
+        "beta_deg",
+        "psi_deg",
+        "theta_deg",
+        "phi_deg",
+    ];
+    want.sort();
+    for r in &rows {
+        let mut keys: Vec<&str> = r.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        keys.sort();
+        assert_eq!(keys, want, "{r}");
+    }
+}
+
+#[test]
+fn review_hostile_option_values_never_panic() {
+    // An overflowing relative noise is refused (exit 2), not a panic.
+    let o = run(
+        &[
+            "simulate",
+            "--pose",
+            "0.3,30,45,10,30,45",
+            "--noise",
+            "1e308%",
+        ],
+        "",
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // A huge relative noise on signals: records, not a panic.
+    let o = run(
+        &[
+            "simulate",
+            "--pose",
+            "0.3,30,45,10,30,45",
+            "--noise",
+            "1e6%",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    // --count 0 is a usage error.
+    let o = run(&["simulate", "--count", "0"], "");
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // A practically endless --count streams in bounded memory (the reader stops early).
+    let mut child = emtrack()
+        .args([
+            "simulate",
+            "--pose",
+            "0.3,30,45,10,30,45",
+            "--count",
+            "18446744073709551615",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut out = BufReader::new(child.stdout.take().unwrap());
+    let mut line = String::new();
+    out.read_line(&mut line).unwrap();
+    assert_eq!(line.split_whitespace().count(), 9);
+    drop(out);
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn review_csv_of_an_empty_input_still_has_its_header() {
+    let o = run(&["solve", "--format", "csv"], "# nothing here\n");
+    assert!(o.status.success());
+    assert!(
+        stdout(&o).starts_with("line,frame,t_s,r_m,"),
+        "{}",
+        stdout(&o)
+    );
+}

@@ -427,3 +427,43 @@ fn issue4_streamed_wav_with_a_placeholder_length_ends_at_eof() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("<stdin>") && stderr(&o).contains("sample offset 1799"));
 }
+
+#[test]
+fn review_unusable_framing_values_are_usage_errors() {
+    let dir = std::env::temp_dir().join(format!("emtrack-track-review-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let wav = dir.join("c.wav");
+    let sim = run(
+        &[
+            "simulate",
+            "--capture",
+            wav.to_str().unwrap(),
+            "--count",
+            "2",
+        ],
+        b"",
+    );
+    assert!(sim.status.success());
+    for flags in [
+        &["--carrier-hz", "0"][..],
+        &["--carrier-hz", "12345"][..],
+        &["--slot-samples", "0"][..],
+        &["--settle-samples", "200"][..],
+        &["--full-scale", "0"][..],
+    ] {
+        let mut args = vec!["track", "--capture", wav.to_str().unwrap()];
+        args.extend_from_slice(flags);
+        let o = run(&args, b"");
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{flags:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let o = run(
+        &["track", "--capture", "-", "--raw-f32", "--channels", "2"],
+        b"",
+    );
+    assert_eq!(o.status.code(), Some(2));
+}

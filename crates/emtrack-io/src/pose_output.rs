@@ -275,8 +275,12 @@ impl<W: Write> PoseWriter<W> {
         }
     }
 
-    /// Flushes the underlying writer.
+    /// Flushes the underlying writer (a CSV output gets its header even with no record).
     pub fn flush(&mut self) -> std::io::Result<()> {
+        if let (Some(w), false) = (&mut self.csv, self.header_done) {
+            w.write_record(CSV_HEADER).map_err(csv_io)?;
+            self.header_done = true;
+        }
         match (&mut self.jsonl, &mut self.csv) {
             (Some(w), _) => w.flush(),
             (_, Some(w)) => w.flush(),

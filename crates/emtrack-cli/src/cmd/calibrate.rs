@@ -52,13 +52,28 @@ pub enum Sub {
     Study(StudyArgs),
 }
 
+/// A finite, non-zero distance in metres (`a = 0` would put P1 and P2 on P0).
+fn nonzero_distance(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a distance in metres"))?;
+    if v.is_finite() && v != 0.0 {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{text:?}: must be a finite non-zero distance (a = 0 puts P1 and P2 on P0)"
+        ))
+    }
+}
+
 #[derive(clap::Args, Debug)]
 pub struct ThreePointArgs {
     /// a in metres: P1 and P2 are at x = ±a.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
     pub a: f64,
     /// b in metres: the points are at y = b.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
     pub b: f64,
     /// Sign of Δz. The signals cannot tell it when a z coil may be reversed (auto picks
     /// the sign with fewer negative gains and refuses a tie).

@@ -35,7 +35,8 @@ pub struct Row {
     pub phi_deg: f64,
     /// For a printed row outside the atan2 convention (θ > 90°): the same rotation as
     /// (ψ, θ, φ) in emtrack's ranges.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Shown in the text table only: the JSON rows keep exactly the keys of the issue.
+    #[serde(skip)]
     pub equivalent_psi_theta_phi_deg: Option<[f64; 3]>,
 }
 

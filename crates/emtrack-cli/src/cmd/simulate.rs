@@ -10,8 +10,9 @@ use emtrack_io::GainSource;
 use rand::{SeedableRng, rngs::StdRng};
 
 use crate::capture::{CaptureSink, DEFAULT_SAMPLE_RATE_HZ, FramingArgs, amplitude};
+use crate::cli_args::UsageError;
 use crate::cli_args::{gains_value, load_coil_model, load_gains};
-use crate::sim::{Noise, demo_trajectory};
+use crate::sim::{Noise, demo_pose};
 
 /// Signal matrices S (nine numbers row-major per line, the input of `solve`) of one pose,
 /// or, without --pose, of the built-in trajectory (a figure-eight in front of the
@@ -152,25 +153,33 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Some(path) => load_coil_model(path)?,
         None => CoilModel::ideal(load_gains(&args.gains)?),
     };
-    let poses = match args.pose {
-        Some(p) => vec![p; args.count.unwrap_or(1)],
-        None => demo_trajectory(args.count.unwrap_or(200)),
-    };
-    if poses.is_empty() {
-        bail!("--count 0: nothing to simulate");
+    // Poses are generated as they are written: any --count in bounded memory.
+    let count = args
+        .count
+        .unwrap_or(if args.pose.is_some() { 1 } else { 200 });
+    if count == 0 {
+        return Err(UsageError("--count 0: nothing to simulate".into()).into());
     }
+    let pose_at = |k: usize| match args.pose {
+        Some(p) => p,
+        None => demo_pose(k, count),
+    };
+    let poses = (0..count).map(pose_at);
     if let Some(path) = &args.capture {
-        return write_capture(args, &model, &poses, path);
+        return write_capture(args, &model, poses, count, path);
     }
     if args.raw_f32 || args.pcm16 || args.hum != Noise::Absolute(0.0) {
-        bail!("--raw-f32, --pcm16 and --hum describe a capture: add --capture FILE");
+        return Err(UsageError(
+            "--raw-f32, --pcm16 and --hum describe a capture: add --capture FILE".into(),
+        )
+        .into());
     }
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
-    for pose in &poses {
+    for pose in poses {
         let s = args
             .noise
-            .apply(&model_signals(args, &model, pose)?, &mut rng);
+            .apply(&model_signals(args, &model, &pose)?, &mut rng);
         match args.format {
             MatrixFormat::Text => {
                 let mut first = true;
@@ -248,7 +257,8 @@ fn model_signals(
 fn write_capture(
     args: &Args,
     model: &CoilModel,
-    poses: &[Pose],
+    poses: impl Iterator<Item = Pose>,
+    count: usize,
     path: &Path,
 ) -> anyhow::Result<()> {
     if args.channels < 3 {
@@ -291,17 +301,17 @@ fn write_capture(
     }
     buf.resize(framing.frame_samples() * channels, 0.0);
     let mut peak = 0.0f64;
-    for (k, pose) in poses.iter().enumerate() {
-        let s = model_signals(args, model, pose)?;
+    for (k, pose) in poses.enumerate() {
+        let s = model_signals(args, model, &pose)?;
         peak = peak.max(s.amax());
         synth.frame(k as u64, &s, channels, &mut rng, &mut buf);
         sink.write(&buf, full_scale)?;
     }
     sink.finish()?;
-    let samples = offset as f64 + (poses.len() * framing.frame_samples()) as f64;
+    let samples = offset as f64 + (count as f64) * framing.frame_samples() as f64;
     eprintln!(
         "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
-        poses.len(),
+        count,
         samples / fs,
         path.display(),
         peak,
