@@ -360,7 +360,10 @@ fn issue4_clipped_frames_are_flagged() {
     let text = String::from_utf8(ok(&o).stdout.clone()).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = header.iter().position(|h| *h == "clipped").expect("a clipped column");
+    let col = header
+        .iter()
+        .position(|h| *h == "clipped")
+        .expect("a clipped column");
     assert_eq!(col, 24, "appended after the 24 earlier columns: {header:?}");
     let row: Vec<&str> = lines.next().unwrap().split(',').collect();
     assert!(row[col].parse::<u64>().unwrap() > 0, "{row:?}");

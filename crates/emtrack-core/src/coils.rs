@@ -185,6 +185,26 @@ impl Coil {
         }
     }
 
+    /// The gain-free coupling `F[r][t]` of this transmitter coil to receiver coil `rx`
+    /// at `pose` (one element of [`CoilModel::coupling`], bit for bit). `None` where a
+    /// receiver point lies on this coil or the result is not finite.
+    pub(crate) fn coupling_to(&self, rx: &Coil, pose: &Pose) -> Option<f64> {
+        let pt = pose.sensor_from_transmitter.matrix().transpose();
+        let axis_tx = pt * rx.axis;
+        let mut f = 0.0;
+        let mut ok = true;
+        rx.quadrature(|offset, w| {
+            if !ok {
+                return;
+            }
+            match self.field(&(pose.position_m + pt * offset)) {
+                Some(b) => f += w * axis_tx.dot(&b),
+                None => ok = false,
+            }
+        });
+        (ok && f.is_finite()).then_some(f)
+    }
+
     fn is_ideal(&self, index: usize) -> bool {
         self.shape == CoilShape::Point
             && self.centre_m == Vector3::zeros()

@@ -79,6 +79,24 @@ pub enum Param {
         /// Axis.
         axis: usize,
     },
+    /// A coordinate of a coil's centre (characterization fit).
+    CoilCentre {
+        /// A receiver coil (else a transmitter coil).
+        receiver: bool,
+        /// Coil x, y, z.
+        coil: usize,
+        /// Coordinate.
+        axis: usize,
+    },
+    /// A tangent-plane angle of a coil's axis (characterization fit).
+    CoilAxis {
+        /// A receiver coil (else a transmitter coil).
+        receiver: bool,
+        /// Coil x, y, z.
+        coil: usize,
+        /// Angle 1 or 2 (0-based: along e₁, e₂).
+        angle: usize,
+    },
 }
 
 const AXES: [char; 3] = ['x', 'y', 'z'];
@@ -90,6 +108,28 @@ impl core::fmt::Display for Param {
             Self::ReceiverFactor { axis } => write!(f, "receiver factor K_{}", AXES[axis]),
             Self::TransmitterFactor { axis } => write!(f, "transmitter factor C_{}", AXES[axis]),
             Self::Offset { axis } => write!(f, "offset Δ{}", AXES[axis]),
+            Self::CoilCentre {
+                receiver,
+                coil,
+                axis,
+            } => write!(
+                f,
+                "{} coil {} centre {}",
+                if receiver { "receiver" } else { "transmitter" },
+                AXES[coil],
+                AXES[axis]
+            ),
+            Self::CoilAxis {
+                receiver,
+                coil,
+                angle,
+            } => write!(
+                f,
+                "{} coil {} axis angle {}",
+                if receiver { "receiver" } else { "transmitter" },
+                AXES[coil],
+                angle + 1
+            ),
         }
     }
 }

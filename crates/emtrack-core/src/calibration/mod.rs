@@ -6,8 +6,10 @@
 //!   lab axes; gives all nine gains and the offset `Δ`.
 //! * [`PointsFit`]: least squares from any number of known poses: the full 3×3 gain
 //!   matrix (linear), the rank-one `K Cᵀ` form, optionally with an unknown offset.
+//! * [`CoilFit`]: characterization from known poses: the gains and every coil's centre
+//!   and axis of a [`crate::CoilModel`] (39 unknowns).
 //!
-//! Everything is fixed-size and allocation-free: the normal equations (at most 12×12)
+//! Everything is fixed-size and allocation-free: the normal equations (at most 39×39)
 //! are accumulated over a slice of observations.
 //!
 //! With the sensor at `p` (transmitter frame) and orientation `P`, the gain-free
@@ -21,9 +23,13 @@
 // `!(x > 0.0)` is meant: it also rejects NaN.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
+mod coil_fit;
 mod least_squares;
 mod three_point;
 
+pub use coil_fit::{
+    ANGLE_STEP_RAD, CENTRE_STEP_M, COIL_FIT_UNKNOWNS, CoilFit, CoilFitResult, axis_tangents,
+};
 pub use least_squares::{
     FitResult, GainModel, Observation, Param, PointsFit, Weighting, coupling_gradient,
     offset_estimate, point_residual,
