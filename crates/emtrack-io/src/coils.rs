@@ -173,6 +173,60 @@ pub fn load_coils(path: &Path) -> Result<CoilModel, CoilsError> {
     coils_from_toml_str(&text, &name)
 }
 
+fn coil_table(c: &Coil) -> toml::Table {
+    let v3 = |v: &Vector3<f64>| toml::Value::Array(v.iter().map(|&x| x.into()).collect());
+    let mut t = toml::Table::new();
+    t.insert("axis".into(), v3(c.axis()));
+    t.insert("centre_m".into(), v3(c.centre_m()));
+    match *c.shape() {
+        CoilShape::Point => {
+            t.insert("shape".into(), "point".into());
+        }
+        CoilShape::Circle { radius_m } => {
+            t.insert("shape".into(), "circle".into());
+            t.insert("radius_m".into(), radius_m.into());
+        }
+        CoilShape::Rectangle {
+            width_m,
+            height_m,
+            width_axis,
+        } => {
+            t.insert("shape".into(), "rectangle".into());
+            t.insert("width_m".into(), width_m.into());
+            t.insert("height_m".into(), height_m.into());
+            t.insert("width_axis".into(), v3(&width_axis));
+        }
+    }
+    t
+}
+
+/// A model as a characterization file's table (the inverse of
+/// [`coils_from_toml_str`]): `gains` the full matrix, every coil's `axis`, `centre_m`
+/// and shape; coil gains left at their default 1. Further top-level keys and tables
+/// (which the loader ignores) may be added before serializing.
+pub fn coils_to_toml_table(model: &CoilModel) -> toml::Table {
+    let g = model.gains().matrix();
+    let mut t = toml::Table::new();
+    t.insert(
+        "gains".into(),
+        toml::Value::Array(
+            (0..3)
+                .map(|r| toml::Value::Array((0..3).map(|c| g[(r, c)].into()).collect()))
+                .collect(),
+        ),
+    );
+    let coils = |cs: &[Coil; 3]| {
+        toml::Value::Array(
+            cs.iter()
+                .map(|c| toml::Value::Table(coil_table(c)))
+                .collect(),
+        )
+    };
+    t.insert("transmitter".into(), coils(model.transmitter()));
+    t.insert("receiver".into(), coils(model.receiver()));
+    t
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -183,6 +237,33 @@ mod tests {
         let m = coils_from_toml_str(text, "t.toml").unwrap();
         assert!(m.is_ideal());
         assert_eq!(m.gains().matrix()[(1, 2)], 2.0);
+    }
+
+    #[test]
+    fn writer_round_trips_with_extra_keys() {
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../docs/coils-example.toml"
+        ))
+        .unwrap();
+        let m = coils_from_toml_str(&text, "example").unwrap();
+        let mut t = coils_to_toml_table(&m);
+        t.insert("residual_rms".into(), 1e-9.into());
+        let mut fit = toml::Table::new();
+        fit.insert("points".into(), 60.into());
+        t.insert("fit".into(), toml::Value::Table(fit));
+        let back = coils_from_toml_str(&toml::to_string(&t).unwrap(), "back").unwrap();
+        // Re-normalizing a unit axis may change its last bit.
+        assert_eq!(back.gains(), m.gains());
+        for (a, b) in back
+            .transmitter()
+            .iter()
+            .chain(back.receiver())
+            .zip(m.transmitter().iter().chain(m.receiver()))
+        {
+            assert!((a.axis() - b.axis()).amax() <= 1e-15);
+            assert_eq!((a.centre_m(), a.shape()), (b.centre_m(), b.shape()));
+        }
     }
 
     #[test]

@@ -23,6 +23,6 @@ pub mod pose_output;
 
 pub use args::{GainSource, parse_hemisphere};
 pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};
-pub use coils::{CoilsError, coils_from_toml_str, load_coils};
+pub use coils::{CoilsError, coils_from_toml_str, coils_to_toml_table, load_coils};
 pub use matrix_input::{InputError, MatrixReader, parse_line};
 pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};

@@ -7,16 +7,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use emtrack_core::calibration::{
-    FitResult, GainModel, Observation, OffsetZSign, PointsFit, ThreePointSetup, Weighting,
+    CoilFit, FitResult, GainModel, Observation, OffsetZSign, PointsFit, ThreePointSetup, Weighting,
     point_residual, three_point, three_point_signals,
 };
 use emtrack_core::nalgebra::{Matrix3, Rotation3, Vector3};
-use emtrack_core::{GainMatrix, Pose, signal_matrix};
+use emtrack_core::{CoilModel, GainMatrix, Pose, signal_matrix};
 use emtrack_io::points_input::{point_line, read_points};
 use emtrack_io::{CalibrationFile, GainSource, MatrixReader, rfc3339_utc};
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
-use crate::cli_args::{gains_value, load_gains};
+use crate::cli_args::{gains_value, load_coil_model, load_gains};
 use crate::sim::Noise;
 
 /// Measure the gains: three known points (the paper), hardware parameters, or known poses.
@@ -116,6 +116,16 @@ pub struct PointsArgs {
     /// Keep points that do not fit in the fit (they are still reported).
     #[arg(long)]
     pub keep_outliers: bool,
+    /// Characterize the coils: fit the nine gains and every coil's centre and axis
+    /// direction (39 unknowns, at least 7 points, poses in the transmitter frame) and
+    /// write a coil file for `--model characterized --coils OUT.toml`, with the standard
+    /// errors in its [fit] table. No outlier screening.
+    #[arg(long, conflicts_with_all = ["rank_one", "fit_offset", "keep_outliers"])]
+    pub fit_coils: bool,
+    /// Starting coils of --fit-coils (a coil file; its shapes are kept, not fitted).
+    /// Default: ideal point coils.
+    #[arg(long, requires = "fit_coils")]
+    pub coils: Option<PathBuf>,
     /// Input: JSON lines {"position_m": [x,y,z], "quat_wxyz": [w,x,y,z], "s": [[…],[…],[…]]},
     /// or - for standard input.
     #[arg(default_value = "-")]
@@ -171,6 +181,10 @@ pub struct SimPointsArgs {
     /// Seed of the pose and noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Simulate characterized coils (a coil file) instead of the dipole model with
+    /// --gains (the input of `calibrate points --fit-coils`).
+    #[arg(long, conflicts_with = "gains")]
+    pub coils: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -458,6 +472,9 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
         Weights::Relative => Weighting::Relative,
         Weights::Uniform => Weighting::Uniform,
     };
+    if args.fit_coils {
+        return run_fit_coils(args, &lines, &all, weighting, &name);
+    }
     let fitter = PointsFit {
         model: if args.rank_one {
             GainModel::RankOne
@@ -633,6 +650,199 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes `text` to `path` atomically (a temporary file beside it, then renamed).
+fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
+    let result = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path));
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result.with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// `calibrate points --fit-coils`: the characterization fit, written as a coil file.
+fn run_fit_coils(
+    args: &PointsArgs,
+    lines: &[u64],
+    all: &[Observation],
+    weighting: Weighting,
+    name: &str,
+) -> anyhow::Result<()> {
+    let start = match &args.coils {
+        Some(p) => load_coil_model(p)?,
+        None => CoilModel::ideal(GainMatrix::isotropic(1.0)?),
+    };
+    let fitter = CoilFit {
+        weighting,
+        ..CoilFit::default()
+    };
+    let fit = fitter.fit(&start, all).map_err(|e| {
+        use emtrack_core::calibration::FitError as F;
+        match e {
+            F::NonFinite { point, .. } | F::ZeroSignal { point } | F::AtCentre { point } => {
+                anyhow::anyhow!("{name}: line {}: {e}", lines[point])
+            }
+            F::TooFewPoints { .. } => anyhow::anyhow!("{name}: --fit-coils: {e}"),
+            _ => anyhow::anyhow!("{name}: --fit-coils: {e}"),
+        }
+    })?;
+    let residual_unit = if weighting == Weighting::Relative {
+        "relative to each matrix's largest element"
+    } else {
+        "signal units"
+    };
+    let mut t = emtrack_io::coils_to_toml_table(&fit.model);
+    t.insert("method".into(), text("points-coils"));
+    t.insert(
+        "created".into(),
+        text(&rfc3339_utc(std::time::SystemTime::now())),
+    );
+    t.insert(
+        "created_by".into(),
+        text(concat!("emtrack ", env!("CARGO_PKG_VERSION"))),
+    );
+    t.insert("source".into(), text(name));
+    t.insert("points".into(), toml::Value::Integer(fit.points as i64));
+    t.insert("unknowns".into(), toml::Value::Integer(fit.unknowns as i64));
+    t.insert("residual_rms".into(), float(fit.residual_rms));
+    t.insert("residual_unit".into(), text(residual_unit));
+    let vecs = |v: &[Vector3<f64>; 3]| toml::Value::Array(v.iter().map(vec3).collect());
+    let pairs = |v: &[emtrack_core::nalgebra::Vector2<f64>; 3]| {
+        toml::Value::Array(
+            v.iter()
+                .map(|a| toml::Value::Array(vec![float(a.x), float(a.y)]))
+                .collect(),
+        )
+    };
+    let mut f = toml::Table::new();
+    f.insert(
+        "fitted".into(),
+        toml::Value::Array(vec![text("gains"), text("centre_m"), text("axis")]),
+    );
+    f.insert(
+        "start".into(),
+        text(&match &args.coils {
+            Some(p) => p.display().to_string(),
+            None => "ideal point coils".into(),
+        }),
+    );
+    f.insert(
+        "weights".into(),
+        text(if weighting == Weighting::Relative {
+            "relative"
+        } else {
+            "uniform"
+        }),
+    );
+    f.insert(
+        "iterations".into(),
+        toml::Value::Integer(fit.iterations as i64),
+    );
+    f.insert("sigma".into(), float(fit.sigma));
+    f.insert("gain_std_err".into(), mat3(&fit.gain_std_err));
+    f.insert(
+        "transmitter_centre_std_err_m".into(),
+        vecs(&fit.transmitter_centre_std_err_m),
+    );
+    f.insert(
+        "receiver_centre_std_err_m".into(),
+        vecs(&fit.receiver_centre_std_err_m),
+    );
+    f.insert(
+        "transmitter_axis_std_err_rad".into(),
+        pairs(&fit.transmitter_axis_std_err_rad),
+    );
+    f.insert(
+        "receiver_axis_std_err_rad".into(),
+        pairs(&fit.receiver_axis_std_err_rad),
+    );
+    f.insert(
+        "axis_std_err_basis".into(),
+        text("angles along e1, e2 of each fitted axis n: e1 = the coordinate axis of n's smallest component made perpendicular to n, e2 = n × e1"),
+    );
+    t.insert("fit".into(), toml::Value::Table(f));
+    let out_text = format!(
+        "# Coil characterization: emtrack calibrate points --fit-coils (docs/design.md).\n{}",
+        toml::to_string(&t).context("serializing the coil file")?
+    );
+    // What is written must load.
+    emtrack_io::coils_from_toml_str(&out_text, &args.output.display().to_string())
+        .map_err(|e| anyhow::anyhow!("internal: the fitted coil file does not load: {e}"))?;
+    write_atomic(&args.output, &out_text)?;
+
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "coil characterization (gains, centres, axes; 39 unknowns), {} points, {} iterations: {}",
+        fit.points,
+        fit.iterations,
+        args.output.display()
+    )?;
+    print_gains(
+        &mut out,
+        fit.model.gains().matrix(),
+        Some(&fit.gain_std_err),
+    )?;
+    let deg = 180.0 / std::f64::consts::PI;
+    for (side, coils, ce, ae) in [
+        (
+            "transmitter",
+            fit.model.transmitter(),
+            &fit.transmitter_centre_std_err_m,
+            &fit.transmitter_axis_std_err_rad,
+        ),
+        (
+            "receiver",
+            fit.model.receiver(),
+            &fit.receiver_centre_std_err_m,
+            &fit.receiver_axis_std_err_rad,
+        ),
+    ] {
+        for (i, c) in coils.iter().enumerate() {
+            let (m, e) = (c.centre_m() * 1e3, ce[i] * 1e3);
+            let tilt = c.axis()[i].clamp(-1.0, 1.0).acos() * deg;
+            writeln!(
+                out,
+                "{side} {}: centre (mm) {:.4} ± {:.1e}, {:.4} ± {:.1e}, {:.4} ± {:.1e}; axis [{:.6}, {:.6}, {:.6}], {:.4}° off the coordinate axis, ± {:.1e}°, {:.1e}°",
+                ["x", "y", "z"][i],
+                m.x,
+                e.x,
+                m.y,
+                e.y,
+                m.z,
+                e.z,
+                c.axis().x,
+                c.axis().y,
+                c.axis().z,
+                tilt,
+                ae[i].x * deg,
+                ae[i].y * deg
+            )?;
+        }
+    }
+    writeln!(
+        out,
+        "residual RMS {:.3e} ({})",
+        fit.residual_rms,
+        if weighting == Weighting::Relative {
+            "relative"
+        } else {
+            "signal units"
+        }
+    )?;
+    if weighting == Weighting::Relative && fit.residual_rms > 0.02 {
+        eprintln!(
+            "emtrack: warning: {name}: residual RMS {:.1e} of the signal: the coil model does not fit these points well (wrong poses? a transmitter offset?)",
+            fit.residual_rms
+        );
+    }
+    Ok(())
+}
+
 fn write_matrix(out: &mut impl Write, s: &Matrix3<f64>) -> std::io::Result<()> {
     let v: Vec<String> = (0..9).map(|i| format!("{}", s[(i / 3, i % 3)])).collect();
     writeln!(out, "{}", v.join(" "))
@@ -688,11 +898,18 @@ pub fn random_poses(n: usize, rng: &mut impl Rng) -> Vec<Pose> {
 }
 
 fn run_sim_points(args: &SimPointsArgs) -> anyhow::Result<()> {
+    let coils = args.coils.as_deref().map(load_coil_model).transpose()?;
     let gains = load_gains(&args.gains)?;
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for pose in random_poses(args.count, &mut rng) {
-        let s = args.noise.apply(&signal_matrix(&gains, &pose), &mut rng);
+        let clean = match &coils {
+            Some(m) => m.signals(&pose).ok_or_else(|| {
+                anyhow::anyhow!("the coil model is undefined at a simulated pose")
+            })?,
+            None => signal_matrix(&gains, &pose),
+        };
+        let s = args.noise.apply(&clean, &mut rng);
         let obs = Observation {
             position_m: pose.position_m + args.offset,
             sensor_from_transmitter: pose.sensor_from_transmitter,
