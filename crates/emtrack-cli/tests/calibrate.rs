@@ -568,3 +568,154 @@ fn issue3_study_prints_the_table() {
     assert!(a.contains("| 1% | three points |"), "{a}");
     assert!(a.contains("refused"), "{a}");
 }
+
+// Issue 7, item 4: characterization from known poses.
+
+fn coils_example() -> String {
+    concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/coils-example.toml").to_string()
+}
+
+/// The nominal start of the characterization: the example's shapes (5 mm circles) on
+/// the coordinate axes at the origin.
+const NOMINAL_COILS: &str = "[[transmitter]]\nshape = \"circle\"\nradius_m = 0.005\n\
+[[transmitter]]\nshape = \"circle\"\nradius_m = 0.005\n\
+[[transmitter]]\nshape = \"circle\"\nradius_m = 0.005\n\
+[[receiver]]\nshape = \"circle\"\nradius_m = 0.005\n\
+[[receiver]]\nshape = \"circle\"\nradius_m = 0.005\n\
+[[receiver]]\nshape = \"circle\"\nradius_m = 0.005\n";
+
+#[test]
+fn issue7_characterization_cli_round_trip_recovers_poses() {
+    let d = dir("charfit");
+    let start = d.join("start.toml");
+    std::fs::write(&start, NOMINAL_COILS).unwrap();
+    let truth = coils_example();
+    let points = ok(
+        &[
+            "calibrate",
+            "simulate-points",
+            "--coils",
+            &truth,
+            "--count",
+            "30",
+            "--seed",
+            "5",
+        ],
+        "",
+    );
+    let out = d.join("fitted.toml");
+    let report = ok(
+        &[
+            "calibrate",
+            "points",
+            "--fit-coils",
+            "--coils",
+            s(&start),
+            "--output",
+            s(&out),
+        ],
+        &points,
+    );
+    assert!(report.contains("39 unknowns"), "{report}");
+    let t = toml_file(&out);
+    assert_eq!(t["method"].as_str(), Some("points-coils"));
+    assert_eq!(t["points"].as_integer(), Some(30));
+    assert!(t["residual_rms"].as_float().unwrap() < 1e-10);
+    let fit = t["fit"].as_table().unwrap();
+    for key in [
+        "gain_std_err",
+        "transmitter_centre_std_err_m",
+        "receiver_centre_std_err_m",
+        "transmitter_axis_std_err_rad",
+        "receiver_axis_std_err_rad",
+    ] {
+        assert!(fit.contains_key(key), "{key}");
+    }
+    // Centres recovered (noise-free): transmitter x at (0.1, 0, 0) mm.
+    let c = vector(&t["transmitter"].as_array().unwrap()[0]["centre_m"]);
+    assert!(
+        (c[0] - 1e-4).abs() < 1e-9 && c[1].abs() < 1e-9 && c[2].abs() < 1e-9,
+        "{c:?}"
+    );
+
+    let mut worst: f64 = 0.0;
+    for (r, a, b, pose) in [
+        (0.05, 20.0, 80.0, "0.05,20,80,10,30,45"),
+        (0.15, -60.0, 130.0, "0.15,-60,130,170,-60,-120"),
+        (0.4, 0.0, 90.0, "0.4,0,90,0,0,0"),
+    ] {
+        let sig = ok(&["simulate", "--coils", &truth, "--pose", pose], "");
+        let solved = ok(
+            &["solve", "--model", "characterized", "--coils", s(&out)],
+            &sig,
+        );
+        let v: Value = serde_json::from_str(solved.lines().next().unwrap()).unwrap();
+        let p = v["position_m"].as_array().unwrap();
+        let p = [0, 1, 2].map(|i| p[i].as_f64().unwrap());
+        let (ar, br) = (f64::to_radians(a), f64::to_radians(b));
+        let q = [
+            r * br.sin() * ar.cos(),
+            r * br.sin() * ar.sin(),
+            r * br.cos(),
+        ];
+        let e = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+        worst = worst.max(e);
+    }
+    println!("round trip: worst position error {worst:.2e} m");
+    assert!(worst <= 1e-6, "position error {worst:.2e} m");
+}
+
+#[test]
+fn issue7_characterization_cli_too_few_points_writes_no_file() {
+    let d = dir("charfit-few");
+    let truth = coils_example();
+    let points = ok(
+        &[
+            "calibrate",
+            "simulate-points",
+            "--coils",
+            &truth,
+            "--count",
+            "6",
+        ],
+        "",
+    );
+    let out = d.join("fitted.toml");
+    let o = run(
+        &["calibrate", "points", "--fit-coils", "--output", s(&out)],
+        &points,
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("39 unknowns") && err.contains("at least 7 points"),
+        "{err}"
+    );
+    assert!(!out.exists());
+    assert_eq!(
+        std::fs::read_dir(&d).unwrap().count(),
+        0,
+        "no temporary file left"
+    );
+    // --coils without --fit-coils, and --fit-coils with --rank-one, are refused.
+    for args in [
+        vec![
+            "calibrate",
+            "points",
+            "--coils",
+            &truth,
+            "--output",
+            s(&out),
+        ],
+        vec![
+            "calibrate",
+            "points",
+            "--fit-coils",
+            "--rank-one",
+            "--output",
+            s(&out),
+        ],
+    ] {
+        assert!(!run(&args, &points).status.success(), "{args:?}");
+    }
+}
