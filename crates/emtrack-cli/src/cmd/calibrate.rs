@@ -41,6 +41,7 @@ pub enum Sub {
     /// --fit-offset the transmitter offset (12 or 8 unknowns); writes the standard errors,
     /// the residual RMS and the points that do not fit (weighted residual above 5× the
     /// median; excluded and refitted unless --keep-outliers), with their line numbers.
+    /// With --fit-coils: the gains and every coil's centre and axis (a coil file).
     Points(PointsArgs),
     /// Signal matrices of the three-point setup (the input of `calibrate three-point`).
     SimulateThreePoint(SimThreePointArgs),
@@ -686,7 +687,6 @@ fn run_fit_coils(
             F::NonFinite { point, .. } | F::ZeroSignal { point } | F::AtCentre { point } => {
                 anyhow::anyhow!("{name}: line {}: {e}", lines[point])
             }
-            F::TooFewPoints { .. } => anyhow::anyhow!("{name}: --fit-coils: {e}"),
             _ => anyhow::anyhow!("{name}: --fit-coils: {e}"),
         }
     })?;
