@@ -206,3 +206,15 @@ fn issue7_characterization_too_few_points_is_refused() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn issue7_characterization_repeated_pose_is_undetermined() {
+    let truth = example_trio();
+    let one = observations(&truth, 1, 0.0, 5)[0];
+    match CoilFit::default().fit(&nominal(), &[one; 8]) {
+        Err(e @ FitError::Undetermined { .. }) => {
+            assert!(e.to_string().contains("do not determine"), "{e}");
+        }
+        other => panic!("{other:?}"),
+    }
+}
