@@ -1,31 +1,12 @@
 //! End-to-end tests of the `emtrack` binary against SPEC §4–5.
 
 use std::io::{BufRead, BufReader, Write};
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 
 use serde_json::Value;
 
-fn emtrack() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_emtrack"))
-}
-
-fn run(args: &[&str], stdin: &str) -> Output {
-    let mut child = emtrack()
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = child.stdin.take().unwrap();
-    let text = stdin.to_string();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(text.as_bytes());
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    out
-}
+mod common;
+use common::{emtrack, run};
 
 fn stdout(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).unwrap()
@@ -92,7 +73,7 @@ fn simulate_then_solve_round_trips() {
     );
     assert!(sim.status.success(), "{}", stderr(&sim));
     assert_eq!(stdout(&sim).lines().count(), 3);
-    let solved = run(&["solve"], &stdout(&sim));
+    let solved = run(&["solve"], stdout(&sim));
     assert!(solved.status.success(), "{}", stderr(&solved));
     let recs = jsonl(&solved);
     assert_eq!(recs.len(), 3);
@@ -121,7 +102,7 @@ fn simulate_then_solve_round_trips() {
 fn simulate_jsonl_and_trajectory_feed_solve() {
     let sim = run(&["simulate", "--format", "jsonl", "--count", "50"], "");
     assert!(sim.status.success());
-    let solved = run(&["solve", "--format", "csv"], &stdout(&sim));
+    let solved = run(&["solve", "--format", "csv"], stdout(&sim));
     assert!(solved.status.success(), "{}", stderr(&solved));
     let text = stdout(&solved);
     let mut lines = text.lines();

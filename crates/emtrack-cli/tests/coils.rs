@@ -1,32 +1,10 @@
 //! Issue 7 on the command line: coil files, `--model characterized`, the distortion
 //! indicator with a simulated sphere, `evaluate --model`, `paper --finite-coils`.
 
-use std::io::Write;
-use std::process::{Command, Output, Stdio};
-
 use serde_json::Value;
 
-fn emtrack() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_emtrack"))
-}
-
-fn run(args: &[&str], stdin: &str) -> Output {
-    let mut child = emtrack()
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = child.stdin.take().unwrap();
-    let text = stdin.to_string();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(text.as_bytes());
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    out
-}
+mod common;
+use common::run;
 
 fn ok(args: &[&str], stdin: &str) -> String {
     let o = run(args, stdin);

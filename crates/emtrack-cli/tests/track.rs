@@ -3,31 +3,12 @@
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+use std::process::{Output, Stdio};
 
 use serde_json::Value;
 
-fn emtrack() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_emtrack"))
-}
-
-fn run(args: &[&str], stdin: &[u8]) -> Output {
-    let mut child = emtrack()
-        .args(args)
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut input = child.stdin.take().unwrap();
-    let data = stdin.to_vec();
-    let writer = std::thread::spawn(move || {
-        let _ = input.write_all(&data);
-    });
-    let out = child.wait_with_output().unwrap();
-    writer.join().unwrap();
-    out
-}
+mod common;
+use common::{emtrack, run};
 
 fn ok(o: &Output) -> &Output {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
