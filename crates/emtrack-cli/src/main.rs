@@ -38,8 +38,8 @@ enum Command {
     /// Poses from raw receiver samples (a WAV or raw f32 capture, or stdin), one record
     /// per frame.
     Track(cmd::track::Args),
-    /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory or
-    /// a file of signal matrices.
+    /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory, a
+    /// file of signal matrices, or a raw capture (live from stdin too).
     Serve(cmd::serve::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),

@@ -21,8 +21,9 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// Stream poses over OpenIGTLink: every connected client (3D Slicer's OpenIGTLinkIF,
 /// PLUS, pyigtl, …) receives a TRANSFORM per pose, rotation = the sensor's attitude Pᵀ,
 /// translation in millimetres. The pose source is the built-in demo trajectory
-/// (simulated with the paper's Table 1 gains and tracked, by default) or a file of
-/// signal matrices (--input, - for standard input). GET_TRANS, GET_POSITION and
+/// (simulated with the paper's Table 1 gains and tracked, by default), a file of
+/// signal matrices (--input, - for standard input), or a raw capture demodulated as by
+/// `track` (--capture, - for standard input). GET_TRANS, GET_POSITION and
 /// GET_STATUS are answered. Stops at the end of the source, after --count poses, or on
 /// SIGINT/SIGTERM (exit 0). Connections are logged on stderr.
 #[derive(clap::Args, Debug)]
