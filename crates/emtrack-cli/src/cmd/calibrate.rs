@@ -630,22 +630,13 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
             o.x, e.x, o.y, e.y, o.z, e.z
         )?;
     }
-    writeln!(
-        out,
-        "residual RMS {:.3e} ({})",
+    report_residual(
+        &mut out,
+        &name,
         fit.residual_rms,
-        if weighting == Weighting::Relative {
-            "relative"
-        } else {
-            "signal units"
-        }
+        weighting,
+        "the model does not fit these points well (an unfitted transmitter offset? wrong poses? --fit-offset, --rank-one)",
     )?;
-    if weighting == Weighting::Relative && fit.residual_rms > 0.02 {
-        eprintln!(
-            "emtrack: warning: {name}: residual RMS {:.1e} of the signal: the model does not fit these points well (an unfitted transmitter offset? wrong poses? --fit-offset, --rank-one)",
-            fit.residual_rms
-        );
-    }
     if !outlier_lines.is_empty() {
         let l: Vec<String> = outlier_lines.iter().map(|l| l.to_string()).collect();
         writeln!(
@@ -839,22 +830,13 @@ fn run_fit_coils(
             )?;
         }
     }
-    writeln!(
-        out,
-        "residual RMS {:.3e} ({})",
+    report_residual(
+        &mut out,
+        &name,
         fit.residual_rms,
-        if weighting == Weighting::Relative {
-            "relative"
-        } else {
-            "signal units"
-        }
+        weighting,
+        "the coil model does not fit these points well (wrong poses? a transmitter offset?)",
     )?;
-    if weighting == Weighting::Relative && fit.residual_rms > 0.02 {
-        eprintln!(
-            "emtrack: warning: {name}: residual RMS {:.1e} of the signal: the coil model does not fit these points well (wrong poses? a transmitter offset?)",
-            fit.residual_rms
-        );
-    }
     Ok(())
 }
 
@@ -883,6 +865,29 @@ fn run_sim_three_point(args: &SimThreePointArgs) -> anyhow::Result<()> {
         write_matrix(&mut out, &args.noise.apply(m, &mut rng))?;
     }
     out.flush()?;
+    Ok(())
+}
+
+/// Prints a fit's residual line, and warns on stderr (with `hint`) when a relative
+/// residual above 2 % says the model does not describe the points.
+fn report_residual(
+    out: &mut impl Write,
+    name: &str,
+    residual_rms: f64,
+    weighting: Weighting,
+    hint: &str,
+) -> std::io::Result<()> {
+    let relative = weighting == Weighting::Relative;
+    writeln!(
+        out,
+        "residual RMS {residual_rms:.3e} ({})",
+        if relative { "relative" } else { "signal units" }
+    )?;
+    if relative && residual_rms > 0.02 {
+        eprintln!(
+            "emtrack: warning: {name}: residual RMS {residual_rms:.1e} of the signal: {hint}"
+        );
+    }
     Ok(())
 }
 
