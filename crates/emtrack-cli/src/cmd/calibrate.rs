@@ -832,7 +832,7 @@ fn run_fit_coils(
     }
     report_residual(
         &mut out,
-        &name,
+        name,
         fit.residual_rms,
         weighting,
         "the coil model does not fit these points well (wrong poses? a transmitter offset?)",
