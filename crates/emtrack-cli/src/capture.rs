@@ -341,49 +341,28 @@ impl Capture {
                 got / 4
             }
             Kind::WavF32(it) => {
-                let mut k = 0;
-                for v in buf.iter_mut() {
-                    match it.next() {
-                        Some(Ok(x)) => *v = x,
-                        Some(Err(hound::Error::IoError(_)))
-                            if self.streaming
-                                && (self.values_read + k as u64)
-                                    .is_multiple_of(self.channels as u64) =>
-                        {
-                            break;
-                        }
-                        Some(Err(e)) => {
-                            let at = self.values_read + k as u64;
-                            return Err(self.wav_error(at, e));
-                        }
-                        None => break,
-                    }
-                    k += 1;
+                let (values_read, channels, streaming) =
+                    (self.values_read, self.channels, self.streaming);
+                match fill_wav(it, buf, |x| x, values_read, channels, streaming) {
+                    Ok(k) => k,
+                    Err((at, e)) => return Err(self.wav_error(at, e)),
                 }
-                k
             }
             Kind::Wav16(it, scale) => {
                 let scale = *scale;
-                let mut k = 0;
-                for v in buf.iter_mut() {
-                    match it.next() {
-                        Some(Ok(x)) => *v = x as f32 * scale,
-                        Some(Err(hound::Error::IoError(_)))
-                            if self.streaming
-                                && (self.values_read + k as u64)
-                                    .is_multiple_of(self.channels as u64) =>
-                        {
-                            break;
-                        }
-                        Some(Err(e)) => {
-                            let at = self.values_read + k as u64;
-                            return Err(self.wav_error(at, e));
-                        }
-                        None => break,
-                    }
-                    k += 1;
+                let (values_read, channels, streaming) =
+                    (self.values_read, self.channels, self.streaming);
+                match fill_wav(
+                    it,
+                    buf,
+                    |x| x as f32 * scale,
+                    values_read,
+                    channels,
+                    streaming,
+                ) {
+                    Ok(k) => k,
+                    Err((at, e)) => return Err(self.wav_error(at, e)),
                 }
-                k
             }
         };
         if n % self.channels != 0 {
@@ -400,6 +379,34 @@ impl Capture {
         self.values_read += n as u64;
         Ok(n)
     }
+}
+
+/// Fills `buf` from WAV samples converted by `convert`; the count filled, or the value
+/// offset and error of a bad sample. A streaming WAV (placeholder length) may end on an
+/// I/O error at a whole sample: that is its end, not an error.
+fn fill_wav<T>(
+    it: &mut impl Iterator<Item = Result<T, hound::Error>>,
+    buf: &mut [f32],
+    convert: impl Fn(T) -> f32,
+    values_read: u64,
+    channels: usize,
+    streaming: bool,
+) -> Result<usize, (u64, hound::Error)> {
+    let mut k = 0;
+    for v in buf.iter_mut() {
+        match it.next() {
+            Some(Ok(x)) => *v = convert(x),
+            Some(Err(hound::Error::IoError(_)))
+                if streaming && (values_read + k as u64).is_multiple_of(channels as u64) =>
+            {
+                break;
+            }
+            Some(Err(e)) => return Err((values_read + k as u64, e)),
+            None => break,
+        }
+        k += 1;
+    }
+    Ok(k)
 }
 
 /// Where `simulate --capture` writes.
