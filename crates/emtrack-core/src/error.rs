@@ -69,6 +69,25 @@ pub enum SolveError {
         /// Largest `|S ⊘ G|` element.
         scale: f64,
     },
+    /// The solved distance lies outside the physical range of a tracker,
+    /// [`MIN_DISTANCE_M`](crate::tracker::MIN_DISTANCE_M) to
+    /// [`MAX_DISTANCE_M`](crate::tracker::MAX_DISTANCE_M): the signals and the gains
+    /// disagree by many orders of magnitude (wrong units, wrong gains, or a corrupt record).
+    #[error(
+        "distance {distance_m:.3e} m is outside the physical range {min} m to {max} m: signals and gains disagree by orders of magnitude (wrong gains or units?)",
+        min = crate::tracker::MIN_DISTANCE_M,
+        max = crate::tracker::MAX_DISTANCE_M
+    )]
+    DistanceOutOfRange {
+        /// The distance the closed form found, metres.
+        distance_m: f64,
+    },
+    /// A solved quantity is NaN or infinite (an overflow inside the solver or the model).
+    #[error("the solution is not finite ({what} overflowed)")]
+    NonFiniteResult {
+        /// Which quantity: "pose", "residual", "position_std_m" or "attitude_std_rad".
+        what: &'static str,
+    },
     /// The forward model could not be evaluated at the start pose (a receiver point on
     /// a transmitter coil, or a non-finite prediction).
     #[error("the forward model is undefined at this pose (receiver on a transmitter coil?)")]

@@ -68,8 +68,8 @@ pub use solver::{
     ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
 };
 pub use tracker::{
-    DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, Method, NoiseLevel, Solved, Tracker, Uncertainty,
-    distortion,
+    DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M, Method,
+    NoiseLevel, Solved, Tracker, Uncertainty, distortion,
 };
 
 /// Re-export of the nalgebra version the core is built against.

@@ -108,6 +108,59 @@ pub struct Solved {
     pub distorted: bool,
 }
 
+/// Smallest distance the tracker reports, metres: below it the point-dipole model and
+/// any real coil are meaningless (coils are centimetres across), so such a result says
+/// the signal scale is wrong, not that the sensor is there.
+pub const MIN_DISTANCE_M: f64 = 1e-4;
+/// Largest distance the tracker reports, metres: a magnetic tracker's field is lost in
+/// noise within metres; a larger result says the signals and the gains disagree.
+pub const MAX_DISTANCE_M: f64 = 1e3;
+
+/// Checks that a solved record is finite and physical (SPEC §4: an out-of-range record is
+/// an error record), so every front end (solve, track, serve) refuses the same records.
+fn validate(
+    pose: &Pose,
+    residual: f64,
+    uncertainty: Option<&Uncertainty>,
+) -> Result<(), SolveError> {
+    let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+    if !finite(pose.position_m.as_slice())
+        || !finite(pose.sensor_from_transmitter.matrix().as_slice())
+    {
+        return Err(SolveError::NonFiniteResult { what: "pose" });
+    }
+    let distance_m = pose.position_m.norm();
+    if !(MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(&distance_m) {
+        return Err(SolveError::DistanceOutOfRange { distance_m });
+    }
+    if !residual.is_finite() {
+        return Err(SolveError::NonFiniteResult { what: "residual" });
+    }
+    if let Some(u) = uncertainty {
+        if !finite(&u.position_std_m) {
+            return Err(SolveError::NonFiniteResult {
+                what: "position_std_m",
+            });
+        }
+        if !finite(&u.attitude_std_rad) {
+            return Err(SolveError::NonFiniteResult {
+                what: "attitude_std_rad",
+            });
+        }
+    }
+    Ok(())
+}
+
+/// `‖S − Ŝ‖_F / ‖S‖_F` computed on both matrices divided by `max |S|`, so that signals
+/// near the ends of the f64 range neither overflow nor underflow the norms.
+fn scaled_residual(s: &Matrix3<f64>, s_hat: &Matrix3<f64>) -> f64 {
+    let k = s.amax();
+    if !(k > 0.0 && k.is_finite()) {
+        return f64::NAN;
+    }
+    (s / k - s_hat / k).norm() / (s / k).norm()
+}
+
 /// Turns signal matrices into poses, one after another.
 #[derive(Debug, Clone)]
 pub struct Tracker {
@@ -200,9 +253,22 @@ impl Tracker {
             }
             (Method::Refined, model) => {
                 let r = match model {
-                    None => self.refine.solve(s, &self.gains, &hemisphere)?,
-                    Some(m) => self.refine.solve_model(s, m, &self.gains, &hemisphere)?,
+                    None => self.refine.solve(s, &self.gains, &hemisphere),
+                    Some(m) => self.refine.solve_model(s, m, &self.gains, &hemisphere),
                 };
+                let r = r.map_err(|e| match e {
+                    // A model that cannot be evaluated at an absurd start distance: say
+                    // the distance is absurd (the more useful reason), on the error path only.
+                    SolveError::ModelUndefined => self
+                        .refine
+                        .start
+                        .solve(s, &self.gains, &hemisphere)
+                        .ok()
+                        .map(|p| p.position_m.norm())
+                        .filter(|d| !(MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(d))
+                        .map_or(e, |distance_m| SolveError::DistanceOutOfRange { distance_m }),
+                    e => e,
+                })?;
                 let u = Uncertainty {
                     position_std_m: r.position_std_m(),
                     attitude_std_rad: r.attitude_std_rad(),
@@ -210,24 +276,26 @@ impl Tracker {
                 (r.pose, Some(u))
             }
         };
-        self.previous = Some(pose);
         let (residual, distortion) = match &self.model {
             None => {
                 // relative_residual(s, gains, pose), with Ŝ computed once.
                 let s_hat = crate::signal_matrix(&self.gains, &pose);
                 (
-                    (s - s_hat).norm() / s.norm(),
+                    scaled_residual(s, &s_hat),
                     distortion(s, &s_hat, self.noise.sigma_for(s)),
                 )
             }
             Some(m) => match FieldModel::signals(m, &pose) {
                 Some(s_hat) => (
-                    (s - s_hat).norm() / s.norm(),
+                    scaled_residual(s, &s_hat),
                     distortion(s, &s_hat, self.noise.sigma_for(s)),
                 ),
                 None => (f64::NAN, None),
             },
         };
+        validate(&pose, residual, uncertainty.as_ref())?;
+        // Only a valid record moves the continuity state (`auto` hemisphere).
+        self.previous = Some(pose);
         Ok(Solved {
             pose,
             residual,
@@ -284,6 +352,62 @@ mod tests {
             fixed_errors > 40,
             "the fixed +x hemisphere mirrors the x < 0 half"
         );
+    }
+
+    /// Issue 10 item 9: matrices scaled far out of range gave r_m of 3e99 m or 1e-102 m
+    /// with a NaN residual; now every record is a finite, physical pose or an error.
+    #[test]
+    fn issue10_out_of_range_poses_are_errors() {
+        let gains = GainMatrix::paper_simulation();
+        let truth = Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 45.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        );
+        let s = signal_matrix(&gains, &truth);
+        let mut mixed = Matrix3::from_element(1e308);
+        mixed[(0, 0)] = -1e308;
+        mixed[(1, 1)] = -1e308;
+        mixed[(2, 0)] = -1e308;
+        let trackers = [
+            Tracker::new(gains, HemisphereMode::default()).with_method(Method::ClosedForm),
+            Tracker::new(gains, HemisphereMode::default()).with_method(Method::Refined),
+            Tracker::new(gains, HemisphereMode::default()).with_model(CoilModel::ideal(gains)),
+        ];
+        for tracker in trackers {
+            for exp in (-300..=300).step_by(5) {
+                let scale = 10f64.powi(exp);
+                for m in [s * scale, mixed * scale.min(1.0)] {
+                    let mut t = tracker.clone();
+                    match t.solve(&m) {
+                        Ok(r) => {
+                            let d = r.pose.position_m.norm();
+                            assert!(
+                                (MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(&d),
+                                "scale 1e{exp}: {d} m"
+                            );
+                            assert!(r.residual.is_finite(), "scale 1e{exp}");
+                        }
+                        Err(_) => {}
+                    }
+                }
+            }
+            for scale in [1e-300, 1e-30, 1e30, 1e300] {
+                let mut t = tracker.clone();
+                let r = t.solve(&(s * scale));
+                assert!(
+                    matches!(
+                        r,
+                        Err(SolveError::DistanceOutOfRange { .. } | SolveError::OutOfRange { .. })
+                    ),
+                    "scale {scale:e}: {r:?}"
+                );
+            }
+            // The paper's station itself still solves at its true distance.
+            let mut t = tracker.clone();
+            assert!((t.solve(&s).unwrap().pose.position_m.norm() - 0.3).abs() < 1e-9);
+            let mut t = tracker.clone();
+            assert!(t.solve(&mixed).is_err(), "the ±1e308 matrix");
+        }
     }
 
     #[test]
