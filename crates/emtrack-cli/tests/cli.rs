@@ -627,3 +627,176 @@ fn review_csv_of_an_empty_input_still_has_its_header() {
         stdout(&o)
     );
 }
+
+/// Runs `emtrack ARGS` with its stdout closed before it writes anything (the reader of
+/// `emtrack … | head -0`), `stdin` fed from a thread.
+fn run_with_stdout_closed(args: &[&str], stdin: Vec<u8>) -> Output {
+    let mut child = emtrack()
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let mut input = child.stdin.take().unwrap();
+    let writer = std::thread::spawn(move || {
+        let _ = input.write_all(&stdin);
+    });
+    let o = child.wait_with_output().unwrap();
+    writer.join().unwrap();
+    o
+}
+
+#[test]
+fn issue10_closed_stdout_exits_zero_for_every_command() {
+    let matrices = run(&["simulate", "--count", "50"], "").stdout;
+    let capture = run(
+        &["simulate", "--count", "20", "--capture", "-", "--raw-f32"],
+        "",
+    )
+    .stdout;
+    let three = run(
+        &[
+            "calibrate",
+            "simulate-three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            "--offset",
+            "0.05,0.03,0.04",
+        ],
+        "",
+    )
+    .stdout;
+    let points = run(&["calibrate", "simulate-points", "--count", "12"], "").stdout;
+    let hw = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/hardware.example.toml"
+    );
+    let cal_out = std::env::temp_dir().join(format!("emtrack-closed-{}.toml", std::process::id()));
+    let cal_out = cal_out.to_str().unwrap();
+    let cases: Vec<(Vec<&str>, Vec<u8>)> = vec![
+        (vec![], vec![]),
+        (vec!["--help"], vec![]),
+        (vec!["demo", "--poses", "50"], vec![]),
+        (vec!["paper"], vec![]),
+        (vec!["paper", "--json"], vec![]),
+        (vec!["paper", "--finite-coils", "0.03"], vec![]),
+        (vec!["simulate", "--count", "100000"], vec![]),
+        (
+            vec!["simulate", "--format", "jsonl", "--count", "100000"],
+            vec![],
+        ),
+        (
+            vec!["simulate", "--count", "100", "--capture", "-", "--raw-f32"],
+            vec![],
+        ),
+        (vec!["solve"], matrices.clone()),
+        (vec!["solve", "--format", "csv"], matrices.clone()),
+        (vec!["solve", "--method", "closed-form"], matrices.clone()),
+        (
+            vec!["track", "--capture", "-", "--raw-f32"],
+            capture.clone(),
+        ),
+        (
+            vec!["track", "--capture", "-", "--raw-f32", "--format", "csv"],
+            capture,
+        ),
+        (
+            vec![
+                "evaluate",
+                "--grid-mm",
+                "200",
+                "--trials",
+                "2",
+                "--orientations",
+                "1",
+            ],
+            vec![],
+        ),
+        (
+            vec![
+                "evaluate",
+                "--grid-mm",
+                "200",
+                "--trials",
+                "2",
+                "--orientations",
+                "1",
+                "--json",
+            ],
+            vec![],
+        ),
+        (vec!["bench", "--batches", "1"], vec![]),
+        (vec!["bench", "--batches", "1", "--json"], vec![]),
+        (
+            vec![
+                "calibrate",
+                "simulate-three-point",
+                "--a",
+                "0.2",
+                "--b",
+                "0.3",
+                "--offset",
+                "0.05,0.03,0.04",
+            ],
+            vec![],
+        ),
+        (
+            vec!["calibrate", "simulate-points", "--count", "50"],
+            vec![],
+        ),
+        (
+            vec![
+                "calibrate",
+                "three-point",
+                "--a",
+                "0.2",
+                "--b",
+                "0.3",
+                "--output",
+                "-",
+            ],
+            three.clone(),
+        ),
+        (
+            vec![
+                "calibrate",
+                "three-point",
+                "--a",
+                "0.2",
+                "--b",
+                "0.3",
+                "--output",
+                cal_out,
+            ],
+            three,
+        ),
+        (vec!["calibrate", "points", "--output", "-"], points.clone()),
+        (vec!["calibrate", "points", "--output", cal_out], points),
+        (vec!["calibrate", "hardware", hw, "--output", "-"], vec![]),
+        (
+            vec!["calibrate", "hardware", hw, "--output", cal_out],
+            vec![],
+        ),
+        (vec!["calibrate", "study", "--trials", "1"], vec![]),
+    ];
+    for (args, stdin) in cases {
+        let o = run_with_stdout_closed(&args, stdin);
+        assert_eq!(
+            o.status.code(),
+            Some(0),
+            "emtrack {}: {}",
+            args.join(" "),
+            stderr(&o)
+        );
+        assert!(
+            o.stderr.is_empty(),
+            "emtrack {}: {}",
+            args.join(" "),
+            stderr(&o)
+        );
+    }
+}

@@ -266,7 +266,9 @@ impl Tracker {
                         .ok()
                         .map(|p| p.position_m.norm())
                         .filter(|d| !(MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(d))
-                        .map_or(e, |distance_m| SolveError::DistanceOutOfRange { distance_m }),
+                        .map_or(e, |distance_m| SolveError::DistanceOutOfRange {
+                            distance_m,
+                        }),
                     e => e,
                 })?;
                 let u = Uncertainty {

@@ -2,6 +2,7 @@
 //! batches on one thread.
 
 use std::hint::black_box;
+use std::io::Write;
 use std::time::Instant;
 
 use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, nalgebra::Matrix3};
@@ -138,26 +139,32 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         refined_ns,
         demod_msamples_per_s,
     };
+    let mut out = std::io::stdout().lock();
     if args.json {
-        println!("{}", serde_json::to_string(&figures)?);
+        writeln!(out, "{}", serde_json::to_string(&figures)?)?;
     } else {
-        println!(
+        writeln!(
+            out,
             "emtrack bench (one thread, median of {} batches, 1024 noisy matrices each)",
             args.batches
-        );
-        println!(
+        )?;
+        writeln!(
+            out,
             "  closed-form pose, orthonormalized attitude: {closed_form_ns:.1} ns  (target ≤ 150 ns)"
-        );
-        println!(
+        )?;
+        writeln!(
+            out,
             "  refined (maximum-likelihood) pose:          {refined_ns:.1} ns  (target ≤ 1500 ns)"
-        );
-        println!(
+        )?;
+        writeln!(
+            out,
             "  demodulation (least squares, 3 channels, default framing): {demod_msamples_per_s:.0} M channel-samples/s  (target ≥ 300)"
-        );
-        println!(
+        )?;
+        writeln!(
+            out,
             "    = {:.0} three-axis sensors sampled at 100 kHz on one core",
             demod_msamples_per_s * 1e6 / 3e5
-        );
+        )?;
     }
     Ok(())
 }

@@ -2,6 +2,7 @@
 //! raw receiver samples along the built-in trajectory, demodulated and tracked with the
 //! isotropic and the anisotropic model.
 
+use std::io::Write;
 use std::time::Instant;
 
 use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
@@ -138,67 +139,84 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let plain = track(&samples, framing, Detector::PlainLockIn, &gains, &truth);
     let elapsed = start.elapsed();
     let fs = DEFAULT_FULL_SCALE;
-    println!("emtrack demo: the paper's hardware (Table 1 gains), dipole model, simulated");
-    println!(
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "emtrack demo: the paper's hardware (Table 1 gains), dipole model, simulated"
+    )?;
+    writeln!(
+        out,
         "  {} poses along a figure-eight 0.16–0.44 m in front of the transmitter,",
         args.poses
-    );
-    println!("  turning ±60° yaw, ±40° pitch, ±90° roll, one pose per 6 ms frame;");
-    println!(
+    )?;
+    writeln!(
+        out,
+        "  turning ±60° yaw, ±40° pitch, ±90° roll, one pose per 6 ms frame;"
+    )?;
+    writeln!(
+        out,
         "  receiver sampled at {} kHz, 16-bit (full scale {fs}), {} kHz carrier, slots of {} samples",
         framing.sample_rate_hz / 1e3,
         framing.carrier_hz / 1e3,
         framing.slot_samples
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  ({} settle), carrier phase {PHASE_DEG}° unknown to the tracker; noise σ = {:.0} per sample,",
         framing.settle_samples,
         amplitude(args.noise, fs)
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  50 Hz hum {:.0} peak, settle transient τ = {TRANSIENT_TAU} samples; seed {}",
         amplitude(args.hum, fs),
         args.seed
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  {} raw samples → least-squares lock-in → signal matrices → closed form (eq. 7–17) → poses\n",
         samples.len()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  {:<34} {:>12} {:>12} {:>12} {:>12}",
         "model", "pos RMS mm", "pos max mm", "att RMS °", "att max °"
-    );
+    )?;
     for (name, s) in [
         ("isotropic (362.36 on every pair)", &iso),
         ("anisotropic (Table 1 gains)", &aniso),
         ("  same, plain lock-in (hum leaks)", &plain),
     ] {
-        println!(
+        writeln!(
+            out,
             "  {:<34} {:>12.3} {:>12.3} {:>12.3} {:>12.3}",
             name,
             s.position_m.rms() * 1e3,
             s.position_m.max() * 1e3,
             s.attitude_rad.rms().to_degrees(),
             s.attitude_rad.max().to_degrees()
-        );
+        )?;
         if s.failures > 0 {
-            println!("    ({} poses could not be solved)", s.failures);
+            writeln!(out, "    ({} poses could not be solved)", s.failures)?;
         }
         if s.clipped_frames > 0 {
-            println!("    ({} frames had clipped samples)", s.clipped_frames);
+            writeln!(out, "    ({} frames had clipped samples)", s.clipped_frames)?;
         }
     }
-    println!(
+    writeln!(
+        out,
         "\n  The anisotropic model cuts the position RMS by {:.0}× and the attitude RMS by {:.0}×;",
         iso.position_m.rms() / aniso.position_m.rms(),
         iso.attitude_rad.rms() / aniso.attitude_rad.rms()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  what remains is measurement noise. ({:.2} s)",
         elapsed.as_secs_f64()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track --capture c.wav`."
-    );
+    )?;
     Ok(())
 }

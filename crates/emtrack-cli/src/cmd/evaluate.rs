@@ -2,7 +2,7 @@
 //! standard assessment protocols for electromagnetic trackers (Hummel et al. 2005;
 //! Frantz et al. 2003), with the Cramér–Rao bound beside every figure.
 
-use std::io::IsTerminal;
+use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, ensure};
@@ -462,24 +462,27 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if let Some(dir) = &args.plot {
         plots(dir, &items, &points, step)?;
     }
+    let mut out = std::io::stdout().lock();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        writeln!(out, "{}", serde_json::to_string_pretty(&report)?)?;
     } else {
-        print_markdown(&report);
+        print_markdown(&mut out, &report)?;
         if let Some(dir) = &args.plot {
-            println!(
+            writeln!(
+                out,
                 "\nPlots: {}, {}",
                 dir.join("error_vs_distance.svg").display(),
                 dir.join("error_map_z0.svg").display()
-            );
+            )?;
         }
     }
     Ok(())
 }
 
-fn print_markdown(r: &Report) {
-    println!("# emtrack accuracy study\n");
-    println!(
+fn print_markdown(out: &mut impl Write, r: &Report) -> std::io::Result<()> {
+    writeln!(out, "# emtrack accuracy study\n")?;
+    writeln!(
+        out,
         "Gains `{}`; noise {}; {} grid points ({} mm grid over x {:.2}–{:.2} m, y {:.2}–{:.2} m, z {:.2}–{:.2} m) × {} orientations × {} trials; seed {}; hemisphere +x.",
         r.gains,
         r.noise,
@@ -494,22 +497,29 @@ fn print_markdown(r: &Report) {
         r.orientations,
         r.trials,
         r.seed
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "Simulated hardware: {}; refined (ML) and the bound use the {} model.",
         r.hardware, r.model
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "Cramér–Rao bound (RMS over the grid): position {:.3} mm, attitude {:.4}°.\n",
         r.crb_position_rms_mm, r.crb_attitude_rms_deg
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "| method | pos RMS mm | pos p95 mm | pos max mm | att RMS ° | att p95 ° | att max ° | {0} mm dist RMS mm | {0} mm dist bias mm | jitter mm | pos/CRB | att/CRB | flips | failed |",
         r.grid_mm
-    );
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    )?;
+    writeln!(
+        out,
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    )?;
     for m in &r.methods {
-        println!(
+        writeln!(
+            out,
             "| {} | {:.3} | {:.3} | {:.3} | {:.4} | {:.4} | {:.4} | {:.3} | {:+.3} | {:.3} | {:.3} | {:.3} | {} | {} |",
             m.method,
             m.position_rms_mm,
@@ -525,8 +535,9 @@ fn print_markdown(r: &Report) {
             m.attitude_rms_over_crb,
             m.hemisphere_flips,
             m.failures
-        );
+        )?;
     }
+    Ok(())
 }
 
 fn plots(dir: &Path, items: &[Item], points: &[Vector3<f64>], step: f64) -> anyhow::Result<()> {

@@ -5,6 +5,7 @@ use emtrack_core::{
     SphericalPosition, nalgebra::Vector3, signal_matrix,
 };
 use serde::Serialize;
+use std::io::Write;
 
 /// Reproduce the paper's Table 2: for its two stations, the theoretical pose, and the
 /// poses the closed form finds from the dipole-model signals of Table 1's gains with the
@@ -191,20 +192,22 @@ pub fn mismatch_to_paper_deg(finite: &[Row]) -> (f64, f64) {
     ((d2 / 2.0).sqrt(), (a2 / 2.0).sqrt())
 }
 
-fn print_finite(radius_m: f64) -> anyhow::Result<()> {
+fn print_finite(out: &mut impl Write, radius_m: f64) -> anyhow::Result<()> {
     let rows = finite_rows(ClosedForm::paper(), radius_m)
         .ok_or_else(|| anyhow::anyhow!("--finite-coils {radius_m}: not a usable radius"))?;
     let printed = printed_rows();
-    println!(
+    writeln!(
+        out,
         "\nWith finite transmitter coils (circular loops of radius {:.1} mm, exact loop field;\n\
          point receiver; solved with the dipole-model closed form as printed):\n",
         radius_m * 1e3
-    );
+    )?;
     for station in [1u8, 2] {
-        println!(
+        writeln!(
+            out,
             "Station {station}                      {:>6} {:>8} {:>8} {:>8} {:>8} {:>8}   dir. dev.  att. dev.",
             "R (m)", "α (°)", "β (°)", "ψ (°)", "θ (°)", "φ (°)"
-        );
+        )?;
         for (label, r) in [
             (
                 "isotropic, finite coils",
@@ -231,20 +234,26 @@ fn print_finite(radius_m: f64) -> anyhow::Result<()> {
         ] {
             let r = r.expect("both stations");
             let (d, a) = deviation_deg(r);
-            println!(
+            writeln!(
+                out,
                 "  {label:<26} {:>6.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}   {d:>7.3}°  {a:>7.3}°",
                 r.r_m, r.alpha_deg, r.beta_deg, r.psi_deg, r.theta_deg, r.phi_deg
-            );
+            )?;
         }
-        println!();
+        writeln!(out)?;
     }
-    println!(
+    writeln!(
+        out,
         "Deviation from the theoretical pose (pointing direction, attitude) of the anisotropic"
-    );
-    println!("rows versus the loop radius (the paper's: station 1 and 2 above):");
-    println!(
+    )?;
+    writeln!(
+        out,
+        "rows versus the loop radius (the paper's: station 1 and 2 above):"
+    )?;
+    writeln!(
+        out,
         "  radius mm   st.1 dir °  st.1 att °   st.2 dir °  st.2 att °   RMS mismatch to paper dir °, att °"
-    );
+    )?;
     for radius in [
         0.0, 0.01, 0.02, 0.025, 0.03, 0.035, 0.04, 0.05, 0.075, 0.1, radius_m,
     ] {
@@ -260,10 +269,11 @@ fn print_finite(radius_m: f64) -> anyhow::Result<()> {
         };
         let ((d1, a1), (d2, a2)) = (dev(1), dev(2));
         let (md, ma) = mismatch_to_paper_deg(&r);
-        println!(
+        writeln!(
+            out,
             "  {:>9.1}   {d1:>10.3}  {a1:>10.3}   {d2:>10.3}  {a2:>10.3}   {md:>10.3}  {ma:>7.3}",
             radius * 1e3
-        );
+        )?;
     }
     let (best_mm, best) = (1..=100)
         .filter_map(|mm| {
@@ -275,12 +285,13 @@ fn print_finite(radius_m: f64) -> anyhow::Result<()> {
     let point = mismatch_to_paper_deg(
         &finite_rows(ClosedForm::paper(), 0.0).ok_or_else(|| anyhow::anyhow!("point dipoles"))?,
     );
-    println!(
+    writeln!(
+        out,
         "\nBest-fitting loop radius for the pointing direction (1 mm steps): {best_mm} mm, RMS direction\n\
          mismatch to the paper's anisotropic rows {:.3}° (point dipoles: {:.3}°); attitude mismatch\n\
          {:.3}° (point dipoles: {:.3}°).",
         best.0, point.0, best.1, point.1
-    );
+    )?;
     Ok(())
 }
 
@@ -310,14 +321,17 @@ pub fn printed_rows() -> Vec<Row> {
         .collect()
 }
 
-fn print_row(label: &str, r: &Row) {
-    println!(
+fn print_row(out: &mut impl Write, label: &str, r: &Row) -> std::io::Result<()> {
+    writeln!(
+        out,
         "  {label:<26} {:>6.3} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>8.2}",
         r.r_m, r.alpha_deg, r.beta_deg, r.psi_deg, r.theta_deg, r.phi_deg
-    );
+    )?;
+    Ok(())
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
+    let mut out = std::io::stdout().lock();
     let ours = emtrack_rows(ClosedForm::paper());
     let printed = printed_rows();
     if let Some(radius) = args.finite_coils {
@@ -344,18 +358,23 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             }
             all.extend(finite.iter().filter(|r| r.station == station));
         }
-        println!("{}", serde_json::to_string_pretty(&all)?);
+        writeln!(out, "{}", serde_json::to_string_pretty(&all)?)?;
         return Ok(());
     }
-    println!("The paper's Table 2, reproduced with the dipole model and Table 1's gains");
-    println!(
+    writeln!(
+        out,
+        "The paper's Table 2, reproduced with the dipole model and Table 1's gains"
+    )?;
+    writeln!(
+        out,
         "(closed form as printed: λ = 2w/3, eq. 11; attitude projected onto the nearest rotation)\n"
-    );
+    )?;
     for station in [1u8, 2] {
-        println!(
+        writeln!(
+            out,
             "Station {station}                      {:>6} {:>8} {:>8} {:>8} {:>8} {:>8}",
             "R (m)", "α (°)", "β (°)", "ψ (°)", "θ (°)", "φ (°)"
-        );
+        )?;
         for model in ["theoretical", "isotropic", "anisotropic"] {
             let o = ours
                 .iter()
@@ -365,13 +384,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 .iter()
                 .find(|r| r.station == station && r.model == model)
                 .unwrap();
-            print_row(&format!("{model} (emtrack)"), o);
-            print_row(&format!("{model} (paper)"), p);
+            print_row(&mut out, &format!("{model} (emtrack)"), o)?;
+            print_row(&mut out, &format!("{model} (paper)"), p)?;
             if let Some([a, b, c]) = p.equivalent_psi_theta_phi_deg {
-                println!(
+                writeln!(
+                    out,
                     "  {:<26} {:>6} {:>8} {:>8} {:>8.2} {:>8.2} {:>8.2}",
                     "  ≡ in emtrack's ranges", "", "", "", a, b, c
-                );
+                )?;
             }
         }
         let t = truth(station);
@@ -383,13 +403,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             SphericalPosition::from_degrees(iso.r_m, iso.alpha_deg, iso.beta_deg),
             EulerAngles::from_degrees(iso.psi_deg, iso.theta_deg, iso.phi_deg),
         );
-        println!(
+        writeln!(
+            out,
             "  isotropic error (emtrack): {:.1} mm in position, {:.2}° in attitude; anisotropic: exact\n",
             (iso_pose.position_m - t.position_m).norm() * 1e3,
             iso_pose.attitude_error_rad(&t).to_degrees()
-        );
+        )?;
     }
-    println!(
+    writeln!(
+        out,
         "Station 2's θ = 120° lies outside the atan2 convention (θ ∈ [−90°, 90°]); the same\n\
          rotation is (ψ, θ, φ) = (170°, 60°, −120°), which is what emtrack reports.\n\n\
          Why the rows differ: the paper's isotropic and anisotropic rows come from a field\n\
@@ -399,17 +421,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
          paper's isotropic error (α and β agree within about 1°); the rest, and the paper's\n\
          anisotropic deviations (up to 1.3° in β and θ), are the FDTD field's departure from\n\
          the dipole model."
-    );
+    )?;
     let polished = emtrack_rows(ClosedForm::default());
-    println!(
+    writeln!(
+        out,
         "\nWith emtrack's default solver (λ polished to the exact largest eigenvalue of Y), the"
-    );
-    println!("isotropic rows are:");
+    )?;
+    writeln!(out, "isotropic rows are:")?;
     for r in polished.iter().filter(|r| r.model == "isotropic") {
-        print_row(&format!("station {} isotropic", r.station), r);
+        print_row(&mut out, &format!("station {} isotropic", r.station), r)?;
     }
     if let Some(radius) = args.finite_coils {
-        print_finite(radius)?;
+        print_finite(&mut out, radius)?;
     }
     Ok(())
 }
