@@ -12,6 +12,7 @@ mod capture;
 mod cli_args;
 mod cmd;
 mod igtl_server;
+mod output;
 mod sim;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.

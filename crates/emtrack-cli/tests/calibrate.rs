@@ -720,3 +720,137 @@ fn issue7_characterization_cli_too_few_points_writes_no_file() {
         assert!(!run(&args, &points).status.success(), "{args:?}");
     }
 }
+
+// Issue 10: where `--output` writes, and `-`.
+
+/// The three matrices of a well-conditioned three-point setup.
+fn three_point_input() -> String {
+    ok(
+        &[
+            "calibrate",
+            "simulate-three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            "--offset",
+            "0.05,0.03,0.04",
+        ],
+        "",
+    )
+}
+
+/// Every calibrate command that writes a file: its arguments before `--output`, and
+/// its standard input.
+fn writers(d: &Path) -> Vec<(Vec<String>, String)> {
+    let hw = d.join("hw.toml");
+    std::fs::write(&hw, HARDWARE).unwrap();
+    let points = ok(&["calibrate", "simulate-points", "--count", "30"], "");
+    let v = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        (
+            v(&["calibrate", "three-point", "--a", "0.2", "--b", "0.3"]),
+            three_point_input(),
+        ),
+        (v(&["calibrate", "hardware", s(&hw)]), String::new()),
+        (v(&["calibrate", "points"]), points.clone()),
+        (v(&["calibrate", "points", "--fit-coils"]), points),
+    ]
+}
+
+#[cfg(unix)]
+#[test]
+fn issue10_calibrate_output_keeps_fifos_symlinks_and_devices() {
+    use std::os::unix::fs::FileTypeExt;
+    let d = dir("special-outputs");
+    for (k, (args, stdin)) in writers(&d).into_iter().enumerate() {
+        let mut args: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        args.push("--output");
+
+        // A symbolic link: its target is written, the link stays a link.
+        let target = d.join(format!("target{k}.toml"));
+        std::fs::write(&target, "old").unwrap();
+        let link = d.join(format!("link{k}.toml"));
+        std::os::unix::fs::symlink(&target, &link).unwrap();
+        let mut a = args.clone();
+        a.push(s(&link));
+        ok(&a, &stdin);
+        assert!(
+            std::fs::symlink_metadata(&link)
+                .unwrap()
+                .file_type()
+                .is_symlink()
+        );
+        let written = std::fs::read_to_string(&target).unwrap();
+        assert!(written.contains("gains"), "{args:?}: {written}");
+
+        // A named pipe: written in place, read by the other end, still a pipe.
+        let fifo = d.join(format!("fifo{k}"));
+        let status = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(status.success());
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+        };
+        let mut a = args.clone();
+        a.push(s(&fifo));
+        ok(&a, &stdin);
+        assert!(reader.join().unwrap().contains("gains"), "{args:?}");
+        assert!(std::fs::metadata(&fifo).unwrap().file_type().is_fifo());
+
+        // A character device (a private null device, when this test may make one).
+        let null = d.join(format!("null{k}"));
+        let made = std::process::Command::new("mknod")
+            .arg(&null)
+            .args(["c", "1", "3"])
+            .stderr(std::process::Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success());
+        if made {
+            let mut a = args.clone();
+            a.push(s(&null));
+            ok(&a, &stdin);
+            let t = std::fs::metadata(&null).unwrap().file_type();
+            assert!(t.is_char_device(), "{args:?}: the device was replaced");
+        }
+
+        // A directory: refused with a clear message.
+        let mut a = args.clone();
+        a.push(s(&d));
+        let o = run(&a, &stdin);
+        assert_eq!(o.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("is a directory, expected a file"), "{err}");
+    }
+}
+
+#[test]
+fn issue10_calibrate_output_dash_is_stdout_and_input_dash_is_stdin() {
+    let d = dir("dash");
+    for (args, stdin) in writers(&d) {
+        let mut a: Vec<&str> = args.iter().map(|s| s.as_str()).collect();
+        a.extend(["--output", "-"]);
+        let o = run(&a, &stdin);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{a:?}: {err}");
+        let text = String::from_utf8(o.stdout).unwrap();
+        let t: toml::Table = text
+            .parse()
+            .unwrap_or_else(|e| panic!("{a:?}: {e}\n{text}"));
+        assert!(t.contains_key("gains"), "{a:?}");
+        // The summary went to stderr, saying stdout, not "-".
+        assert!(
+            err.contains("stdout") && !err.contains(": -\n"),
+            "{a:?}: {err}"
+        );
+        assert!(!Path::new("-").exists(), "a file named - was written");
+    }
+    // `calibrate hardware -` reads the description from standard input.
+    let cal = d.join("cal.toml");
+    let out = ok(&["calibrate", "hardware", "-", "-o", s(&cal)], HARDWARE);
+    assert!(out.contains("isotropic"), "{out}");
+    assert!(toml_file(&cal).contains_key("gains"));
+}

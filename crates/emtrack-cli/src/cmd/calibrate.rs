@@ -2,7 +2,7 @@
 //! paper, eq. 18–20), from hardware parameters (eq. 1–2), or from any number of known
 //! poses by least squares; simulators for their inputs; and the accuracy study.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -88,8 +88,10 @@ pub struct ThreePointArgs {
     /// Input: three signal matrices (SPEC §5.1), or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
-    /// Calibration file to write (TOML, SPEC §5.2).
-    #[arg(long, short)]
+    /// Calibration file to write (TOML, SPEC §5.2), or - for standard output (the
+    /// summary then goes to stderr). A regular file is replaced atomically; a symbolic
+    /// link's target is written; a device or a named pipe is written in place.
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -110,10 +112,10 @@ pub enum ZSign {
 pub struct HardwareArgs {
     /// Hardware file (TOML): carrier_hz, optional permeability_h_per_m, three
     /// [[transmitter]] tables (turns, area_m2, current_a) and three [[receiver]] tables
-    /// (turns, area_m2, amplifier_gain), axes x, y, z in order.
+    /// (turns, area_m2, amplifier_gain), axes x, y, z in order; - for standard input.
     pub input: PathBuf,
-    /// Calibration file to write.
-    #[arg(long, short)]
+    /// Calibration file to write, or - for standard output (see `three-point --help`).
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -146,8 +148,8 @@ pub struct PointsArgs {
     /// or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
-    /// Calibration file to write.
-    #[arg(long, short)]
+    /// Calibration file to write, or - for standard output (see `three-point --help`).
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -282,6 +284,16 @@ fn provenance(cal: &mut CalibrationFile, method: &str, source: &str) {
     cal.extra.insert("source".into(), text(source));
 }
 
+/// Where the human summary of a calibration goes: stdout, or stderr when the file
+/// itself is written to stdout (`--output -`), so that stdout is the file alone.
+fn summary_out(output: &Path) -> Box<dyn Write> {
+    if crate::output::is_stdout(output) {
+        Box::new(std::io::stderr())
+    } else {
+        Box::new(std::io::stdout().lock())
+    }
+}
+
 fn gains_of(m: &Matrix3<f64>, what: &str) -> anyhow::Result<GainMatrix> {
     GainMatrix::new(*m).map_err(|e| anyhow::anyhow!("{what}: fitted {e}"))
 }
@@ -374,7 +386,7 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         "closed_form_offset_m".into(),
         vec3(&res.closed_form_offset_m),
     );
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
     let worst = fit.gain_std_err.component_div(&fit.gains.abs()).max();
     if worst > 0.05 {
         eprintln!(
@@ -383,11 +395,11 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         );
     }
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "three-point calibration (the paper, eq. 18–20, polished on 27 numbers): {}",
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(&mut out, &fit.gains, Some(&fit.gain_std_err))?;
     let (o, e) = (fit.offset_m, fit.offset_std_err_m);
@@ -405,9 +417,11 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
 }
 
 fn run_hardware(args: &HardwareArgs) -> anyhow::Result<()> {
-    let name = args.input.display().to_string();
-    let text_in =
-        std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {name}"))?;
+    let (mut reader, name) = open_input(&args.input)?;
+    let mut text_in = String::new();
+    reader
+        .read_to_string(&mut text_in)
+        .with_context(|| format!("cannot read {name}"))?;
     let hw = emtrack_io::hardware_file::parse_hardware(&text_in)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let err = |e: emtrack_core::GainError| anyhow::anyhow!("{name}: {e}");
@@ -432,13 +446,13 @@ fn run_hardware(args: &HardwareArgs) -> anyhow::Result<()> {
         "permeability_h_per_m".into(),
         float(hw.permeability_h_per_m),
     );
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "gains from hardware (eq. 1–2): {}",
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     writeln!(
         out,
@@ -605,9 +619,9 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
             text("C_x = 1 (only K·Cᵀ is observable)"),
         );
     }
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "least squares, {} gains{}, {} of {} points: {}",
@@ -619,7 +633,7 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
         },
         fit.points,
         all.len(),
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(&mut out, &fit.gains, Some(&fit.gain_std_err))?;
     if args.fit_offset {
@@ -655,20 +669,6 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// Writes `text` to `path` atomically (a temporary file beside it, then renamed).
-fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let result = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `calibrate points --fit-coils`: the characterization fit, written as a coil file.
@@ -778,15 +778,15 @@ fn run_fit_coils(
     // What is written must load.
     emtrack_io::coils_from_toml_str(&out_text, &args.output.display().to_string())
         .map_err(|e| anyhow::anyhow!("internal: the fitted coil file does not load: {e}"))?;
-    write_atomic(&args.output, &out_text)?;
+    crate::output::write_text(&args.output, &out_text)?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "coil characterization (gains, centres, axes; 39 unknowns), {} points, {} iterations: {}",
         fit.points,
         fit.iterations,
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(
         &mut out,
