@@ -170,6 +170,37 @@ fn issue3_three_point_degenerate_setups_are_refused() {
     assert!(three_point(&s, &SETUP).is_err());
 }
 
+/// Issue 10 item 11: overflowing signals were reported as "a repeated point?".
+#[test]
+fn issue10_three_point_overflow_is_not_a_repeated_point() {
+    let g = table1();
+    let good = three_point_signals(&g, &SETUP, &Vector3::new(0.03, 0.02, 0.04));
+    for (k, scale) in [(0usize, 1e300), (1, 1e-300), (2, 1e200)] {
+        let mut s = good;
+        s[k] *= scale;
+        let e = three_point(&s, &SETUP).unwrap_err();
+        assert!(
+            matches!(e, ThreePointError::OutOfRange { point, .. } if point == k),
+            "P{k} × {scale:e}: {e}"
+        );
+        assert!(e.to_string().contains(&format!("point P{k}")), "{e}");
+        assert!(!e.to_string().contains("repeated"), "{e}");
+    }
+    // Mixed ±1e308 everywhere: overflow, not a repeated point.
+    let mut s = [Matrix3::from_element(1e308); 3];
+    s[1][(0, 0)] = -1e308;
+    let e = three_point(&s, &SETUP).unwrap_err();
+    assert!(
+        matches!(e, ThreePointError::OutOfRange { point: 0, .. }),
+        "{e}"
+    );
+    // Large but representable signals that differ are not repeated points either.
+    let s = good.map(|m| m * 1e140);
+    if let Err(e) = three_point(&s, &SETUP) {
+        assert!(!matches!(e, ThreePointError::RepeatedPoints { .. }), "{e}");
+    }
+}
+
 #[test]
 fn issue3_three_point_with_noise_is_close() {
     let mut rng = StdRng::seed_from_u64(3);

@@ -119,6 +119,17 @@ pub enum ThreePointError {
         /// Point 0, 1, 2.
         point: usize,
     },
+    /// A matrix's signals are so large or so small that the fit's squares and products
+    /// overflow or underflow f64 (an overflowed input, or signals in absurd units).
+    #[error(
+        "point P{point}: signals of magnitude {scale:.1e} are outside the range the fit can compute with (1e-150 to 1e150): overflowed input or wrong units?"
+    )]
+    OutOfRange {
+        /// Point 0, 1, 2.
+        point: usize,
+        /// Largest `|S|` element of the point.
+        scale: f64,
+    },
     /// Two matrices are the same: a point measured twice?
     #[error(
         "points P{first} and P{second} have the same signals: a repeated point? (P0, P1, P2 must be at x = 0, a, −a)"
@@ -219,6 +230,10 @@ pub fn three_point_observations(
     })
 }
 
+/// The signal magnitudes the three-point fit computes with: its squares and products of
+/// signals stay well inside f64 (whose squares overflow above about 1e154).
+const SIGNAL_RANGE: (f64, f64) = (1e-150, 1e150);
+
 fn check_inputs(s: &[Matrix3<f64>; 3], setup: &ThreePointSetup) -> Result<(), ThreePointError> {
     if !(setup.a_m.is_finite() && setup.a_m != 0.0) {
         return Err(ThreePointError::BadGeometry {
@@ -238,13 +253,19 @@ fn check_inputs(s: &[Matrix3<f64>; 3], setup: &ThreePointSetup) -> Result<(), Th
                 }
             }
         }
-        if m.amax() == 0.0 {
+        let scale = m.amax();
+        if scale == 0.0 {
             return Err(ThreePointError::ZeroSignal { point });
+        }
+        if !(SIGNAL_RANGE.0..=SIGNAL_RANGE.1).contains(&scale) {
+            return Err(ThreePointError::OutOfRange { point, scale });
         }
     }
     for (first, second) in [(0, 1), (0, 2), (1, 2)] {
-        let d = (s[first] - s[second]).norm();
-        if d <= 1e-12 * s[first].norm().max(s[second].norm()) {
+        // Compared in units of the larger matrix, so no norm overflows.
+        let k = s[first].amax().max(s[second].amax());
+        let d = (s[first] / k - s[second] / k).norm();
+        if d <= 1e-12 * (s[first] / k).norm().max((s[second] / k).norm()) {
             return Err(ThreePointError::RepeatedPoints { first, second });
         }
     }
