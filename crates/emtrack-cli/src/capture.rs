@@ -224,16 +224,14 @@ impl Capture {
         if let Some(c) = o.channels
             && c != channels
         {
-            return Err(err(format!("{channels} channels in the file, --channels {c}")).into());
+            // An option mismatch, not a data error: no sample offset.
+            anyhow::bail!("{name}: {channels} channels in the file, --channels {c}");
         }
         let fs = spec.sample_rate as f64;
         if let Some(r) = o.sample_rate_hz
             && r != fs
         {
-            return Err(err(format!(
-                "sample rate {fs} Hz in the file, --sample-rate {r}"
-            ))
-            .into());
+            anyhow::bail!("{name}: sample rate {fs} Hz in the file, --sample-rate {r}");
         }
         let declared = Some(wav.len() as u64 / channels as u64);
         let streaming =

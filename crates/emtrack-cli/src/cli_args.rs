@@ -21,6 +21,80 @@ impl std::fmt::Display for UsageError {
 
 impl std::error::Error for UsageError {}
 
+/// A number option that must be finite and positive (`--grid-mm`, `--hum-hz`, …).
+pub fn positive_f64(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{text:?}: must be a finite positive number"))
+    }
+}
+
+/// A number option that must be finite and not negative (`--transient-tau`, …).
+pub fn non_negative_f64(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if v.is_finite() && v >= 0.0 {
+        Ok(v)
+    } else {
+        Err(format!("{text:?}: must be a finite number, 0 or more"))
+    }
+}
+
+/// A number option that must be finite (`--phase-deg`, …).
+pub fn finite_f64(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number"))?;
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(format!("{text:?}: must be a finite number"))
+    }
+}
+
+/// Distances above this, in metres, are implausible for an electromagnetic tracker:
+/// a warning says so (millimetres typed for metres, most likely).
+pub const PLAUSIBLE_DISTANCE_M: f64 = 10.0;
+
+/// Warns on stderr when `--OPTION VALUE` (a distance in metres) is implausibly large.
+pub fn warn_if_implausible_distance(option: &str, value_m: f64) {
+    if value_m.abs() > PLAUSIBLE_DISTANCE_M {
+        eprintln!(
+            "emtrack: warning: {option} {value_m}: understood as {value_m} m, implausibly far for an electromagnetic tracker (distances are in metres: did you give millimetres?)"
+        );
+    }
+}
+
+/// Warns on stderr when every angle of a pose (degrees) lies within ±2π and one is not
+/// zero: most likely radians given for degrees.
+pub fn warn_if_radians(option: &str, text: &str, angles_deg: &[f64]) {
+    let tau = std::f64::consts::TAU;
+    if angles_deg.iter().any(|a| *a != 0.0) && angles_deg.iter().all(|a| a.abs() <= tau) {
+        let list: Vec<String> = angles_deg.iter().map(|a| format!("{a}°")).collect();
+        eprintln!(
+            "emtrack: warning: {option} {text}: angles are degrees, understood as {}; all lie within ±2π: did you give radians?",
+            list.join(", ")
+        );
+    }
+}
+
+/// Refuses a file input that is a directory with a clear message (reading one fails
+/// with a bare "Is a directory" at "line 1" otherwise); `-` (stdin) passes.
+pub fn check_input_file(path: &std::path::Path) -> anyhow::Result<()> {
+    if path.as_os_str() != "-" && path.is_dir() {
+        anyhow::bail!("{}: is a directory, expected a file", path.display());
+    }
+    Ok(())
+}
+
 /// `--gains G`: a named set or a calibration file.
 pub fn gains_value(text: &str) -> Result<GainSource, String> {
     Ok(GainSource::parse(text))
@@ -68,8 +142,8 @@ pub struct TrackingArgs {
     /// a calibration file (TOML, SPEC §5.2).
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Hemisphere of the sensor: +x -x +y -y +z -z, auto (continuity, from +x),
-    /// auto:H, or a vector x,y,z.
+    /// Hemisphere of the sensor: +x -x +y -y +z -z (any case, + optional), auto
+    /// (continuity, from +x), auto:H (continuity, from H), or a vector x,y,z.
     #[arg(long, value_parser = hemisphere_value, default_value = "+x", allow_hyphen_values = true)]
     pub hemisphere: HemisphereMode,
     /// Solver.
@@ -87,9 +161,10 @@ pub struct TrackingArgs {
     /// P% of each matrix's largest element.
     #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
     pub noise_sigma: Noise,
-    /// Flag a record as "distorted" above this distortion (default: the χ²₃ 99.9 %
-    /// quantile, a 0.1 % false-alarm rate on clean data).
-    #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD)]
+    /// Flag a record as "distorted" when its distortion √(χ²/3) exceeds this (default
+    /// 2.33 = √(q/3), q = 16.27 the 99.9 % quantile of χ² with 3 degrees of freedom: a
+    /// 0.1 % false-alarm rate on clean data with the assumed noise).
+    #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD, value_parser = positive_f64)]
     pub distortion_threshold: f64,
 }
 
@@ -105,21 +180,21 @@ pub enum ModelKind {
 
 /// Loads `--coils FILE`.
 pub fn load_coil_model(path: &std::path::Path) -> anyhow::Result<CoilModel> {
+    check_input_file(path).map_err(|e| anyhow::anyhow!("--coils {e}"))?;
     load_coils(path).map_err(|e| anyhow::anyhow!("--coils {e}"))
 }
 
 impl TrackingArgs {
     /// The tracker these options describe.
     pub fn tracker(&self) -> anyhow::Result<Tracker> {
+        if self.model == ModelKind::Characterized && self.coils.is_none() {
+            return Err(UsageError("--model characterized needs --coils FILE".into()).into());
+        }
         let coils = self.coils.as_deref().map(load_coil_model).transpose()?;
         let gains = match &coils {
             Some(c) => *c.gains(),
             None => load_gains(&self.gains)?,
         };
-        anyhow::ensure!(
-            self.distortion_threshold > 0.0,
-            "--distortion-threshold must be positive"
-        );
         let tracker = Tracker::new(gains, self.hemisphere)
             .with_method(self.method.into())
             .with_noise(self.noise_sigma.into())
@@ -128,7 +203,7 @@ impl TrackingArgs {
             (ModelKind::Dipole, _) => tracker,
             (ModelKind::Characterized, Some(c)) => tracker.with_model(c),
             (ModelKind::Characterized, None) => {
-                anyhow::bail!("--model characterized needs --coils FILE")
+                unreachable!("checked above: --model characterized has --coils")
             }
         })
     }

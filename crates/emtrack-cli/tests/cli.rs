@@ -792,11 +792,338 @@ fn issue10_closed_stdout_exits_zero_for_every_command() {
             args.join(" "),
             stderr(&o)
         );
+        // With --output - the calibration summary goes to stderr by design (when the
+        // command wrote its file before the pipe closed); nothing else may be said.
+        let summary_on_stderr = args.windows(2).any(|w| w == ["--output", "-"]);
+        let err = stderr(&o);
         assert!(
-            o.stderr.is_empty(),
+            err.is_empty()
+                || (summary_on_stderr && !err.contains("error") && !err.contains("panick")),
+            "emtrack {}: {err}",
+            args.join(" "),
+        );
+    }
+}
+
+#[test]
+fn issue10_out_of_range_records_are_error_records_for_every_method() {
+    // Station 1 with the paper's gains, scaled across the whole f64 range.
+    let base: Vec<f64> = stdout(&run(&["simulate", "--pose", "0.3,30,45,10,30,45"], ""))
+        .split_whitespace()
+        .map(|t| t.parse().unwrap())
+        .collect();
+    let mut input = String::new();
+    let mut scales = Vec::new();
+    for exp in (-300..=300).step_by(10) {
+        let k = 10f64.powi(exp);
+        let line: Vec<String> = base.iter().map(|v| format!("{:e}", v * k)).collect();
+        input.push_str(&line.join(" "));
+        input.push('\n');
+        scales.push(exp);
+    }
+    input.push_str("-1e308 1e308 1e308 1e308 -1e308 1e308 -1e308 1e308 1e308\n");
+    let coils = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/coils-example.toml");
+    for args in [
+        vec!["solve", "--method", "closed-form"],
+        vec!["solve", "--method", "refined"],
+        vec!["solve", "--model", "characterized", "--coils", coils],
+    ] {
+        let o = run(&args, &input);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        let records = jsonl(&o);
+        assert_eq!(records.len(), scales.len() + 1, "{args:?}");
+        for (i, r) in records.iter().enumerate() {
+            match r.get("r_m") {
+                Some(d) => {
+                    let d = d.as_f64().unwrap();
+                    assert!((1e-4..=1e3).contains(&d), "{args:?} record {i}: {r}");
+                    assert!(r["residual"].is_f64(), "{args:?} record {i}: {r}");
+                    for key in ["position_std_m", "attitude_std_rad"] {
+                        if let Some(v) = r.get(key) {
+                            assert!(v.as_array().unwrap().iter().all(|x| x.is_f64()), "{r}");
+                        }
+                    }
+                }
+                None => assert!(r["error"].is_string(), "{args:?} record {i}: {r}"),
+            }
+        }
+        // The unscaled station solves; 1e±300 and the mixed ±1e308 matrix are errors.
+        let at = |exp: i32| &records[scales.iter().position(|&e| e == exp).unwrap()];
+        assert!(at(0).get("r_m").is_some(), "{args:?}: {}", at(0));
+        for exp in [-300, -30, 30, 300] {
+            assert!(
+                at(exp).get("error").is_some(),
+                "{args:?} 1e{exp}: {}",
+                at(exp)
+            );
+        }
+        assert!(records.last().unwrap().get("error").is_some(), "{args:?}");
+    }
+}
+
+#[test]
+fn issue10_usage_errors_exit_2() {
+    let coils = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/coils-example.toml");
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["solve", "--model", "characterized"],
+        vec!["solve", "--distortion-threshold", "0"],
+        vec!["solve", "--distortion-threshold", "nan"],
+        vec!["solve", "--distortion-threshold", "-1"],
+        vec!["demo", "--poses", "0"],
+        vec!["demo", "--poses", "1000000000"],
+        vec!["evaluate", "--grid-mm", "0"],
+        vec!["evaluate", "--grid-mm", "-5"],
+        vec!["evaluate", "--grid-mm", "inf"],
+        vec!["evaluate", "--grid-mm", "nan"],
+        vec!["evaluate", "--trials", "1"],
+        vec!["evaluate", "--orientations", "0"],
+        vec!["evaluate", "--model", "characterized"],
+        vec!["evaluate", "--workspace", "50,500,-300,300,-300,300"],
+        vec!["evaluate", "--grid-mm", "1"],
+        vec!["evaluate", "--trials", "100000", "--orientations", "100"],
+        vec!["paper", "--finite-coils", "30"],
+        vec!["paper", "--finite-coils", "0"],
+        vec!["paper", "--finite-coils", "nan"],
+        vec!["simulate", "--capture", "-"],
+        vec!["simulate", "--count", "0"],
+        vec!["simulate", "--hum-hz", "0"],
+        vec!["simulate", "--phase-deg", "inf"],
+        vec!["simulate", "--transient-tau", "-1"],
+        vec!["simulate", "--sample-noise", "1%"],
+        vec!["simulate", "--matrix-noise", "1%", "--capture", "x.wav"],
+        vec!["bench", "--batches", "0"],
+        vec![
+            "calibrate",
+            "simulate-three-point",
+            "--a",
+            "nan",
+            "--b",
+            "0.3",
+            "--offset",
+            "0,0,0",
+        ],
+        vec!["calibrate", "simulate-points", "--count", "0"],
+        vec!["calibrate", "study", "--trials", "0"],
+        vec!["track"],
+        vec!["track", "a.wav", "--capture", "b.wav"],
+        vec!["track", "-", "--raw-f32", "--model", "characterized"],
+    ];
+    let _ = coils;
+    for args in cases {
+        let o = run(&args, "");
+        assert_eq!(
+            o.status.code(),
+            Some(2),
             "emtrack {}: {}",
             args.join(" "),
             stderr(&o)
         );
+        assert!(!stderr(&o).is_empty(), "{args:?}");
     }
+    // The size of the refused study is said.
+    let o = run(&["evaluate", "--workspace", "50,500,-300,300,-300,300"], "");
+    assert!(stderr(&o).contains("1.296e12 points"), "{}", stderr(&o));
+}
+
+#[test]
+fn issue10_implausible_units_warn_saying_what_was_understood() {
+    let o = run(&["simulate", "--pose", "300,30,45,10,30,45"], "");
+    assert!(o.status.success());
+    assert!(
+        stderr(&o).contains("300 m") && stderr(&o).contains("millimetres"),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&["simulate", "--pose", "0.3,0.52,0.79,0.17,0.52,0.79"], "");
+    assert!(o.status.success());
+    assert!(stderr(&o).contains("radians"), "{}", stderr(&o));
+    // Degrees and a plausible distance: no warning.
+    let o = run(&["simulate", "--pose", "0.3,30,45,10,30,45"], "");
+    assert!(o.stderr.is_empty(), "{}", stderr(&o));
+    let o = run(&["simulate", "--pose", "0.3,0,0,0,0,0"], "");
+    assert!(o.stderr.is_empty(), "{}", stderr(&o));
+    // Millimetres typed for metres in the three-point setup.
+    let three = stdout(&run(
+        &[
+            "calibrate",
+            "simulate-three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            "--offset",
+            "0.05,0.03,0.04",
+        ],
+        "",
+    ));
+    let o = run(
+        &[
+            "calibrate",
+            "three-point",
+            "--a",
+            "200",
+            "--b",
+            "300",
+            "-o",
+            "-",
+        ],
+        &three,
+    );
+    let err = stderr(&o);
+    assert!(err.contains("--a 200: understood as 200 m"), "{err}");
+    assert!(err.contains("--b 300: understood as 300 m"), "{err}");
+}
+
+#[test]
+fn issue10_track_takes_the_capture_positionally_or_as_capture_or_input() {
+    let capture = run(
+        &["simulate", "--count", "3", "--capture", "-", "--raw-f32"],
+        "",
+    )
+    .stdout;
+    let mut outputs = Vec::new();
+    for args in [
+        vec!["track", "-", "--raw-f32"],
+        vec!["track", "--capture", "-", "--raw-f32"],
+        vec!["track", "--input", "-", "--raw-f32"],
+    ] {
+        let o = run(&args, &capture);
+        assert!(o.status.success(), "{args:?}: {}", stderr(&o));
+        assert_eq!(jsonl(&o).len(), 3, "{args:?}");
+        outputs.push(o.stdout);
+    }
+    assert!(outputs.windows(2).all(|w| w[0] == w[1]));
+}
+
+#[test]
+fn issue10_messages_are_clear() {
+    let docs = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs");
+    let hw = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/hardware.example.toml"
+    );
+    let m = stdout(&run(&["simulate"], ""));
+    // A directory given for a file.
+    for args in [
+        vec!["solve", docs],
+        vec!["solve", "--gains", docs],
+        vec!["solve", "--coils", docs],
+        vec!["track", docs],
+        vec![
+            "calibrate",
+            "three-point",
+            "--a",
+            "0.2",
+            "--b",
+            "0.3",
+            docs,
+            "-o",
+            "-",
+        ],
+    ] {
+        let o = run(&args, "");
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let err = stderr(&o);
+        assert!(
+            err.contains("is a directory, expected a"),
+            "{args:?}: {err}"
+        );
+        assert!(!err.contains("line 1"), "{args:?}: {err}");
+    }
+    // TOML errors keep their caret excerpt on indented lines.
+    let bad = tmp("bad-gains.toml", "gains = [[1,2,3],[4,5,6]\n");
+    let o = run(&["solve", "--gains", bad.to_str().unwrap()], &m);
+    let err = stderr(&o);
+    assert!(err.lines().count() >= 3, "{err}");
+    assert!(err.lines().skip(1).all(|l| l.starts_with("    ")), "{err}");
+    assert!(err.contains('^'), "{err}");
+    // A hardware description given as gains says how to make gains from it.
+    let o = run(&["solve", "--gains", hw], &m);
+    assert!(
+        stderr(&o).contains("emtrack calibrate hardware"),
+        "{}",
+        stderr(&o)
+    );
+    // Hemispheres in any case; the error lists auto:H.
+    for h in ["X", "+X", "-Z", "AUTO", "auto:-Y"] {
+        let o = run(&["solve", "--hemisphere", h], &m);
+        assert!(o.status.success(), "{h}: {}", stderr(&o));
+    }
+    let o = run(&["solve", "--hemisphere", "up"], &m);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("auto:H"), "{}", stderr(&o));
+    // Writing a capture to stdout says so.
+    let o = run(
+        &["simulate", "--count", "2", "--capture", "-", "--raw-f32"],
+        "",
+    );
+    assert!(stderr(&o).contains("to stdout"), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("to -"), "{}", stderr(&o));
+    // An option that disagrees with a WAV header: no "sample offset".
+    let wav = std::env::temp_dir().join(format!("emtrack-msg-{}.wav", std::process::id()));
+    let w = wav.to_str().unwrap();
+    assert!(
+        run(&["simulate", "--count", "2", "--capture", w], "")
+            .status
+            .success()
+    );
+    for args in [
+        vec!["track", w, "--channels", "4"],
+        vec!["track", w, "--sample-rate", "48000"],
+    ] {
+        let o = run(&args, "");
+        assert_eq!(o.status.code(), Some(1));
+        assert!(
+            !stderr(&o).contains("sample offset"),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+    // Noise: distinct names for matrices and samples; --noise keeps its old meanings.
+    let a = run(&["simulate", "--count", "2", "--matrix-noise", "1%"], "");
+    let b = run(&["simulate", "--count", "2", "--noise", "1%"], "");
+    assert!(a.status.success() && a.stdout == b.stdout);
+    let c = run(
+        &[
+            "simulate",
+            "--count",
+            "2",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--sample-noise",
+            "1%",
+        ],
+        "",
+    );
+    let d = run(
+        &[
+            "simulate",
+            "--count",
+            "2",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--noise",
+            "1%",
+        ],
+        "",
+    );
+    assert!(c.status.success() && c.stdout == d.stdout);
+    let help = stdout(&run(&["simulate", "--help"], ""));
+    assert!(
+        help.contains("--matrix-noise") && help.contains("--sample-noise"),
+        "{help}"
+    );
+    let help = stdout(&run(&["demo", "--help"], ""));
+    assert!(
+        help.contains("--sample-noise") && help.contains("full scale"),
+        "{help}"
+    );
+    // The distortion threshold's help states what the default is.
+    let help = stdout(&run(&["solve", "--help"], ""));
+    assert!(
+        help.contains("√(q/3)") && help.contains("99.9 % quantile"),
+        "{help}"
+    );
 }

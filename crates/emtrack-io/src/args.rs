@@ -44,7 +44,40 @@ fn load_file(path: &Path) -> Result<GainMatrix, CalibrationError> {
             ),
         });
     }
-    CalibrationFile::load(path).map(|c| c.gains)
+    if path.is_dir() {
+        return Err(CalibrationError::Format {
+            path: path.display().to_string(),
+            message: "is a directory, expected a calibration file".into(),
+        });
+    }
+    CalibrationFile::load(path).map(|c| c.gains).map_err(|e| {
+        if is_hardware_description(path) {
+            CalibrationError::Format {
+                path: path.display().to_string(),
+                message: format!(
+                    "a hardware description (turns, areas, currents), not a calibration file: \
+                     turn it into gains with `emtrack calibrate hardware {} --output cal.toml`, \
+                     then use --gains cal.toml",
+                    path.display()
+                ),
+            }
+        } else {
+            e
+        }
+    })
+}
+
+/// Whether `path` holds a hardware description (`calibrate hardware`'s input: carrier
+/// and coil tables, no gains) rather than a calibration file.
+fn is_hardware_description(path: &Path) -> bool {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return false;
+    };
+    let Ok(table) = text.parse::<toml::Table>() else {
+        return false;
+    };
+    !table.contains_key("gains")
+        && (table.contains_key("transmitter") || table.contains_key("receiver"))
 }
 
 impl std::fmt::Display for GainSource {
@@ -56,10 +89,11 @@ impl std::fmt::Display for GainSource {
     }
 }
 
-/// Parses a hemisphere: `+x -x +y -y +z -z` (also without the `+`), `auto` (continuity
-/// from `+x`), `auto:H` (continuity from `H`), or a vector `x,y,z`.
+/// Parses a hemisphere: `+x -x +y -y +z -z` (also without the `+`, any case), `auto`
+/// (continuity from `+x`), `auto:H` (continuity from `H`), or a vector `x,y,z`.
 pub fn parse_hemisphere(text: &str) -> Result<HemisphereMode, String> {
-    let t = text.trim();
+    let lower = text.trim().to_ascii_lowercase();
+    let t = lower.as_str();
     if t == "auto" {
         return Ok(HemisphereMode::Auto(Hemisphere::PLUS_X));
     }
@@ -84,7 +118,7 @@ pub fn parse_hemisphere(text: &str) -> Result<HemisphereMode, String> {
     let parts: Vec<&str> = t.split(',').map(str::trim).collect();
     let bad = || {
         format!(
-            "{text:?} is not a hemisphere: use +x -x +y -y +z -z, auto, or a vector like 0.3,-0.1,0.2"
+            "{text:?} is not a hemisphere: use +x -x +y -y +z -z, auto, auto:H (continuity from H), or a vector like 0.3,-0.1,0.2"
         )
     };
     if parts.len() != 3 {
@@ -131,6 +165,24 @@ mod tests {
         assert!(parse_hemisphere("0,0,0").is_err());
         assert!(parse_hemisphere("1,2").is_err());
         assert!(parse_hemisphere("up").is_err());
+        // Issue 10: any case, and the error lists auto:H.
+        for (text, h) in [
+            ("X", Hemisphere::PLUS_X),
+            ("+X", Hemisphere::PLUS_X),
+            ("-Z", Hemisphere::MINUS_Z),
+            (" +y ", Hemisphere::PLUS_Y),
+        ] {
+            assert_eq!(
+                parse_hemisphere(text),
+                Ok(HemisphereMode::Fixed(h)),
+                "{text}"
+            );
+        }
+        assert_eq!(
+            parse_hemisphere("AUTO:-Y"),
+            Ok(HemisphereMode::Auto(Hemisphere::MINUS_Y))
+        );
+        assert!(parse_hemisphere("up").unwrap_err().contains("auto:H"));
         assert!(parse_hemisphere("nan,1,0").is_err());
     }
 

@@ -67,7 +67,7 @@ impl CalibrationFile {
     pub fn from_toml_str(text: &str, name: &str) -> Result<Self, CalibrationError> {
         let raw: Raw = toml::from_str(text).map_err(|e| CalibrationError::Format {
             path: name.to_string(),
-            message: e.to_string().trim_end().replace('\n', " "),
+            message: e.to_string().trim_end().replace('\n', "\n    "),
         })?;
         let gains = GainMatrix::from_rows(raw.gains).map_err(|error| CalibrationError::Gains {
             path: name.to_string(),

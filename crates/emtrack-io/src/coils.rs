@@ -134,8 +134,8 @@ pub fn coils_from_toml_str(text: &str, name: &str) -> Result<CoilModel, CoilsErr
         path: name.to_string(),
         message,
     };
-    let raw: Raw =
-        toml::from_str(text).map_err(|e| format(e.to_string().trim_end().replace('\n', " ")))?;
+    let raw: Raw = toml::from_str(text)
+        .map_err(|e| format(e.to_string().trim_end().replace('\n', "\n    ")))?;
     if raw.transmitter.len() != 3 || raw.receiver.len() != 3 {
         return Err(format(format!(
             "expected three [[transmitter]] and three [[receiver]] tables, found {} and {}",

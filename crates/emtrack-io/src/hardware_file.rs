@@ -45,7 +45,8 @@ struct RawRx {
 /// Parses a hardware file's text; errors are one line (TOML's line and column where it
 /// knows them).
 pub fn parse_hardware(text: &str) -> Result<Hardware, String> {
-    let raw: Raw = toml::from_str(text).map_err(|e| e.to_string().trim_end().replace('\n', " "))?;
+    let raw: Raw =
+        toml::from_str(text).map_err(|e| e.to_string().trim_end().replace('\n', "\n    "))?;
     let count = |what: &str, n: usize| {
         if n == 3 {
             Ok(())

@@ -19,8 +19,8 @@ pub struct Args {
     /// Print {"closed_form_ns": …, "refined_ns": …, "demod_msamples_per_s": …} only.
     #[arg(long)]
     pub json: bool,
-    /// Batches to take the median over.
-    #[arg(long, default_value_t = 41)]
+    /// Batches to take the median over, 1 to 10000.
+    #[arg(long, default_value_t = 41, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=10_000))]
     pub batches: usize,
 }
 

@@ -68,13 +68,27 @@ fn nonzero_distance(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `--a`: [`nonzero_distance`], with a warning when implausibly large (mm for m?).
+fn distance_a(text: &str) -> Result<f64, String> {
+    let v = nonzero_distance(text)?;
+    crate::cli_args::warn_if_implausible_distance("--a", v);
+    Ok(v)
+}
+
+/// `--b`: as [`distance_a`].
+fn distance_b(text: &str) -> Result<f64, String> {
+    let v = nonzero_distance(text)?;
+    crate::cli_args::warn_if_implausible_distance("--b", v);
+    Ok(v)
+}
+
 #[derive(clap::Args, Debug)]
 pub struct ThreePointArgs {
     /// a in metres: P1 and P2 are at x = ±a.
-    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_a)]
     pub a: f64,
     /// b in metres: the points are at y = b.
-    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_b)]
     pub b: f64,
     /// Sign of Δz. The signals cannot tell it when a z coil may be reversed (auto picks
     /// the sign with fewer negative gains and refuses a tie).
@@ -162,10 +176,10 @@ pub enum Weights {
 #[derive(clap::Args, Debug)]
 pub struct SimThreePointArgs {
     /// a in metres.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_a)]
     pub a: f64,
     /// b in metres.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_b)]
     pub b: f64,
     /// Transmitter centre in the lab frame, dx,dy,dz in metres.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
@@ -173,8 +187,9 @@ pub struct SimThreePointArgs {
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    /// Noise on each signal matrix: SIGMA in signal units, or P% of each matrix's
+    /// largest element. (--noise is the old name, same meaning.)
+    #[arg(long = "matrix-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0")]
     pub noise: Noise,
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 1)]
@@ -183,8 +198,8 @@ pub struct SimThreePointArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct SimPointsArgs {
-    /// Number of poses.
-    #[arg(long, default_value_t = 40)]
+    /// Number of poses, at least 1.
+    #[arg(long, default_value_t = 40, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub count: usize,
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
@@ -193,8 +208,9 @@ pub struct SimPointsArgs {
     /// in the lab frame (p + Δ).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,0")]
     pub offset: Vector3<f64>,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    /// Noise on each signal matrix: SIGMA in signal units, or P% of each matrix's
+    /// largest element. (--noise is the old name, same meaning.)
+    #[arg(long = "matrix-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0")]
     pub noise: Noise,
     /// Seed of the pose and noise generator.
     #[arg(long, default_value_t = 1)]
@@ -210,8 +226,8 @@ pub struct StudyArgs {
     /// Seed (same seed, same table).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Trials per cell.
-    #[arg(long, default_value_t = 20)]
+    /// Trials per cell, 1 to 100000.
+    #[arg(long, default_value_t = 20, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub trials: usize,
 }
 
@@ -225,6 +241,9 @@ fn parse_vec3(text: &str) -> Result<Vector3<f64>, String> {
         return Err(format!(
             "{text:?}: expected three finite numbers x,y,z (metres)"
         ));
+    }
+    for x in &v {
+        crate::cli_args::warn_if_implausible_distance("--offset", *x);
     }
     Ok(Vector3::new(v[0], v[1], v[2]))
 }
@@ -241,6 +260,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 fn open_input(path: &Path) -> anyhow::Result<(Box<dyn BufRead>, String)> {
+    crate::cli_args::check_input_file(path)?;
     if path.as_os_str() == "-" {
         Ok((Box::new(BufReader::new(std::io::stdin())), "<stdin>".into()))
     } else {
@@ -361,6 +381,10 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
              or pass --allow-zero-dx to fit the gains from P1 and P2 (x = ±a) alone"
         );
     }
+    crate::cli_args::warn_if_implausible_distance(
+        "three-point: fitted transmitter offset |Δ|",
+        fit.offset_m.norm(),
+    );
     let mut cal = CalibrationFile::new(gains_of(&fit.gains, &name)?);
     cal.transmitter_offset_m = Some([fit.offset_m.x, fit.offset_m.y, fit.offset_m.z]);
     provenance(&mut cal, "three-point", &name);
@@ -1139,9 +1163,6 @@ pub fn study(seed: u64, trials: usize) -> String {
 }
 
 fn run_study(args: &StudyArgs) -> anyhow::Result<()> {
-    if args.trials == 0 {
-        bail!("--trials 0: nothing to study");
-    }
     let mut out = std::io::stdout().lock();
     writeln!(
         out,

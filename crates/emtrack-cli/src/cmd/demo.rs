@@ -17,11 +17,13 @@ use crate::sim::{ErrorStats, Noise, demo_trajectory};
 /// isotropic and the anisotropic model, and print an accuracy summary.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Number of poses (frames) along the trajectory.
-    #[arg(long, default_value_t = 2000)]
+    /// Number of poses (frames) along the trajectory, 1 to 50000 (the demo holds its
+    /// whole capture in memory, 7.2 kB per pose).
+    #[arg(long, default_value_t = 2000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_POSES))]
     pub poses: usize,
-    /// White noise per sample: SIGMA in signal units or P% of the full scale.
-    #[arg(long, value_parser = Noise::parse, default_value = "0.02%")]
+    /// White noise per raw sample: SIGMA in signal units or P% of the full scale.
+    /// (--noise is the old name, same meaning.)
+    #[arg(long = "sample-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0.02%")]
     pub noise: Noise,
     /// 50 Hz mains hum (peak): signal units or P% of the full scale.
     #[arg(long, value_parser = Noise::parse, default_value = "1%")]
@@ -30,6 +32,9 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
+
+/// Most poses of a demo run.
+const MAX_POSES: u64 = 50_000;
 
 impl Default for Args {
     fn default() -> Self {
@@ -127,7 +132,6 @@ pub fn track(
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.poses > 0, "--poses must be at least 1");
     let start = Instant::now();
     let framing = Framing::default();
     let gains = GainMatrix::paper_simulation();

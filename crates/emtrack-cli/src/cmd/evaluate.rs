@@ -16,7 +16,7 @@ use rand::{SeedableRng, rngs::StdRng};
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::cli_args::{ModelKind, gains_value, load_coil_model, load_gains};
+use crate::cli_args::{ModelKind, UsageError, gains_value, load_coil_model, load_gains};
 use crate::sim::Noise;
 
 /// Accuracy study: a grid of positions over a workspace (default a 50 mm grid over
@@ -32,20 +32,22 @@ pub struct Args {
     /// the isotropic model uses their mean.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
+    /// Noise on each signal matrix: SIGMA in signal units, or P% of each matrix's
+    /// largest element. (--noise is the old name, same meaning.)
+    #[arg(long = "matrix-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0.1%")]
     pub noise: Noise,
-    /// Trials per point and orientation.
-    #[arg(long, default_value_t = 50)]
+    /// Trials per point and orientation, 2 to 100000 (jitter needs two).
+    #[arg(long, default_value_t = 50, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(2..=100_000))]
     pub trials: usize,
-    /// Grid spacing in millimetres (also the "known distance").
-    #[arg(long, default_value_t = 50.0)]
+    /// Grid spacing in millimetres (also the "known distance"); positive.
+    #[arg(long, default_value_t = 50.0, value_parser = crate::cli_args::positive_f64)]
     pub grid_mm: f64,
     /// Workspace box in metres: XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX.
     #[arg(long, allow_hyphen_values = true, value_parser = parse_box, default_value = "0.05,0.50,-0.30,0.30,-0.30,0.30")]
     pub workspace: [f64; 6],
-    /// Orientations per point (a fixed set of awkward ones first: θ = ±90°, ψ = 180°, …).
-    #[arg(long, default_value_t = 6)]
+    /// Orientations per point (a fixed set of awkward ones first: θ = ±90°, ψ = 180°, …),
+    /// 1 to 10000.
+    #[arg(long, default_value_t = 6, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=10_000))]
     pub orientations: usize,
     /// Seed of the noise.
     #[arg(long, default_value_t = 1)]
@@ -271,24 +273,56 @@ fn grid_axis(lo: f64, hi: f64, step: f64) -> Vec<f64> {
     (0..=n).map(|i| lo + step * i as f64).collect()
 }
 
+/// Most grid points of a study (the neighbour search is quadratic in them).
+const MAX_POINTS: f64 = 200_000.0;
+/// Most pose evaluations of a study (points × orientations × trials × 3 methods): about
+/// ten minutes on one core; more is a typo (millimetres for metres), not a study.
+const MAX_EVALUATIONS: f64 = 1e8;
+
+/// Refuses a study whose size is absurd before allocating anything for it, saying what
+/// was understood; warns about implausible workspace units.
+fn check_size(args: &Args) -> anyhow::Result<()> {
+    let w = args.workspace;
+    let farthest = w.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    if farthest > crate::cli_args::PLAUSIBLE_DISTANCE_M {
+        eprintln!(
+            "emtrack: warning: --workspace: understood as x {}–{} m, y {}–{} m, z {}–{} m, implausibly far for an electromagnetic tracker (metres: did you give millimetres?)",
+            w[0], w[1], w[2], w[3], w[4], w[5]
+        );
+    }
+    let step = args.grid_mm / 1000.0;
+    let axis = |lo: f64, hi: f64| ((hi - lo) / step + 1e-9).floor() + 1.0;
+    let points = axis(w[0], w[1]) * axis(w[2], w[3]) * axis(w[4], w[5]);
+    let evaluations = points * args.orientations as f64 * args.trials as f64 * 3.0;
+    let understood = format!(
+        "a {} mm grid over x {}–{} m, y {}–{} m, z {}–{} m is {points:.3e} points",
+        args.grid_mm, w[0], w[1], w[2], w[3], w[4], w[5]
+    );
+    if !(points <= MAX_POINTS) {
+        return Err(UsageError(format!(
+            "--workspace/--grid-mm: {understood}, more than {MAX_POINTS:.0}: use a coarser --grid-mm or a smaller --workspace (metres)"
+        ))
+        .into());
+    }
+    if !(evaluations <= MAX_EVALUATIONS) {
+        return Err(UsageError(format!(
+            "{understood} × {} orientations × {} trials × 3 methods = {evaluations:.3e} pose evaluations, more than {MAX_EVALUATIONS:.0e}: use fewer --trials, --orientations or points",
+            args.orientations, args.trials
+        ))
+        .into());
+    }
+    Ok(())
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    ensure!(
-        args.trials >= 2,
-        "--trials must be at least 2 (jitter needs two)"
-    );
-    ensure!(args.orientations >= 1, "--orientations must be at least 1");
-    ensure!(
-        args.grid_mm.is_finite() && args.grid_mm > 0.0,
-        "--grid-mm must be a positive number"
-    );
+    if args.model == ModelKind::Characterized && args.coils.is_none() {
+        return Err(UsageError("--model characterized needs --coils FILE".into()).into());
+    }
+    check_size(args)?;
     let hardware = match &args.coils {
         Some(path) => load_coil_model(path)?,
         None => CoilModel::ideal(load_gains(&args.gains)?),
     };
-    ensure!(
-        args.model == ModelKind::Dipole || args.coils.is_some(),
-        "--model characterized needs --coils FILE"
-    );
     let characterized = args.model == ModelKind::Characterized;
     let gains = *hardware.gains();
     let iso = gains

@@ -18,8 +18,21 @@ pub struct Args {
     /// Also compute the table with finite transmitter coils: circular loops of this
     /// radius (metres) on the three axes, instead of point dipoles, and compare the
     /// deviations with the paper's anisotropic rows (plus a scan of radii).
-    #[arg(long, value_name = "RADIUS_M")]
+    /// The radius must lie between 0 and 0.25 m (inside the stations).
+    #[arg(long, value_name = "RADIUS_M", value_parser = loop_radius)]
     pub finite_coils: Option<f64>,
+}
+
+/// `--finite-coils RADIUS_M`: a loop radius in (0, 0.25) m, inside both stations.
+fn loop_radius(text: &str) -> Result<f64, String> {
+    let r = crate::cli_args::positive_f64(text)?;
+    if r < 0.25 {
+        Ok(r)
+    } else {
+        Err(format!(
+            "{text:?}: the loop radius must be between 0 and 0.25 m (inside the stations; metres, not millimetres)"
+        ))
+    }
 }
 
 /// One row of Table 2.
@@ -334,12 +347,6 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     let ours = emtrack_rows(ClosedForm::paper());
     let printed = printed_rows();
-    if let Some(radius) = args.finite_coils {
-        anyhow::ensure!(
-            radius.is_finite() && radius > 0.0 && radius < 0.25,
-            "--finite-coils {radius}: the loop radius must be between 0 and 0.25 m (inside the stations)"
-        );
-    }
     if args.json {
         let finite = match args.finite_coils {
             Some(radius) => finite_rows(ClosedForm::paper(), radius)

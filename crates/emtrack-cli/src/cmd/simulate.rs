@@ -11,7 +11,10 @@ use rand::{SeedableRng, rngs::StdRng};
 
 use crate::capture::{CaptureSink, DEFAULT_SAMPLE_RATE_HZ, FramingArgs, amplitude};
 use crate::cli_args::UsageError;
-use crate::cli_args::{gains_value, load_coil_model, load_gains};
+use crate::cli_args::{
+    finite_f64, gains_value, load_coil_model, load_gains, non_negative_f64, positive_f64,
+    warn_if_implausible_distance, warn_if_radians,
+};
 use crate::sim::{Noise, demo_pose};
 
 /// Signal matrices S (nine numbers row-major per line, the input of `solve`) of one pose,
@@ -22,26 +25,35 @@ use crate::sim::{Noise, demo_pose};
 /// one frame per pose, the input of `track`: a WAV file (32-bit float, or 16-bit PCM
 /// with --pcm16), or raw interleaved little-endian f32 with --raw-f32 (`-` for stdout).
 /// Samples are in signal units (S as volts): in slot t channel r carries
-/// S[r][t]·cos(2πF n/fs + φ0), plus --noise (σ per sample), --hum, --drift and a settle
-/// transient; samples saturate at ±--full-scale.
+/// S[r][t]·cos(2πF n/fs + φ0), plus --sample-noise (σ per sample), --hum, --drift and a
+/// settle transient; samples saturate at ±--full-scale.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Pose as R,ALPHA,BETA,PSI,THETA,PHI (metres, degrees).
+    /// Pose as R,ALPHA,BETA,PSI,THETA,PHI (metres, degrees). A warning says what was
+    /// understood when R exceeds 10 m or every angle lies within ±2π (radians?).
     #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
     pub pose: Option<Pose>,
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element. With
-    /// --capture: per sample, SIGMA in signal units or P% of the full scale.
-    #[arg(long, value_parser = Noise::parse, default_value = "0")]
-    pub noise: Noise,
+    /// Noise on each signal matrix (without --capture): SIGMA in signal units, or P% of
+    /// each matrix's largest element.
+    #[arg(long, value_name = "SIGMA|P%", value_parser = Noise::parse, conflicts_with_all = ["noise", "sample_noise", "capture"])]
+    pub matrix_noise: Option<Noise>,
+    /// Noise on each raw sample (with --capture): SIGMA in signal units, or P% of the
+    /// full scale.
+    #[arg(long, value_name = "SIGMA|P%", value_parser = Noise::parse, requires = "capture", conflicts_with = "noise")]
+    pub sample_noise: Option<Noise>,
+    /// Deprecated, kept with its old meaning: --matrix-noise without --capture,
+    /// --sample-noise with --capture.
+    #[arg(long, value_name = "SIGMA|P%", value_parser = Noise::parse)]
+    pub noise: Option<Noise>,
     /// Seed of the noise generator (same seed, same output).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Number of matrices: repeats of --pose (default 1), or samples of the trajectory
-    /// (default 200).
-    #[arg(long)]
+    /// (default 200); at least 1.
+    #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub count: Option<usize>,
     /// Simulated hardware: a coil characterization file (TOML, docs/design.md) instead
     /// of the point-dipole model with --gains.
@@ -74,7 +86,7 @@ pub struct Args {
     #[arg(long, value_parser = Noise::parse, default_value = "0")]
     pub hum: Noise,
     /// Mains frequency, Hz.
-    #[arg(long, value_name = "HZ", default_value_t = 50.0)]
+    #[arg(long, value_name = "HZ", default_value_t = 50.0, value_parser = positive_f64)]
     pub hum_hz: f64,
     /// Slow drift (a 0.5 Hz sinusoid) amplitude: signal units or P% of the full scale.
     #[arg(long, value_parser = Noise::parse, default_value = "0")]
@@ -84,12 +96,13 @@ pub struct Args {
         long,
         value_name = "DEG",
         default_value_t = 0.0,
-        allow_hyphen_values = true
+        allow_hyphen_values = true,
+        value_parser = finite_f64
     )]
     pub phase_deg: f64,
     /// Settle transient: the previous slot's coil rings down as exp(−m/τ) at the start of
     /// each slot, τ in samples (0: none).
-    #[arg(long, value_name = "TAU", default_value_t = 0.0)]
+    #[arg(long, value_name = "TAU", default_value_t = 0.0, value_parser = non_negative_f64)]
     pub transient_tau: f64,
 }
 
@@ -142,6 +155,8 @@ fn parse_pose(text: &str) -> Result<Pose, String> {
     if v[0] <= 0.0 {
         return Err(format!("{text:?}: R must be positive"));
     }
+    warn_if_implausible_distance("--pose R", v[0]);
+    warn_if_radians("--pose", text, &v[1..]);
     Ok(Pose::from_spherical_euler(
         SphericalPosition::from_degrees(v[0], v[1], v[2]),
         EulerAngles::from_degrees(v[3], v[4], v[5]),
@@ -157,15 +172,18 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let count = args
         .count
         .unwrap_or(if args.pose.is_some() { 1 } else { 200 });
-    if count == 0 {
-        return Err(UsageError("--count 0: nothing to simulate".into()).into());
-    }
     let pose_at = |k: usize| match args.pose {
         Some(p) => p,
         None => demo_pose(k, count),
     };
     let poses = (0..count).map(pose_at);
     if let Some(path) = &args.capture {
+        if crate::output::is_stdout(path) && !args.raw_f32 {
+            return Err(UsageError(
+                "--capture -: a WAV capture needs a file (it is finished by seeking); add --raw-f32 to write raw f32 samples to stdout".into(),
+            )
+            .into());
+        }
         return write_capture(args, &model, poses, count, path);
     }
     if args.raw_f32 || args.pcm16 || args.hum != Noise::Absolute(0.0) {
@@ -174,12 +192,14 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         )
         .into());
     }
+    let noise = args
+        .matrix_noise
+        .or(args.noise)
+        .unwrap_or(Noise::Absolute(0.0));
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for pose in poses {
-        let s = args
-            .noise
-            .apply(&model_signals(args, &model, &pose)?, &mut rng);
+        let s = noise.apply(&model_signals(args, &model, &pose)?, &mut rng);
         match args.format {
             MatrixFormat::Text => {
                 let mut first = true;
@@ -271,7 +291,9 @@ fn write_capture(
     let framing = args.framing.framing(fs)?;
     let full_scale = args.framing.full_scale;
     let imp = impairments(
-        args.noise,
+        args.sample_noise
+            .or(args.noise)
+            .unwrap_or(Noise::Absolute(0.0)),
         args.hum,
         args.hum_hz,
         args.drift,
@@ -313,7 +335,7 @@ fn write_capture(
         "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
         count,
         samples / fs,
-        path.display(),
+        crate::output::display_name(path),
         peak,
         peak / full_scale * 100.0,
         full_scale

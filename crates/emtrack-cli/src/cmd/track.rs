@@ -39,9 +39,17 @@ pub struct CaptureArgs {
 /// complete; frames with saturated samples carry "clipped": N.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The capture: a file, or - for standard input.
-    #[arg(long, value_name = "FILE|-")]
-    pub capture: PathBuf,
+    /// The capture: a file, or - for standard input (also given as --capture or
+    /// --input).
+    #[arg(
+        value_name = "FILE|-",
+        required_unless_present = "capture_flag",
+        conflicts_with = "capture_flag"
+    )]
+    pub capture_arg: Option<PathBuf>,
+    /// The capture, as an option (same as the positional FILE).
+    #[arg(long = "capture", visible_alias = "input", value_name = "FILE|-")]
+    pub capture_flag: Option<PathBuf>,
     #[command(flatten)]
     pub source: CaptureArgs,
     #[command(flatten)]
@@ -204,6 +212,12 @@ impl CapturePoses {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
+    let capture = args
+        .capture_arg
+        .as_ref()
+        .or(args.capture_flag.as_ref())
+        .expect("clap requires the capture");
+    crate::cli_args::check_input_file(capture)?;
     // The server first: a capture on standard input blocks until its header arrives,
     // and a client should be able to connect before that.
     let server = match args.igtl {
@@ -213,7 +227,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ),
         None => None,
     };
-    let mut poses = CapturePoses::open(&args.capture, &args.source, &args.tracking)?;
+    let mut poses = CapturePoses::open(capture, &args.source, &args.tracking)?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     let mut writer = PoseWriter::new(out, args.format.into());
