@@ -115,8 +115,9 @@ fn csv_appends_the_distortion_columns_at_the_end() {
 
 #[test]
 fn coil_option_errors_are_clear() {
+    // A usage error (issue 10: was exit 1).
     let o = run(&["solve", "--model", "characterized"], "");
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--coils"));
     let dir = std::env::temp_dir().join(format!("emtrack-coils-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -129,7 +130,7 @@ fn coil_option_errors_are_clear() {
     let o = run(&["simulate", "--sphere", "0,0,0"], "");
     assert_eq!(o.status.code(), Some(2));
     let o = run(&["paper", "--finite-coils", "0.5"], "");
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
 }
 
 #[test]

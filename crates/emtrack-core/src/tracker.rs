@@ -380,16 +380,13 @@ mod tests {
                 let scale = 10f64.powi(exp);
                 for m in [s * scale, mixed * scale.min(1.0)] {
                     let mut t = tracker.clone();
-                    match t.solve(&m) {
-                        Ok(r) => {
-                            let d = r.pose.position_m.norm();
-                            assert!(
-                                (MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(&d),
-                                "scale 1e{exp}: {d} m"
-                            );
-                            assert!(r.residual.is_finite(), "scale 1e{exp}");
-                        }
-                        Err(_) => {}
+                    if let Ok(r) = t.solve(&m) {
+                        let d = r.pose.position_m.norm();
+                        assert!(
+                            (MIN_DISTANCE_M..=MAX_DISTANCE_M).contains(&d),
+                            "scale 1e{exp}: {d} m"
+                        );
+                        assert!(r.residual.is_finite(), "scale 1e{exp}");
                     }
                 }
             }

@@ -298,13 +298,13 @@ fn check_size(args: &Args) -> anyhow::Result<()> {
         "a {} mm grid over x {}–{} m, y {}–{} m, z {}–{} m is {points:.3e} points",
         args.grid_mm, w[0], w[1], w[2], w[3], w[4], w[5]
     );
-    if !(points <= MAX_POINTS) {
+    if points.is_nan() || points > MAX_POINTS {
         return Err(UsageError(format!(
             "--workspace/--grid-mm: {understood}, more than {MAX_POINTS:.0}: use a coarser --grid-mm or a smaller --workspace (metres)"
         ))
         .into());
     }
-    if !(evaluations <= MAX_EVALUATIONS) {
+    if evaluations.is_nan() || evaluations > MAX_EVALUATIONS {
         return Err(UsageError(format!(
             "{understood} × {} orientations × {} trials × 3 methods = {evaluations:.3e} pose evaluations, more than {MAX_EVALUATIONS:.0e}: use fewer --trials, --orientations or points",
             args.orientations, args.trials
