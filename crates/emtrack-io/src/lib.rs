@@ -17,6 +17,7 @@ pub mod args;
 pub mod calibration;
 pub mod coils;
 pub mod hardware_file;
+pub mod lines;
 pub mod matrix_input;
 pub mod points_input;
 pub mod pose_output;

@@ -1,8 +1,16 @@
 //! Signal-matrix records (SPEC §5.1): nine numbers row-major per line, separated by
 //! commas and/or blanks, or a JSON object `{"s": [[…],[…],[…]]}`; blank lines and `#`
 //! comments are skipped.
+//!
+//! Beyond the SPEC: a leading UTF-8 byte order mark is dropped; the first line that
+//! holds anything may be a header (every field a name such as `s00` or `r_m`, none a
+//! number: a spreadsheet's or our own CSV header), which is skipped; an empty field
+//! (`1,,2`) is an error, not skipped; a line is at most
+//! [`MAX_LINE_BYTES`](crate::lines::MAX_LINE_BYTES) long.
 
 use std::io::BufRead;
+
+use crate::lines::{BoundedLines, LineReadError};
 
 use nalgebra::Matrix3;
 
@@ -21,6 +29,21 @@ pub enum LineError {
     /// A JSON line that is not `{"s": [[3 numbers] × 3]}`.
     #[error("JSON record is not {{\"s\": [[3 numbers], [3 numbers], [3 numbers]]}}: {0}")]
     Json(String),
+    /// Nothing between two commas (or before the first, or after the last).
+    #[error("field {field} is empty (nothing between commas)")]
+    EmptyField {
+        /// 1-based comma-separated field.
+        field: usize,
+    },
+    /// A line longer than the limit.
+    #[error("line is longer than the limit of {max_bytes} bytes (1 MiB)")]
+    TooLong {
+        /// The limit, bytes.
+        max_bytes: usize,
+    },
+    /// Bytes that are not UTF-8.
+    #[error("not valid UTF-8 text")]
+    NotUtf8,
 }
 
 /// An input that could not be read, with where.
@@ -61,28 +84,74 @@ fn shorten(token: &str) -> String {
     t
 }
 
+/// The line without its `#` comment and surrounding blanks.
+fn content(line: &str) -> &str {
+    let line = line.trim();
+    match line.find('#') {
+        Some(i) => line[..i].trim_end(),
+        None => line,
+    }
+}
+
+/// The tokens of a text record: comma-separated fields, each one or more
+/// blank-separated tokens; an empty comma field is an error.
+fn tokens(content: &str) -> impl Iterator<Item = Result<&str, LineError>> {
+    let has_commas = content.contains(',');
+    content.split(',').enumerate().flat_map(move |(i, field)| {
+        let mut words = field.split_whitespace().peekable();
+        let empty = has_commas && words.peek().is_none();
+        let err = empty.then_some(Err(LineError::EmptyField { field: i + 1 }));
+        err.into_iter().chain(words.map(Ok))
+    })
+}
+
+/// Whether `content` (a line without its comment) is a header: at least one field,
+/// every field a name (letters, digits, `_`, `.`, starting with a letter or `_`,
+/// optionally in double quotes) and none a number (`nan` and `inf` are numbers).
+pub fn is_header(content: &str) -> bool {
+    let mut any = false;
+    for token in tokens(content) {
+        let Ok(token) = token else { return false };
+        let name = token
+            .strip_prefix('"')
+            .and_then(|t| t.strip_suffix('"'))
+            .unwrap_or(token);
+        let mut chars = name.chars();
+        let first_ok = chars
+            .next()
+            .is_some_and(|c| c.is_ascii_alphabetic() || c == '_');
+        if !first_ok
+            || !chars.all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '.')
+            || name.parse::<f64>().is_ok()
+        {
+            return false;
+        }
+        any = true;
+    }
+    any
+}
+
 /// Parses one line: `Ok(None)` for blank and comment lines, `Ok(Some(S))` for a record.
 ///
 /// Numbers are Rust's `f64` syntax, so `nan` and `inf` parse: they are records, and the
 /// solver reports them as degenerate (SPEC §4), rather than malformed lines. Anything
-/// after a `#` is a comment. JSON objects may carry further keys besides `"s"`.
+/// after a `#` is a comment. JSON objects may carry further keys besides `"s"`. An
+/// empty field between commas is an error.
 pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {
-    let content = line.trim();
-    if content.starts_with('{') {
+    let trimmed = line.trim();
+    if trimmed.starts_with('{') {
         let rec: JsonRecord =
-            serde_json::from_str(content).map_err(|e| LineError::Json(e.to_string()))?;
+            serde_json::from_str(trimmed).map_err(|e| LineError::Json(e.to_string()))?;
         return Ok(Some(Matrix3::from_fn(|r, t| rec.s[r][t])));
     }
-    let content = match content.find('#') {
-        Some(i) => &content[..i],
-        None => content,
-    };
+    let content = content(trimmed);
+    if content.is_empty() {
+        return Ok(None);
+    }
     let mut values = [0.0f64; 9];
     let mut n = 0;
-    for token in content
-        .split(|c: char| c == ',' || c.is_whitespace())
-        .filter(|t| !t.is_empty())
-    {
+    for token in tokens(content) {
+        let token = token?;
         if n < 9 {
             values[n] = token.parse().map_err(|_| LineError::NotANumber {
                 token: shorten(token),
@@ -97,23 +166,30 @@ pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {
     }
 }
 
-/// Reads records from any `BufRead`, line by line in constant memory, with their
-/// 1-based line numbers.
+/// The note for an input that held no record (not an error: the run succeeds and
+/// prints this on stderr, for every command that reads records).
+pub fn no_records_note(source_name: &str) -> String {
+    format!("no records in {source_name}")
+}
+
+/// Reads records from any `BufRead`, line by line in bounded memory (lines of at most
+/// [`MAX_LINE_BYTES`](crate::lines::MAX_LINE_BYTES)), with their 1-based line numbers.
 pub struct MatrixReader<R> {
-    reader: R,
+    lines: BoundedLines<R>,
     source_name: String,
-    line_no: u64,
-    buf: String,
+    records: u64,
+    /// A line with content was seen (a header may only come before).
+    seen_content: bool,
 }
 
 impl<R: BufRead> MatrixReader<R> {
     /// A reader over `reader`, named `source_name` in errors (a path or `<stdin>`).
     pub fn new(reader: R, source_name: impl Into<String>) -> Self {
         Self {
-            reader,
+            lines: BoundedLines::new(reader),
             source_name: source_name.into(),
-            line_no: 0,
-            buf: String::new(),
+            records: 0,
+            seen_content: false,
         }
     }
 
@@ -122,13 +198,18 @@ impl<R: BufRead> MatrixReader<R> {
         &self.source_name
     }
 
+    /// Records returned so far.
+    pub fn records(&self) -> u64 {
+        self.records
+    }
+
     /// Whether the next read would have to wait for the underlying reader: time to
     /// flush the output of a live stream.
     pub fn buffer_is_empty(&self) -> bool
     where
         R: BufferedInput,
     {
-        self.reader.buffered_len() == 0
+        self.lines.get_ref().buffered_len() == 0
     }
 }
 
@@ -164,34 +245,45 @@ impl<R: BufRead> Iterator for MatrixReader<R> {
 
     fn next(&mut self) -> Option<Self::Item> {
         loop {
-            self.buf.clear();
-            self.line_no += 1;
-            match self.reader.read_line(&mut self.buf) {
-                Ok(0) => return None,
-                Ok(_) => {}
-                Err(error) => {
-                    let error = if error.kind() == std::io::ErrorKind::InvalidData {
-                        std::io::Error::new(error.kind(), "not valid UTF-8 text")
-                    } else {
-                        error
-                    };
-                    return Some(Err(InputError::Io {
-                        source_name: self.source_name.clone(),
-                        line: self.line_no,
-                        error,
+            let malformed = |line, error| InputError::Malformed {
+                source_name: self.source_name.clone(),
+                line,
+                error,
+            };
+            let (line_no, line) = match self.lines.next_line()? {
+                Ok(l) => l,
+                Err(e) => {
+                    let line = self.lines.line_no();
+                    return Some(Err(match e {
+                        LineReadError::TooLong { max_bytes } => {
+                            malformed(line, LineError::TooLong { max_bytes })
+                        }
+                        LineReadError::NotUtf8 => malformed(line, LineError::NotUtf8),
+                        LineReadError::Io(error) => InputError::Io {
+                            source_name: self.source_name.clone(),
+                            line,
+                            error,
+                        },
                     }));
+                }
+            };
+            if !self.seen_content {
+                let c = content(line);
+                if c.is_empty() {
+                    continue;
+                }
+                self.seen_content = true;
+                if !c.starts_with('{') && is_header(c) {
+                    continue;
                 }
             }
-            match parse_line(&self.buf) {
+            match parse_line(line) {
                 Ok(None) => continue,
-                Ok(Some(s)) => return Some(Ok((self.line_no, s))),
-                Err(error) => {
-                    return Some(Err(InputError::Malformed {
-                        source_name: self.source_name.clone(),
-                        line: self.line_no,
-                        error,
-                    }));
+                Ok(Some(s)) => {
+                    self.records += 1;
+                    return Some(Ok((line_no, s)));
                 }
+                Err(error) => return Some(Err(malformed(line_no, error))),
             }
         }
     }
@@ -239,7 +331,10 @@ mod tests {
             Err(LineError::Json(_))
         ));
         assert!(matches!(parse_line("{not json"), Err(LineError::Json(_))));
-        assert!(matches!(parse_line("1,,2"), Err(LineError::Count(2))));
+        assert_eq!(
+            parse_line("1,,2"),
+            Err(LineError::EmptyField { field: 2 })
+        );
     }
 
     #[test]
@@ -262,5 +357,112 @@ mod tests {
         assert!(r.next().unwrap().is_ok());
         let err = r.next().unwrap().unwrap_err();
         assert!(err.to_string().starts_with("bin: line 2:"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod issue10 {
+    use super::*;
+    use std::io::Cursor;
+
+    fn read_all(text: &[u8]) -> (Vec<u64>, Option<String>) {
+        let mut lines = Vec::new();
+        for item in MatrixReader::new(Cursor::new(text.to_vec()), "in.txt") {
+            match item {
+                Ok((line, _)) => lines.push(line),
+                Err(e) => return (lines, Some(e.to_string())),
+            }
+        }
+        (lines, None)
+    }
+
+    #[test]
+    fn issue10_empty_fields_are_refused_wherever_they_are() {
+        for (line, field) in [
+            ("1,,2,3,4,5,6,7,8,9", 2),
+            (",1,2,3,4,5,6,7,8,9", 1),
+            ("1,2,3,4,5,6,7,8,9,", 10),
+            ("1, ,2,3,4,5,6,7,8,9", 2),
+            ("1,2,3,4,5,6,7,8,9,  # comment", 10),
+            ("1 2 3, 4 5 6,, 7 8 9", 3),
+        ] {
+            assert_eq!(
+                parse_line(line),
+                Err(LineError::EmptyField { field }),
+                "{line:?}"
+            );
+        }
+        let (ok, err) = read_all(b"1 2 3 4 5 6 7 8 9\n1,2,,3,4,5,6,7,8,9\n");
+        assert_eq!(ok, vec![1]);
+        assert_eq!(
+            err.unwrap(),
+            "in.txt: line 2: field 3 is empty (nothing between commas)"
+        );
+        // Blanks around commas and runs of blanks are separators, not empty fields.
+        assert!(parse_line("1 , 2 ,3,  4\t5 6 7 8 9").unwrap().is_some());
+    }
+
+    #[test]
+    fn issue10_a_leading_bom_is_accepted() {
+        let (ok, err) = read_all(b"\xEF\xBB\xBF1 2 3 4 5 6 7 8 9\n1 2 3 4 5 6 7 8 9\n");
+        assert_eq!((ok, err), (vec![1, 2], None));
+        let (ok, err) = read_all(b"\xEF\xBB\xBF{\"s\": [[1,2,3],[4,5,6],[7,8,9]]}\n");
+        assert_eq!((ok, err), (vec![1], None));
+        // Only at the start of the input.
+        let (_, err) = read_all(b"1 2 3 4 5 6 7 8 9\n\xEF\xBB\xBF1 2 3 4 5 6 7 8 9\n");
+        assert!(err.unwrap().starts_with("in.txt: line 2: "));
+    }
+
+    #[test]
+    fn issue10_a_header_first_line_is_skipped_and_only_there() {
+        for header in [
+            "s00,s01,s02,s10,s11,s12,s20,s21,s22",
+            "\"s_xx\" \"s_xy\" \"s_xz\" \"s_yx\" \"s_yy\" \"s_yz\" \"s_zx\" \"s_zy\" \"s_zz\"",
+            // Our own pose CSV header (solve --format csv).
+            "line,frame,t_s,r_m,alpha_deg,beta_deg,position_x_m,position_y_m,position_z_m",
+        ] {
+            let text = format!("# comment\n\n{header}\n1 2 3 4 5 6 7 8 9\n");
+            let (ok, err) = read_all(text.as_bytes());
+            assert_eq!((ok, err), (vec![4], None), "{header}");
+            // With a BOM before it too.
+            let text = format!("\u{feff}{header}\n1 2 3 4 5 6 7 8 9\n");
+            assert_eq!(read_all(text.as_bytes()), (vec![2], None), "{header}");
+            // Not on a later line.
+            let text = format!("1 2 3 4 5 6 7 8 9\n{header}\n");
+            let (ok, err) = read_all(text.as_bytes());
+            assert_eq!(ok, vec![1]);
+            assert!(err.unwrap().starts_with("in.txt: line 2: "));
+        }
+        // Not a header: numbers (nan and inf are numbers), a mix, or garbage.
+        for first in [
+            "nan nan nan nan nan nan nan nan nan",
+            "inf,inf,inf,inf,inf,inf,inf,inf,infinity",
+            "s00 1 2 3 4 5 6 7 8",
+            "s00,,s01",
+            "%%% garbage",
+            "a-b c",
+        ] {
+            assert!(!is_header(first), "{first}");
+        }
+        let (ok, err) = read_all(b"1x 2 3\n1 2 3 4 5 6 7 8 9\n");
+        assert!(ok.is_empty() && err.unwrap().starts_with("in.txt: line 1: "));
+    }
+
+    #[test]
+    fn issue10_a_line_over_1_mib_is_refused_with_its_number_after_the_records_before() {
+        let mut text = b"1 2 3 4 5 6 7 8 9\n".to_vec();
+        text.extend(std::iter::repeat_n(b'1', crate::lines::MAX_LINE_BYTES + 1));
+        text.extend_from_slice(b"\n1 2 3 4 5 6 7 8 9\n");
+        let (ok, err) = read_all(&text);
+        assert_eq!(ok, vec![1]);
+        assert_eq!(
+            err.unwrap(),
+            "in.txt: line 2: line is longer than the limit of 1048576 bytes (1 MiB)"
+        );
+        let mut r = MatrixReader::new(Cursor::new(b"1 2 3 4 5 6 7 8 9\n# c\n".to_vec()), "x");
+        assert!(r.next().unwrap().is_ok());
+        assert!(r.next().is_none());
+        assert_eq!(r.records(), 1);
+        assert_eq!(no_records_note("<stdin>"), "no records in <stdin>");
     }
 }

@@ -11,6 +11,7 @@ use emtrack_core::calibration::Observation;
 use emtrack_core::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::InputError;
+use crate::lines::{BoundedLines, LineReadError};
 use crate::matrix_input::LineError;
 
 #[derive(serde::Deserialize)]
@@ -66,29 +67,42 @@ pub fn point_line(obs: &Observation) -> String {
 }
 
 /// Reads every record of a points file, with its 1-based line number; stops at the
-/// first malformed line with the input name and line.
+/// first malformed line with the input name and line. Lines are read in bounded memory
+/// (at most [`MAX_LINE_BYTES`](crate::lines::MAX_LINE_BYTES) each); a leading UTF-8
+/// byte order mark is dropped.
 pub fn read_points<R: BufRead>(
     reader: R,
     source_name: &str,
 ) -> Result<Vec<(u64, Observation)>, InputError> {
     let mut out = Vec::new();
-    for (i, line) in reader.lines().enumerate() {
-        let line_no = i as u64 + 1;
-        let line = line.map_err(|error| InputError::Io {
-            source_name: source_name.to_string(),
-            line: line_no,
-            error,
-        })?;
-        match parse_point_line(&line) {
-            Ok(Some(o)) => out.push((line_no, o)),
-            Ok(None) => {}
-            Err(message) => {
-                return Err(InputError::Malformed {
-                    source_name: source_name.to_string(),
-                    line: line_no,
-                    error: LineError::Json(message),
+    let mut lines = BoundedLines::new(reader);
+    let malformed = |line, error| InputError::Malformed {
+        source_name: source_name.to_string(),
+        line,
+        error,
+    };
+    while let Some(item) = lines.next_line() {
+        let (line_no, line) = match item {
+            Ok(l) => l,
+            Err(e) => {
+                let line = lines.line_no();
+                return Err(match e {
+                    LineReadError::TooLong { max_bytes } => {
+                        malformed(line, LineError::TooLong { max_bytes })
+                    }
+                    LineReadError::NotUtf8 => malformed(line, LineError::NotUtf8),
+                    LineReadError::Io(error) => InputError::Io {
+                        source_name: source_name.to_string(),
+                        line,
+                        error,
+                    },
                 });
             }
+        };
+        match parse_point_line(line) {
+            Ok(Some(o)) => out.push((line_no, o)),
+            Ok(None) => {}
+            Err(message) => return Err(malformed(line_no, LineError::Json(message))),
         }
     }
     Ok(out)
@@ -126,5 +140,24 @@ mod tests {
         let text = format!("# header\n{line}\n\n{{bad\n");
         let e = read_points(std::io::Cursor::new(text), "pts.jsonl").unwrap_err();
         assert!(e.to_string().starts_with("pts.jsonl: line 4: "), "{e}");
+    }
+
+    #[test]
+    fn issue10_points_files_take_a_bom_and_refuse_endless_lines() {
+        let obs = Observation {
+            position_m: Vector3::new(0.1, -0.2, 0.3),
+            sensor_from_transmitter: Rotation3::identity(),
+            s: Matrix3::from_fn(|r, t| (3 * r + t + 1) as f64),
+        };
+        let text = format!("\u{feff}{}\n{}\n", point_line(&obs), point_line(&obs));
+        let got = read_points(std::io::Cursor::new(text), "pts.jsonl").unwrap();
+        assert_eq!(got.iter().map(|(l, _)| *l).collect::<Vec<_>>(), vec![1, 2]);
+        let mut long = format!("{}\n", point_line(&obs)).into_bytes();
+        long.extend(std::iter::repeat_n(b' ', crate::lines::MAX_LINE_BYTES + 10));
+        let e = read_points(std::io::Cursor::new(long), "pts.jsonl").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "pts.jsonl: line 2: line is longer than the limit of 1048576 bytes (1 MiB)"
+        );
     }
 }
