@@ -45,10 +45,12 @@ pub enum CalibrationError {
     },
 }
 
+// The fixed-size keys are read as TOML values and their shape checked by
+// `toml_shape` (serde would silently drop extra elements).
 #[derive(serde::Deserialize)]
 struct Raw {
-    gains: [[f64; 3]; 3],
-    transmitter_offset_m: Option<[f64; 3]>,
+    gains: toml::Value,
+    transmitter_offset_m: Option<toml::Value>,
     #[serde(flatten)]
     extra: toml::Table,
 }
@@ -69,11 +71,22 @@ impl CalibrationFile {
             path: name.to_string(),
             message: e.to_string().trim_end().replace('\n', " "),
         })?;
-        let gains = GainMatrix::from_rows(raw.gains).map_err(|error| CalibrationError::Gains {
+        let format = |message: String| CalibrationError::Format {
+            path: name.to_string(),
+            message,
+        };
+        let rows = crate::toml_shape::matrix3(&raw.gains, "gains").map_err(format)?;
+        let gains = GainMatrix::from_rows(rows).map_err(|error| CalibrationError::Gains {
             path: name.to_string(),
             error,
         })?;
-        if let Some(offset) = raw.transmitter_offset_m
+        let transmitter_offset_m = raw
+            .transmitter_offset_m
+            .as_ref()
+            .map(|v| crate::toml_shape::numbers::<3>(v, "transmitter_offset_m"))
+            .transpose()
+            .map_err(format)?;
+        if let Some(offset) = transmitter_offset_m
             && !offset.iter().all(|v| v.is_finite())
         {
             return Err(CalibrationError::Format {
@@ -83,7 +96,7 @@ impl CalibrationFile {
         }
         Ok(Self {
             gains,
-            transmitter_offset_m: raw.transmitter_offset_m,
+            transmitter_offset_m,
             extra: raw.extra,
         })
     }
@@ -243,6 +256,32 @@ method = "three-point"
             ),
             ("gains = [[1,2,3],[4,5,6],[7,8,9]", "t.toml"),
             ("\u{0}\u{1}", "t.toml"),
+            // issue 10: over-long and mixed arrays are refused, not cut to 3×3 / 3.
+            (
+                "gains = [[1,2,3,4],[4,5,6,7],[7,8,9,1]]",
+                "gains[0]: expected 3 numbers, found 4 elements",
+            ),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,9],[1,2,3]]",
+                "gains: expected 3 rows of 3 numbers (a 3×3 array), found 4 rows",
+            ),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,9,\"x\"]]",
+                "gains[2]: expected 3 numbers, found 4 elements",
+            ),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,\"9\"]]",
+                "gains[2][2]: expected a number, found a string \"9\"",
+            ),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,9]]\ntransmitter_offset_m = [0, 0, 0, 1]",
+                "transmitter_offset_m: expected 3 numbers, found 4 elements",
+            ),
+            (
+                "gains = [[1,2,3],[4,5,6],[7,8,9]]\ntransmitter_offset_m = [0, 0]",
+                "transmitter_offset_m: expected 3 numbers, found 2 elements",
+            ),
+            ("gains = 5", "gains: expected 3 rows"),
         ] {
             let e = CalibrationFile::from_toml_str(text, "t.toml")
                 .unwrap_err()

@@ -59,19 +59,20 @@ struct RawCoil {
     gain: Option<f64>,
     area_m2: Option<f64>,
     turns: Option<f64>,
-    axis: Option<[f64; 3]>,
-    centre_m: Option<[f64; 3]>,
+    // Fixed-size keys as TOML values, shape-checked by `toml_shape`.
+    axis: Option<toml::Value>,
+    centre_m: Option<toml::Value>,
     shape: Option<String>,
     radius_m: Option<f64>,
     width_m: Option<f64>,
     height_m: Option<f64>,
-    width_axis: Option<[f64; 3]>,
+    width_axis: Option<toml::Value>,
 }
 
 #[derive(Deserialize)]
 struct Raw {
     gain_scale: Option<f64>,
-    gains: Option<[[f64; 3]; 3]>,
+    gains: Option<toml::Value>,
     transmitter: Vec<RawCoil>,
     receiver: Vec<RawCoil>,
 }
@@ -85,16 +86,17 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
             Some(_) => Err(format!("{name}: {key} must be finite and non-zero")),
         }
     };
+    let vector = |v: &Option<toml::Value>, key: &str| -> Result<Option<Vector3<f64>>, String> {
+        v.as_ref()
+            .map(|v| crate::toml_shape::numbers::<3>(v, &format!("{name}: {key}")))
+            .transpose()
+            .map(|o| o.map(Vector3::from))
+    };
     let gain =
         factor(raw.gain, "gain")? * factor(raw.area_m2, "area_m2")? * factor(raw.turns, "turns")?;
-    let axis = raw
-        .axis
-        .map(Vector3::from)
-        .unwrap_or_else(|| *Coil::ideal(index).axis());
-    let centre = raw
-        .centre_m
-        .map(Vector3::from)
-        .unwrap_or_else(Vector3::zeros);
+    let axis = vector(&raw.axis, "axis")?.unwrap_or_else(|| *Coil::ideal(index).axis());
+    let centre = vector(&raw.centre_m, "centre_m")?.unwrap_or_else(Vector3::zeros);
+    let width_axis = vector(&raw.width_axis, "width_axis")?;
     let shape = match raw.shape.as_deref().unwrap_or("point") {
         "point" => CoilShape::Point,
         "circle" => CoilShape::Circle {
@@ -108,10 +110,8 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
                     "{name}: shape \"rectangle\" needs width_m and height_m"
                 ));
             };
-            let width_axis = raw
-                .width_axis
-                .map(Vector3::from)
-                .unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis());
+            let width_axis =
+                width_axis.unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis());
             CoilShape::Rectangle {
                 width_m,
                 height_m,
@@ -153,7 +153,10 @@ pub fn coils_from_toml_str(text: &str, name: &str) -> Result<CoilModel, CoilsErr
         tx.push(coil(&raw.transmitter[i], i, "transmitter").map_err(format)?);
         rx.push(coil(&raw.receiver[i], i, "receiver").map_err(format)?);
     }
-    let g0 = raw.gains.unwrap_or([[1.0; 3]; 3]);
+    let g0 = match &raw.gains {
+        Some(v) => crate::toml_shape::matrix3(v, "gains").map_err(format)?,
+        None => [[1.0; 3]; 3],
+    };
     let g = Matrix3::from_fn(|r, t| scale * g0[r][t] * rx[r].1 * tx[t].1);
     let gains = GainMatrix::new(g).map_err(|e| format(format!("gains: {e}")))?;
     Ok(CoilModel::new(
@@ -299,6 +302,60 @@ area_m2 = 3.0
             "gain_scale = 0\n[[transmitter]]\n[[transmitter]]\n[[transmitter]]\n[[receiver]]\n[[receiver]]\n[[receiver]]\n",
         ] {
             assert!(coils_from_toml_str(bad, "bad.toml").is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn issue10_over_long_coil_arrays_are_refused_with_the_key() {
+        let six = "[[transmitter]]\n[[transmitter]]\n[[transmitter]]\n[[receiver]]\n[[receiver]]\n[[receiver]]\n";
+        let with = |table: &str, index: usize, line: &str| {
+            let mut parts: Vec<String> = six.lines().map(str::to_string).collect();
+            let at = parts
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.as_str() == format!("[[{table}]]"))
+                .nth(index)
+                .unwrap()
+                .0;
+            parts.insert(at + 1, line.to_string());
+            parts.join("\n")
+        };
+        for (text, message) in [
+            (
+                with("transmitter", 1, "axis = [0, 1, 0, 0]"),
+                "c.toml: transmitter y: axis: expected 3 numbers, found 4 elements",
+            ),
+            (
+                with("receiver", 2, "centre_m = [0, 0, 0, \"m\"]"),
+                "c.toml: receiver z: centre_m: expected 3 numbers, found 4 elements",
+            ),
+            (
+                with("receiver", 0, "centre_m = [0, 0]"),
+                "c.toml: receiver x: centre_m: expected 3 numbers, found 2 elements",
+            ),
+            (
+                with(
+                    "transmitter",
+                    0,
+                    "shape = \"rectangle\"\nwidth_m = 0.01\nheight_m = 0.01\nwidth_axis = [0, 1, 0, 1]",
+                ),
+                "c.toml: transmitter x: width_axis: expected 3 numbers, found 4 elements",
+            ),
+            (
+                with("transmitter", 0, "axis = [1, 0, \"z\"]"),
+                "c.toml: transmitter x: axis[2]: expected a number, found a string \"z\"",
+            ),
+            (
+                format!("gains = [[1,2,3,4],[1,2,3],[1,2,3]]\n{six}"),
+                "c.toml: gains[0]: expected 3 numbers, found 4 elements",
+            ),
+            (
+                format!("gains = [[1,2,3],[1,2,3],[1,2,3],[1,2,3]]\n{six}"),
+                "c.toml: gains: expected 3 rows of 3 numbers (a 3×3 array), found 4 rows",
+            ),
+        ] {
+            let e = coils_from_toml_str(&text, "c.toml").unwrap_err().to_string();
+            assert_eq!(e, message, "{text}");
         }
     }
 }
