@@ -110,8 +110,7 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
                     "{name}: shape \"rectangle\" needs width_m and height_m"
                 ));
             };
-            let width_axis =
-                width_axis.unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis());
+            let width_axis = width_axis.unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis());
             CoilShape::Rectangle {
                 width_m,
                 height_m,
@@ -354,7 +353,9 @@ area_m2 = 3.0
                 "c.toml: gains: expected 3 rows of 3 numbers (a 3×3 array), found 4 rows",
             ),
         ] {
-            let e = coils_from_toml_str(&text, "c.toml").unwrap_err().to_string();
+            let e = coils_from_toml_str(&text, "c.toml")
+                .unwrap_err()
+                .to_string();
             assert_eq!(e, message, "{text}");
         }
     }

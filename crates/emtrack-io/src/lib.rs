@@ -22,6 +22,7 @@ pub mod matrix_input;
 pub mod points_input;
 pub mod pose_output;
 mod toml_shape;
+pub mod wav;
 
 pub use args::{GainSource, parse_hemisphere};
 pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};

@@ -143,7 +143,10 @@ mod tests {
         let mut r = BoundedLines::with_max(Cursor::new(text.to_vec()), max);
         let mut out = Vec::new();
         while let Some(item) = r.next_line() {
-            out.push(item.map(|(n, s)| (n, s.to_string())).map_err(|e| e.to_string()));
+            out.push(
+                item.map(|(n, s)| (n, s.to_string()))
+                    .map_err(|e| e.to_string()),
+            );
         }
         out
     }

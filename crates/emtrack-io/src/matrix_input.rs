@@ -331,10 +331,7 @@ mod tests {
             Err(LineError::Json(_))
         ));
         assert!(matches!(parse_line("{not json"), Err(LineError::Json(_))));
-        assert_eq!(
-            parse_line("1,,2"),
-            Err(LineError::EmptyField { field: 2 })
-        );
+        assert_eq!(parse_line("1,,2"), Err(LineError::EmptyField { field: 2 }));
     }
 
     #[test]

@@ -28,7 +28,10 @@ fn number(v: &Value, key: &str) -> Result<f64, String> {
     match v {
         Value::Float(x) => Ok(*x),
         Value::Integer(i) => Ok(*i as f64),
-        other => Err(format!("{key}: expected a number, found {}", describe(other))),
+        other => Err(format!(
+            "{key}: expected a number, found {}",
+            describe(other)
+        )),
     }
 }
 
@@ -84,7 +87,10 @@ mod tests {
 
     #[test]
     fn exact_shapes_pass_and_every_other_shape_is_named() {
-        assert_eq!(numbers::<3>(&value("[1, 2.5, -3]"), "k"), Ok([1.0, 2.5, -3.0]));
+        assert_eq!(
+            numbers::<3>(&value("[1, 2.5, -3]"), "k"),
+            Ok([1.0, 2.5, -3.0])
+        );
         assert_eq!(
             matrix3(&value("[[1,2,3],[4,5,6],[7,8,9.5]]"), "k").unwrap()[2][2],
             9.5
@@ -93,8 +99,14 @@ mod tests {
             ("[1, 2, 3, 4]", "k: expected 3 numbers, found 4 elements"),
             ("[1, 2]", "k: expected 3 numbers, found 2 elements"),
             ("[]", "k: expected 3 numbers, found 0 elements"),
-            ("[1, 2, \"x\"]", "k[2]: expected a number, found a string \"x\""),
-            ("[1, 2, [3]]", "k[2]: expected a number, found an array of 1"),
+            (
+                "[1, 2, \"x\"]",
+                "k[2]: expected a number, found a string \"x\"",
+            ),
+            (
+                "[1, 2, [3]]",
+                "k[2]: expected a number, found an array of 1",
+            ),
             ("3", "k: expected an array of 3 numbers, found an integer"),
         ] {
             assert_eq!(numbers::<3>(&value(text), "k").unwrap_err(), message);
@@ -116,7 +128,10 @@ mod tests {
                 "[[1,2,3],[4,5,true],[7,8,9]]",
                 "k[1][2]: expected a number, found a boolean",
             ),
-            ("[1,2,3]", "k[0]: expected an array of 3 numbers, found an integer"),
+            (
+                "[1,2,3]",
+                "k[0]: expected an array of 3 numbers, found an integer",
+            ),
         ] {
             assert_eq!(matrix3(&value(text), "k").unwrap_err(), message);
         }
