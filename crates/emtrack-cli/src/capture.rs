@@ -1,11 +1,12 @@
 //! Raw receiver captures (SPEC §5.3): the framing flags shared by `track` and
 //! `simulate --capture`, and streaming readers of WAV and raw f32 captures.
 
-use std::io::{BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use emtrack_dsp::{Detector, Framing};
+use emtrack_io::wav::{self, SampleReader};
 
 use crate::sim::Noise;
 
@@ -34,8 +35,10 @@ pub struct FramingArgs {
     /// Transient samples at the start of each slot, not used.
     #[arg(long, value_name = "M", default_value_t = 40)]
     pub settle_samples: usize,
-    /// Full scale in signal units: 16-bit PCM maps 32767 to V; float samples are signal
-    /// units as they are; samples at ±V count as clipped.
+    /// Full scale in signal units: integer PCM WAV maps its largest code to V (8-bit
+    /// 127, 16-bit 32767, 24-bit 8388607, 32-bit 2147483647); float samples (WAV or
+    /// raw) are signal units as they are, not scaled; samples within 1 ppm of ±V count
+    /// as clipped.
     #[arg(long, value_name = "V", default_value_t = DEFAULT_FULL_SCALE)]
     pub full_scale: f64,
 }
@@ -83,10 +86,46 @@ impl FramingArgs {
         Ok(f)
     }
 
+    /// Refuses framing whose frame buffers and detector tables would take more than
+    /// [`MAX_FRAME_BUFFER_BYTES`] with `channels` channels (a usage error saying what
+    /// was asked), so that no flag can make the tracker allocate without bound.
+    pub fn check_buffers(&self, channels: usize) -> anyhow::Result<()> {
+        let n = self.slot_samples as u64;
+        let c = channels as u64;
+        // A frame of f64 values (the widest any command keeps), and about 16 detector
+        // tables of f64 per window sample.
+        let bytes = n
+            .checked_mul(3)
+            .and_then(|v| v.checked_mul(c))
+            .and_then(|v| v.checked_mul(8))
+            .and_then(|v| v.checked_add(n.checked_mul(16 * 8)?));
+        match bytes {
+            Some(b) if b <= MAX_FRAME_BUFFER_BYTES => Ok(()),
+            _ => Err(crate::cli_args::UsageError(format!(
+                "--slot-samples {n} with {c} channels: a frame of 3 slots × {n} samples × {c} channels needs {} of buffers, more than the limit of 256 MiB: use shorter slots or fewer channels",
+                bytes.map_or_else(|| "more than 16 EiB".to_string(), human_bytes)
+            ))
+            .into()),
+        }
+    }
+
     /// Clip level in signal units: just below the full scale (PCM 32767 and −32768,
     /// and float samples at the rail, count; 32766 does not).
     pub fn clip_level(&self) -> f64 {
         self.full_scale * (1.0 - 1e-6)
+    }
+}
+
+/// Most memory one framing's frame buffers and detector tables may take, bytes.
+pub const MAX_FRAME_BUFFER_BYTES: u64 = 256 << 20;
+
+/// `12.3 GB`, `45.6 MB`.
+fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else {
+        format!("{:.1} MB", b / 1e6)
     }
 }
 
@@ -132,32 +171,18 @@ pub struct CaptureError {
     pub what: String,
 }
 
-enum Kind {
-    Raw(BufReader<Box<dyn Read>>),
-    WavF32(hound::WavIntoSamples<BufReader<Box<dyn Read>>, f32>),
-    Wav16(hound::WavIntoSamples<BufReader<Box<dyn Read>>, i16>, f32),
-}
-
-/// A capture read sample by sample in constant memory.
+/// A capture read sample by sample in bounded memory.
 pub struct Capture {
     name: String,
-    kind: Kind,
+    samples: SampleReader<BufReader<Box<dyn Read>>>,
     channels: usize,
     sample_rate_hz: f64,
     /// Values (samples × channels) delivered so far.
     values_read: u64,
-    bytes: Vec<u8>,
-    /// Samples per channel that a WAV header declares.
-    declared: Option<u64>,
-    /// The header declares a placeholder length (a stream written before its end was
-    /// known, as sound-card recorders piping to stdout do): the data ends at EOF.
-    streaming: bool,
+    /// Raw f32 whose first bytes are still to be looked at (a WAV header there means
+    /// the capture is read with the wrong flag).
+    sniff_raw: bool,
 }
-
-/// Data-chunk sizes at or above this (0x7FFF_F000 bytes, as written by recorders that
-/// stream to a pipe: 0x7FFFFFFF, 0xFFFFFFFF, …) are taken as "until the end of the
-/// stream" rather than a promise.
-const STREAMING_DATA_BYTES: u64 = 0x7FFF_F000;
 
 /// How to open a capture.
 pub struct OpenOptions<'a> {
@@ -169,7 +194,8 @@ pub struct OpenOptions<'a> {
 }
 
 impl Capture {
-    /// Opens a WAV (32-bit float or 16-bit PCM) or raw f32 capture; `-` is stdin.
+    /// Opens a WAV capture (integer PCM of 8 to 32 bits or float; a placeholder length
+    /// is read to the end of the stream) or raw f32; `-` is stdin.
     pub fn open(o: &OpenOptions<'_>) -> anyhow::Result<Self> {
         let is_stdin = o.path.as_os_str() == "-";
         let name = if is_stdin {
@@ -191,7 +217,7 @@ impl Capture {
                     .with_context(|| format!("cannot open capture {name}"))?,
             )
         };
-        let reader = BufReader::with_capacity(256 * 1024, input);
+        let mut reader = BufReader::with_capacity(256 * 1024, input);
         if o.raw_f32 {
             let channels = o.channels.unwrap_or(3);
             if channels < 3 {
@@ -201,20 +227,23 @@ impl Capture {
                 .into());
             }
             return Ok(Self {
-                name,
-                kind: Kind::Raw(reader),
+                name: name.clone(),
+                samples: SampleReader::raw_f32(reader, channels),
                 channels,
                 sample_rate_hz: o.sample_rate_hz.unwrap_or(DEFAULT_SAMPLE_RATE_HZ),
                 values_read: 0,
-                bytes: Vec::new(),
-                declared: None,
-                streaming: false,
+                sniff_raw: true,
             });
         }
-        let wav = hound::WavReader::new(reader)
+        let header = wav::read_header(&mut reader)
             .map_err(|e| err(format!("not a readable WAV capture ({e})")))?;
-        let spec = wav.spec();
-        let channels = spec.channels as usize;
+        let channels = header.channels as usize;
+        if channels > MAX_CHANNELS {
+            return Err(err(format!(
+                "{channels} channels in the WAV header: at most {MAX_CHANNELS}"
+            ))
+            .into());
+        }
         if channels < 3 {
             return Err(err(format!(
                 "{channels} channel(s): the receiver needs 3 (x, y, z; more may follow)"
@@ -226,7 +255,7 @@ impl Capture {
         {
             return Err(err(format!("{channels} channels in the file, --channels {c}")).into());
         }
-        let fs = spec.sample_rate as f64;
+        let fs = header.sample_rate_hz as f64;
         if let Some(r) = o.sample_rate_hz
             && r != fs
         {
@@ -235,30 +264,13 @@ impl Capture {
             ))
             .into());
         }
-        let declared = Some(wav.len() as u64 / channels as u64);
-        let streaming =
-            wav.len() as u64 * (spec.bits_per_sample as u64 / 8) >= STREAMING_DATA_BYTES;
-        let kind = match (spec.sample_format, spec.bits_per_sample) {
-            (hound::SampleFormat::Float, 32) => Kind::WavF32(wav.into_samples()),
-            (hound::SampleFormat::Int, 16) => {
-                Kind::Wav16(wav.into_samples(), (o.full_scale / 32767.0) as f32)
-            }
-            (f, b) => {
-                return Err(err(format!(
-                    "unsupported sample format ({b}-bit {f:?}): use 32-bit float or 16-bit PCM"
-                ))
-                .into());
-            }
-        };
         Ok(Self {
             name,
-            kind,
+            samples: SampleReader::wav(reader, &header, o.full_scale),
             channels,
             sample_rate_hz: fs,
             values_read: 0,
-            bytes: Vec::new(),
-            declared,
-            streaming,
+            sniff_raw: false,
         })
     }
 
@@ -282,18 +294,6 @@ impl Capture {
         self.values_read / self.channels as u64
     }
 
-    fn wav_error(&self, offset_values: u64, e: hound::Error) -> CaptureError {
-        let what = match (e, self.declared) {
-            (hound::Error::IoError(_), Some(n)) => {
-                format!(
-                    "truncated data: the file ends before the {n} samples its WAV header declares"
-                )
-            }
-            (e, _) => format!("unreadable data ({e})"),
-        };
-        self.error(offset_values, what)
-    }
-
     fn error(&self, offset_values: u64, what: String) -> CaptureError {
         CaptureError {
             name: self.name.clone(),
@@ -303,110 +303,39 @@ impl Capture {
         }
     }
 
+    /// Warns once if a raw capture starts like a WAV file.
+    fn sniff(&mut self) {
+        self.sniff_raw = false;
+        if let Ok(head) = self.samples.get_mut().fill_buf()
+            && head.len() >= 12
+            && &head[..4] == b"RIFF"
+            && &head[8..12] == b"WAVE"
+        {
+            eprintln!(
+                "emtrack: {}: the capture starts with a WAV (RIFF/WAVE) header but is read with --raw-f32: drop --raw-f32 to read it as WAV",
+                self.name
+            );
+        }
+    }
+
     /// Fills `buf` (a whole number of samples × channels) in signal units; returns how
     /// many values were read: `buf.len()`, or fewer (a whole number of samples) at the
     /// end of the capture. Truncated data is an error.
     pub fn fill(&mut self, buf: &mut [f32]) -> Result<usize, CaptureError> {
-        let n = match &mut self.kind {
-            Kind::Raw(r) => {
-                self.bytes.resize(buf.len() * 4, 0);
-                let mut got = 0;
-                while got < self.bytes.len() {
-                    match r.read(&mut self.bytes[got..]) {
-                        Ok(0) => break,
-                        Ok(k) => got += k,
-                        Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                        Err(e) => {
-                            let at = self.values_read + (got / 4) as u64;
-                            return Err(self.error(at, format!("read error ({e})")));
-                        }
-                    }
-                }
-                let sample_bytes = 4 * self.channels;
-                if got % sample_bytes != 0 {
-                    let at = self.values_read + (got / sample_bytes * self.channels) as u64;
-                    return Err(self.error(
-                        at,
-                        format!(
-                            "truncated data: the capture ends {} bytes into a {}-byte sample ({} channels of f32)",
-                            got % sample_bytes,
-                            sample_bytes,
-                            self.channels
-                        ),
-                    ));
-                }
-                for (v, b) in buf.iter_mut().zip(self.bytes[..got].chunks_exact(4)) {
-                    *v = f32::from_le_bytes([b[0], b[1], b[2], b[3]]);
-                }
-                got / 4
-            }
-            Kind::WavF32(it) => {
-                let (values_read, channels, streaming) =
-                    (self.values_read, self.channels, self.streaming);
-                match fill_wav(it, buf, |x| x, values_read, channels, streaming) {
-                    Ok(k) => k,
-                    Err((at, e)) => return Err(self.wav_error(at, e)),
-                }
-            }
-            Kind::Wav16(it, scale) => {
-                let scale = *scale;
-                let (values_read, channels, streaming) =
-                    (self.values_read, self.channels, self.streaming);
-                match fill_wav(
-                    it,
-                    buf,
-                    |x| x as f32 * scale,
-                    values_read,
-                    channels,
-                    streaming,
-                ) {
-                    Ok(k) => k,
-                    Err((at, e)) => return Err(self.wav_error(at, e)),
-                }
-            }
-        };
-        if n % self.channels != 0 {
-            let at = self.values_read + n as u64;
-            return Err(self.error(
-                at,
-                format!(
-                    "truncated data: the capture ends inside a sample ({} of {} channels)",
-                    n % self.channels,
-                    self.channels
-                ),
-            ));
+        if self.sniff_raw {
+            self.sniff();
         }
-        self.values_read += n as u64;
-        Ok(n)
-    }
-}
-
-/// Fills `buf` from WAV samples converted by `convert`; the count filled, or the value
-/// offset and error of a bad sample. A streaming WAV (placeholder length) may end on an
-/// I/O error at a whole sample: that is its end, not an error.
-fn fill_wav<T>(
-    it: &mut impl Iterator<Item = Result<T, hound::Error>>,
-    buf: &mut [f32],
-    convert: impl Fn(T) -> f32,
-    values_read: u64,
-    channels: usize,
-    streaming: bool,
-) -> Result<usize, (u64, hound::Error)> {
-    let mut k = 0;
-    for v in buf.iter_mut() {
-        match it.next() {
-            Some(Ok(x)) => *v = convert(x),
-            Some(Err(hound::Error::IoError(_)))
-                if streaming && (values_read + k as u64).is_multiple_of(channels as u64) =>
-            {
-                break;
+        match self.samples.read(buf) {
+            Ok(n) => {
+                self.values_read += n as u64;
+                Ok(n)
             }
-            Some(Err(e)) => return Err((values_read + k as u64, e)),
-            None => break,
+            Err(e) => {
+                let at = self.values_read + e.values() as u64;
+                Err(self.error(at, e.to_string()))
+            }
         }
-        k += 1;
     }
-    Ok(k)
 }
 
 /// Where `simulate --capture` writes.

@@ -269,6 +269,7 @@ fn write_capture(
     }
     let fs = args.framing.sample_rate.unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
     let framing = args.framing.framing(fs)?;
+    args.framing.check_buffers(args.channels)?;
     let full_scale = args.framing.full_scale;
     let imp = impairments(
         args.noise,

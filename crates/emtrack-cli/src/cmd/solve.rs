@@ -5,14 +5,18 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use emtrack_core::Tracker;
-use emtrack_io::{MatrixReader, PoseRecord, PoseWriter, matrix_input::BufferedInput};
+use emtrack_io::matrix_input::{BufferedInput, no_records_note};
+use emtrack_io::{MatrixReader, PoseRecord, PoseWriter};
 
 use crate::cli_args::{Format, TrackingArgs};
 
 /// Poses from signal matrices: nine numbers row-major per line (commas and/or blanks;
-/// `#` comments), or JSON lines {"s": [[…],[…],[…]]}. One output record per input
-/// record, written as it is solved; a degenerate record gets an "error" field and the
-/// run goes on; a malformed line stops the run with its line number (exit 1).
+/// `#` comments), or JSON lines {"s": [[…],[…],[…]]}. A first line of names only (a
+/// CSV header such as s00,s01,…) is skipped, and so is a leading UTF-8 byte order mark.
+/// One output record per input record, written as it is solved; a degenerate record
+/// gets an "error" field and the run goes on; a malformed line (an empty field, a line
+/// over 1 MiB, …) stops the run with its line number (exit 1) after everything before
+/// it was written. An input without records succeeds with a note on stderr.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(flatten)]
@@ -81,5 +85,8 @@ pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
         }
     }
     writer.flush()?;
+    if reader.records() == 0 {
+        eprintln!("emtrack: {}", no_records_note(reader.source_name()));
+    }
     Ok(())
 }

@@ -4,8 +4,10 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use emtrack_core::nalgebra::Matrix3;
 use emtrack_core::{Pose, Tracker};
 use emtrack_dsp::{Demodulator, Framing};
+use emtrack_io::matrix_input::no_records_note;
 use emtrack_io::{PoseRecord, PoseWriter};
 
 use crate::capture::{Capture, CaptureError, DetectorArg, FramingArgs, OpenOptions};
@@ -29,10 +31,11 @@ pub struct CaptureArgs {
     pub detector: DetectorArg,
 }
 
-/// Poses from a raw capture: a WAV file (32-bit float, or 16-bit PCM scaled by
-/// --full-scale) or raw interleaved little-endian f32 (--raw-f32 --channels N
-/// --sample-rate HZ); `-` reads standard input, for an acquisition program piping
-/// samples live. Channels 0, 1, 2 are receiver x, y, z. A frame is three slots
+/// Poses from a raw capture: a WAV file (8-, 16-, 24- or 32-bit PCM scaled by
+/// --full-scale, or 32/64-bit float; a WAV streamed with a placeholder length, as
+/// `arecord` writes to a pipe, is read to its end) or raw interleaved little-endian f32
+/// (--raw-f32 --channels N --sample-rate HZ); `-` reads standard input, for an
+/// acquisition program piping samples live. Channels 0, 1, 2 are receiver x, y, z. A frame is three slots
 /// (transmitter x, y, z) of --slot-samples each, from --frame-offset on; the first
 /// --settle-samples of a slot are skipped; the carrier phase need not be known. One
 /// record per frame with "frame" and "t_s", written and flushed as soon as the frame is
@@ -67,6 +70,143 @@ pub struct Frame {
     pub t_s: f64,
 }
 
+/// Frames looked at before the framing is judged.
+const FRAMING_CHECK_FRAMES: u32 = 10;
+
+/// Of those, this many bad frames (distorted or unsolvable) make the framing suspect.
+const FRAMING_CHECK_BAD: u32 = 9;
+
+/// Looks at the first frames of a capture: when nearly all are distorted or cannot be
+/// solved, the slots are most likely cut in the wrong places (slot length, offset,
+/// channel count, a WAV header read as samples) rather than the field being wrong, and
+/// the user gets one hint on stderr instead of a stream of "distorted" poses.
+#[derive(Debug, Default)]
+struct FramingCheck {
+    seen: u32,
+    bad: u32,
+    done: bool,
+}
+
+impl FramingCheck {
+    /// Whether frame `frame` should be judged.
+    fn wants(&self, frame: u64) -> bool {
+        !self.done && frame < FRAMING_CHECK_MAX_FRAME
+    }
+
+    /// Counts a frame (`None`: a frame that says nothing about framing, such as a
+    /// silent or clipped one); true when it is time to warn.
+    fn record(&mut self, bad: Option<bool>) -> bool {
+        if self.done {
+            return false;
+        }
+        if let Some(bad) = bad {
+            self.seen += 1;
+            self.bad += u32::from(bad);
+        }
+        if self.seen >= FRAMING_CHECK_FRAMES {
+            self.done = true;
+            return self.bad >= FRAMING_CHECK_BAD;
+        }
+        false
+    }
+
+    /// At the end of a short capture: true when every frame (at least 3) was bad.
+    fn finish(&mut self) -> bool {
+        let warn = !self.done && self.seen >= 3 && self.bad == self.seen;
+        self.done = true;
+        warn
+    }
+}
+
+/// A frame counts as misframed when more than this fraction of its windows' energy is
+/// structured misfit (a window straddling a slot boundary gives 0.1 to 0.4; noise and
+/// hum below 0.01)…
+const FRAMING_CHECK_STRUCTURED: f64 = 0.05;
+
+/// …or when its relative residual exceeds this and this factor times what the
+/// measured noise explains (slots in the wrong order, channels rotated: residuals of
+/// 0.02 to 0.4 on noise-free data).
+const FRAMING_CHECK_RESIDUAL: f64 = 0.01;
+const FRAMING_CHECK_NOISE_FACTOR: f64 = 3.0;
+
+/// Frames after which the check gives up waiting for frames it can judge (a silent or
+/// clipped capture).
+const FRAMING_CHECK_MAX_FRAME: u64 = 100;
+
+/// How well a frame's detection windows fit one steady carrier each.
+#[derive(Debug, Clone, Copy)]
+struct WindowFit {
+    /// Energy of the windows (about a straight line) that is neither the fitted
+    /// carrier nor white noise, as a fraction of all of it: near 0 when every window
+    /// holds one steady carrier, large when windows straddle a slot boundary (the
+    /// misfit is then carrier-shaped, not white).
+    structured: f64,
+    /// The relative residual that white noise of the measured level explains.
+    expected_residual: f64,
+}
+
+/// Fits each window with its carrier amplitudes `(I, Q)` and splits what is left
+/// into white noise (estimated from sample-to-sample differences, which white noise
+/// has at twice its power and a carrier-shaped misfit at a small fraction of it) and
+/// the rest.
+fn window_fit(
+    frame: &[f32],
+    channels: usize,
+    f: &Framing,
+    i: &Matrix3<f64>,
+    q: &Matrix3<f64>,
+) -> WindowFit {
+    let (n, m) = (f.slot_samples, f.settle_samples);
+    let l = n.saturating_sub(m);
+    let omega = f.omega_rad_per_sample();
+    let (mut explained, mut left, mut noise, mut amp2) = (0.0, 0.0, 0.0, 0.0);
+    let mut r = vec![0.0; l];
+    for t in 0..3 {
+        for ch in 0..3 {
+            let (a, b) = (i[(ch, t)], q[(ch, t)]);
+            amp2 += a * a + b * b;
+            for (k, rk) in r.iter_mut().enumerate() {
+                let phase = omega * (m + k) as f64;
+                let fit = a * phase.cos() + b * phase.sin();
+                explained += fit * fit;
+                *rk = frame[(t * n + m + k) * channels + ch] as f64 - fit;
+            }
+            // Remove the window's line (offset and drift; slow hum is nearly one).
+            let lf = l as f64;
+            let kmean = (lf - 1.0) / 2.0;
+            let rmean = r.iter().sum::<f64>() / lf;
+            let skk: f64 = (0..l).map(|k| (k as f64 - kmean).powi(2)).sum();
+            let skr: f64 = r
+                .iter()
+                .enumerate()
+                .map(|(k, v)| (k as f64 - kmean) * (v - rmean))
+                .sum();
+            let slope = if skk > 0.0 { skr / skk } else { 0.0 };
+            for (k, rk) in r.iter_mut().enumerate() {
+                *rk -= rmean + slope * (k as f64 - kmean);
+            }
+            left += r.iter().map(|v| v * v).sum::<f64>();
+            let d: f64 = r.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum::<f64>() / 2.0;
+            noise += if l > 1 { d * lf / (lf - 1.0) } else { 0.0 };
+        }
+    }
+    let total = explained + left;
+    if !(total > 0.0 && amp2 > 0.0) || l < 2 {
+        return WindowFit {
+            structured: 0.0,
+            expected_residual: f64::INFINITY,
+        };
+    }
+    let noise = noise.min(left);
+    // Each amplitude's noise is σ·√(2/L) with σ² = noise / 9L; nine of them relative
+    // to ‖S‖ = √(Σ A²).
+    let sigma2 = noise / (9.0 * l as f64);
+    WindowFit {
+        structured: (left - noise).max(0.0) / total,
+        expected_residual: 3.0 * (sigma2 * 2.0 / l as f64).sqrt() / amp2.sqrt(),
+    }
+}
+
 /// A capture turned into pose records frame by frame, in bounded memory.
 pub struct CapturePoses {
     capture: Capture,
@@ -78,6 +218,8 @@ pub struct CapturePoses {
     offset_skipped: bool,
     done: bool,
     live: bool,
+    check: FramingCheck,
+    raw_f32: bool,
 }
 
 impl CapturePoses {
@@ -100,6 +242,10 @@ impl CapturePoses {
             .framing
             .framing(capture.sample_rate_hz())
             .with_context(|| capture.name().to_string())?;
+        source
+            .framing
+            .check_buffers(capture.channels())
+            .with_context(|| capture.name().to_string())?;
         let demod = Demodulator::new(framing, source.detector.into())
             .with_context(|| format!("{}: framing", capture.name()))?
             .with_gains(&gains)
@@ -115,7 +261,60 @@ impl CapturePoses {
             offset_skipped: false,
             done: false,
             live: path.as_os_str() == "-",
+            check: FramingCheck::default(),
+            raw_f32: source.raw_f32,
         })
+    }
+
+    /// Frames delivered so far.
+    pub fn frames(&self) -> u64 {
+        self.frame
+    }
+
+    /// The capture's name in messages.
+    pub fn name(&self) -> &str {
+        self.capture.name()
+    }
+
+    /// Whether the frame in the buffer looks misframed, given its solved residual
+    /// (`None`: not solvable): windows that do not hold one steady carrier, or a model
+    /// misfit far beyond what the measured noise explains, or no solution.
+    fn misframed(&self, residual: Option<f64>) -> bool {
+        let Ok((i, q, _)) = self.demod.iq(&self.buf, self.capture.channels()) else {
+            return false;
+        };
+        let w = window_fit(&self.buf, self.capture.channels(), &self.framing, &i, &q);
+        if w.structured > FRAMING_CHECK_STRUCTURED {
+            return true;
+        }
+        match residual {
+            Some(r) => {
+                r.is_nan()
+                    || (r > FRAMING_CHECK_RESIDUAL
+                        && r > FRAMING_CHECK_NOISE_FACTOR * w.expected_residual)
+            }
+            // No solution: bad whatever the noise (heavy noise makes only some frames
+            // unsolvable, and 9 of 10 are needed).
+            None => true,
+        }
+    }
+
+    fn warn_framing(&self) {
+        let as_read = if self.raw_f32 {
+            ", that the capture is not a WAV file read with --raw-f32"
+        } else {
+            ""
+        };
+        eprintln!(
+            "emtrack: {}: the framing looks wrong: {} of the first {} frames do not fit one carrier per slot or the model; check --slot-samples ({}) and --carrier-hz ({} Hz), --frame-offset ({}: the first frame must start with transmitter x), --channels ({}){as_read}, and that --gains matches the hardware",
+            self.capture.name(),
+            self.check.bad,
+            self.check.seen,
+            self.framing.slot_samples,
+            self.framing.carrier_hz,
+            self.framing.frame_offset_samples,
+            self.capture.channels(),
+        );
     }
 
     /// Whether the capture is standard input (flush every pose).
@@ -172,6 +371,9 @@ impl CapturePoses {
         })?;
         if got < self.buf.len() {
             self.done = true;
+            if self.check.finish() {
+                self.warn_framing();
+            }
             if got > 0 {
                 eprintln!(
                     "emtrack: {}: trailing partial frame {frame} ({} of {} samples from sample offset {}) is not a pose",
@@ -184,16 +386,28 @@ impl CapturePoses {
             return Ok(None);
         }
         let t_s = self.framing.frame_start_s(frame);
+        let mut judged = None;
         let (record, pose) = match self.demod.demodulate(&self.buf, channels) {
             Ok(d) => {
-                let (record, pose) = match self.tracker.solve(&d.s) {
-                    Ok(solved) => (PoseRecord::solved(&solved), Some(solved.pose)),
-                    Err(e) => (PoseRecord::error(e.to_string()), None),
+                let (record, pose, residual) = match self.tracker.solve(&d.s) {
+                    Ok(solved) => (
+                        PoseRecord::solved(&solved),
+                        Some(solved.pose),
+                        Some(solved.residual),
+                    ),
+                    Err(e) => (PoseRecord::error(e.to_string()), None, None),
                 };
+                let silent = d.s.iter().all(|v| *v == 0.0);
+                if self.check.wants(frame) && !silent && d.clipped_samples == 0 {
+                    judged = Some(self.misframed(residual));
+                }
                 (record.with_clipped(d.clipped_samples), pose)
             }
             Err(e) => (PoseRecord::error(e.to_string()), None),
         };
+        if self.check.record(judged) {
+            self.warn_framing();
+        }
         self.frame += 1;
         Ok(Some(Frame {
             record: record.at_frame(frame, t_s),
@@ -232,6 +446,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     writer.flush()?;
     if let Some(server) = server {
         server.shutdown();
+    }
+    if result.is_ok() && poses.frames() == 0 {
+        eprintln!("emtrack: {}", no_records_note(poses.name()));
     }
     result
 }
