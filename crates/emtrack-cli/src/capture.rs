@@ -180,7 +180,7 @@ pub struct Capture {
     /// Values (samples × channels) delivered so far.
     values_read: u64,
     /// Raw f32 whose first bytes are still to be looked at (a WAV header there means
-    /// the capture is read with the wrong flag).
+    /// the capture is read with the wrong flag): see [`Capture::raw_starts_like_wav`].
     sniff_raw: bool,
 }
 
@@ -303,28 +303,22 @@ impl Capture {
         }
     }
 
-    /// Warns once if a raw capture starts like a WAV file.
-    fn sniff(&mut self) {
-        self.sniff_raw = false;
-        if let Ok(head) = self.samples.get_mut().fill_buf()
-            && head.len() >= 12
-            && &head[..4] == b"RIFF"
-            && &head[8..12] == b"WAVE"
-        {
-            eprintln!(
-                "emtrack: {}: the capture starts with a WAV (RIFF/WAVE) header but is read with --raw-f32: drop --raw-f32 to read it as WAV",
-                self.name
-            );
+    /// Whether a raw capture starts like a WAV file (looked at once, before its first
+    /// samples are read; false for WAV and afterwards).
+    pub fn raw_starts_like_wav(&mut self) -> bool {
+        if !self.sniff_raw {
+            return false;
         }
+        self.sniff_raw = false;
+        matches!(self.samples.get_mut().fill_buf(),
+            Ok(head) if head.len() >= 12 && &head[..4] == b"RIFF" && &head[8..12] == b"WAVE")
     }
 
     /// Fills `buf` (a whole number of samples × channels) in signal units; returns how
     /// many values were read: `buf.len()`, or fewer (a whole number of samples) at the
     /// end of the capture. Truncated data is an error.
     pub fn fill(&mut self, buf: &mut [f32]) -> Result<usize, CaptureError> {
-        if self.sniff_raw {
-            self.sniff();
-        }
+        self.sniff_raw = false;
         match self.samples.read(buf) {
             Ok(n) => {
                 self.values_read += n as u64;

@@ -393,8 +393,8 @@ fn track_has_help_and_bench_reports_demodulation() {
 #[test]
 fn issue4_streamed_wav_with_a_placeholder_length_ends_at_eof() {
     // Recorders that pipe WAV to stdout cannot know the length and write a placeholder
-    // (hound accepts one that is a whole number of samples; for 0xFFFFFFFF itself it
-    // refuses the header, and raw f32 is the way to pipe).
+    // (here a whole number of samples; 0xFFFFFFFF itself and friends are in
+    // issue10_wav_with_placeholder_sizes_is_read_to_its_end).
     let wav = path("stream.wav");
     ok(&run(&["simulate", "--capture", &wav, "--count", "3"], b""));
     let mut bytes = std::fs::read(&wav).unwrap();
@@ -447,4 +447,310 @@ fn review_unusable_framing_values_are_usage_errors() {
         b"",
     );
     assert_eq!(o.status.code(), Some(2));
+}
+
+/// The samples of a WAV written by `simulate --capture` (32-bit float), found after
+/// its `data` chunk header.
+fn float_samples(wav: &[u8]) -> Vec<f32> {
+    let data = wav.windows(4).position(|w| w == b"data").unwrap();
+    wav[data + 8..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect()
+}
+
+/// A WAV written byte by byte: plain `fmt ` chunk (tag 1 PCM or 3 float), then
+/// `data` declaring `data_size` (the real length if `None`) with `data`.
+fn wav_bytes(
+    tag: u16,
+    channels: u16,
+    bits: u16,
+    riff_size: Option<u32>,
+    data_size: Option<u32>,
+    data: &[u8],
+) -> Vec<u8> {
+    let block = (channels as u32 * bits as u32 / 8) as u16;
+    let mut v = b"RIFF".to_vec();
+    v.extend_from_slice(&riff_size.unwrap_or(36 + data.len() as u32).to_le_bytes());
+    v.extend_from_slice(b"WAVEfmt ");
+    v.extend_from_slice(&16u32.to_le_bytes());
+    v.extend_from_slice(&tag.to_le_bytes());
+    v.extend_from_slice(&channels.to_le_bytes());
+    v.extend_from_slice(&100_000u32.to_le_bytes());
+    v.extend_from_slice(&(100_000u32.wrapping_mul(block as u32)).to_le_bytes());
+    v.extend_from_slice(&block.to_le_bytes());
+    v.extend_from_slice(&bits.to_le_bytes());
+    v.extend_from_slice(b"data");
+    v.extend_from_slice(&data_size.unwrap_or(data.len() as u32).to_le_bytes());
+    v.extend_from_slice(data);
+    v
+}
+
+/// Poses of the same frames, position error against the float capture's.
+fn worst_position_error(a: &[Value], b: &[Value]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| position_error(p, q))
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn issue10_24_and_32_bit_pcm_wavs_track_like_float_from_a_file_and_a_pipe() {
+    let wav = path("float-for-pcm.wav");
+    ok(&run(&["simulate", "--capture", &wav, "--count", "12"], b""));
+    let reference = jsonl(ok(&run(&["track", "--capture", &wav], b"")));
+    let samples = float_samples(&std::fs::read(&wav).unwrap());
+    let full_scale = 250_000.0f64; // simulate's default, and track's
+    for (bits, max) in [(24u16, 8_388_607.0f64), (32, 2_147_483_647.0)] {
+        let data: Vec<u8> = samples
+            .iter()
+            .flat_map(|&x| {
+                let code = (x as f64 / full_scale * max).round() as i32;
+                code.to_le_bytes()[..bits as usize / 8].to_vec()
+            })
+            .collect();
+        let bytes = wav_bytes(1, 3, bits, None, None, &data);
+        let file = path(&format!("pcm{bits}.wav"));
+        std::fs::write(&file, &bytes).unwrap();
+        let poses = jsonl(ok(&run(&["track", "--capture", &file], b"")));
+        let worst = worst_position_error(&poses, &reference);
+        assert!(worst < 1e-5, "{bits}-bit: {worst} m");
+        // As arecord writes it to a pipe: placeholder RIFF and data sizes.
+        let streamed = wav_bytes(1, 3, bits, Some(u32::MAX), Some(u32::MAX), &data);
+        let piped = run(&["track", "--capture", "-"], &streamed);
+        assert_eq!(jsonl(ok(&piped)), poses, "{bits}-bit on stdin");
+        // --full-scale maps the largest code: twice the full scale, twice the signal
+        // (the same position, the gains absorb nothing: R shrinks by 2^(1/3)).
+        let doubled = jsonl(ok(&run(
+            &["track", "--capture", &file, "--full-scale", "500000"],
+            b"",
+        )));
+        let r0 = poses[0]["r_m"].as_f64().unwrap();
+        let r1 = doubled[0]["r_m"].as_f64().unwrap();
+        assert!((r0 / r1 - 2f64.cbrt()).abs() < 1e-6, "{r0} {r1}");
+    }
+}
+
+#[test]
+fn issue10_wav_with_placeholder_sizes_is_read_to_its_end() {
+    let wav = path("placeholder.wav");
+    ok(&run(&["simulate", "--capture", &wav, "--count", "3"], b""));
+    let samples = float_samples(&std::fs::read(&wav).unwrap());
+    let data: Vec<u8> = samples.iter().flat_map(|x| x.to_le_bytes()).collect();
+    let pcm: Vec<u8> = samples
+        .iter()
+        .flat_map(|&x| ((x / 250_000.0 * 32767.0).round() as i16).to_le_bytes())
+        .collect();
+    for (riff, size) in [
+        (None, u32::MAX),
+        (None, 0x7FFF_FFFF),
+        (Some(u32::MAX), u32::MAX),
+        (Some(u32::MAX), 0),
+    ] {
+        for (tag, bits, data) in [(3u16, 32u16, &data), (1, 16, &pcm)] {
+            let bytes = wav_bytes(tag, 3, bits, riff, Some(size), data);
+            let o = run(&["track", "--capture", "-"], &bytes);
+            assert_eq!(jsonl(ok(&o)).len(), 3, "{riff:?} {size:#x}: {}", stderr(&o));
+            assert!(!stderr(&o).contains("no records"));
+            // Cut inside the last sample: reported with its offset, earlier poses kept.
+            let o = run(&["track", "--capture", "-"], &bytes[..bytes.len() - 1]);
+            assert_eq!(o.status.code(), Some(1));
+            let err = stderr(&o);
+            assert!(
+                err.contains("<stdin>")
+                    && err.contains("truncated")
+                    && err.contains("sample offset 1799"),
+                "{err}"
+            );
+            assert_eq!(jsonl(&o).len(), 2);
+        }
+    }
+}
+
+#[test]
+fn issue10_wav_header_with_too_many_channels_is_refused_naming_the_file() {
+    let file = path("many.wav");
+    std::fs::write(&file, wav_bytes(1, 32767, 16, None, None, &[])).unwrap();
+    let o = run(&["track", "--capture", &file], b"");
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains(&file) && err.contains("32767 channels in the WAV header: at most 1024"),
+        "{err}"
+    );
+    let o = run(
+        &["track", "--capture", "-"],
+        wav_bytes(1, 2000, 16, None, None, &[]),
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("<stdin>: 2000 channels"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn issue10_framing_buffers_beyond_256_mib_are_a_usage_error() {
+    let o = run(
+        &[
+            "track",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--channels",
+            "1024",
+            "--slot-samples",
+            "4000000",
+        ],
+        b"",
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("--slot-samples 4000000 with 1024 channels") && err.contains("256 MiB"),
+        "{err}"
+    );
+    // The channels of a WAV header count as asked too, and simulate has the same bound.
+    let file = path("wide.wav");
+    std::fs::write(&file, wav_bytes(1, 1024, 16, None, None, &[])).unwrap();
+    let o = run(
+        &["track", "--capture", &file, "--slot-samples", "100000"],
+        b"",
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains(&file), "{}", stderr(&o));
+    let o = run(
+        &[
+            "simulate",
+            "--capture",
+            &path("never.wav"),
+            "--channels",
+            "1024",
+            "--slot-samples",
+            "4000000",
+        ],
+        b"",
+    );
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("256 MiB"));
+    // Long slots with few channels are fine.
+    let o = run(
+        &[
+            "track",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--slot-samples",
+            "1000000",
+        ],
+        b"",
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn issue10_empty_capture_succeeds_with_a_note() {
+    let o = run(&["track", "--capture", "-", "--raw-f32"], b"");
+    assert!(o.status.success());
+    assert!(
+        stderr(&o).contains("no records in <stdin>"),
+        "{}",
+        stderr(&o)
+    );
+    let file = path("header-only.wav");
+    std::fs::write(&file, wav_bytes(3, 3, 32, None, None, &[])).unwrap();
+    let o = run(&["track", "--capture", &file], b"");
+    assert!(o.status.success());
+    assert!(
+        stderr(&o).contains(&format!("no records in {file}")),
+        "{}",
+        stderr(&o)
+    );
+}
+
+fn framing_hints(o: &Output) -> usize {
+    stderr(o).matches("the framing looks wrong").count()
+}
+
+#[test]
+fn issue10_misframed_captures_get_one_framing_hint_and_a_correct_one_none() {
+    let wav = path("misframed.wav");
+    ok(&run(
+        &[
+            "simulate",
+            "--capture",
+            &wav,
+            "--count",
+            "20",
+            "--noise",
+            "0.2%",
+        ],
+        b"",
+    ));
+    let correct = run(&["track", "--capture", &wav], b"");
+    assert_eq!(framing_hints(ok(&correct)), 0, "{}", stderr(&correct));
+    for flags in [
+        &["--slot-samples", "150"][..],
+        &["--frame-offset", "200"][..],
+        &["--frame-offset", "100"][..],
+        &["--raw-f32"][..],
+    ] {
+        let mut args = vec!["track", "--capture", &wav];
+        args.extend_from_slice(flags);
+        let o = run(&args, b"");
+        assert_eq!(framing_hints(&o), 1, "{flags:?}: {}", stderr(&o));
+        let err = stderr(&o);
+        if flags == ["--raw-f32"] {
+            assert!(
+                err.contains("starts with a WAV (RIFF/WAVE) header"),
+                "{err}"
+            );
+            assert!(err.contains("drop --raw-f32"), "{err}");
+        } else {
+            assert!(
+                err.contains("check --slot-samples") && err.contains("--frame-offset"),
+                "{err}"
+            );
+        }
+    }
+    // Raw samples of four channels read as three.
+    let raw = run(
+        &[
+            "simulate",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--channels",
+            "4",
+            "--count",
+            "20",
+        ],
+        b"",
+    );
+    let o = run(&["track", "--capture", "-", "--raw-f32"], &ok(&raw).stdout);
+    assert_eq!(framing_hints(&o), 1, "{}", stderr(&o));
+    let o = run(
+        &["track", "--capture", "-", "--raw-f32", "--channels", "4"],
+        &raw.stdout,
+    );
+    assert_eq!(framing_hints(ok(&o)), 0, "{}", stderr(&o));
+    // Noise is not misframing: 1 % of full scale, correctly framed, no hint.
+    let noisy = path("noisy.wav");
+    ok(&run(
+        &[
+            "simulate",
+            "--capture",
+            &noisy,
+            "--count",
+            "20",
+            "--noise",
+            "1%",
+            "--pcm16",
+        ],
+        b"",
+    ));
+    let o = run(&["track", "--capture", &noisy], b"");
+    assert_eq!(framing_hints(ok(&o)), 0, "{}", stderr(&o));
 }

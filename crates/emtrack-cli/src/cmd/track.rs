@@ -358,6 +358,14 @@ impl CapturePoses {
         }
         if !self.offset_skipped {
             self.offset_skipped = true;
+            if self.capture.raw_starts_like_wav() {
+                // The surest misframing of all: one hint, and the check is done.
+                self.check.done = true;
+                eprintln!(
+                    "emtrack: {}: the framing looks wrong: the capture starts with a WAV (RIFF/WAVE) header but is read with --raw-f32: drop --raw-f32 to read it as WAV",
+                    self.capture.name()
+                );
+            }
             if !self.skip_offset()? {
                 self.done = true;
                 return Ok(None);
