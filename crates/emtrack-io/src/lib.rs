@@ -17,9 +17,12 @@ pub mod args;
 pub mod calibration;
 pub mod coils;
 pub mod hardware_file;
+pub mod lines;
 pub mod matrix_input;
 pub mod points_input;
 pub mod pose_output;
+mod toml_shape;
+pub mod wav;
 
 pub use args::{GainSource, parse_hemisphere};
 pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};
