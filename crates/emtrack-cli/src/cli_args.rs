@@ -184,7 +184,7 @@ pub fn device_value(text: &str) -> Result<String, String> {
     Ok(text.to_string())
 }
 
-/// The OpenIGTLink options of every command that streams poses (`serve`, later
+/// The OpenIGTLink options of every command that streams poses (`serve`,
 /// `track --igtl`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct IgtlArgs {
@@ -199,6 +199,18 @@ pub struct IgtlArgs {
     /// Messages queued per client; a client that falls this far behind is dropped.
     #[arg(long, default_value_t = 1024, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
     pub client_queue: u64,
+    /// Clients served at once; further connections are refused (and logged).
+    #[arg(long, value_name = "N", default_value_t = crate::igtl_server::DEFAULT_MAX_CLIENTS,
+          value_parser = max_clients_value)]
+    pub max_clients: usize,
+}
+
+/// `--max-clients N`: 1 to 1024 (each client has two threads).
+fn max_clients_value(text: &str) -> Result<usize, String> {
+    match text.trim().parse::<usize>() {
+        Ok(n @ 1..=1024) => Ok(n),
+        _ => Err(format!("{text:?}: give a number of clients from 1 to 1024")),
+    }
 }
 
 impl IgtlArgs {
@@ -208,6 +220,7 @@ impl IgtlArgs {
         c.device_name = self.device.clone();
         c.header_version = self.igtl_version;
         c.queue_messages = self.client_queue as usize;
+        c.max_clients = self.max_clients;
         c
     }
 }

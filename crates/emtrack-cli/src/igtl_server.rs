@@ -4,20 +4,25 @@
 //! Threads and `std::net` only:
 //!
 //! * an accept thread (the listener is polled every 20 ms so that shutdown needs no
-//!   wake-up trick);
+//!   wake-up trick); beyond [`ServerConfig::max_clients`] a connection is refused
+//!   (closed at once, logged and counted);
 //! * per client, a writer thread fed through a bounded queue (`sync_channel` with
 //!   `try_send`): [`IgtlServer::publish`] encodes each pose once and offers the same
-//!   bytes to every queue. A queue that is full means the client has stopped reading
-//!   (its kernel socket buffers are full too): that client is dropped and logged, the
-//!   source and the other clients carry on;
+//!   bytes to every queue. A queue that is full, or a write blocked for
+//!   [`ServerConfig::write_timeout`], means the client has stopped reading (its kernel
+//!   socket buffers are full too): that client is dropped as slow, the source and the
+//!   other clients carry on;
 //! * per client, a reader thread that decodes what the client sends
 //!   ([`emtrack_igtl::StreamDecoder`], bodies limited to 1 MiB): `GET_TRANS`,
 //!   `GET_POSITION` and `GET_STATUS` are answered, other types are ignored as the
 //!   protocol says, and a stream that is not OpenIGTLink (bad header, CRC mismatch,
-//!   oversized body) drops that client only.
+//!   oversized body, a message left unfinished for [`ServerConfig::message_timeout`])
+//!   drops that client only. A client that only reads is legitimate and stays; a
+//!   client that half-closes (ends its side) gets what is queued for it, its answers
+//!   included, and is then closed.
 //!
-//! Any pose source plugs in through [`PoseSink`]: `serve` with the demo trajectory or a
-//! matrix file today, `track --igtl` and `serve --capture` later.
+//! Diagnostics go through [`crate::log`], which never blocks. Any pose source plugs in
+//! through [`PoseSink`].
 
 use std::collections::BTreeSet;
 use std::io::{Read, Write};
@@ -34,13 +39,18 @@ use emtrack_igtl::{
     status_code, type_names,
 };
 
+use crate::log::log_line;
+
 /// Something that takes the tracker's poses as they are produced: the OpenIGTLink
 /// server, and whatever else streams poses later.
 pub trait PoseSink {
-    /// Hands over one pose; `t_s` is the frame time in seconds from the start of the
-    /// stream. Must not block on slow consumers.
+    /// Hands over one pose; `t_s` is the stream time in seconds from the stream's epoch
+    /// (see [`IgtlServer::set_epoch_unix_s`]). Must not block on slow consumers.
     fn publish(&self, pose: &Pose, t_s: f64);
 }
+
+/// Default of [`ServerConfig::max_clients`] (and of `--max-clients`).
+pub const DEFAULT_MAX_CLIENTS: usize = 64;
 
 /// How the server runs.
 #[derive(Debug, Clone)]
@@ -56,19 +66,23 @@ pub struct ServerConfig {
     pub queue_messages: usize,
     /// Largest body accepted from a client.
     pub max_incoming_body_bytes: u64,
-    /// Clients served at once; further connections are closed at once.
+    /// Clients served at once; further connections are refused (closed at once).
     pub max_clients: usize,
-    /// A write to a client that blocks longer than this drops the client.
+    /// A write to a client that blocks longer than this drops the client as slow.
     pub write_timeout: Duration,
-    /// Unix time (s) of frame time 0: header timestamps are `epoch + t_s`. `None`: the
-    /// time the server started.
+    /// A message from a client must arrive whole within this time of its first byte;
+    /// a client that stalls mid-message (a partial header, a trickled body) is dropped.
+    /// A client that sends nothing is never timed out.
+    pub message_timeout: Duration,
+    /// Unix time (s) of stream time 0: header timestamps are `epoch + t_s`. `None`: the
+    /// time the server started, until [`IgtlServer::set_epoch_unix_s`].
     pub epoch_unix_s: Option<f64>,
 }
 
 impl ServerConfig {
     /// Defaults for a listen address: device `SensorToTracker`, header version 1, 1024
     /// queued messages per client (20 s at 50 Hz), 1 MiB incoming bodies, 64 clients,
-    /// 5 s write timeout.
+    /// 5 s write timeout, 5 s to finish a message.
     pub fn new(listen: SocketAddr) -> Self {
         Self {
             listen,
@@ -76,8 +90,9 @@ impl ServerConfig {
             header_version: 1,
             queue_messages: 1024,
             max_incoming_body_bytes: 1 << 20,
-            max_clients: 64,
+            max_clients: DEFAULT_MAX_CLIENTS,
             write_timeout: Duration::from_secs(5),
+            message_timeout: Duration::from_secs(5),
             epoch_unix_s: None,
         }
     }
@@ -90,10 +105,17 @@ pub struct ServerStats {
     pub published: u64,
     /// Clients accepted.
     pub connected: u64,
-    /// Clients dropped because their queue was full or a write failed or timed out.
+    /// Clients that closed their connection (or whose connection broke).
+    pub disconnected: u64,
+    /// Clients dropped because they did not read: their queue was full or a write timed
+    /// out.
     pub dropped_slow: u64,
     /// Clients dropped because they sent something that is not OpenIGTLink.
     pub dropped_protocol: u64,
+    /// Clients dropped because a message of theirs stayed unfinished.
+    pub dropped_stalled: u64,
+    /// Connections refused because every client slot was taken.
+    pub refused: u64,
     /// Queries answered.
     pub queries_answered: u64,
 }
@@ -102,8 +124,11 @@ pub struct ServerStats {
 struct Counters {
     published: AtomicU64,
     connected: AtomicU64,
+    disconnected: AtomicU64,
     dropped_slow: AtomicU64,
     dropped_protocol: AtomicU64,
+    dropped_stalled: AtomicU64,
+    refused: AtomicU64,
     queries_answered: AtomicU64,
 }
 
@@ -121,12 +146,21 @@ struct ClientThreads {
     reader: JoinHandle<()>,
 }
 
+/// The latest pose and the timestamp it was streamed with (for the queries).
+#[derive(Clone, Copy)]
+struct Latest {
+    pose: Pose,
+    stamp: Timestamp,
+}
+
 struct Shared {
     config: ServerConfig,
-    epoch_unix_s: f64,
+    /// Stream time 0, in 2⁻³² s since the Unix epoch (the timestamp's own units, so
+    /// that `epoch + t` keeps sub-microsecond resolution).
+    epoch_ticks: AtomicU64,
     clients: Mutex<Vec<Client>>,
     threads: Mutex<Vec<ClientThreads>>,
-    latest: Mutex<Option<(Pose, f64)>>,
+    latest: Mutex<Option<Latest>>,
     stop: AtomicBool,
     next_id: AtomicU64,
     counters: Counters,
@@ -135,11 +169,18 @@ struct Shared {
 
 /// Why a client leaves.
 enum Leave {
+    /// The client ended its side: what is queued is still sent, then the connection
+    /// is closed.
     Closed,
-    ReadFailed(std::io::Error),
-    WriteFailed(std::io::Error),
+    /// The connection broke (reset, broken pipe).
+    Broken(std::io::Error),
+    /// Not reading: a write timed out.
+    WriteTimedOut,
+    /// Not reading: its queue is full.
     QueueFull,
     Protocol(emtrack_igtl::DecodeError),
+    /// A message left unfinished for this long.
+    Stalled(Duration),
     Internal,
 }
 
@@ -154,6 +195,36 @@ pub struct IgtlServer {
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panicking client thread must not take the server down with it.
     m.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// 2³², timestamp units per second.
+const TICKS_PER_S: f64 = 4_294_967_296.0;
+
+/// Seconds as timestamp units (negative and NaN: 0; saturating).
+fn ticks_of(s: f64) -> u64 {
+    // `as` saturates and maps NaN to 0.
+    (s * TICKS_PER_S).round() as u64
+}
+
+fn timestamp_of(ticks: u64) -> Timestamp {
+    Timestamp {
+        seconds: (ticks >> 32) as u32,
+        fraction: ticks as u32,
+    }
+}
+
+fn now_unix_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// Whether a failed write means the peer went away (rather than stopped reading).
+fn is_disconnect(e: &std::io::Error) -> bool {
+    !matches!(
+        e.kind(),
+        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+    )
 }
 
 /// The `TRANSFORM` of a pose: rotation `Pᵀ` (the attitude, sensor to transmitter) and
@@ -189,27 +260,24 @@ pub fn position_of(pose: &Pose) -> Position {
 
 impl Shared {
     fn log(&self, text: std::fmt::Arguments<'_>) {
-        eprintln!("emtrack: igtl: {text}");
-    }
-
-    fn timestamp(&self, t_s: f64) -> Timestamp {
-        Timestamp::from_unix_s(self.epoch_unix_s + t_s)
+        log_line!("emtrack: igtl: {text}");
     }
 
     /// A data packet of ours in header version `version`; in version 2 a TRANSFORM
     /// carries the metadata `TransformStatus = OK`.
-    fn packet(&self, message: Message, t_s: f64, version: u16) -> Packet {
+    fn packet(&self, message: Message, stamp: Timestamp, version: u16) -> Packet {
         let mut p = Packet::new(&self.config.device_name, message)
             .with_version(version)
-            .with_timestamp(self.timestamp(t_s));
+            .with_timestamp(stamp);
         if version >= 2 && matches!(p.message, Message::Transform(_)) {
             p.metadata = vec![MetadataEntry::text("TransformStatus", "OK")];
         }
         p
     }
 
-    /// Removes a client (once: later calls for the same id do nothing) and closes its
-    /// socket. Returns whether it was still there.
+    /// Removes a client (once: later calls for the same id do nothing), counts and logs
+    /// why, and closes its socket (after what is queued, when the client ended its
+    /// side). Returns whether it was still there.
     fn remove(&self, id: u64, why: Leave) -> bool {
         let client = {
             let mut clients = lock(&self.clients);
@@ -218,33 +286,46 @@ impl Shared {
                 None => return false,
             }
         };
-        let _ = client.socket.shutdown(Shutdown::Both);
+        if !matches!(why, Leave::Closed) {
+            let _ = client.socket.shutdown(Shutdown::Both);
+        }
+        // Dropping the client's queue ends its writer once the queue is sent.
         let peer = client.peer;
+        let c = &self.counters;
         match why {
-            Leave::Closed => self.log(format_args!("client {id} ({peer}) disconnected")),
-            Leave::ReadFailed(e) => {
+            Leave::Closed => {
+                c.disconnected.fetch_add(1, Ordering::Relaxed);
+                self.log(format_args!("client {id} ({peer}) disconnected"))
+            }
+            Leave::Broken(e) => {
+                c.disconnected.fetch_add(1, Ordering::Relaxed);
                 self.log(format_args!("client {id} ({peer}) disconnected: {e}"))
             }
-            Leave::WriteFailed(e) => {
-                self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
+            Leave::WriteTimedOut => {
+                c.dropped_slow.fetch_add(1, Ordering::Relaxed);
                 self.log(format_args!(
-                    "client {id} ({peer}) dropped: write failed: {e}"
+                    "client {id} ({peer}) dropped as slow: not reading (a write blocked for {:?})",
+                    self.config.write_timeout
                 ))
             }
             Leave::QueueFull => {
-                self.counters.dropped_slow.fetch_add(1, Ordering::Relaxed);
+                c.dropped_slow.fetch_add(1, Ordering::Relaxed);
                 self.log(format_args!(
-                    "client {id} ({peer}) dropped: not reading ({} messages queued)",
+                    "client {id} ({peer}) dropped as slow: not reading ({} messages queued)",
                     self.config.queue_messages
                 ))
             }
             Leave::Internal => self.log(format_args!("client {id} ({peer}) closed")),
             Leave::Protocol(e) => {
-                self.counters
-                    .dropped_protocol
-                    .fetch_add(1, Ordering::Relaxed);
+                c.dropped_protocol.fetch_add(1, Ordering::Relaxed);
                 self.log(format_args!(
                     "client {id} ({peer}) dropped: not OpenIGTLink: {e}"
+                ))
+            }
+            Leave::Stalled(after) => {
+                c.dropped_stalled.fetch_add(1, Ordering::Relaxed);
+                self.log(format_args!(
+                    "client {id} ({peer}) dropped: a message left unfinished for {after:?}"
                 ))
             }
         }
@@ -274,11 +355,11 @@ impl Shared {
         let (data_type, reply) = match query.message {
             Message::GetTransform => (
                 type_names::TRANSFORM,
-                latest.map(|(pose, t)| (Message::Transform(transform_of(&pose)), t)),
+                latest.map(|l| (Message::Transform(transform_of(&l.pose)), l.stamp)),
             ),
             Message::GetPosition => (
                 type_names::POSITION,
-                latest.map(|(pose, t)| (Message::Position(position_of(&pose)), t)),
+                latest.map(|l| (Message::Position(position_of(&l.pose)), l.stamp)),
             ),
             Message::GetStatus => {
                 let published = self.counters.published.load(Ordering::Relaxed);
@@ -291,14 +372,17 @@ impl Shared {
                 } else {
                     Status::new(status_code::NOT_READY, "NotReady", "emtrack: no pose yet")
                 };
-                let t = latest.map_or(0.0, |(_, t)| t);
-                (type_names::STATUS, Some((Message::Status(status), t)))
+                let stamp = latest.map_or_else(
+                    || timestamp_of(self.epoch_ticks.load(Ordering::Relaxed)),
+                    |l| l.stamp,
+                );
+                (type_names::STATUS, Some((Message::Status(status), stamp)))
             }
             _ => return None,
         };
         let version = query.version;
         Some(match reply {
-            Some((message, t)) if ours => self.packet(message, t, version),
+            Some((message, stamp)) if ours => self.packet(message, stamp, version),
             _ => {
                 let name = if ours {
                     self.config.device_name.as_str()
@@ -326,17 +410,14 @@ impl IgtlServer {
                 "device name longer than 20 bytes",
             ));
         }
+        crate::log::start();
         let listener = TcpListener::bind(config.listen)?;
         listener.set_nonblocking(true)?;
         let local_addr = listener.local_addr()?;
-        let epoch_unix_s = config.epoch_unix_s.unwrap_or_else(|| {
-            SystemTime::now()
-                .duration_since(UNIX_EPOCH)
-                .map_or(0.0, |d| d.as_secs_f64())
-        });
+        let epoch_unix_s = config.epoch_unix_s.unwrap_or_else(now_unix_s);
         let shared = Arc::new(Shared {
             config,
-            epoch_unix_s,
+            epoch_ticks: AtomicU64::new(ticks_of(epoch_unix_s)),
             clients: Mutex::new(Vec::new()),
             threads: Mutex::new(Vec::new()),
             latest: Mutex::new(None),
@@ -374,6 +455,14 @@ impl IgtlServer {
         self.local_addr
     }
 
+    /// Sets the Unix time of stream time 0: the streaming loop calls it when the stream
+    /// starts (after `--wait-clients`), so that timestamps are wall-clock times.
+    pub fn set_epoch_unix_s(&self, epoch_unix_s: f64) {
+        self.shared
+            .epoch_ticks
+            .store(ticks_of(epoch_unix_s), Ordering::Relaxed);
+    }
+
     /// Clients connected now.
     pub fn client_count(&self) -> usize {
         lock(&self.shared.clients).len()
@@ -385,8 +474,11 @@ impl IgtlServer {
         ServerStats {
             published: c.published.load(Ordering::Relaxed),
             connected: c.connected.load(Ordering::Relaxed),
+            disconnected: c.disconnected.load(Ordering::Relaxed),
             dropped_slow: c.dropped_slow.load(Ordering::Relaxed),
             dropped_protocol: c.dropped_protocol.load(Ordering::Relaxed),
+            dropped_stalled: c.dropped_stalled.load(Ordering::Relaxed),
+            refused: c.refused.load(Ordering::Relaxed),
             queries_answered: c.queries_answered.load(Ordering::Relaxed),
         }
     }
@@ -425,20 +517,29 @@ impl IgtlServer {
             let _ = t.writer.join();
             let _ = t.reader.join();
         }
-        let stats = self.stats();
+        let st = self.stats();
         let elapsed_s = s.started.elapsed().as_secs_f64();
+        let log_dropped = match crate::log::dropped() {
+            0 => String::new(),
+            n => format!("; {n} log lines dropped (stderr was not being read)"),
+        };
         s.log(format_args!(
             "stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
-             shutdown, {} dropped as slow, {} for protocol errors",
-            stats.published,
+             shutdown, {} disconnected, {} dropped as slow, {} for protocol errors, {} for \
+             unfinished messages, {} refused (--max-clients {}){log_dropped}",
+            st.published,
             elapsed_s,
-            stats.published as f64 / elapsed_s.max(1e-9),
-            stats.connected,
+            st.published as f64 / elapsed_s.max(1e-9),
+            st.connected,
             count,
-            stats.dropped_slow,
-            stats.dropped_protocol
+            st.disconnected,
+            st.dropped_slow,
+            st.dropped_protocol,
+            st.dropped_stalled,
+            st.refused,
+            s.config.max_clients,
         ));
-        stats
+        st
     }
 }
 
@@ -451,11 +552,25 @@ impl Drop for IgtlServer {
 impl PoseSink for IgtlServer {
     fn publish(&self, pose: &Pose, t_s: f64) {
         let s = &self.shared;
-        *lock(&s.latest) = Some((*pose, t_s));
+        let stamp = {
+            let mut latest = lock(&s.latest);
+            let epoch = s.epoch_ticks.load(Ordering::Relaxed);
+            let mut ticks = epoch.saturating_add(ticks_of(t_s));
+            // Strictly increasing even for two poses within one clock tick (an unpaced
+            // source stamped with the clock).
+            if let Some(prev) = latest.as_ref() {
+                let prev_ticks =
+                    (u64::from(prev.stamp.seconds) << 32) | u64::from(prev.stamp.fraction);
+                ticks = ticks.max(prev_ticks.saturating_add(1));
+            }
+            let stamp = timestamp_of(ticks);
+            *latest = Some(Latest { pose: *pose, stamp });
+            stamp
+        };
         s.counters.published.fetch_add(1, Ordering::Relaxed);
         let packet = s.packet(
             Message::Transform(transform_of(pose)),
-            t_s,
+            stamp,
             s.config.header_version,
         );
         let bytes: Arc<[u8]> = match encode(&packet) {
@@ -521,8 +636,9 @@ fn reap_finished(s: &Shared) {
 fn start_client(s: &Arc<Shared>, stream: TcpStream, peer: SocketAddr) -> std::io::Result<()> {
     stream.set_nonblocking(false)?;
     if lock(&s.clients).len() >= s.config.max_clients {
+        s.counters.refused.fetch_add(1, Ordering::Relaxed);
         s.log(format_args!(
-            "refused {peer}: already {} clients",
+            "refused {peer}: already {} clients (--max-clients)",
             s.config.max_clients
         ));
         let _ = stream.shutdown(Shutdown::Both);
@@ -587,7 +703,13 @@ fn writer_loop(s: &Shared, id: u64, mut stream: TcpStream, rx: &Receiver<Arc<[u8
             }
         }
         if let Err(e) = stream.write_all(&batch) {
-            s.remove(id, Leave::WriteFailed(e));
+            let why = if is_disconnect(&e) {
+                Leave::Broken(e)
+            } else {
+                Leave::WriteTimedOut
+            };
+            s.remove(id, why);
+            let _ = stream.shutdown(Shutdown::Both);
             return;
         }
     }
@@ -596,48 +718,88 @@ fn writer_loop(s: &Shared, id: u64, mut stream: TcpStream, rx: &Receiver<Arc<[u8
     let _ = stream.shutdown(Shutdown::Write);
 }
 
-/// Reads and answers what the client sends.
+/// Reads and answers what the client sends. A message must arrive whole within
+/// `message_timeout` of its first byte; a client that sends nothing is not timed out.
 fn reader_loop(s: &Shared, id: u64, mut stream: TcpStream) {
     let mut decoder = StreamDecoder::new(s.config.max_incoming_body_bytes);
     let mut buf = [0u8; 4096];
     let mut ignored: BTreeSet<String> = BTreeSet::new();
+    // When the unfinished message in the decoder started to arrive.
+    let mut partial_since: Option<Instant> = None;
     loop {
+        // Wait for the rest of an unfinished message no longer than its deadline.
+        let timeout = partial_since.map(|t0| {
+            s.config
+                .message_timeout
+                .saturating_sub(t0.elapsed())
+                .max(Duration::from_millis(1))
+        });
+        if stream.set_read_timeout(timeout).is_err() {
+            s.remove(id, Leave::Internal);
+            return;
+        }
         let n = match stream.read(&mut buf) {
             Ok(0) => {
+                // The client ended its side; it may still be reading (it sent a query
+                // and waits for the answer): what is queued is sent before closing.
                 s.remove(id, Leave::Closed);
                 return;
             }
             Ok(n) => n,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) =>
+            {
+                0
+            }
             Err(e) => {
-                s.remove(id, Leave::ReadFailed(e));
+                s.remove(id, Leave::Broken(e));
                 return;
             }
         };
         decoder.push(&buf[..n]);
+        let mut completed = false;
         loop {
             match decoder.next_packet() {
-                Ok(Some(packet)) => match s.answer(&packet) {
-                    Some(reply) => {
-                        if let Ok(bytes) = encode(&reply) {
-                            s.counters.queries_answered.fetch_add(1, Ordering::Relaxed);
-                            s.send_to(id, bytes.into());
+                Ok(Some(packet)) => {
+                    completed = true;
+                    match s.answer(&packet) {
+                        Some(reply) => {
+                            if let Ok(bytes) = encode(&reply) {
+                                s.counters.queries_answered.fetch_add(1, Ordering::Relaxed);
+                                s.send_to(id, bytes.into());
+                            }
+                        }
+                        None => {
+                            let t = packet.message.type_name();
+                            if ignored.len() < 32 && !ignored.contains(t) {
+                                ignored.insert(t.to_string());
+                                s.log(format_args!("client {id}: ignoring {t} messages"));
+                            }
                         }
                     }
-                    None => {
-                        let t = packet.message.type_name();
-                        if ignored.len() < 32 && !ignored.contains(t) {
-                            ignored.insert(t.to_string());
-                            s.log(format_args!("client {id}: ignoring {t} messages"));
-                        }
-                    }
-                },
+                }
                 Ok(None) => break,
                 Err(e) => {
                     s.remove(id, Leave::Protocol(e));
                     return;
                 }
             }
+        }
+        // A message that completed restarts the clock for the one after it.
+        partial_since = match (decoder.buffered_len(), partial_since) {
+            (0, _) => None,
+            (_, Some(t0)) if !completed => Some(t0),
+            _ => Some(Instant::now()),
+        };
+        if let Some(t0) = partial_since
+            && t0.elapsed() >= s.config.message_timeout
+        {
+            s.remove(id, Leave::Stalled(t0.elapsed()));
+            return;
         }
     }
 }

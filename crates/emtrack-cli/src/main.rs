@@ -12,7 +12,9 @@ mod capture;
 mod cli_args;
 mod cmd;
 mod igtl_server;
+mod log;
 mod sim;
+mod streaming;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
 ///

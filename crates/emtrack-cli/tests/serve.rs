@@ -384,8 +384,9 @@ fn usage_and_input_errors() {
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bad.txt: line 1: expected 9 numbers"), "{err}");
+    // Options that cannot go together are a usage error.
     let o = run(&["--listen", "127.0.0.1:0", "--input", "-", "--loop"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
 }
 
 #[test]

@@ -1,22 +1,24 @@
 //! `emtrack serve`: stream poses over OpenIGTLink (SPEC §6).
 
+use std::fs::File;
 use std::io::BufReader;
+use std::iter::Peekable;
 use std::net::SocketAddr;
-use std::path::{Path, PathBuf};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{RecvTimeoutError, sync_channel};
-use std::time::{Duration, Instant};
+use std::path::PathBuf;
+use std::sync::mpsc::sync_channel;
+use std::time::Duration;
 
 use anyhow::{Context, bail};
-use emtrack_core::{GainMatrix, Pose, Tracker};
+use emtrack_core::{GainMatrix, Tracker};
 use emtrack_io::MatrixReader;
 use rand::{SeedableRng, rngs::StdRng};
 
-use crate::cli_args::{IgtlArgs, TrackingArgs, listen_value};
-use crate::cmd::track::{CaptureArgs, CapturePoses};
-use crate::igtl_server::{IgtlServer, PoseSink};
-use crate::sim::{Noise, demo_trajectory, simulate};
+use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
+use crate::cmd::track::CaptureArgs;
+use crate::igtl_server::IgtlServer;
+use crate::log::log_line;
+use crate::sim::{Noise, demo_pose, simulate};
+use crate::streaming::{CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value};
 
 /// Stream poses over OpenIGTLink: every connected client (3D Slicer's OpenIGTLinkIF,
 /// PLUS, pyigtl, …) receives a TRANSFORM per pose, rotation = the sensor's attitude Pᵀ,
@@ -25,7 +27,10 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// signal matrices (--input, - for standard input), or a raw capture demodulated as by
 /// `track` (--capture, - for standard input). GET_TRANS, GET_POSITION and
 /// GET_STATUS are answered. Stops at the end of the source, after --count poses, or on
-/// SIGINT/SIGTERM (exit 0). Connections are logged on stderr.
+/// SIGINT/SIGTERM (exit 0, at once, even while standard input is silent). Header
+/// timestamps are wall-clock times from the moment streaming starts (after
+/// --wait-clients). Connections are logged on stderr; a stderr that nobody reads never
+/// stalls the stream (lines are dropped and counted instead).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Address to listen on: HOST:PORT, or a port (loopback). 0.0.0.0:18944 listens on
@@ -48,18 +53,18 @@ pub struct Args {
     pub capture_options: CaptureArgs,
     #[command(flatten)]
     pub tracking: TrackingArgs,
-    /// Poses per second for the demo and file sources (0: as fast as possible).
-    /// Default 50; standard input is not paced unless given.
-    #[arg(long)]
+    /// Poses per second (0: as fast as possible). Default: 50 for the demo and --input
+    /// files, a capture file's own frame rate; standard input is not paced unless given.
+    #[arg(long, value_name = "HZ", value_parser = rate_value)]
     pub rate_hz: Option<f64>,
     /// Play the --input file again and again (the demo source always loops).
     #[arg(long = "loop")]
     pub repeat: bool,
-    /// Stop after this many poses.
-    #[arg(long)]
+    /// Stop after this many poses (at least 1).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
-    /// Hold the source until this many clients are connected.
-    #[arg(long, default_value_t = 0)]
+    /// Hold the source until this many clients are connected (at most --max-clients).
+    #[arg(long, value_name = "N", default_value_t = 0)]
     pub wait_clients: usize,
     /// Demo source: measurement noise, SIGMA (signal units) or P% of each matrix's
     /// largest element.
@@ -76,70 +81,6 @@ pub struct Args {
 /// Default pace of the demo and file sources.
 const DEFAULT_RATE_HZ: f64 = 50.0;
 
-/// SIGINT and SIGTERM set the returned flag; a second signal exits at once.
-fn install_signal_handlers() -> anyhow::Result<Arc<AtomicBool>> {
-    use signal_hook::consts::{SIGINT, SIGTERM};
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [SIGINT, SIGTERM] {
-        // Order matters: the conditional exit is checked before the flag is set.
-        signal_hook::flag::register_conditional_shutdown(sig, 1, Arc::clone(&stop))
-            .context("cannot install signal handlers")?;
-        signal_hook::flag::register(sig, Arc::clone(&stop))
-            .context("cannot install signal handlers")?;
-    }
-    Ok(stop)
-}
-
-/// Paces a source: frame `k` is due at `k / rate` after the start.
-struct Pacer {
-    start: Instant,
-    period_s: Option<f64>,
-    frame: u64,
-}
-
-impl Pacer {
-    fn new(rate_hz: Option<f64>) -> Self {
-        Self {
-            start: Instant::now(),
-            period_s: rate_hz.filter(|&r| r > 0.0).map(|r| 1.0 / r),
-            frame: 0,
-        }
-    }
-
-    /// Waits until the next frame is due (in slices, watching `stop`) and returns its
-    /// frame time; `None` if stopped.
-    fn next(&mut self, stop: &AtomicBool) -> Option<f64> {
-        let k = self.frame;
-        self.frame += 1;
-        let Some(period_s) = self.period_s else {
-            return (!stop.load(Ordering::Relaxed)).then(|| self.start.elapsed().as_secs_f64());
-        };
-        let t_s = k as f64 * period_s;
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                return None;
-            }
-            let now_s = self.start.elapsed().as_secs_f64();
-            if now_s >= t_s {
-                return Some(t_s);
-            }
-            std::thread::sleep(Duration::from_secs_f64((t_s - now_s).min(0.05)));
-        }
-    }
-}
-
-/// Counts the poses and tells when `--count` is reached.
-struct Budget {
-    limit: Option<u64>,
-    done: u64,
-}
-
-impl Budget {
-    fn exhausted(&self) -> bool {
-        self.limit.is_some_and(|l| self.done >= l)
-    }
-}
-
 /// Degenerate records: logged (the first few), not streamed.
 struct Skipped {
     n: u64,
@@ -149,76 +90,141 @@ impl Skipped {
     fn report(&mut self, source: &str, line: u64, error: &dyn std::fmt::Display) {
         self.n += 1;
         if self.n <= 5 {
-            eprintln!("emtrack: {source}: line {line}: {error} (not streamed)");
+            log_line!("emtrack: {source}: line {line}: {error} (not streamed)");
         } else if self.n == 6 {
-            eprintln!("emtrack: {source}: further degenerate records are not reported");
+            log_line!("emtrack: {source}: further degenerate records are not reported");
         }
     }
 }
 
-pub fn run(args: &Args) -> anyhow::Result<()> {
-    if let Some(r) = args.rate_hz
-        && !(r.is_finite() && r >= 0.0)
-    {
-        bail!("--rate-hz {r}: must be a finite number ≥ 0");
+/// `--wait-clients` beyond `--max-clients` would wait for ever.
+pub fn check_wait_clients(wait_clients: usize, igtl: &IgtlArgs) -> anyhow::Result<()> {
+    if wait_clients > igtl.max_clients {
+        return Err(UsageError(format!(
+            "--wait-clients {wait_clients}: more than --max-clients {}",
+            igtl.max_clients
+        ))
+        .into());
     }
+    Ok(())
+}
+
+/// A matrix file, opened and its first record read before the server binds.
+type Records = Peekable<MatrixReader<BufReader<File>>>;
+
+fn open_records(path: &PathBuf) -> anyhow::Result<Records> {
+    let name = path.display().to_string();
+    let file = File::open(path).with_context(|| format!("cannot open {name}"))?;
+    let mut records =
+        MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name.clone()).peekable();
+    match records.peek() {
+        None => bail!("{name}: no signal matrices"),
+        Some(Err(_)) => return Err(records.next().and_then(Result::err).map_or_else(
+            || anyhow::anyhow!("{name}: unreadable"),
+            anyhow::Error::from,
+        )),
+        Some(Ok(_)) => {}
+    }
+    Ok(records)
+}
+
+/// The pose source, checked before the server binds.
+enum Source {
+    Demo(Tracker),
+    File(Tracker, Records),
+    Stdin(Tracker),
+    Capture(CaptureSource),
+}
+
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let result = serve(args);
+    // Last words (the error) come after the queued log lines, not before them.
+    crate::log::flush(Duration::from_secs(1));
+    result
+}
+
+fn serve(args: &Args) -> anyhow::Result<()> {
+    check_wait_clients(args.wait_clients, &args.igtl)?;
     let stdin = args.input.as_ref().is_some_and(|p| p.as_os_str() == "-");
     let capture_stdin = args.capture.as_ref().is_some_and(|p| p.as_os_str() == "-");
     if (stdin || capture_stdin) && args.repeat {
-        bail!("--loop needs a file: standard input cannot be replayed");
+        return Err(UsageError(
+            "--loop needs a file: standard input cannot be replayed".to_string(),
+        )
+        .into());
     }
-    let tracker = args.tracking.tracker()?;
     let stop = install_signal_handlers()?;
+    // Every input (gains, coils, the matrix file, a capture file's header) is checked
+    // before the server binds and says "listening".
+    let tracker = args.tracking.tracker()?;
+    let source = match (&args.input, &args.capture) {
+        (_, Some(path)) => {
+            let capture =
+                CaptureSource::spawn(path, &args.capture_options, &args.tracking, args.repeat)?;
+            // Standard input's header may take a while: clients can connect meanwhile.
+            if !capture_stdin && !capture.wait_opened(&stop)? {
+                return Ok(());
+            }
+            Source::Capture(capture)
+        }
+        (None, None) => Source::Demo(tracker),
+        (Some(_), None) if stdin => Source::Stdin(tracker),
+        (Some(path), None) => Source::File(tracker, open_records(path)?),
+    };
     let server = IgtlServer::bind(args.igtl.config(args.listen))
         .with_context(|| format!("cannot listen on {}", args.listen))?;
-
-    while server.client_count() < args.wait_clients {
-        if stop.load(Ordering::Relaxed) {
-            break;
+    let result = (|| {
+        if let Source::Capture(c) = &source
+            && capture_stdin
+            && !c.wait_opened(&stop)?
+        {
+            return Ok(());
         }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let mut budget = Budget {
-        limit: args.count,
-        done: 0,
-    };
-    let result = match (&args.input, &args.capture) {
-        (_, Some(path)) => stream_capture(args, path, &server, &stop, &mut budget),
-        (None, None) => stream_demo(args, tracker, &server, &stop, &mut budget),
-        (Some(_), None) if stdin => stream_stdin(args, tracker, &server, &stop, &mut budget),
-        (Some(path), None) => stream_file(args, path, tracker, &server, &stop, &mut budget),
-    };
-    if stop.load(Ordering::Relaxed) {
-        eprintln!("emtrack: signal received, shutting down");
+        let default_pace = match &source {
+            Source::Demo(_) | Source::File(..) => Pace::RateHz(DEFAULT_RATE_HZ),
+            Source::Capture(_) if !capture_stdin => Pace::FrameTime,
+            Source::Capture(_) | Source::Stdin(_) => Pace::Unpaced,
+        };
+        let mut stream = PoseStream::new(
+            &server,
+            &stop,
+            Pace::from_rate(args.rate_hz, default_pace),
+            args.count,
+        );
+        if !stream.wait_for_clients(args.wait_clients) {
+            return Ok(());
+        }
+        match source {
+            Source::Demo(tracker) => stream_demo(args, tracker, &mut stream),
+            Source::File(tracker, records) => stream_file(args, records, tracker, &mut stream),
+            Source::Stdin(tracker) => stream_stdin(tracker, &mut stream),
+            Source::Capture(capture) => stream_capture(args, &capture, &mut stream),
+        }
+    })();
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        log_line!("emtrack: signal received, shutting down");
     }
     server.shutdown();
     result
 }
 
-fn stream_demo(
-    args: &Args,
-    mut tracker: Tracker,
-    sink: &dyn PoseSink,
-    stop: &AtomicBool,
-    budget: &mut Budget,
-) -> anyhow::Result<()> {
+/// The built-in trajectory, generated pose by pose (bounded memory for any
+/// --demo-poses), again and again.
+fn stream_demo(args: &Args, mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
     let hardware = GainMatrix::paper_simulation();
-    let path: Vec<Pose> = demo_trajectory(args.demo_poses as usize);
+    let n = args.demo_poses;
     let mut rng = StdRng::seed_from_u64(args.seed);
-    let mut pacer = Pacer::new(Some(args.rate_hz.unwrap_or(DEFAULT_RATE_HZ)));
     let mut skipped = Skipped { n: 0 };
-    for (k, truth) in path.iter().cycle().enumerate() {
-        if budget.exhausted() {
+    for k in 0u64.. {
+        if stream.done() {
             break;
         }
-        let s = simulate(&hardware, truth, args.noise, &mut rng);
-        let Some(t_s) = pacer.next(stop) else { break };
+        let truth = demo_pose((k % n) as usize, n as usize);
+        let s = simulate(&hardware, &truth, args.noise, &mut rng);
+        let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
-            Ok(solved) => {
-                sink.publish(&solved.pose, t_s);
-                budget.done += 1;
-            }
-            Err(e) => skipped.report("demo", k as u64 + 1, &e),
+            Ok(solved) => stream.publish(&solved.pose, t_s),
+            Err(e) => skipped.report("demo", k + 1, &e),
         }
     }
     Ok(())
@@ -226,53 +232,36 @@ fn stream_demo(
 
 fn stream_file(
     args: &Args,
-    path: &PathBuf,
+    mut records: Records,
     mut tracker: Tracker,
-    sink: &dyn PoseSink,
-    stop: &AtomicBool,
-    budget: &mut Budget,
+    stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
-    let name = path.display().to_string();
-    let mut pacer = Pacer::new(Some(args.rate_hz.unwrap_or(DEFAULT_RATE_HZ)));
+    let path = args.input.as_ref().expect("a file source has a path");
     let mut skipped = Skipped { n: 0 };
     loop {
-        let file = std::fs::File::open(path).with_context(|| format!("cannot open {name}"))?;
-        let mut records = 0u64;
-        for item in MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name.clone()) {
-            if budget.exhausted() {
+        for item in records {
+            if stream.done() {
                 return Ok(());
             }
             let (line, s) = item?;
-            records += 1;
-            let Some(t_s) = pacer.next(stop) else {
+            let Some(t_s) = stream.due(None) else {
                 return Ok(());
             };
             match tracker.solve(&s) {
-                Ok(solved) => {
-                    sink.publish(&solved.pose, t_s);
-                    budget.done += 1;
-                }
-                Err(e) => skipped.report(&name, line, &e),
+                Ok(solved) => stream.publish(&solved.pose, t_s),
+                Err(e) => skipped.report(&path.display().to_string(), line, &e),
             }
         }
-        if records == 0 {
-            bail!("{name}: no signal matrices");
-        }
-        if !args.repeat || budget.exhausted() || stop.load(Ordering::Relaxed) {
+        if !args.repeat || stream.done() {
             return Ok(());
         }
+        records = open_records(path)?;
     }
 }
 
 /// Standard input is read on its own thread, so that a signal is noticed while the
 /// producer is silent.
-fn stream_stdin(
-    args: &Args,
-    mut tracker: Tracker,
-    sink: &dyn PoseSink,
-    stop: &AtomicBool,
-    budget: &mut Budget,
-) -> anyhow::Result<()> {
+fn stream_stdin(mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
     let (tx, rx) = sync_channel(256);
     std::thread::Builder::new()
         .name("stdin".into())
@@ -286,79 +275,51 @@ fn stream_stdin(
             }
         })
         .context("cannot start the input thread")?;
-    let mut pacer = Pacer::new(args.rate_hz);
     let mut skipped = Skipped { n: 0 };
-    while !budget.exhausted() {
-        let item = match rx.recv_timeout(Duration::from_millis(100)) {
-            Ok(item) => item,
-            Err(RecvTimeoutError::Timeout) => {
-                if stop.load(Ordering::Relaxed) {
-                    break;
-                }
-                continue;
-            }
-            Err(RecvTimeoutError::Disconnected) => break,
-        };
+    while !stream.done() {
+        let Some(item) = stream.recv(&rx) else { break };
         let (line, s) = item?;
-        let Some(t_s) = pacer.next(stop) else { break };
+        let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
-            Ok(solved) => {
-                sink.publish(&solved.pose, t_s);
-                budget.done += 1;
-            }
+            Ok(solved) => stream.publish(&solved.pose, t_s),
             Err(e) => skipped.report("<stdin>", line, &e),
         }
     }
     Ok(())
 }
 
-/// A capture: demodulated and tracked frame by frame (as `track` does), each pose
-/// published with its frame time. A file is paced at its frame rate (or --rate-hz);
-/// standard input is taken as it comes, so a live acquisition is streamed as it is
-/// recorded.
+/// A capture: demodulated and tracked frame by frame on its own thread (as `track`
+/// does), each pose published at its frame time. A file is paced at its frame rate (or
+/// --rate-hz); standard input is taken as it comes, so a live acquisition is streamed
+/// as it is recorded.
 fn stream_capture(
     args: &Args,
-    path: &Path,
-    sink: &dyn PoseSink,
-    stop: &AtomicBool,
-    budget: &mut Budget,
+    capture: &CaptureSource,
+    stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
-    let live = path.as_os_str() == "-";
+    let path = args.capture.as_ref().expect("a capture source has a path");
     let mut skipped = Skipped { n: 0 };
-    loop {
-        let mut poses = CapturePoses::open(path, &args.capture_options, &args.tracking)?;
-        let rate = if live {
-            args.rate_hz
-        } else {
-            Some(args.rate_hz.unwrap_or_else(|| poses.frame_rate_hz()))
+    let mut frames = 0u64;
+    while !stream.done() {
+        let Some(frame) = stream.recv(&capture.frames) else {
+            break;
         };
-        let mut pacer = Pacer::new(rate);
-        let mut frames = 0u64;
-        while let Some(frame) = poses.next_frame()? {
-            if budget.exhausted() {
-                return Ok(());
-            }
-            frames += 1;
-            if pacer.next(stop).is_none() {
-                return Ok(());
-            }
-            match (&frame.pose, &frame.record.error) {
-                (Some(pose), _) => {
-                    sink.publish(pose, frame.t_s);
-                    budget.done += 1;
-                }
-                (None, error) => skipped.report(
-                    &path.display().to_string(),
-                    frame.record.frame.unwrap_or(0),
-                    &error.as_deref().unwrap_or("no pose"),
-                ),
-            }
-        }
-        if frames == 0 {
-            bail!("{}: no complete frame", path.display());
-        }
-        if !args.repeat || budget.exhausted() || stop.load(Ordering::Relaxed) {
-            return Ok(());
+        let frame = frame?;
+        frames += 1;
+        let Some(t_s) = stream.due(Some(frame.t_s)) else {
+            break;
+        };
+        match (&frame.pose, &frame.record.error) {
+            (Some(pose), _) => stream.publish(pose, t_s),
+            (None, error) => skipped.report(
+                &path.display().to_string(),
+                frame.record.frame.unwrap_or(0),
+                &error.as_deref().unwrap_or("no pose"),
+            ),
         }
     }
+    if frames == 0 && !stream.stopped() {
+        bail!("{}: no complete frame", path.display());
+    }
+    Ok(())
 }

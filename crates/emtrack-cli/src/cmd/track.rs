@@ -2,6 +2,7 @@
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::Context;
 use emtrack_core::{Pose, Tracker};
@@ -10,7 +11,9 @@ use emtrack_io::{PoseRecord, PoseWriter};
 
 use crate::capture::{Capture, CaptureError, DetectorArg, FramingArgs, OpenOptions};
 use crate::cli_args::{Format, IgtlArgs, TrackingArgs, listen_value};
-use crate::igtl_server::{IgtlServer, PoseSink};
+use crate::igtl_server::IgtlServer;
+use crate::log::log_line;
+use crate::streaming::{CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value};
 
 /// How to read a capture, shared by every command that tracks one (`track`, and `serve`
 /// with a capture as its pose source); the path itself is each command's own argument.
@@ -50,11 +53,20 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
     /// Also stream every pose over OpenIGTLink, listening on this address (HOST:PORT or
-    /// a port on loopback), while the records are written.
+    /// a port on loopback), while the records are written. A capture file is then
+    /// played at its own frame rate (see --rate-hz); SIGINT/SIGTERM stop at once (exit
+    /// 0).
     #[arg(long, value_name = "ADDR", value_parser = listen_value)]
     pub igtl: Option<SocketAddr>,
     #[command(flatten)]
     pub igtl_options: IgtlArgs,
+    /// With --igtl: hold the capture until this many clients are connected.
+    #[arg(long, value_name = "N", default_value_t = 0, requires = "igtl")]
+    pub wait_clients: usize,
+    /// With --igtl: frames per second (0: as fast as possible). Default: a capture
+    /// file's own frame rate; standard input is not paced unless given.
+    #[arg(long, value_name = "HZ", value_parser = rate_value, requires = "igtl")]
+    pub rate_hz: Option<f64>,
 }
 
 /// One frame of a capture: its record, and the pose to stream if it has one.
@@ -131,7 +143,7 @@ impl CapturePoses {
             let n = (left.min(piece as u64)) as usize;
             let got = self.capture.fill(&mut self.buf[..n * channels])?;
             if got < n * channels {
-                eprintln!(
+                log_line!(
                     "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
                     self.capture.name(),
                     self.capture.sample_offset(),
@@ -173,7 +185,7 @@ impl CapturePoses {
         if got < self.buf.len() {
             self.done = true;
             if got > 0 {
-                eprintln!(
+                log_line!(
                     "emtrack: {}: trailing partial frame {frame} ({} of {} samples from sample offset {}) is not a pose",
                     self.capture.name(),
                     got / channels,
@@ -204,15 +216,17 @@ impl CapturePoses {
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    // The server first: a capture on standard input blocks until its header arrives,
-    // and a client should be able to connect before that.
-    let server = match args.igtl {
-        Some(addr) => Some(
-            IgtlServer::bind(args.igtl_options.config(addr))
-                .with_context(|| format!("--igtl: cannot listen on {addr}"))?,
-        ),
-        None => None,
+    let Some(addr) = args.igtl else {
+        return track(args);
     };
+    let result = track_and_stream(args, addr);
+    // Last words (the error) come after the queued log lines, not before them.
+    crate::log::flush(Duration::from_secs(1));
+    result
+}
+
+/// Records only: as fast as the capture is read.
+fn track(args: &Args) -> anyhow::Result<()> {
     let mut poses = CapturePoses::open(&args.capture, &args.source, &args.tracking)?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
@@ -220,18 +234,59 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let result = (|| -> anyhow::Result<()> {
         while let Some(frame) = poses.next_frame()? {
             writer.write(&frame.record)?;
-            if poses.is_live() || server.is_some() {
+            if poses.is_live() {
                 writer.flush()?;
-            }
-            if let (Some(server), Some(pose)) = (&server, &frame.pose) {
-                server.publish(pose, frame.t_s);
             }
         }
         Ok(())
     })();
     writer.flush()?;
-    if let Some(server) = server {
-        server.shutdown();
-    }
     result
+}
+
+/// Records and an OpenIGTLink stream, paced and stopped as `serve` streams a capture.
+fn track_and_stream(args: &Args, addr: SocketAddr) -> anyhow::Result<()> {
+    crate::cmd::serve::check_wait_clients(args.wait_clients, &args.igtl_options)?;
+    let live = args.capture.as_os_str() == "-";
+    let stop = install_signal_handlers()?;
+    let capture = CaptureSource::spawn(&args.capture, &args.source, &args.tracking, false)?;
+    // A file's header (and the gains) are checked before binding; standard input's
+    // header may take a while, and a client should be able to connect meanwhile.
+    if !live && !capture.wait_opened(&stop)? {
+        return Ok(());
+    }
+    let server = IgtlServer::bind(args.igtl_options.config(addr))
+        .with_context(|| format!("--igtl: cannot listen on {addr}"))?;
+    let stdout = std::io::stdout().lock();
+    let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
+    let mut writer = PoseWriter::new(out, args.format.into());
+    let result = (|| -> anyhow::Result<()> {
+        if live && !capture.wait_opened(&stop)? {
+            return Ok(());
+        }
+        let default_pace = if live { Pace::Unpaced } else { Pace::FrameTime };
+        let pace = Pace::from_rate(args.rate_hz, default_pace);
+        let mut stream = PoseStream::new(&server, &stop, pace, None);
+        if !stream.wait_for_clients(args.wait_clients) {
+            return Ok(());
+        }
+        while let Some(frame) = stream.recv(&capture.frames) {
+            let frame = frame?;
+            let Some(t_s) = stream.due(Some(frame.t_s)) else {
+                break;
+            };
+            writer.write(&frame.record)?;
+            writer.flush()?;
+            if let Some(pose) = &frame.pose {
+                stream.publish(pose, t_s);
+            }
+        }
+        Ok(())
+    })();
+    let flushed = writer.flush();
+    if stop.load(std::sync::atomic::Ordering::Relaxed) {
+        log_line!("emtrack: signal received, shutting down");
+    }
+    server.shutdown();
+    result.and(flushed.map_err(Into::into))
 }
