@@ -523,8 +523,9 @@ impl IgtlServer {
             0 => String::new(),
             n => format!("; {n} log lines dropped (stderr was not being read)"),
         };
-        s.log(format_args!(
-            "stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
+        crate::log::line_waiting(
+            format_args!(
+            "emtrack: igtl: stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
              shutdown, {} disconnected, {} dropped as slow, {} for protocol errors, {} for \
              unfinished messages, {} refused (--max-clients {}){log_dropped}",
             st.published,
@@ -538,7 +539,9 @@ impl IgtlServer {
             st.dropped_stalled,
             st.refused,
             s.config.max_clients,
-        ));
+        ),
+            Duration::from_secs(1),
+        );
         st
     }
 }
@@ -645,6 +648,7 @@ fn start_client(s: &Arc<Shared>, stream: TcpStream, peer: SocketAddr) -> std::io
         return Ok(());
     }
     let _ = stream.set_nodelay(true);
+    limit_send_buffer(&stream, SEND_BUFFER_BYTES);
     stream.set_write_timeout(Some(s.config.write_timeout))?;
     let id = s.next_id.fetch_add(1, Ordering::Relaxed);
     let (queue, rx) = sync_channel::<Arc<[u8]>>(s.config.queue_messages.max(1));
@@ -688,6 +692,32 @@ fn start_client(s: &Arc<Shared>, stream: TcpStream, peer: SocketAddr) -> std::io
         }
     }
 }
+
+/// Kernel send buffer of a client socket. Left to autotuning, Linux lets it grow to
+/// 4 MiB: a client that never reads would absorb 40 000 poses (13 minutes at 50 Hz)
+/// before its writes block and it is dropped as slow. 64 KiB is still 600 poses, or
+/// more than a second at the fastest paced rates, of slack for a client that reads.
+const SEND_BUFFER_BYTES: i32 = 64 * 1024;
+
+#[cfg(unix)]
+fn limit_send_buffer(stream: &TcpStream, bytes: i32) {
+    use std::os::fd::AsRawFd;
+    let value: libc::c_int = bytes;
+    // SAFETY: the descriptor is an open socket, borrowed from `stream` for the call;
+    // the option value is a c_int and its size is passed with it.
+    let _ = unsafe {
+        libc::setsockopt(
+            stream.as_raw_fd(),
+            libc::SOL_SOCKET,
+            libc::SO_SNDBUF,
+            (&raw const value).cast(),
+            std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+        )
+    };
+}
+
+#[cfg(not(unix))]
+fn limit_send_buffer(_stream: &TcpStream, _bytes: i32) {}
 
 /// Sends queued messages, several per system call when they have piled up. Ends when
 /// the queue is closed (client removed or server stopping) or a write fails.

@@ -14,8 +14,9 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant};
 
-/// Lines held while stderr is not accepting them (about 100 KiB).
-const QUEUE_LINES: usize = 1024;
+/// Lines held while stderr is not accepting them (a burst of connections; about
+/// 25 KiB).
+const QUEUE_LINES: usize = 256;
 
 struct Logger {
     queue: SyncSender<String>,
@@ -88,6 +89,33 @@ pub fn line(text: std::fmt::Arguments<'_>) {
             }
         }
         None => eprintln!("{text}"),
+    }
+}
+
+/// Logs a line that matters more than the others (a summary at shutdown, off the pose
+/// path): when the queue is full, waits up to `timeout` for room before dropping it.
+pub fn line_waiting(text: std::fmt::Arguments<'_>, timeout: Duration) {
+    let Some(logger) = LOGGER.get() else {
+        eprintln!("{text}");
+        return;
+    };
+    let deadline = Instant::now() + timeout;
+    let mut line = format!("{text}\n");
+    logger.pending.fetch_add(1, Ordering::Relaxed);
+    loop {
+        match logger.queue.try_send(line) {
+            Ok(()) => return,
+            Err(TrySendError::Full(back)) if Instant::now() < deadline => {
+                line = back;
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            Err(_) => {
+                logger.pending.fetch_sub(1, Ordering::Relaxed);
+                logger.unreported.fetch_add(1, Ordering::Relaxed);
+                logger.dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
+        }
     }
 }
 

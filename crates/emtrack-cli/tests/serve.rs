@@ -149,6 +149,34 @@ struct Received {
     statuses: Vec<u16>,
     first: Option<Instant>,
     last: Option<Instant>,
+    /// Per TRANSFORM: its header timestamp and the wall-clock time it was read (Unix s).
+    stamps: Vec<(f64, f64)>,
+}
+
+/// An OpenIGTLink timestamp (32.32 fixed point) in Unix seconds.
+fn unix_s_of(timestamp: u64) -> f64 {
+    (timestamp >> 32) as f64 + (timestamp & 0xFFFF_FFFF) as f64 / 4_294_967_296.0
+}
+
+fn now_unix_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64()
+}
+
+impl Received {
+    /// Checks that every timestamp was the wall-clock time within `tolerance_s`: never
+    /// after the pose was read (it is stamped before it is sent), and not long before.
+    fn assert_wall_clock(&self, tolerance_s: f64) {
+        for (k, &(stamp, read)) in self.stamps.iter().enumerate() {
+            assert!(
+                stamp <= read + 0.002 && read - stamp < tolerance_s,
+                "pose {k}: stamped {stamp:.4}, read at {read:.4} ({:+.4} s)",
+                stamp - read
+            );
+        }
+    }
 }
 
 impl Received {
@@ -170,8 +198,9 @@ fn read_all(stream: &mut TcpStream) -> Received {
             "TRANSFORM" => {
                 assert_eq!(m.device, "SensorToTracker");
                 check_transform(&m.body);
-                assert!(m.timestamp >= last_ts, "timestamps go forward");
+                assert!(m.timestamp > last_ts, "timestamps strictly increase");
                 last_ts = m.timestamp;
+                got.stamps.push((unix_s_of(m.timestamp), now_unix_s()));
                 let now = Instant::now();
                 got.first.get_or_insert(now);
                 got.last = Some(now);
@@ -558,4 +587,424 @@ fn issue6_serve_capture_streams_a_capture_file() {
     let got = read_all(&mut c);
     assert!(child.wait().unwrap().success());
     assert_eq!(got.transforms, 30);
+}
+
+/// `emtrack ARGS` with its stderr on a pipe: returns the child, the OpenIGTLink address
+/// from the first line, and the rest of stderr *unread* (the caller decides whether
+/// anybody ever reads it).
+fn spawn_reading_only_the_address(args: &[&str]) -> (Child, SocketAddr, BufReader<std::process::ChildStderr>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut stderr = BufReader::new(child.stderr.take().unwrap());
+    let mut line = String::new();
+    stderr.read_line(&mut line).unwrap();
+    let addr = line
+        .split("listening on ")
+        .nth(1)
+        .and_then(|rest| rest.split([',', ' ']).next())
+        .unwrap_or_else(|| panic!("no address in {line:?}"))
+        .parse()
+        .unwrap();
+    (child, addr, stderr)
+}
+
+fn wait_exit(child: &mut Child, timeout: Duration) -> Option<i32> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status.code();
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("emtrack did not exit within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Issue 10 item 1: with stderr on a pipe that nobody reads, thousands of connects and
+/// disconnects (far more log than the pipe holds) must not stop the stream; the lines
+/// that could not be written are counted, and reported once stderr is read again.
+#[test]
+fn issue10_unread_stderr_never_blocks_the_stream() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    const POSES: u64 = 8_000;
+    let (mut child, addr, mut stderr) = spawn_reading_only_the_address(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--rate-hz",
+        "1000",
+        "--count",
+        &POSES.to_string(),
+        "--wait-clients",
+        "1",
+        "--client-queue",
+        "8192",
+    ]);
+    let mut reader = connect(addr);
+    let reading = std::thread::spawn(move || read_all(&mut reader));
+    // Clients that connect and leave (half of them after an unknown message and bytes
+    // that are not OpenIGTLink), ~190 bytes of log each, for the first 5 s of the
+    // stream: several times what the pipe (64 KiB) and the log queue hold.
+    let churn = std::thread::spawn(move || {
+        let (mut clients, mut failed) = (0u64, 0u64);
+        let start = Instant::now();
+        while start.elapsed() < Duration::from_secs(5) {
+            match TcpStream::connect(addr) {
+                Ok(mut c) => {
+                    if clients % 2 == 0 {
+                        let _ = c.write_all(&message("NOTE", "Churn", b"hello"));
+                        let _ = c.write_all(&[0xA5; 58]);
+                    }
+                    clients += 1;
+                }
+                Err(_) => failed += 1,
+            }
+        }
+        (clients, failed)
+    });
+    std::thread::sleep(Duration::from_millis(5500));
+    // Now read stderr again: the queued lines come out, then the count of the lost ones.
+    let log = std::thread::spawn(move || {
+        let mut text = String::new();
+        let _ = stderr.read_to_string(&mut text);
+        text
+    });
+    let (clients, failed) = churn.join().unwrap();
+    let got = reading.join().unwrap();
+    let code = wait_exit(&mut child, Duration::from_secs(60));
+    let log = log.join().unwrap();
+    assert_eq!(code, Some(0));
+    assert_eq!(got.transforms, POSES, "the reading client lost poses");
+    assert!(log.contains("log lines dropped"), "{log}");
+    let summary = log.lines().find(|l| l.contains("stopped:")).unwrap_or("");
+    assert!(summary.contains("log lines dropped"), "{summary}");
+    eprintln!("{clients} clients came and went ({failed} connects failed); {summary}");
+}
+
+/// Issue 10 item 5: SIGINT and SIGTERM stop a streaming command at once with exit 0
+/// while its standard input is open and silent (`sleep 30 | emtrack serve --capture -`),
+/// for every way of streaming standard input.
+#[test]
+fn issue10_a_signal_stops_streaming_at_once_while_stdin_is_idle() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let commands: [&[&str]; 4] = [
+        &["serve", "--listen", "127.0.0.1:0", "--capture", "-", "--raw-f32"],
+        &["serve", "--listen", "127.0.0.1:0", "--capture", "-"],
+        &["serve", "--listen", "127.0.0.1:0", "--input", "-"],
+        &["track", "--capture", "-", "--raw-f32", "--igtl", "127.0.0.1:0"],
+    ];
+    for args in commands {
+        for signal in ["-INT", "-TERM"] {
+            let (mut child, addr, log) = spawn_with_address(args);
+            // A client connected, the input open and silent.
+            let _client = connect(addr);
+            wait_for_log(&log, "connected");
+            let _stdin = child.stdin.take().unwrap();
+            let sent = Instant::now();
+            let pid = child.id().to_string();
+            assert!(Command::new("kill").args([signal, &pid]).status().unwrap().success());
+            let code = wait_exit(&mut child, Duration::from_secs(10));
+            let took = sent.elapsed();
+            assert_eq!(code, Some(0), "{args:?} {signal}");
+            assert!(took < Duration::from_secs(2), "{args:?} {signal}: {took:?}");
+        }
+    }
+}
+
+/// Issue 10 item 6: `--loop` goes on in time (it used to restart the frame time at
+/// every pass, stepping timestamps back), and every timestamp is the wall-clock time.
+#[test]
+fn issue10_loop_timestamps_increase_and_follow_the_wall_clock() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let wav = capture_bytes("10");
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-cap-{}", std::process::id()));
+    let path = dir.join("loop.wav");
+    std::fs::write(&path, &wav).unwrap();
+    let mut server = Server::start(&[
+        "--capture",
+        path.to_str().unwrap(),
+        "--loop",
+        "--count",
+        "45",
+        "--wait-clients",
+        "1",
+    ]);
+    let mut c = connect(server.addr);
+    let got = read_all(&mut c);
+    assert_eq!(server.wait(Duration::from_secs(30)), Some(0));
+    assert_eq!(got.transforms, 45, "{}", server.log_text());
+    // read_all checked that they strictly increase. Frames of 6 ms: 45 in 0.27 s.
+    let span = got.stamps[44].0 - got.stamps[0].0;
+    assert!((span - 44.0 * 0.006).abs() < 1e-4, "{span}");
+    got.assert_wall_clock(0.1);
+}
+
+/// Issue 10 item 6: `--wait-clients` does not stamp poses with the time the server
+/// bound (seconds before the stream started); `serve` and `track --igtl`.
+#[test]
+fn issue10_wait_clients_stamps_poses_with_the_wall_clock() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut server = Server::start(&["--rate-hz", "50", "--count", "25", "--wait-clients", "2"]);
+    let mut first = connect(server.addr);
+    let first = std::thread::spawn(move || read_all(&mut first));
+    std::thread::sleep(Duration::from_millis(1500));
+    let mut second = connect(server.addr);
+    let second = read_all(&mut second);
+    let first = first.join().unwrap();
+    assert_eq!(server.wait(Duration::from_secs(30)), Some(0));
+    for got in [&first, &second] {
+        assert_eq!(got.transforms, 25);
+        got.assert_wall_clock(0.1);
+    }
+    // track --igtl --wait-clients: a capture file is paced at its frame rate, and
+    // streamed to the client that was waited for (it used to stream to nobody).
+    let wav = capture_bytes("40");
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-cap-{}", std::process::id()));
+    let path = dir.join("track-wait.wav");
+    std::fs::write(&path, &wav).unwrap();
+    let (mut child, addr, _log) = spawn_with_address(&[
+        "track",
+        "--capture",
+        path.to_str().unwrap(),
+        "--igtl",
+        "127.0.0.1:0",
+        "--wait-clients",
+        "1",
+    ]);
+    std::thread::sleep(Duration::from_millis(1000));
+    let mut c = connect(addr);
+    let mut stdout = child.stdout.take().unwrap();
+    let records = std::thread::spawn(move || {
+        let mut text = String::new();
+        stdout.read_to_string(&mut text).unwrap();
+        text
+    });
+    let got = read_all(&mut c);
+    assert_eq!(wait_exit(&mut child, Duration::from_secs(30)), Some(0));
+    assert_eq!(records.join().unwrap().lines().count(), 40);
+    assert_eq!(got.transforms, 40, "every pose streamed");
+    got.assert_wall_clock(0.1);
+    // 40 frames of 6 ms, paced: about 0.24 s on the wall clock.
+    let span = got.stamps[39].1 - got.stamps[0].1;
+    assert!(span > 0.2, "not paced: {span} s");
+}
+
+/// Issue 10 item 10: `--max-clients`; refusals are logged; a client that leaves a
+/// message unfinished is dropped (after 5 s), one that never reads is dropped as slow,
+/// and a client that only reads stays and receives every pose.
+#[test]
+fn issue10_client_slots_are_not_held_for_ever() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    const POSES: u64 = 16_000;
+    let mut server = Server::start(&[
+        "--rate-hz",
+        "2000",
+        "--count",
+        &POSES.to_string(),
+        "--wait-clients",
+        "1",
+        "--max-clients",
+        "4",
+        "--client-queue",
+        "4096",
+    ]);
+    let addr = server.addr;
+    let readers: Vec<_> = (0..2)
+        .map(|_| {
+            let mut s = connect(addr);
+            std::thread::spawn(move || read_all(&mut s))
+        })
+        .collect();
+    let never_reads = connect(addr);
+    // Reads everything, but sends only the start of a header.
+    let mut partial = connect(addr);
+    partial.write_all(&message("GET_STATUS", "", &[])[..20]).unwrap();
+    let partial = {
+        let mut s = partial.try_clone().unwrap();
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 64 * 1024];
+            while matches!(s.read(&mut buf), Ok(n) if n > 0) {}
+            partial
+        })
+    };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while server.log_text().matches(") connected").count() < 4 {
+        assert!(Instant::now() < deadline, "{}", server.log_text());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // A fifth: closed at once.
+    let mut refused = connect(addr);
+    let mut buf = [0u8; 64];
+    let n = refused.read(&mut buf).unwrap_or(0);
+    assert_eq!(n, 0, "a refused client gets nothing");
+    let got: Vec<Received> = readers.into_iter().map(|t| t.join().unwrap()).collect();
+    assert_eq!(server.wait(Duration::from_secs(60)), Some(0));
+    drop((never_reads, partial.join().unwrap()));
+    let log = server.log_text();
+    for g in &got {
+        assert_eq!(g.transforms, POSES, "{log}");
+    }
+    assert!(log.contains("refused 127.0.0.1:"), "{log}");
+    assert!(log.contains("dropped: a message left unfinished"), "{log}");
+    assert!(log.contains("dropped as slow: not reading"), "{log}");
+    let summary = log.lines().find(|l| l.contains("stopped:")).unwrap();
+    assert!(summary.contains("1 dropped as slow"), "{summary}");
+    assert!(summary.contains("1 for unfinished messages"), "{summary}");
+    assert!(summary.contains("1 refused (--max-clients 4)"), "{summary}");
+}
+
+/// Issue 10 item 11: a client that sends GET_STATUS and then ends its side (shutdown
+/// of writing) still gets the answer, then the end of the stream.
+#[test]
+fn issue10_status_is_answered_after_a_half_close() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    // Standard input open and silent: no pose, only the answers.
+    let (mut child, addr, _log) =
+        spawn_with_address(&["serve", "--listen", "127.0.0.1:0", "--input", "-"]);
+    for _ in 0..20 {
+        let mut c = connect(addr);
+        c.write_all(&message("GET_STATUS", "", &[])).unwrap();
+        c.shutdown(std::net::Shutdown::Write).unwrap();
+        let m = read_msg(&mut c).expect("the STATUS answer");
+        assert_eq!(m.type_name, "STATUS");
+        // Not ready: no pose yet.
+        assert_eq!(&m.body[10..18], b"NotReady");
+        assert!(read_msg(&mut c).is_none(), "then the end of the stream");
+    }
+    drop(child.stdin.take());
+    assert_eq!(wait_exit(&mut child, Duration::from_secs(20)), Some(0));
+}
+
+/// Issue 10 item 11: `--demo-poses 1e7` generates the trajectory pose by pose (it used
+/// to hold 942 MB): the demo runs under a 600 MB address-space limit.
+#[test]
+fn issue10_demo_poses_take_bounded_memory() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let o = Command::new("sh")
+        .args([
+            "-c",
+            "ulimit -v 600000 && exec \"$0\" serve --listen 127.0.0.1:0 --demo-poses 10000000 \
+             --count 3 --rate-hz 0",
+            env!("CARGO_BIN_EXE_emtrack"),
+        ])
+        .env("MALLOC_ARENA_MAX", "2")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains("stopped: 3 poses"), "{err}");
+}
+
+/// Issue 10 item 16: every input (a matrix file, a capture file and its header, gains
+/// and coil files) is checked before the server binds and says "listening on".
+#[test]
+fn issue10_inputs_are_checked_before_listening() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-inputs-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let missing = dir.join("missing.txt");
+    let empty = dir.join("empty.txt");
+    std::fs::write(&empty, "# nothing\n").unwrap();
+    let not_wav = dir.join("not.wav");
+    std::fs::write(&not_wav, b"RIFF....this is not a wave file").unwrap();
+    let (missing, empty, not_wav, dir_s) = (
+        missing.to_str().unwrap(),
+        empty.to_str().unwrap(),
+        not_wav.to_str().unwrap(),
+        dir.to_str().unwrap(),
+    );
+    let cases: Vec<Vec<&str>> = vec![
+        vec!["serve", "--input", missing],
+        vec!["serve", "--input", empty],
+        vec!["serve", "--input", dir_s],
+        vec!["serve", "--capture", missing],
+        vec!["serve", "--capture", not_wav],
+        vec!["serve", "--gains", missing],
+        vec!["serve", "--coils", missing],
+        vec!["serve", "--capture", not_wav, "--raw-f32", "--gains", missing],
+        vec!["track", "--capture", missing, "--igtl", "127.0.0.1:0"],
+        vec!["track", "--capture", not_wav, "--igtl", "127.0.0.1:0"],
+        vec!["track", "--capture", not_wav, "--raw-f32", "--gains", missing, "--igtl", "0"],
+    ];
+    for mut args in cases {
+        if args[0] == "serve" {
+            args.extend(["--listen", "127.0.0.1:0"]);
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+            .args(&args)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
+        assert!(!err.contains("listening"), "{args:?}: {err}");
+        assert!(err.contains("emtrack: error:"), "{args:?}: {err}");
+    }
+}
+
+/// Issue 10 item 18: clients that disconnect are counted and logged as disconnected,
+/// not as "dropped as slow".
+#[test]
+fn issue10_disconnects_are_not_counted_as_slow() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut server = Server::start(&["--rate-hz", "500", "--count", "1500", "--wait-clients", "1"]);
+    let mut reader = connect(server.addr);
+    let reading = std::thread::spawn(move || read_all(&mut reader));
+    for k in 0..8 {
+        let mut c = connect(server.addr);
+        for _ in 0..5 {
+            read_msg(&mut c).unwrap();
+        }
+        if k % 2 == 0 {
+            // Closed with unread data: the server's writes meet a reset.
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        drop(c);
+    }
+    assert_eq!(reading.join().unwrap().transforms, 1500);
+    assert_eq!(server.wait(Duration::from_secs(30)), Some(0));
+    let log = server.log_text();
+    assert!(!log.contains(") dropped"), "{log}");
+    let summary = log.lines().find(|l| l.contains("stopped:")).unwrap();
+    assert!(summary.contains(" 8 disconnected, 0 dropped as slow"), "{summary}");
+}
+
+/// Issue 10 item 12 (serve, track --igtl): option values that cannot work are usage
+/// errors (exit 2) before anything runs.
+#[test]
+fn issue10_streaming_usage_errors_exit_2() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let cases: [&[&str]; 12] = [
+        &["serve", "--rate-hz=-5"],
+        &["serve", "--rate-hz", "nan"],
+        &["serve", "--rate-hz", "inf"],
+        &["serve", "--count", "0"],
+        &["serve", "--max-clients", "0"],
+        &["serve", "--max-clients", "100000"],
+        &["serve", "--wait-clients", "65"],
+        &["serve", "--wait-clients", "3", "--max-clients", "2"],
+        &["track", "--capture", "-", "--wait-clients", "1"],
+        &["track", "--capture", "-", "--rate-hz", "10"],
+        &["track", "--capture", "-", "--igtl", "0", "--rate-hz=-1"],
+        &["track", "--capture", "-", "--igtl", "0", "--max-clients", "0"],
+    ];
+    for args in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+            .args(args)
+            .args(if args[0] == "serve" { &["--listen", "127.0.0.1:0"][..] } else { &[] })
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(!err.contains("listening"), "{args:?}: {err}");
+    }
 }
