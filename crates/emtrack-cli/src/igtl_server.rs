@@ -525,21 +525,21 @@ impl IgtlServer {
         };
         crate::log::line_waiting(
             format_args!(
-            "emtrack: igtl: stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
+                "emtrack: igtl: stopped: {} poses in {:.2} s ({:.0} poses/s), {} clients served, {} open at \
              shutdown, {} disconnected, {} dropped as slow, {} for protocol errors, {} for \
              unfinished messages, {} refused (--max-clients {}){log_dropped}",
-            st.published,
-            elapsed_s,
-            st.published as f64 / elapsed_s.max(1e-9),
-            st.connected,
-            count,
-            st.disconnected,
-            st.dropped_slow,
-            st.dropped_protocol,
-            st.dropped_stalled,
-            st.refused,
-            s.config.max_clients,
-        ),
+                st.published,
+                elapsed_s,
+                st.published as f64 / elapsed_s.max(1e-9),
+                st.connected,
+                count,
+                st.disconnected,
+                st.dropped_slow,
+                st.dropped_protocol,
+                st.dropped_stalled,
+                st.refused,
+                s.config.max_clients,
+            ),
             Duration::from_secs(1),
         );
         st
@@ -1072,6 +1072,101 @@ mod tests {
              {longest_publish:?}",
             n as f64 * 106e-6
         );
+    }
+
+    #[test]
+    fn issue10_a_message_left_unfinished_is_timed_out_but_a_pure_reader_stays() {
+        let mut config = loopback();
+        config.message_timeout = Duration::from_millis(300);
+        let server = IgtlServer::bind(config).unwrap();
+        let mut reader = TcpStream::connect(server.local_addr()).unwrap();
+        reader
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let query = encode(&Packet::new("", Message::GetStatus)).unwrap();
+        let mut partial = TcpStream::connect(server.local_addr()).unwrap();
+        let mut trickle = TcpStream::connect(server.local_addr()).unwrap();
+        wait_for(|| server.client_count() == 3);
+        partial.write_all(&query[..20]).unwrap();
+        // One byte every 100 ms: progress, but the message is not whole in 300 ms.
+        for b in &query[..12] {
+            if trickle.write_all(std::slice::from_ref(b)).is_err() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        wait_for(|| server.stats().dropped_stalled == 2);
+        // The client that only reads has sent nothing for over a second: it stays.
+        assert_eq!(server.client_count(), 1);
+        server.publish(&pose(), 0.0);
+        assert!(matches!(
+            read_packet(&mut reader).message,
+            Message::Transform(_)
+        ));
+        let stats = server.shutdown();
+        assert_eq!((stats.dropped_protocol, stats.dropped_slow), (0, 0));
+    }
+
+    #[test]
+    fn issue10_a_query_then_a_half_close_gets_its_answer() {
+        let server = IgtlServer::bind(loopback()).unwrap();
+        for _ in 0..20 {
+            let mut c = TcpStream::connect(server.local_addr()).unwrap();
+            c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
+            c.write_all(&encode(&Packet::new("", Message::GetStatus)).unwrap())
+                .unwrap();
+            c.shutdown(Shutdown::Write).unwrap();
+            assert!(matches!(read_packet(&mut c).message, Message::Status(_)));
+            // Then the server closes: the end of the stream, not a reset.
+            let mut rest = Vec::new();
+            c.read_to_end(&mut rest).unwrap();
+            assert!(rest.is_empty());
+        }
+        wait_for(|| server.stats().disconnected == 20);
+        let stats = server.shutdown();
+        assert_eq!(stats.queries_answered, 20);
+        assert_eq!(stats.dropped_slow, 0, "a client that leaves is not slow");
+    }
+
+    #[test]
+    fn issue10_refused_clients_are_counted_and_timestamps_strictly_increase() {
+        let mut config = loopback();
+        config.max_clients = 1;
+        config.epoch_unix_s = Some(1_700_000_000.0);
+        let server = IgtlServer::bind(config).unwrap();
+        let mut first = TcpStream::connect(server.local_addr()).unwrap();
+        first
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        wait_for(|| server.client_count() == 1);
+        let mut second = TcpStream::connect(server.local_addr()).unwrap();
+        second
+            .set_read_timeout(Some(Duration::from_secs(10)))
+            .unwrap();
+        let mut rest = Vec::new();
+        let _ = second.read_to_end(&mut rest);
+        assert!(rest.is_empty());
+        wait_for(|| server.stats().refused == 1);
+        // Three poses within one tick of the clock (an unpaced source): three stamps.
+        server.set_epoch_unix_s(1_800_000_000.0);
+        for _ in 0..3 {
+            server.publish(&pose(), 1.0);
+        }
+        let mut d = StreamDecoder::new(1 << 16);
+        let mut stamps = Vec::new();
+        let mut buf = [0u8; 512];
+        while stamps.len() < 3 {
+            match d.next_packet().unwrap() {
+                Some(p) => stamps.push(p.timestamp),
+                None => {
+                    let n = first.read(&mut buf).unwrap();
+                    assert!(n > 0);
+                    d.push(&buf[..n]);
+                }
+            }
+        }
+        assert_eq!(stamps[0], Timestamp::from_unix_s(1_800_000_001.0));
+        assert!(stamps[0] < stamps[1] && stamps[1] < stamps[2], "{stamps:?}");
     }
 
     #[test]

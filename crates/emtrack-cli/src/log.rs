@@ -121,7 +121,9 @@ pub fn line_waiting(text: std::fmt::Arguments<'_>, timeout: Duration) {
 
 /// Lines dropped so far because stderr did not keep up.
 pub fn dropped() -> u64 {
-    LOGGER.get().map_or(0, |l| l.dropped.load(Ordering::Relaxed))
+    LOGGER
+        .get()
+        .map_or(0, |l| l.dropped.load(Ordering::Relaxed))
 }
 
 /// Waits up to `timeout` for the queued lines to be written (before the process prints

@@ -5,11 +5,13 @@
 //! Timestamps: stream time 0 is the moment the first pose is due, after
 //! `--wait-clients` (the server's epoch is set then), so a header timestamp is the wall
 //! clock time the pose was due. A paced source sends each pose when due; one that falls
-//! more than a period behind (a slow machine, a stalled live input) is re-timed from the
-//! present instead of bursting to catch up, so timestamps stay within one period of the
-//! wall clock and strictly increasing, across `--loop` too.
+//! behind (a slow machine, a stalled live input) catches up, its late poses stamped no
+//! earlier than one period before they are sent, and after more than a second behind
+//! it is re-timed from the present. Timestamps stay within one period of the wall clock
+//! and strictly increase, across `--loop` too. Unpaced, a capture's poses carry their
+//! frame times and other poses the time they were produced.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
@@ -54,6 +56,12 @@ pub fn install_signal_handlers() -> anyhow::Result<Arc<AtomicBool>> {
 
 /// Longest a wait goes without looking at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// A paced source that falls behind sends its late poses at once to catch up, stamped
+/// no more than one period before the present; beyond this lag it is re-timed from the
+/// present instead (a stalled machine or input does not end in a burst that would
+/// overflow the clients' queues).
+const MAX_CATCH_UP_S: f64 = 1.0;
 
 /// How a source is paced.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -133,7 +141,7 @@ impl Clock {
         }
         let mut due_s = source_s + self.shift_s;
         let late_s = start.elapsed().as_secs_f64() - due_s;
-        if late_s > period_s.max(1e-3) {
+        if late_s > MAX_CATCH_UP_S {
             self.shift_s += late_s;
             due_s += late_s;
         }
@@ -143,7 +151,8 @@ impl Clock {
             }
             let now_s = start.elapsed().as_secs_f64();
             if now_s >= due_s {
-                return Some(due_s);
+                // Catching up, the pose is stamped no earlier than one period before now.
+                return Some(due_s.max(now_s - period_s));
             }
             std::thread::sleep(Duration::from_secs_f64(due_s - now_s).min(STOP_POLL));
         }
@@ -166,7 +175,12 @@ pub struct PoseStream<'a> {
 
 impl<'a> PoseStream<'a> {
     /// A stream paced by `pace` that ends after `limit` poses, if given.
-    pub fn new(server: &'a IgtlServer, stop: &'a AtomicBool, pace: Pace, limit: Option<u64>) -> Self {
+    pub fn new(
+        server: &'a IgtlServer,
+        stop: &'a AtomicBool,
+        pace: Pace,
+        limit: Option<u64>,
+    ) -> Self {
         Self {
             server,
             stop,
@@ -282,7 +296,7 @@ impl CaptureSource {
 }
 
 fn read_capture(
-    path: &PathBuf,
+    path: &Path,
     options: &CaptureArgs,
     tracking: &TrackingArgs,
     repeat: bool,

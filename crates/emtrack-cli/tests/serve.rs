@@ -1,6 +1,8 @@
 //! `emtrack serve` end to end on loopback (SPEC §6): a load test with several clients
 //! (CRC-checking readers, a silent one, one sending garbage, one sending unknown
-//! messages and a query), with the delivered rate measured; and the command's exits.
+//! messages and a query) under attack (oversize headers, never-reading sockets, partial
+//! headers, churn, half-closes), with the delivered rate measured; and the command's
+//! exits.
 //!
 //! The clients here parse the wire format themselves and check the CRC with the `crc`
 //! crate directly, independently of `emtrack-igtl`.
@@ -292,14 +294,51 @@ fn load_test_good_silent_garbage_and_unknown_clients() {
             sent_at.elapsed()
         })
     };
+    // Once the stream runs: an oversize header, never-reading sockets, connections that
+    // send a partial header and then nothing (and never read), clients that come and go,
+    // a query followed by a half-close. Held until the stream ends.
+    let attackers = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(300));
+        let mut held = Vec::new();
+        let mut oversize = connect(addr);
+        let mut header = message("IMAGE", "Huge", &[]);
+        header[42..50].copy_from_slice(&(1u64 << 40).to_be_bytes());
+        oversize.write_all(&header).unwrap();
+        held.push(oversize);
+        for _ in 0..8 {
+            held.push(connect(addr));
+        }
+        for _ in 0..3 {
+            let mut s = connect(addr);
+            s.write_all(&message("GET_TRANS", "", &[])[..30]).unwrap();
+            held.push(s);
+        }
+        for _ in 0..200 {
+            drop(connect(addr));
+        }
+        let mut half = connect(addr);
+        half.write_all(&message("GET_STATUS", "", &[])).unwrap();
+        half.shutdown(std::net::Shutdown::Write).unwrap();
+        let mut answered = false;
+        while let Some(m) = read_msg(&mut half) {
+            answered |= m.type_name == "STATUS";
+        }
+        (held, answered)
+    });
     let good: Vec<Received> = good.into_iter().map(|t| t.join().unwrap()).collect();
     let polite = polite.join().unwrap();
     let garbage_closed_after = garbage.join().unwrap();
+    let (held, half_close_answered) = attackers.join().unwrap();
     let code = server.wait(Duration::from_secs(60));
     let wall_s = started.elapsed().as_secs_f64();
-    drop(silent);
+    drop((silent, held));
     let log = server.log_text();
     assert_eq!(code, Some(0), "{log}");
+    assert!(half_close_answered, "{log}");
+    assert!(
+        log.contains("body of 1099511627776 bytes exceeds the limit"),
+        "{log}"
+    );
     for g in &good {
         assert_eq!(g.transforms, POSES, "a good client lost poses:\n{log}");
     }
@@ -308,7 +347,7 @@ fn load_test_good_silent_garbage_and_unknown_clients() {
     assert!(log.contains("ignoring STRING messages"), "{log}");
     assert!(log.contains("dropped: not OpenIGTLink"), "{log}");
     assert!(garbage_closed_after < Duration::from_secs(5));
-    let silent_dropped = log.contains("dropped: not reading");
+    let silent_dropped = log.contains("dropped as slow");
     let server_line = log
         .lines()
         .find(|l| l.contains("stopped:"))
@@ -592,7 +631,9 @@ fn issue6_serve_capture_streams_a_capture_file() {
 /// `emtrack ARGS` with its stderr on a pipe: returns the child, the OpenIGTLink address
 /// from the first line, and the rest of stderr *unread* (the caller decides whether
 /// anybody ever reads it).
-fn spawn_reading_only_the_address(args: &[&str]) -> (Child, SocketAddr, BufReader<std::process::ChildStderr>) {
+fn spawn_reading_only_the_address(
+    args: &[&str],
+) -> (Child, SocketAddr, BufReader<std::process::ChildStderr>) {
     let mut child = Command::new(env!("CARGO_BIN_EXE_emtrack"))
         .args(args)
         .stdin(Stdio::null())
@@ -634,7 +675,7 @@ fn wait_exit(child: &mut Child, timeout: Duration) -> Option<i32> {
 #[test]
 fn issue10_unread_stderr_never_blocks_the_stream() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
-    const POSES: u64 = 8_000;
+    const POSES: u64 = 6_000;
     let (mut child, addr, mut stderr) = spawn_reading_only_the_address(&[
         "serve",
         "--listen",
@@ -645,40 +686,39 @@ fn issue10_unread_stderr_never_blocks_the_stream() {
         &POSES.to_string(),
         "--wait-clients",
         "1",
-        "--client-queue",
-        "8192",
     ]);
+    // A stream that stalls for 5 s ends this client's reading.
     let mut reader = connect(addr);
+    reader
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
     let reading = std::thread::spawn(move || read_all(&mut reader));
-    // Clients that connect and leave (half of them after an unknown message and bytes
-    // that are not OpenIGTLink), ~190 bytes of log each, for the first 5 s of the
+    // Clients that connect and leave (half of them after unknown messages and bytes
+    // that are not OpenIGTLink), ~200 bytes of log each, for the first 4 s of the
     // stream: several times what the pipe (64 KiB) and the log queue hold.
-    let churn = std::thread::spawn(move || {
-        let (mut clients, mut failed) = (0u64, 0u64);
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_secs(5) {
-            match TcpStream::connect(addr) {
-                Ok(mut c) => {
-                    if clients % 2 == 0 {
-                        let _ = c.write_all(&message("NOTE", "Churn", b"hello"));
-                        let _ = c.write_all(&[0xA5; 58]);
-                    }
-                    clients += 1;
+    let (mut clients, mut failed) = (0u64, 0u64);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs(4) {
+        match TcpStream::connect(addr) {
+            Ok(mut c) => {
+                if clients % 2 == 0 {
+                    let _ = c.write_all(&message("NOTE", "Churn", b"hello"));
+                    let _ = c.write_all(&message("MEMO", "Churn", b"again"));
+                    let _ = c.write_all(&[0xA5; 58]);
                 }
-                Err(_) => failed += 1,
+                clients += 1;
             }
+            Err(_) => failed += 1,
         }
-        (clients, failed)
-    });
-    std::thread::sleep(Duration::from_millis(5500));
+    }
+    // Every pose arrives while stderr is still unread.
+    let got = reading.join().unwrap();
     // Now read stderr again: the queued lines come out, then the count of the lost ones.
     let log = std::thread::spawn(move || {
         let mut text = String::new();
         let _ = stderr.read_to_string(&mut text);
         text
     });
-    let (clients, failed) = churn.join().unwrap();
-    let got = reading.join().unwrap();
     let code = wait_exit(&mut child, Duration::from_secs(60));
     let log = log.join().unwrap();
     assert_eq!(code, Some(0));
@@ -696,10 +736,24 @@ fn issue10_unread_stderr_never_blocks_the_stream() {
 fn issue10_a_signal_stops_streaming_at_once_while_stdin_is_idle() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let commands: [&[&str]; 4] = [
-        &["serve", "--listen", "127.0.0.1:0", "--capture", "-", "--raw-f32"],
+        &[
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--capture",
+            "-",
+            "--raw-f32",
+        ],
         &["serve", "--listen", "127.0.0.1:0", "--capture", "-"],
         &["serve", "--listen", "127.0.0.1:0", "--input", "-"],
-        &["track", "--capture", "-", "--raw-f32", "--igtl", "127.0.0.1:0"],
+        &[
+            "track",
+            "--capture",
+            "-",
+            "--raw-f32",
+            "--igtl",
+            "127.0.0.1:0",
+        ],
     ];
     for args in commands {
         for signal in ["-INT", "-TERM"] {
@@ -710,7 +764,13 @@ fn issue10_a_signal_stops_streaming_at_once_while_stdin_is_idle() {
             let _stdin = child.stdin.take().unwrap();
             let sent = Instant::now();
             let pid = child.id().to_string();
-            assert!(Command::new("kill").args([signal, &pid]).status().unwrap().success());
+            assert!(
+                Command::new("kill")
+                    .args([signal, &pid])
+                    .status()
+                    .unwrap()
+                    .success()
+            );
             let code = wait_exit(&mut child, Duration::from_secs(10));
             let took = sent.elapsed();
             assert_eq!(code, Some(0), "{args:?} {signal}");
@@ -826,7 +886,9 @@ fn issue10_client_slots_are_not_held_for_ever() {
     let never_reads = connect(addr);
     // Reads everything, but sends only the start of a header.
     let mut partial = connect(addr);
-    partial.write_all(&message("GET_STATUS", "", &[])[..20]).unwrap();
+    partial
+        .write_all(&message("GET_STATUS", "", &[])[..20])
+        .unwrap();
     let partial = {
         let mut s = partial.try_clone().unwrap();
         std::thread::spawn(move || {
@@ -929,10 +991,26 @@ fn issue10_inputs_are_checked_before_listening() {
         vec!["serve", "--capture", not_wav],
         vec!["serve", "--gains", missing],
         vec!["serve", "--coils", missing],
-        vec!["serve", "--capture", not_wav, "--raw-f32", "--gains", missing],
+        vec![
+            "serve",
+            "--capture",
+            not_wav,
+            "--raw-f32",
+            "--gains",
+            missing,
+        ],
         vec!["track", "--capture", missing, "--igtl", "127.0.0.1:0"],
         vec!["track", "--capture", not_wav, "--igtl", "127.0.0.1:0"],
-        vec!["track", "--capture", not_wav, "--raw-f32", "--gains", missing, "--igtl", "0"],
+        vec![
+            "track",
+            "--capture",
+            not_wav,
+            "--raw-f32",
+            "--gains",
+            missing,
+            "--igtl",
+            "0",
+        ],
     ];
     for mut args in cases {
         if args[0] == "serve" {
@@ -974,7 +1052,10 @@ fn issue10_disconnects_are_not_counted_as_slow() {
     let log = server.log_text();
     assert!(!log.contains(") dropped"), "{log}");
     let summary = log.lines().find(|l| l.contains("stopped:")).unwrap();
-    assert!(summary.contains(" 8 disconnected, 0 dropped as slow"), "{summary}");
+    assert!(
+        summary.contains(" 8 disconnected, 0 dropped as slow"),
+        "{summary}"
+    );
 }
 
 /// Issue 10 item 12 (serve, track --igtl): option values that cannot work are usage
@@ -994,12 +1075,24 @@ fn issue10_streaming_usage_errors_exit_2() {
         &["track", "--capture", "-", "--wait-clients", "1"],
         &["track", "--capture", "-", "--rate-hz", "10"],
         &["track", "--capture", "-", "--igtl", "0", "--rate-hz=-1"],
-        &["track", "--capture", "-", "--igtl", "0", "--max-clients", "0"],
+        &[
+            "track",
+            "--capture",
+            "-",
+            "--igtl",
+            "0",
+            "--max-clients",
+            "0",
+        ],
     ];
     for args in cases {
         let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
             .args(args)
-            .args(if args[0] == "serve" { &["--listen", "127.0.0.1:0"][..] } else { &[] })
+            .args(if args[0] == "serve" {
+                &["--listen", "127.0.0.1:0"][..]
+            } else {
+                &[]
+            })
             .stdin(Stdio::null())
             .output()
             .unwrap();

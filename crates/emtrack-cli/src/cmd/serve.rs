@@ -119,10 +119,12 @@ fn open_records(path: &PathBuf) -> anyhow::Result<Records> {
         MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name.clone()).peekable();
     match records.peek() {
         None => bail!("{name}: no signal matrices"),
-        Some(Err(_)) => return Err(records.next().and_then(Result::err).map_or_else(
-            || anyhow::anyhow!("{name}: unreadable"),
-            anyhow::Error::from,
-        )),
+        Some(Err(_)) => {
+            return Err(records.next().and_then(Result::err).map_or_else(
+                || anyhow::anyhow!("{name}: unreadable"),
+                anyhow::Error::from,
+            ));
+        }
         Some(Ok(_)) => {}
     }
     Ok(records)
