@@ -54,6 +54,35 @@ pub fn install_signal_handlers() -> anyhow::Result<Arc<AtomicBool>> {
     Ok(stop)
 }
 
+/// `--wait-clients` beyond `--max-clients` would wait for ever.
+pub fn check_wait_clients(
+    wait_clients: usize,
+    igtl: &crate::cli_args::IgtlArgs,
+) -> anyhow::Result<()> {
+    if wait_clients > igtl.max_clients {
+        return Err(crate::cli_args::UsageError(format!(
+            "--wait-clients {wait_clients}: more than --max-clients {}",
+            igtl.max_clients
+        ))
+        .into());
+    }
+    Ok(())
+}
+
+/// Ends a stream: at the end of the source, clients get 2 s to receive what is queued
+/// for them; after a signal, half a second.
+pub fn shut_down(server: IgtlServer, stop: &AtomicBool) {
+    if stop.load(Ordering::Relaxed) {
+        crate::log::line_waiting(
+            format_args!("emtrack: signal received, shutting down"),
+            Duration::from_millis(100),
+        );
+        server.shutdown_with(Duration::from_millis(500));
+    } else {
+        server.shutdown();
+    }
+}
+
 /// Longest a wait goes without looking at the stop flag.
 const STOP_POLL: Duration = Duration::from_millis(50);
 

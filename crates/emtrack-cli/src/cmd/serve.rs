@@ -18,7 +18,9 @@ use crate::cmd::track::CaptureArgs;
 use crate::igtl_server::IgtlServer;
 use crate::log::log_line;
 use crate::sim::{Noise, demo_pose, simulate};
-use crate::streaming::{CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value};
+use crate::streaming::{
+    self, CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value,
+};
 
 /// Stream poses over OpenIGTLink: every connected client (3D Slicer's OpenIGTLinkIF,
 /// PLUS, pyigtl, …) receives a TRANSFORM per pose, rotation = the sensor's attitude Pᵀ,
@@ -97,18 +99,6 @@ impl Skipped {
     }
 }
 
-/// `--wait-clients` beyond `--max-clients` would wait for ever.
-pub fn check_wait_clients(wait_clients: usize, igtl: &IgtlArgs) -> anyhow::Result<()> {
-    if wait_clients > igtl.max_clients {
-        return Err(UsageError(format!(
-            "--wait-clients {wait_clients}: more than --max-clients {}",
-            igtl.max_clients
-        ))
-        .into());
-    }
-    Ok(())
-}
-
 /// A matrix file, opened and its first record read before the server binds.
 type Records = Peekable<MatrixReader<BufReader<File>>>;
 
@@ -146,7 +136,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 fn serve(args: &Args) -> anyhow::Result<()> {
-    check_wait_clients(args.wait_clients, &args.igtl)?;
+    streaming::check_wait_clients(args.wait_clients, &args.igtl)?;
     let stdin = args.input.as_ref().is_some_and(|p| p.as_os_str() == "-");
     let capture_stdin = args.capture.as_ref().is_some_and(|p| p.as_os_str() == "-");
     if (stdin || capture_stdin) && args.repeat {
@@ -203,10 +193,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             Source::Capture(capture) => stream_capture(args, &capture, &mut stream),
         }
     })();
-    if stop.load(std::sync::atomic::Ordering::Relaxed) {
-        log_line!("emtrack: signal received, shutting down");
-    }
-    server.shutdown();
+    streaming::shut_down(server, &stop);
     result
 }
 

@@ -246,9 +246,12 @@ fn track(args: &Args) -> anyhow::Result<()> {
 
 /// Records and an OpenIGTLink stream, paced and stopped as `serve` streams a capture.
 fn track_and_stream(args: &Args, addr: SocketAddr) -> anyhow::Result<()> {
-    crate::cmd::serve::check_wait_clients(args.wait_clients, &args.igtl_options)?;
+    crate::streaming::check_wait_clients(args.wait_clients, &args.igtl_options)?;
     let live = args.capture.as_os_str() == "-";
     let stop = install_signal_handlers()?;
+    // The gains and coil files are checked before binding, even when the capture's
+    // header is read later.
+    args.tracking.tracker()?;
     let capture = CaptureSource::spawn(&args.capture, &args.source, &args.tracking, false)?;
     // A file's header (and the gains) are checked before binding; standard input's
     // header may take a while, and a client should be able to connect meanwhile.
@@ -284,9 +287,6 @@ fn track_and_stream(args: &Args, addr: SocketAddr) -> anyhow::Result<()> {
         Ok(())
     })();
     let flushed = writer.flush();
-    if stop.load(std::sync::atomic::Ordering::Relaxed) {
-        log_line!("emtrack: signal received, shutting down");
-    }
-    server.shutdown();
+    crate::streaming::shut_down(server, &stop);
     result.and(flushed.map_err(Into::into))
 }
