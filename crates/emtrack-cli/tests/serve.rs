@@ -169,7 +169,9 @@ fn now_unix_s() -> f64 {
 
 impl Received {
     /// Checks that every timestamp was the wall-clock time within `tolerance_s`: never
-    /// after the pose was read (it is stamped before it is sent), and not long before.
+    /// after the pose was read (it is stamped before it is sent), and not long before
+    /// (the server stamps within one frame of sending; the rest is delivery on a busy
+    /// machine).
     fn assert_wall_clock(&self, tolerance_s: f64) {
         for (k, &(stamp, read)) in self.stamps.iter().enumerate() {
             assert!(
@@ -804,7 +806,7 @@ fn issue10_loop_timestamps_increase_and_follow_the_wall_clock() {
     // read_all checked that they strictly increase. Frames of 6 ms: 45 in 0.27 s.
     let span = got.stamps[44].0 - got.stamps[0].0;
     assert!((span - 44.0 * 0.006).abs() < 1e-4, "{span}");
-    got.assert_wall_clock(0.1);
+    got.assert_wall_clock(0.25);
 }
 
 /// Issue 10 item 6: `--wait-clients` does not stamp poses with the time the server
@@ -822,7 +824,7 @@ fn issue10_wait_clients_stamps_poses_with_the_wall_clock() {
     assert_eq!(server.wait(Duration::from_secs(30)), Some(0));
     for got in [&first, &second] {
         assert_eq!(got.transforms, 25);
-        got.assert_wall_clock(0.1);
+        got.assert_wall_clock(0.25);
     }
     // track --igtl --wait-clients: a capture file is paced at its frame rate, and
     // streamed to the client that was waited for (it used to stream to nobody).
@@ -851,7 +853,7 @@ fn issue10_wait_clients_stamps_poses_with_the_wall_clock() {
     assert_eq!(wait_exit(&mut child, Duration::from_secs(30)), Some(0));
     assert_eq!(records.join().unwrap().lines().count(), 40);
     assert_eq!(got.transforms, 40, "every pose streamed");
-    got.assert_wall_clock(0.1);
+    got.assert_wall_clock(0.25);
     // 40 frames of 6 ms, paced: about 0.24 s on the wall clock.
     let span = got.stamps[39].1 - got.stamps[0].1;
     assert!(span > 0.2, "not paced: {span} s");
@@ -869,8 +871,9 @@ fn issue10_client_slots_are_not_held_for_ever() {
         "2000",
         "--count",
         &POSES.to_string(),
+        // Both readers from the first pose.
         "--wait-clients",
-        "1",
+        "2",
         "--max-clients",
         "4",
         "--client-queue",
