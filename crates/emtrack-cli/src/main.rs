@@ -13,6 +13,7 @@ mod cli_args;
 mod cmd;
 mod igtl_server;
 mod log;
+mod output;
 mod sim;
 mod streaming;
 

@@ -363,15 +363,8 @@ fn read_capture(
                 }
             }
         }
-        if !repeat {
-            return;
-        }
-        let Some(last_s) = last_s else {
-            // Replaying a capture without a frame would spin for ever.
-            let _ = frames.send(Err(anyhow::anyhow!(
-                "{}: no complete frame",
-                path.display()
-            )));
+        // A pass without a frame ends the capture (replaying it would spin for ever).
+        let Some(last_s) = last_s.filter(|_| repeat) else {
             return;
         };
         base_s += last_s + period_s;

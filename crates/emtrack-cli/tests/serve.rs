@@ -976,19 +976,15 @@ fn issue10_inputs_are_checked_before_listening() {
     let dir = std::env::temp_dir().join(format!("emtrack-serve-inputs-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let missing = dir.join("missing.txt");
-    let empty = dir.join("empty.txt");
-    std::fs::write(&empty, "# nothing\n").unwrap();
     let not_wav = dir.join("not.wav");
     std::fs::write(&not_wav, b"RIFF....this is not a wave file").unwrap();
-    let (missing, empty, not_wav, dir_s) = (
+    let (missing, not_wav, dir_s) = (
         missing.to_str().unwrap(),
-        empty.to_str().unwrap(),
         not_wav.to_str().unwrap(),
         dir.to_str().unwrap(),
     );
     let cases: Vec<Vec<&str>> = vec![
         vec!["serve", "--input", missing],
-        vec!["serve", "--input", empty],
         vec!["serve", "--input", dir_s],
         vec!["serve", "--capture", missing],
         vec!["serve", "--capture", not_wav],
@@ -1029,6 +1025,66 @@ fn issue10_inputs_are_checked_before_listening() {
         assert!(!err.contains("listening"), "{args:?}: {err}");
         assert!(err.contains("emtrack: error:"), "{args:?}: {err}");
     }
+}
+
+/// Issue 10 item 15 (serve's part): empty input is a note on stderr and a success, as
+/// for `solve` and `track`, for every source; an empty file is found before binding.
+#[test]
+fn issue10_empty_input_is_a_note_for_serve_too() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-empty-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let empty = dir.join("empty.txt");
+    std::fs::write(&empty, "# nothing\n\n").unwrap();
+    let empty_raw = dir.join("empty.raw");
+    std::fs::write(&empty_raw, b"").unwrap();
+    let (empty, empty_raw) = (empty.to_str().unwrap(), empty_raw.to_str().unwrap());
+    let cases: [(&[&str], &str, bool); 6] = [
+        (&["serve", "--input", empty], empty, false),
+        (&["serve", "--input", empty, "--loop"], empty, false),
+        (&["serve", "--input", "-"], "<stdin>", true),
+        (
+            &["serve", "--capture", empty_raw, "--raw-f32"],
+            empty_raw,
+            true,
+        ),
+        (
+            &["serve", "--capture", empty_raw, "--raw-f32", "--loop"],
+            empty_raw,
+            true,
+        ),
+        (&["serve", "--capture", "-", "--raw-f32"], "<stdin>", true),
+    ];
+    for (args, name, listens) in cases {
+        let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+            .args(args)
+            .args(["--listen", "127.0.0.1:0"])
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {err}");
+        assert!(
+            err.contains(&format!("no records in {name}")),
+            "{args:?}: {err}"
+        );
+        assert_eq!(err.contains("listening"), listens, "{args:?}: {err}");
+    }
+    let o = Command::new(env!("CARGO_BIN_EXE_emtrack"))
+        .args([
+            "track",
+            "--capture",
+            empty_raw,
+            "--raw-f32",
+            "--igtl",
+            "127.0.0.1:0",
+        ])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(err.contains(&format!("no records in {empty_raw}")), "{err}");
 }
 
 /// Issue 10 item 18: clients that disconnect are counted and logged as disconnected,

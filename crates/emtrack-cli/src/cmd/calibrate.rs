@@ -2,7 +2,7 @@
 //! paper, eq. 18–20), from hardware parameters (eq. 1–2), or from any number of known
 //! poses by least squares; simulators for their inputs; and the accuracy study.
 
-use std::io::{BufRead, BufReader, Write};
+use std::io::{BufRead, BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -68,13 +68,27 @@ fn nonzero_distance(text: &str) -> Result<f64, String> {
     }
 }
 
+/// `--a`: [`nonzero_distance`], with a warning when implausibly large (mm for m?).
+fn distance_a(text: &str) -> Result<f64, String> {
+    let v = nonzero_distance(text)?;
+    crate::cli_args::warn_if_implausible_distance("--a", v);
+    Ok(v)
+}
+
+/// `--b`: as [`distance_a`].
+fn distance_b(text: &str) -> Result<f64, String> {
+    let v = nonzero_distance(text)?;
+    crate::cli_args::warn_if_implausible_distance("--b", v);
+    Ok(v)
+}
+
 #[derive(clap::Args, Debug)]
 pub struct ThreePointArgs {
     /// a in metres: P1 and P2 are at x = ±a.
-    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_a)]
     pub a: f64,
     /// b in metres: the points are at y = b.
-    #[arg(long, allow_hyphen_values = true, value_parser = nonzero_distance)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_b)]
     pub b: f64,
     /// Sign of Δz. The signals cannot tell it when a z coil may be reversed (auto picks
     /// the sign with fewer negative gains and refuses a tie).
@@ -88,8 +102,10 @@ pub struct ThreePointArgs {
     /// Input: three signal matrices (SPEC §5.1), or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
-    /// Calibration file to write (TOML, SPEC §5.2).
-    #[arg(long, short)]
+    /// Calibration file to write (TOML, SPEC §5.2), or - for standard output (the
+    /// summary then goes to stderr). A regular file is replaced atomically; a symbolic
+    /// link's target is written; a device or a named pipe is written in place.
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -110,10 +126,10 @@ pub enum ZSign {
 pub struct HardwareArgs {
     /// Hardware file (TOML): carrier_hz, optional permeability_h_per_m, three
     /// [[transmitter]] tables (turns, area_m2, current_a) and three [[receiver]] tables
-    /// (turns, area_m2, amplifier_gain), axes x, y, z in order.
+    /// (turns, area_m2, amplifier_gain), axes x, y, z in order; - for standard input.
     pub input: PathBuf,
-    /// Calibration file to write.
-    #[arg(long, short)]
+    /// Calibration file to write, or - for standard output (see `three-point --help`).
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -146,8 +162,8 @@ pub struct PointsArgs {
     /// or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
-    /// Calibration file to write.
-    #[arg(long, short)]
+    /// Calibration file to write, or - for standard output (see `three-point --help`).
+    #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
 }
 
@@ -160,10 +176,10 @@ pub enum Weights {
 #[derive(clap::Args, Debug)]
 pub struct SimThreePointArgs {
     /// a in metres.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_a)]
     pub a: f64,
     /// b in metres.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = distance_b)]
     pub b: f64,
     /// Transmitter centre in the lab frame, dx,dy,dz in metres.
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
@@ -171,8 +187,9 @@ pub struct SimThreePointArgs {
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    /// Noise on each signal matrix: SIGMA in signal units, or P% of each matrix's
+    /// largest element. (--noise is the old name, same meaning.)
+    #[arg(long = "matrix-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0")]
     pub noise: Noise,
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 1)]
@@ -181,8 +198,8 @@ pub struct SimThreePointArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct SimPointsArgs {
-    /// Number of poses.
-    #[arg(long, default_value_t = 40)]
+    /// Number of poses, at least 1.
+    #[arg(long, default_value_t = 40, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     pub count: usize,
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
@@ -191,8 +208,9 @@ pub struct SimPointsArgs {
     /// in the lab frame (p + Δ).
     #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true, default_value = "0,0,0")]
     pub offset: Vector3<f64>,
-    /// Noise: SIGMA in signal units, or P% of each matrix's largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0")]
+    /// Noise on each signal matrix: SIGMA in signal units, or P% of each matrix's
+    /// largest element. (--noise is the old name, same meaning.)
+    #[arg(long = "matrix-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0")]
     pub noise: Noise,
     /// Seed of the pose and noise generator.
     #[arg(long, default_value_t = 1)]
@@ -208,8 +226,8 @@ pub struct StudyArgs {
     /// Seed (same seed, same table).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Trials per cell.
-    #[arg(long, default_value_t = 20)]
+    /// Trials per cell, 1 to 100000.
+    #[arg(long, default_value_t = 20, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=100_000))]
     pub trials: usize,
 }
 
@@ -223,6 +241,9 @@ fn parse_vec3(text: &str) -> Result<Vector3<f64>, String> {
         return Err(format!(
             "{text:?}: expected three finite numbers x,y,z (metres)"
         ));
+    }
+    for x in &v {
+        crate::cli_args::warn_if_implausible_distance("--offset", *x);
     }
     Ok(Vector3::new(v[0], v[1], v[2]))
 }
@@ -239,6 +260,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 fn open_input(path: &Path) -> anyhow::Result<(Box<dyn BufRead>, String)> {
+    crate::cli_args::check_input_file(path)?;
     if path.as_os_str() == "-" {
         Ok((Box::new(BufReader::new(std::io::stdin())), "<stdin>".into()))
     } else {
@@ -280,6 +302,16 @@ fn provenance(cal: &mut CalibrationFile, method: &str, source: &str) {
         text(concat!("emtrack ", env!("CARGO_PKG_VERSION"))),
     );
     cal.extra.insert("source".into(), text(source));
+}
+
+/// Where the human summary of a calibration goes: stdout, or stderr when the file
+/// itself is written to stdout (`--output -`), so that stdout is the file alone.
+fn summary_out(output: &Path) -> Box<dyn Write> {
+    if crate::output::is_stdout(output) {
+        Box::new(std::io::stderr())
+    } else {
+        Box::new(std::io::stdout().lock())
+    }
 }
 
 fn gains_of(m: &Matrix3<f64>, what: &str) -> anyhow::Result<GainMatrix> {
@@ -349,6 +381,10 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
              or pass --allow-zero-dx to fit the gains from P1 and P2 (x = ±a) alone"
         );
     }
+    crate::cli_args::warn_if_implausible_distance(
+        "three-point: fitted transmitter offset |Δ|",
+        fit.offset_m.norm(),
+    );
     let mut cal = CalibrationFile::new(gains_of(&fit.gains, &name)?);
     cal.transmitter_offset_m = Some([fit.offset_m.x, fit.offset_m.y, fit.offset_m.z]);
     provenance(&mut cal, "three-point", &name);
@@ -374,7 +410,7 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         "closed_form_offset_m".into(),
         vec3(&res.closed_form_offset_m),
     );
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
     let worst = fit.gain_std_err.component_div(&fit.gains.abs()).max();
     if worst > 0.05 {
         eprintln!(
@@ -383,11 +419,11 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
         );
     }
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "three-point calibration (the paper, eq. 18–20, polished on 27 numbers): {}",
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(&mut out, &fit.gains, Some(&fit.gain_std_err))?;
     let (o, e) = (fit.offset_m, fit.offset_std_err_m);
@@ -405,9 +441,11 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
 }
 
 fn run_hardware(args: &HardwareArgs) -> anyhow::Result<()> {
-    let name = args.input.display().to_string();
-    let text_in =
-        std::fs::read_to_string(&args.input).with_context(|| format!("cannot read {name}"))?;
+    let (mut reader, name) = open_input(&args.input)?;
+    let mut text_in = String::new();
+    reader
+        .read_to_string(&mut text_in)
+        .with_context(|| format!("cannot read {name}"))?;
     let hw = emtrack_io::hardware_file::parse_hardware(&text_in)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let err = |e: emtrack_core::GainError| anyhow::anyhow!("{name}: {e}");
@@ -432,13 +470,13 @@ fn run_hardware(args: &HardwareArgs) -> anyhow::Result<()> {
         "permeability_h_per_m".into(),
         float(hw.permeability_h_per_m),
     );
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "gains from hardware (eq. 1–2): {}",
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     writeln!(
         out,
@@ -605,9 +643,9 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
             text("C_x = 1 (only K·Cᵀ is observable)"),
         );
     }
-    cal.save(&args.output)?;
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "least squares, {} gains{}, {} of {} points: {}",
@@ -619,7 +657,7 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
         },
         fit.points,
         all.len(),
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(&mut out, &fit.gains, Some(&fit.gain_std_err))?;
     if args.fit_offset {
@@ -655,20 +693,6 @@ fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
-}
-
-/// Writes `text` to `path` atomically (a temporary file beside it, then renamed).
-fn write_atomic(path: &Path, text: &str) -> anyhow::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp{}", std::process::id()));
-    let result = std::fs::write(&tmp, text).and_then(|()| std::fs::rename(&tmp, path));
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// `calibrate points --fit-coils`: the characterization fit, written as a coil file.
@@ -778,15 +802,15 @@ fn run_fit_coils(
     // What is written must load.
     emtrack_io::coils_from_toml_str(&out_text, &args.output.display().to_string())
         .map_err(|e| anyhow::anyhow!("internal: the fitted coil file does not load: {e}"))?;
-    write_atomic(&args.output, &out_text)?;
+    crate::output::write_text(&args.output, &out_text)?;
 
-    let mut out = std::io::stdout().lock();
+    let mut out = summary_out(&args.output);
     writeln!(
         out,
         "coil characterization (gains, centres, axes; 39 unknowns), {} points, {} iterations: {}",
         fit.points,
         fit.iterations,
-        args.output.display()
+        crate::output::display_name(&args.output)
     )?;
     print_gains(
         &mut out,
@@ -1139,9 +1163,6 @@ pub fn study(seed: u64, trials: usize) -> String {
 }
 
 fn run_study(args: &StudyArgs) -> anyhow::Result<()> {
-    if args.trials == 0 {
-        bail!("--trials 0: nothing to study");
-    }
     let mut out = std::io::stdout().lock();
     writeln!(
         out,

@@ -2,6 +2,7 @@
 //! raw receiver samples along the built-in trajectory, demodulated and tracked with the
 //! isotropic and the anisotropic model.
 
+use std::io::Write;
 use std::time::Instant;
 
 use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
@@ -16,11 +17,13 @@ use crate::sim::{ErrorStats, Noise, demo_trajectory};
 /// isotropic and the anisotropic model, and print an accuracy summary.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Number of poses (frames) along the trajectory.
-    #[arg(long, default_value_t = 2000)]
+    /// Number of poses (frames) along the trajectory, 1 to 50000 (the demo holds its
+    /// whole capture in memory, 7.2 kB per pose).
+    #[arg(long, default_value_t = 2000, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=MAX_POSES))]
     pub poses: usize,
-    /// White noise per sample: SIGMA in signal units or P% of the full scale.
-    #[arg(long, value_parser = Noise::parse, default_value = "0.02%")]
+    /// White noise per raw sample: SIGMA in signal units or P% of the full scale.
+    /// (--noise is the old name, same meaning.)
+    #[arg(long = "sample-noise", visible_alias = "noise", value_name = "SIGMA|P%", value_parser = Noise::parse, default_value = "0.02%")]
     pub noise: Noise,
     /// 50 Hz mains hum (peak): signal units or P% of the full scale.
     #[arg(long, value_parser = Noise::parse, default_value = "1%")]
@@ -29,6 +32,9 @@ pub struct Args {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
+
+/// Most poses of a demo run.
+const MAX_POSES: u64 = 50_000;
 
 impl Default for Args {
     fn default() -> Self {
@@ -126,7 +132,6 @@ pub fn track(
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
-    anyhow::ensure!(args.poses > 0, "--poses must be at least 1");
     let start = Instant::now();
     let framing = Framing::default();
     let gains = GainMatrix::paper_simulation();
@@ -138,67 +143,84 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let plain = track(&samples, framing, Detector::PlainLockIn, &gains, &truth);
     let elapsed = start.elapsed();
     let fs = DEFAULT_FULL_SCALE;
-    println!("emtrack demo: the paper's hardware (Table 1 gains), dipole model, simulated");
-    println!(
+    let mut out = std::io::stdout().lock();
+    writeln!(
+        out,
+        "emtrack demo: the paper's hardware (Table 1 gains), dipole model, simulated"
+    )?;
+    writeln!(
+        out,
         "  {} poses along a figure-eight 0.16–0.44 m in front of the transmitter,",
         args.poses
-    );
-    println!("  turning ±60° yaw, ±40° pitch, ±90° roll, one pose per 6 ms frame;");
-    println!(
+    )?;
+    writeln!(
+        out,
+        "  turning ±60° yaw, ±40° pitch, ±90° roll, one pose per 6 ms frame;"
+    )?;
+    writeln!(
+        out,
         "  receiver sampled at {} kHz, 16-bit (full scale {fs}), {} kHz carrier, slots of {} samples",
         framing.sample_rate_hz / 1e3,
         framing.carrier_hz / 1e3,
         framing.slot_samples
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  ({} settle), carrier phase {PHASE_DEG}° unknown to the tracker; noise σ = {:.0} per sample,",
         framing.settle_samples,
         amplitude(args.noise, fs)
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  50 Hz hum {:.0} peak, settle transient τ = {TRANSIENT_TAU} samples; seed {}",
         amplitude(args.hum, fs),
         args.seed
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  {} raw samples → least-squares lock-in → signal matrices → closed form (eq. 7–17) → poses\n",
         samples.len()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  {:<34} {:>12} {:>12} {:>12} {:>12}",
         "model", "pos RMS mm", "pos max mm", "att RMS °", "att max °"
-    );
+    )?;
     for (name, s) in [
         ("isotropic (362.36 on every pair)", &iso),
         ("anisotropic (Table 1 gains)", &aniso),
         ("  same, plain lock-in (hum leaks)", &plain),
     ] {
-        println!(
+        writeln!(
+            out,
             "  {:<34} {:>12.3} {:>12.3} {:>12.3} {:>12.3}",
             name,
             s.position_m.rms() * 1e3,
             s.position_m.max() * 1e3,
             s.attitude_rad.rms().to_degrees(),
             s.attitude_rad.max().to_degrees()
-        );
+        )?;
         if s.failures > 0 {
-            println!("    ({} poses could not be solved)", s.failures);
+            writeln!(out, "    ({} poses could not be solved)", s.failures)?;
         }
         if s.clipped_frames > 0 {
-            println!("    ({} frames had clipped samples)", s.clipped_frames);
+            writeln!(out, "    ({} frames had clipped samples)", s.clipped_frames)?;
         }
     }
-    println!(
+    writeln!(
+        out,
         "\n  The anisotropic model cuts the position RMS by {:.0}× and the attitude RMS by {:.0}×;",
         iso.position_m.rms() / aniso.position_m.rms(),
         iso.attitude_rad.rms() / aniso.attitude_rad.rms()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "  what remains is measurement noise. ({:.2} s)",
         elapsed.as_secs_f64()
-    );
-    println!(
+    )?;
+    writeln!(
+        out,
         "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track --capture c.wav`."
-    );
+    )?;
     Ok(())
 }

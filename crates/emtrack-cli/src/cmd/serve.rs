@@ -8,9 +8,10 @@ use std::path::PathBuf;
 use std::sync::mpsc::sync_channel;
 use std::time::Duration;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use emtrack_core::{GainMatrix, Tracker};
 use emtrack_io::MatrixReader;
+use emtrack_io::matrix_input::no_records_note;
 use rand::{SeedableRng, rngs::StdRng};
 
 use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
@@ -102,28 +103,34 @@ impl Skipped {
 /// A matrix file, opened and its first record read before the server binds.
 type Records = Peekable<MatrixReader<BufReader<File>>>;
 
-fn open_records(path: &PathBuf) -> anyhow::Result<Records> {
+/// The records of a matrix file, its first one read; `None` when it has none.
+fn open_records(path: &PathBuf) -> anyhow::Result<Option<Records>> {
     let name = path.display().to_string();
+    crate::cli_args::check_input_file(path)?;
     let file = File::open(path).with_context(|| format!("cannot open {name}"))?;
     let mut records =
         MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name.clone()).peekable();
     match records.peek() {
-        None => bail!("{name}: no signal matrices"),
+        None => return Ok(None),
         Some(Err(_)) => {
-            return Err(records.next().and_then(Result::err).map_or_else(
-                || anyhow::anyhow!("{name}: unreadable"),
-                anyhow::Error::from,
-            ));
+            if let Some(Err(e)) = records.next() {
+                return Err(e.into());
+            }
         }
         Some(Ok(_)) => {}
     }
-    Ok(records)
+    Ok(Some(records))
+}
+
+/// Nothing to stream: said on stderr, as `solve` and `track` do; not an error.
+fn note_no_records(name: &str) {
+    log_line!("emtrack: {}", no_records_note(name));
 }
 
 /// The pose source, checked before the server binds.
 enum Source {
     Demo(Tracker),
-    File(Tracker, Records),
+    File(Tracker, Box<Records>),
     Stdin(Tracker),
     Capture(CaptureSource),
 }
@@ -161,7 +168,13 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         }
         (None, None) => Source::Demo(tracker),
         (Some(_), None) if stdin => Source::Stdin(tracker),
-        (Some(path), None) => Source::File(tracker, open_records(path)?),
+        (Some(path), None) => match open_records(path)? {
+            Some(records) => Source::File(tracker, Box::new(records)),
+            None => {
+                note_no_records(&path.display().to_string());
+                return Ok(());
+            }
+        },
     };
     let server = IgtlServer::bind(args.igtl.config(args.listen))
         .with_context(|| format!("cannot listen on {}", args.listen))?;
@@ -188,7 +201,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         }
         match source {
             Source::Demo(tracker) => stream_demo(args, tracker, &mut stream),
-            Source::File(tracker, records) => stream_file(args, records, tracker, &mut stream),
+            Source::File(tracker, records) => stream_file(args, *records, tracker, &mut stream),
             Source::Stdin(tracker) => stream_stdin(tracker, &mut stream),
             Source::Capture(capture) => stream_capture(args, &capture, &mut stream),
         }
@@ -244,7 +257,11 @@ fn stream_file(
         if !args.repeat || stream.done() {
             return Ok(());
         }
-        records = open_records(path)?;
+        records = match open_records(path)? {
+            Some(records) => records,
+            // Emptied between two passes.
+            None => return Ok(()),
+        };
     }
 }
 
@@ -265,14 +282,19 @@ fn stream_stdin(mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result
         })
         .context("cannot start the input thread")?;
     let mut skipped = Skipped { n: 0 };
+    let mut records = 0u64;
     while !stream.done() {
         let Some(item) = stream.recv(&rx) else { break };
         let (line, s) = item?;
+        records += 1;
         let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
             Ok(solved) => stream.publish(&solved.pose, t_s),
             Err(e) => skipped.report("<stdin>", line, &e),
         }
+    }
+    if records == 0 && !stream.stopped() {
+        note_no_records("<stdin>");
     }
     Ok(())
 }
@@ -308,7 +330,12 @@ fn stream_capture(
         }
     }
     if frames == 0 && !stream.stopped() {
-        bail!("{}: no complete frame", path.display());
+        let name = if path.as_os_str() == "-" {
+            "<stdin>".to_string()
+        } else {
+            path.display().to_string()
+        };
+        note_no_records(&name);
     }
     Ok(())
 }
