@@ -694,9 +694,14 @@ fn start_client(s: &Arc<Shared>, stream: TcpStream, peer: SocketAddr) -> std::io
 }
 
 /// Kernel send buffer of a client socket. Left to autotuning, Linux lets it grow to
-/// 4 MiB: a client that never reads would absorb 40 000 poses (13 minutes at 50 Hz)
-/// before its writes block and it is dropped as slow. 64 KiB is still 600 poses, or
-/// more than a second at the fastest paced rates, of slack for a client that reads.
+/// 4 MiB per client: 40 000 poses (13 minutes at 50 Hz) that a client that never reads
+/// absorbs before its writes block and it is dropped as slow. 64 KiB (600 poses, more
+/// than a second at the fastest paced rates, of slack for a client that reads) bounds
+/// what such a client costs here. What it costs beyond that is its own receive buffer,
+/// which its kernel may grow (Linux: up to `net.ipv4.tcp_rmem`'s maximum, 6 MiB by
+/// default): at 50 Hz it keeps its slot for minutes, at kilohertz rates for seconds;
+/// nothing on the sending side can tell a client that reads from one whose kernel
+/// buffers.
 const SEND_BUFFER_BYTES: i32 = 64 * 1024;
 
 #[cfg(unix)]
