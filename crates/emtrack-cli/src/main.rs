@@ -12,8 +12,10 @@ mod capture;
 mod cli_args;
 mod cmd;
 mod igtl_server;
+mod log;
 mod output;
 mod sim;
+mod streaming;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
 ///
