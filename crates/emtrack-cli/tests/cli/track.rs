@@ -7,8 +7,7 @@ use std::process::{Output, Stdio};
 
 use serde_json::Value;
 
-mod common;
-use common::{emtrack, run};
+use crate::common::{emtrack, run};
 
 fn ok(o: &Output) -> &Output {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));

@@ -4,8 +4,7 @@
 use std::path::PathBuf;
 use std::process::Output;
 
-mod common;
-use common::run;
+use crate::common::run;
 
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()

@@ -4,8 +4,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-mod common;
-use common::run;
+use crate::common::run;
 
 fn ok(args: &[&str], stdin: &str) -> String {
     let o = run(args, stdin);
@@ -503,7 +502,7 @@ fn issue3_points_refuses_too_few_and_bad_lines() {
 }
 
 /// The example of the docs is the one tested.
-const HARDWARE: &str = include_str!("../../../docs/hardware.example.toml");
+const HARDWARE: &str = include_str!("../../../../docs/hardware.example.toml");
 
 #[test]
 fn issue3_hardware_gains() {

@@ -5,8 +5,7 @@ use std::process::{Output, Stdio};
 
 use serde_json::Value;
 
-mod common;
-use common::{emtrack, run};
+use crate::common::{emtrack, run};
 
 fn stdout(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).unwrap()

@@ -3,8 +3,7 @@
 
 use serde_json::Value;
 
-mod common;
-use common::run;
+use crate::common::run;
 
 fn ok(args: &[&str], stdin: &str) -> String {
     let o = run(args, stdin);

@@ -1,0 +1,12 @@
+//! The integration tests of this crate in one test binary: one link instead of one
+//! per file, which is most of `cargo test`'s build time. Run one file's tests with
+//! `cargo test --test core <module>::`.
+
+mod calibration;
+mod coil_fit;
+mod coils;
+mod degenerate;
+mod eigen;
+mod reference;
+mod refine;
+mod round_trip;
