@@ -1,11 +1,11 @@
-//! The integration tests of this crate in one test binary: one link instead of one
-//! per file, which is most of `cargo test`'s build time. Run one file's tests with
+//! The integration tests of this crate in one test binary (one link instead of one per
+//! file: a shorter `cargo test` build). Run one file's tests with
 //! `cargo test --test cli <module>::`.
 
-#[path = "../common/mod.rs"]
-mod common;
 mod calibrate;
 mod cli;
 mod coils;
+#[path = "../common/mod.rs"]
+mod common;
 mod inputs;
 mod track;

@@ -1,5 +1,5 @@
-//! The integration tests of this crate in one test binary: one link instead of one
-//! per file, which is most of `cargo test`'s build time. Run one file's tests with
+//! The integration tests of this crate in one test binary (one link instead of one per
+//! file: a shorter `cargo test` build). Run one file's tests with
 //! `cargo test --test io <module>::`.
 
 mod fuzz_coils;
