@@ -167,7 +167,8 @@ fn parse_fmt(f: &[u8]) -> Result<(u16, u32, Encoding), WavError> {
     let sample_rate_hz = u32_at(f, 4);
     let block_align = u16_at(f, 12);
     let bits = u16_at(f, 14);
-    let mut container_bits = bits.div_ceil(8) * 8;
+    // u32: a header's 16-bit sample width near u16::MAX rounds up past it.
+    let mut container_bits = u32::from(bits).div_ceil(8) * 8;
     if tag == 0xFFFE {
         if f.len() < 40 {
             return Err(WavError::Invalid(format!(
@@ -190,7 +191,7 @@ fn parse_fmt(f: &[u8]) -> Result<(u16, u32, Encoding), WavError> {
         // wBitsPerSample is the container; valid bits are left-justified in it, so the
         // container's full scale is the sample's.
         tag = sub as u16;
-        container_bits = bits;
+        container_bits = u32::from(bits);
     }
     if channels == 0 {
         return Err(WavError::Invalid("0 channels".into()));

@@ -547,3 +547,24 @@ fn hound_written_wavs_read_back() {
     let (h, s, _) = read_all(&bytes, 10.0, 1);
     assert_eq!((h.encoding, s), (Encoding::F32, vec![0.5, -1.25, 3.0]));
 }
+
+/// Found by the header fuzzer: a sample width near `u16::MAX` overflowed the container
+/// width (`bits.div_ceil(8) * 8` in 16 bits) and panicked instead of being refused.
+#[test]
+fn fuzz_found_a_sample_width_near_u16_max_is_refused_not_an_overflow() {
+    for bits in [65_535u16, 65_529, 65_528] {
+        for tag in [1u16, 3, 0x55] {
+            let bytes = wav(
+                None,
+                &[chunk(b"fmt ", &fmt_body(tag, 3, 48_000, 12, bits))],
+                0,
+                &[],
+            );
+            let err = read_header(&mut Cursor::new(bytes)).unwrap_err();
+            assert!(
+                matches!(err, WavError::Unsupported(_) | WavError::Invalid(_)),
+                "{bits}-bit, tag {tag}: {err}"
+            );
+        }
+    }
+}
