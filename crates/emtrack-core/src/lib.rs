@@ -55,6 +55,7 @@ pub mod model;
 pub mod pose;
 pub mod solver;
 pub mod tracker;
+pub mod winding;
 
 pub use coils::{Coil, CoilError, CoilModel, CoilShape, Sphere};
 pub use error::{GainError, SolveError};
