@@ -26,6 +26,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::field::{circular_loop_field, dipole_field, rectangular_loop_field};
+use crate::winding::{MAX_COUNT, Rules, order_needed};
 use crate::{GainMatrix, Pose, signal_matrix};
 
 /// Why a coil description was refused.
@@ -48,6 +49,14 @@ pub enum CoilError {
     Size {
         /// Coil index.
         index: usize,
+    },
+    /// A winding's dimensions or counts are inconsistent; `reason` names the key.
+    #[error("coil {index}: {reason}")]
+    Winding {
+        /// Coil index.
+        index: usize,
+        /// What is wrong, naming the coil-file key.
+        reason: &'static str,
     },
     /// A gain is not a finite non-zero number.
     #[error("gain of coil pair {row},{col} must be finite and non-zero")]
@@ -79,6 +88,49 @@ pub enum CoilShape {
         /// Direction of the width (made perpendicular to the axis and unit).
         width_axis: Vector3<f64>,
     },
+    /// A solenoid of circular turns wound in layers: `layers` layers between
+    /// `inner_radius_m` and `outer_radius_m` (the winding's inner and outer surfaces),
+    /// each of `turns_per_layer` turns over `length_m` along the axis. Every turn is a
+    /// circular loop ([`crate::field::circular_loop_field`]) at the midpoint of its cell:
+    /// layer `i` at radius `r_i = r_in + (i + ½)(r_out − r_in)/layers`, turn `j` at
+    /// `z_j = ((j + ½)/turns_per_layer − ½)·length_m` from the centre (so the pitch is
+    /// `length_m/turns_per_layer`). The field per unit moment is the moment-weighted
+    /// mean of the turns', `Σ A_i f_ij / Σ A_i` (`A_i = π r_i²`), evaluated with the
+    /// Gauss rules of [`crate::winding`] (exact for discrete turns to ~1e-13).
+    CircularWinding {
+        /// Radius of the winding's inner surface, metres.
+        inner_radius_m: f64,
+        /// Radius of its outer surface, metres (`≥ inner_radius_m`).
+        outer_radius_m: f64,
+        /// Length of the winding along the axis, metres (`≥ 0`).
+        length_m: f64,
+        /// Number of layers (`≥ 1`).
+        layers: u32,
+        /// Turns in each layer (`≥ 1`).
+        turns_per_layer: u32,
+    },
+    /// A rectangular winding: `layers` layers of `turns_per_layer` rectangular turns
+    /// over `length_m`, wound on an `inner_width_m × inner_height_m` former (width along
+    /// `width_axis`, as [`CoilShape::Rectangle`]) to a depth `depth_m` on every side.
+    /// Layer `i` is a rectangle of `(w₀ + 2(i + ½)·depth/layers) × (h₀ + 2(i + ½)·
+    /// depth/layers)`; turns are placed along the axis as for
+    /// [`CoilShape::CircularWinding`], weighted by their areas.
+    RectangularWinding {
+        /// Width of the innermost surface, metres.
+        inner_width_m: f64,
+        /// Height of the innermost surface, metres.
+        inner_height_m: f64,
+        /// Depth of the winding on each side, metres (`≥ 0`).
+        depth_m: f64,
+        /// Length along the axis, metres (`≥ 0`).
+        length_m: f64,
+        /// Number of layers (`≥ 1`).
+        layers: u32,
+        /// Turns in each layer (`≥ 1`).
+        turns_per_layer: u32,
+        /// Direction of the width (made perpendicular to the axis and unit).
+        width_axis: Vector3<f64>,
+    },
 }
 
 /// One coil: axis, centre, shape. Its gain lives in the model's gain matrix.
@@ -87,6 +139,10 @@ pub struct Coil {
     axis: Vector3<f64>,
     centre_m: Vector3<f64>,
     shape: CoilShape,
+    /// Quadrature over the layers of a winding (one member otherwise).
+    layer_rules: Rules,
+    /// Quadrature over the turns of a layer.
+    turn_rules: Rules,
 }
 
 /// A unit vector perpendicular to `n` (unit), deterministic.
@@ -107,6 +163,8 @@ impl Coil {
             axis,
             centre_m: Vector3::zeros(),
             shape: CoilShape::Point,
+            layer_rules: Rules::new(1),
+            turn_rules: Rules::new(1),
         }
     }
 
@@ -127,6 +185,39 @@ impl Coil {
             return Err(CoilError::Centre { index });
         }
         let ok = |v: f64| v > 0.0 && v.is_finite();
+        let unit_width = |width_axis: Vector3<f64>| {
+            let w = width_axis - axis * axis.dot(&width_axis);
+            let wn = w.norm();
+            if wn > 1e-9 * width_axis.norm() && wn.is_finite() {
+                w / wn
+            } else {
+                perpendicular(&axis)
+            }
+        };
+        let winding = |reason: &'static str| CoilError::Winding { index, reason };
+        let counts = |layers: u32, turns: u32| -> Result<(), CoilError> {
+            if !(1..=MAX_COUNT).contains(&layers) {
+                return Err(winding("layers must be an integer from 1 to 1000000"));
+            }
+            if !(1..=MAX_COUNT).contains(&turns) {
+                return Err(winding(
+                    "turns_per_layer must be an integer from 1 to 1000000",
+                ));
+            }
+            Ok(())
+        };
+        let length = |length_m: f64, turns: u32| -> Result<(), CoilError> {
+            if !(length_m >= 0.0 && length_m.is_finite()) {
+                return Err(winding("length_m must be finite and not negative"));
+            }
+            if length_m == 0.0 && turns > 1 {
+                return Err(winding(
+                    "a layer of several turns (turns_per_layer > 1) needs length_m > 0",
+                ));
+            }
+            Ok(())
+        };
+        let (mut layers, mut turns) = (1, 1);
         let shape = match shape {
             CoilShape::Point => CoilShape::Point,
             CoilShape::Circle { radius_m } if ok(radius_m) => CoilShape::Circle { radius_m },
@@ -134,18 +225,67 @@ impl Coil {
                 width_m,
                 height_m,
                 width_axis,
-            } if ok(width_m) && ok(height_m) => {
-                let w = width_axis - axis * axis.dot(&width_axis);
-                let wn = w.norm();
-                let width_axis = if wn > 1e-9 * width_axis.norm() && wn.is_finite() {
-                    w / wn
-                } else {
-                    perpendicular(&axis)
-                };
-                CoilShape::Rectangle {
-                    width_m,
-                    height_m,
-                    width_axis,
+            } if ok(width_m) && ok(height_m) => CoilShape::Rectangle {
+                width_m,
+                height_m,
+                width_axis: unit_width(width_axis),
+            },
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                length_m,
+                layers: l,
+                turns_per_layer: t,
+            } => {
+                counts(l, t)?;
+                if !ok(inner_radius_m) {
+                    return Err(winding("inner_radius_m must be finite and positive"));
+                }
+                if !(outer_radius_m >= inner_radius_m && outer_radius_m.is_finite()) {
+                    return Err(winding(
+                        "outer_radius_m must be finite and at least inner_radius_m",
+                    ));
+                }
+                if outer_radius_m == inner_radius_m && l > 1 {
+                    return Err(winding(
+                        "a winding of several layers needs outer_radius_m > inner_radius_m",
+                    ));
+                }
+                length(length_m, t)?;
+                (layers, turns) = (l, t);
+                shape
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m,
+                layers: l,
+                turns_per_layer: t,
+                width_axis,
+            } => {
+                counts(l, t)?;
+                if !(ok(inner_width_m) && ok(inner_height_m)) {
+                    return Err(winding(
+                        "inner_width_m and inner_height_m must be finite and positive",
+                    ));
+                }
+                if !(depth_m >= 0.0 && depth_m.is_finite()) {
+                    return Err(winding("depth_m must be finite and not negative"));
+                }
+                if depth_m == 0.0 && l > 1 {
+                    return Err(winding("a winding of several layers needs depth_m > 0"));
+                }
+                length(length_m, t)?;
+                (layers, turns) = (l, t);
+                CoilShape::RectangularWinding {
+                    inner_width_m,
+                    inner_height_m,
+                    depth_m,
+                    length_m,
+                    layers: l,
+                    turns_per_layer: t,
+                    width_axis: unit_width(width_axis),
                 }
             }
             _ => return Err(CoilError::Size { index }),
@@ -154,7 +294,90 @@ impl Coil {
             axis,
             centre_m,
             shape,
+            layer_rules: Rules::new(layers),
+            turn_rules: Rules::new(turns),
         })
+    }
+
+    /// The coil's area-turns `Σ_i A_i`, m²: its dipole moment per unit current
+    /// (`π r²` for a circle, `w·h` for a rectangle, the sum over every turn of a
+    /// winding: `π·T·(L·r̄² + Δr²(L² − 1)/(12L))` for `L` layers of `T` turns,
+    /// `r̄ = (r_in + r_out)/2`, `Δr = r_out − r_in`; `T·(L·W·H + 4d²(L² − 1)/(12L))`
+    /// with `W = w₀ + d`, `H = h₀ + d` for a rectangular one). `None` for a point coil.
+    /// The field functions are per unit moment; a coil file's `area_m2` and `turns`
+    /// factors are where this goes into the gain.
+    pub fn area_turns_m2(&self) -> Option<f64> {
+        let spread = |n: u32| {
+            let n = n as f64;
+            (n * n - 1.0) / (12.0 * n)
+        };
+        match self.shape {
+            CoilShape::Point => None,
+            CoilShape::Circle { radius_m } => Some(core::f64::consts::PI * radius_m * radius_m),
+            CoilShape::Rectangle {
+                width_m, height_m, ..
+            } => Some(width_m * height_m),
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                layers,
+                turns_per_layer,
+                ..
+            } => {
+                let mid = 0.5 * (inner_radius_m + outer_radius_m);
+                let dr = outer_radius_m - inner_radius_m;
+                Some(
+                    core::f64::consts::PI
+                        * turns_per_layer as f64
+                        * (layers as f64 * mid * mid + dr * dr * spread(layers)),
+                )
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                layers,
+                turns_per_layer,
+                ..
+            } => {
+                let (w, h) = (inner_width_m + depth_m, inner_height_m + depth_m);
+                Some(
+                    turns_per_layer as f64
+                        * (layers as f64 * w * h + 4.0 * depth_m * depth_m * spread(layers)),
+                )
+            }
+        }
+    }
+
+    /// `Σ ω_i ω_j A_i f_ij / Σ ω_i ω_j A_i` over the layer rule of order `q_layers` and
+    /// the turn rule of order `q_turns`, `turn(t_layer, t_turn) = (A, f)`.
+    fn winding_mean(
+        &self,
+        q_layers: usize,
+        q_turns: usize,
+        mut turn: impl FnMut(f64, f64) -> Option<(f64, Vector3<f64>)>,
+    ) -> Option<Vector3<f64>> {
+        let mut b = Vector3::zeros();
+        let mut area = 0.0;
+        let mut ok = true;
+        let turns = &self.turn_rules;
+        self.layer_rules.for_each(q_layers, |tl, wl| {
+            turns.for_each(q_turns, |tt, wt| {
+                if !ok {
+                    return;
+                }
+                match turn(tl, tt) {
+                    Some((a, f)) => {
+                        let w = wl * wt * a;
+                        b += f * w;
+                        area += w;
+                    }
+                    None => ok = false,
+                }
+            })
+        });
+        let b = b / area;
+        (ok && area > 0.0 && b.iter().all(|v| v.is_finite())).then_some(b)
     }
 
     /// Unit axis.
@@ -182,6 +405,55 @@ impl Coil {
                 height_m,
                 width_axis,
             } => rectangular_loop_field(width_m, height_m, &self.axis, &width_axis, &d),
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                length_m,
+                ..
+            } => {
+                let depth = outer_radius_m - inner_radius_m;
+                let mid = 0.5 * (inner_radius_m + outer_radius_m);
+                let h_layers = self.layer_rules.half_span() * depth;
+                let h_turns = self.turn_rules.half_span() * length_m;
+                let r_max = mid + h_layers;
+                let clearance = d.norm() - libm::sqrt(r_max * r_max + h_turns * h_turns);
+                let n = self.axis;
+                self.winding_mean(
+                    order_needed(clearance, h_layers),
+                    order_needed(clearance, h_turns),
+                    |tl, tt| {
+                        let a = mid + tl * depth;
+                        Some((a * a, circular_loop_field(a, &n, &(d - n * (tt * length_m)))?))
+                    },
+                )
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m,
+                width_axis,
+                ..
+            } => {
+                let (w0, h0) = (inner_width_m + depth_m, inner_height_m + depth_m);
+                let spread = 2.0 * self.layer_rules.half_span() * depth_m;
+                let h_turns = self.turn_rules.half_span() * length_m;
+                let (w_max, h_max) = (w0 + spread, h0 + spread);
+                let clearance = d.norm()
+                    - 0.5 * libm::sqrt(w_max * w_max + h_max * h_max + 4.0 * h_turns * h_turns);
+                // A corner moves √2 times as far as a side when the layer changes.
+                let h_layers = core::f64::consts::SQRT_2 * 0.5 * spread;
+                let n = self.axis;
+                self.winding_mean(
+                    order_needed(clearance, h_layers),
+                    order_needed(clearance, h_turns),
+                    |tl, tt| {
+                        let (w, h) = (w0 + 2.0 * depth_m * tl, h0 + 2.0 * depth_m * tl);
+                        let x = d - n * (tt * length_m);
+                        Some((w * h, rectangular_loop_field(w, h, &n, &width_axis, &x)?))
+                    },
+                )
+            }
         }
     }
 
@@ -212,7 +484,10 @@ impl Coil {
     }
 
     /// The quadrature points (offsets from the centre, in the coil's frame) and weights
-    /// (summing to 1) of the mean over the coil's area.
+    /// (summing to 1) of the mean over the coil's area — for a winding, over every
+    /// turn's area weighted by that area (the flux linked by the winding over its
+    /// area-turns), with at most [`RECEIVER_ORDER`] nodes across the layers and along
+    /// the turns.
     fn quadrature(&self, mut f: impl FnMut(Vector3<f64>, f64)) {
         // 4-point Gauss–Legendre on [0, 1].
         const X: [f64; 4] = [
@@ -255,9 +530,80 @@ impl Coil {
                     }
                 }
             }
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                length_m,
+                ..
+            } => {
+                let u = perpendicular(&self.axis);
+                let v = self.axis.cross(&u);
+                let depth = outer_radius_m - inner_radius_m;
+                let mid = 0.5 * (inner_radius_m + outer_radius_m);
+                let radius = |tl: f64| mid + tl * depth;
+                let mut total = 0.0;
+                self.layer_rules.for_each(RECEIVER_ORDER, |tl, wl| {
+                    let a = radius(tl);
+                    total += wl * a * a;
+                });
+                const N: usize = 8;
+                let turns = &self.turn_rules;
+                self.layer_rules.for_each(RECEIVER_ORDER, |tl, wl| {
+                    let a = radius(tl);
+                    let wa = wl * a * a / total;
+                    turns.for_each(RECEIVER_ORDER, |tt, wt| {
+                        let c = self.centre_m + self.axis * (tt * length_m);
+                        for (s, w) in X.iter().zip(W) {
+                            let rho = a * libm::sqrt(*s);
+                            for j in 0..N {
+                                let phi = core::f64::consts::TAU * (j as f64 + 0.5) / N as f64;
+                                let (sp, cp) = libm::sincos(phi);
+                                f(c + (u * cp + v * sp) * rho, wa * wt * w / N as f64);
+                            }
+                        }
+                    })
+                });
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m,
+                width_axis,
+                ..
+            } => {
+                let v = self.axis.cross(&width_axis);
+                let (w0, h0) = (inner_width_m + depth_m, inner_height_m + depth_m);
+                let size = |tl: f64| (w0 + 2.0 * depth_m * tl, h0 + 2.0 * depth_m * tl);
+                let mut total = 0.0;
+                self.layer_rules.for_each(RECEIVER_ORDER, |tl, wl| {
+                    let (w, h) = size(tl);
+                    total += wl * w * h;
+                });
+                let turns = &self.turn_rules;
+                self.layer_rules.for_each(RECEIVER_ORDER, |tl, wl| {
+                    let (width, height) = size(tl);
+                    let wa = wl * width * height / total;
+                    turns.for_each(RECEIVER_ORDER, |tt, wt| {
+                        let c = self.centre_m + self.axis * (tt * length_m);
+                        for (xi, wi) in X.iter().zip(W) {
+                            for (yj, wj) in X.iter().zip(W) {
+                                let off = width_axis * ((xi - 0.5) * width)
+                                    + v * ((yj - 0.5) * height);
+                                f(c + off, wa * wt * wi * wj);
+                            }
+                        }
+                    })
+                });
+            }
         }
     }
 }
+
+/// Nodes of a receiver winding's mean across its layers and along its turns (each):
+/// the rule of [`crate::winding`] of this order, exact for fields polynomial of degree
+/// ≤ 7 along each (like the 4-node area rules).
+pub const RECEIVER_ORDER: usize = 4;
 
 /// The characterized forward model of the six coils with their gain matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -183,11 +183,6 @@ impl Rules {
         r
     }
 
-    /// Number of members.
-    pub(crate) fn count(&self) -> u32 {
-        self.n
-    }
-
     /// Half the span of the members' positions, in units of the extent:
     /// `(N − 1)/(2N)`.
     pub(crate) fn half_span(&self) -> f64 {

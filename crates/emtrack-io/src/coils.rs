@@ -67,6 +67,71 @@ struct RawCoil {
     width_m: Option<f64>,
     height_m: Option<f64>,
     width_axis: Option<toml::Value>,
+    inner_radius_m: Option<f64>,
+    outer_radius_m: Option<f64>,
+    inner_width_m: Option<f64>,
+    inner_height_m: Option<f64>,
+    depth_m: Option<f64>,
+    length_m: Option<f64>,
+    layers: Option<i64>,
+    turns_per_layer: Option<i64>,
+}
+
+impl RawCoil {
+    /// The shape keys present, by name.
+    fn shape_keys(&self) -> [(&'static str, bool); 12] {
+        [
+            ("radius_m", self.radius_m.is_some()),
+            ("width_m", self.width_m.is_some()),
+            ("height_m", self.height_m.is_some()),
+            ("width_axis", self.width_axis.is_some()),
+            ("inner_radius_m", self.inner_radius_m.is_some()),
+            ("outer_radius_m", self.outer_radius_m.is_some()),
+            ("inner_width_m", self.inner_width_m.is_some()),
+            ("inner_height_m", self.inner_height_m.is_some()),
+            ("depth_m", self.depth_m.is_some()),
+            ("length_m", self.length_m.is_some()),
+            ("layers", self.layers.is_some()),
+            ("turns_per_layer", self.turns_per_layer.is_some()),
+        ]
+    }
+}
+
+/// The keys each shape accepts (besides `gain`, `area_m2`, `turns`, `axis`, `centre_m`).
+fn shape_allows(shape: &str, key: &str) -> bool {
+    let winding = ["length_m", "layers", "turns_per_layer"];
+    match shape {
+        "circle" => key == "radius_m",
+        "rectangle" => ["width_m", "height_m", "width_axis"].contains(&key),
+        "circular-winding" => {
+            ["radius_m", "inner_radius_m", "outer_radius_m"].contains(&key) || winding.contains(&key)
+        }
+        "rectangular-winding" => {
+            [
+                "width_m",
+                "height_m",
+                "width_axis",
+                "inner_width_m",
+                "inner_height_m",
+                "depth_m",
+            ]
+            .contains(&key)
+                || winding.contains(&key)
+        }
+        _ => false,
+    }
+}
+
+/// `layers` or `turns_per_layer`: a required integer from 1 to
+/// [`emtrack_core::winding::MAX_COUNT`] (`default` where absent, if any).
+fn count(v: Option<i64>, default: Option<u32>, key: &str, shape: &str) -> Result<u32, String> {
+    let max = emtrack_core::winding::MAX_COUNT;
+    match (v, default) {
+        (None, Some(d)) => Ok(d),
+        (None, None) => Err(format!("shape {shape:?} needs {key}")),
+        (Some(n), _) if n >= 1 && n <= max as i64 => Ok(n as u32),
+        (Some(n), _) => Err(format!("{key} must be an integer from 1 to {max}, not {n}")),
+    }
 }
 
 #[derive(Deserialize)]
@@ -97,7 +162,54 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
     let axis = vector(&raw.axis, "axis")?.unwrap_or_else(|| *Coil::ideal(index).axis());
     let centre = vector(&raw.centre_m, "centre_m")?.unwrap_or_else(Vector3::zeros);
     let width_axis = vector(&raw.width_axis, "width_axis")?;
-    let shape = match raw.shape.as_deref().unwrap_or("point") {
+    let shape_name = raw.shape.as_deref().unwrap_or("point");
+    let known = [
+        "point",
+        "circle",
+        "rectangle",
+        "circular-winding",
+        "rectangular-winding",
+    ];
+    if known.contains(&shape_name) {
+        if let Some((key, _)) = raw
+            .shape_keys()
+            .into_iter()
+            .find(|&(key, present)| present && !shape_allows(shape_name, key))
+        {
+            return Err(format!(
+                "{name}: {key} does not belong to shape {shape_name:?}"
+            ));
+        }
+    }
+    let either = |thin: &[(&str, Option<f64>)], thick: &[(&str, Option<f64>)]| {
+        let given = |keys: &[(&str, Option<f64>)]| keys.iter().any(|(_, v)| v.is_some());
+        let all = |keys: &[(&str, Option<f64>)]| keys.iter().all(|(_, v)| v.is_some());
+        let names = |keys: &[(&str, Option<f64>)]| {
+            keys.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(" and ")
+        };
+        match (given(thin), given(thick)) {
+            (true, true) => Err(format!(
+                "{name}: give either {} or {}, not both",
+                names(thin),
+                names(thick)
+            )),
+            (true, false) if all(thin) => Ok(true),
+            (false, true) if all(thick) => Ok(false),
+            _ => Err(format!(
+                "{name}: shape {shape_name:?} needs {} (a single thin layer) or {}",
+                names(thin),
+                names(thick)
+            )),
+        }
+    };
+    let positive = |v: f64, key: &str| {
+        if v > 0.0 && v.is_finite() {
+            Ok(v)
+        } else {
+            Err(format!("{name}: {key} must be finite and positive"))
+        }
+    };
+    let shape = match shape_name {
         "point" => CoilShape::Point,
         "circle" => CoilShape::Circle {
             radius_m: raw
@@ -117,13 +229,91 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
                 width_axis,
             }
         }
+        "circular-winding" => {
+            let thin = either(
+                &[("radius_m", raw.radius_m)],
+                &[
+                    ("inner_radius_m", raw.inner_radius_m),
+                    ("outer_radius_m", raw.outer_radius_m),
+                ],
+            )?;
+            let (inner_radius_m, outer_radius_m) = if thin {
+                let r = positive(raw.radius_m.unwrap_or(0.0), "radius_m")?;
+                (r, r)
+            } else {
+                (
+                    raw.inner_radius_m.unwrap_or(0.0),
+                    raw.outer_radius_m.unwrap_or(0.0),
+                )
+            };
+            let err = |e: String| format!("{name}: {e}");
+            if thin && raw.layers.is_some_and(|l| l != 1) {
+                return Err(err(
+                    "a thin winding (radius_m) has one layer: give inner_radius_m and outer_radius_m for several".into(),
+                ));
+            }
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                length_m: raw
+                    .length_m
+                    .ok_or_else(|| err(format!("shape {shape_name:?} needs length_m")))?,
+                layers: count(raw.layers, thin.then_some(1), "layers", shape_name).map_err(err)?,
+                turns_per_layer: count(raw.turns_per_layer, None, "turns_per_layer", shape_name)
+                    .map_err(err)?,
+            }
+        }
+        "rectangular-winding" => {
+            let thin = either(
+                &[("width_m", raw.width_m), ("height_m", raw.height_m)],
+                &[
+                    ("inner_width_m", raw.inner_width_m),
+                    ("inner_height_m", raw.inner_height_m),
+                    ("depth_m", raw.depth_m),
+                ],
+            )?;
+            let err = |e: String| format!("{name}: {e}");
+            let (inner_width_m, inner_height_m, depth_m) = if thin {
+                (
+                    positive(raw.width_m.unwrap_or(0.0), "width_m")?,
+                    positive(raw.height_m.unwrap_or(0.0), "height_m")?,
+                    0.0,
+                )
+            } else {
+                (
+                    raw.inner_width_m.unwrap_or(0.0),
+                    raw.inner_height_m.unwrap_or(0.0),
+                    raw.depth_m.unwrap_or(0.0),
+                )
+            };
+            if thin && raw.layers.is_some_and(|l| l != 1) {
+                return Err(err(
+                    "a thin winding (width_m, height_m) has one layer: give inner_width_m, inner_height_m and depth_m for several".into(),
+                ));
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m: raw
+                    .length_m
+                    .ok_or_else(|| err(format!("shape {shape_name:?} needs length_m")))?,
+                layers: count(raw.layers, thin.then_some(1), "layers", shape_name).map_err(err)?,
+                turns_per_layer: count(raw.turns_per_layer, None, "turns_per_layer", shape_name)
+                    .map_err(err)?,
+                width_axis: width_axis.unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis()),
+            }
+        }
         other => {
             return Err(format!(
-                "{name}: unknown shape {other:?} (point, circle or rectangle)"
+                "{name}: unknown shape {other:?} (point, circle, rectangle, circular-winding or rectangular-winding)"
             ));
         }
     };
-    let c = Coil::new(index, axis, centre, shape).map_err(|e| format!("{name}: {e}"))?;
+    let c = Coil::new(index, axis, centre, shape).map_err(|e| match e {
+        emtrack_core::CoilError::Winding { reason, .. } => format!("{name}: {reason}"),
+        e => format!("{name}: {e}"),
+    })?;
     Ok((c, gain))
 }
 
@@ -196,6 +386,38 @@ fn coil_table(c: &Coil) -> toml::Table {
             t.insert("shape".into(), "rectangle".into());
             t.insert("width_m".into(), width_m.into());
             t.insert("height_m".into(), height_m.into());
+            t.insert("width_axis".into(), v3(&width_axis));
+        }
+        CoilShape::CircularWinding {
+            inner_radius_m,
+            outer_radius_m,
+            length_m,
+            layers,
+            turns_per_layer,
+        } => {
+            t.insert("shape".into(), "circular-winding".into());
+            t.insert("inner_radius_m".into(), inner_radius_m.into());
+            t.insert("outer_radius_m".into(), outer_radius_m.into());
+            t.insert("length_m".into(), length_m.into());
+            t.insert("layers".into(), i64::from(layers).into());
+            t.insert("turns_per_layer".into(), i64::from(turns_per_layer).into());
+        }
+        CoilShape::RectangularWinding {
+            inner_width_m,
+            inner_height_m,
+            depth_m,
+            length_m,
+            layers,
+            turns_per_layer,
+            width_axis,
+        } => {
+            t.insert("shape".into(), "rectangular-winding".into());
+            t.insert("inner_width_m".into(), inner_width_m.into());
+            t.insert("inner_height_m".into(), inner_height_m.into());
+            t.insert("depth_m".into(), depth_m.into());
+            t.insert("length_m".into(), length_m.into());
+            t.insert("layers".into(), i64::from(layers).into());
+            t.insert("turns_per_layer".into(), i64::from(turns_per_layer).into());
             t.insert("width_axis".into(), v3(&width_axis));
         }
     }
