@@ -490,3 +490,76 @@ proptest! {
         }
     }
 }
+
+/// Cost of one characterized model evaluation (`CoilModel::signals`) per transmitter
+/// shape, point receivers, at 0.1–0.3 m. A timed loop; run in release:
+/// `cargo test --release -p emtrack-core --test windings cost -- --ignored --nocapture`.
+#[test]
+#[ignore = "timing; run in release"]
+fn issue11_cost_of_a_model_evaluation_per_shape() {
+    let u = Vector3::zeros();
+    let shapes = [
+        ("circle r 5 mm", CoilShape::Circle { radius_m: 0.005 }),
+        (
+            "rectangle 20 mm",
+            CoilShape::Rectangle {
+                width_m: 0.02,
+                height_m: 0.02,
+                width_axis: u,
+            },
+        ),
+        (
+            "rectangular-winding 1 × 9 (stack of nine)",
+            CoilShape::RectangularWinding {
+                inner_width_m: 0.02,
+                inner_height_m: 0.02,
+                depth_m: 0.0,
+                length_m: 0.00675,
+                layers: 1,
+                turns_per_layer: 9,
+                width_axis: u,
+            },
+        ),
+        (
+            "circular-winding 3 × 9",
+            CoilShape::CircularWinding {
+                inner_radius_m: 0.004,
+                outer_radius_m: 0.006,
+                length_m: 0.008,
+                layers: 3,
+                turns_per_layer: 9,
+            },
+        ),
+        (
+            "circular-winding 100 × 100",
+            CoilShape::CircularWinding {
+                inner_radius_m: 0.005,
+                outer_radius_m: 0.01,
+                length_m: 0.015,
+                layers: 100,
+                turns_per_layer: 100,
+            },
+        ),
+    ];
+    let poses: Vec<Pose> = (0..64)
+        .map(|k| pose(0.1 + 0.2 * (k as f64 / 63.0), 10.0 + k as f64, 40.0 + 2.0 * k as f64, 5.0, 6.0, 7.0))
+        .collect();
+    let g = GainMatrix::paper_experiment();
+    for (receiver, label) in [(false, "transmitter"), (true, "transmitter and receiver")] {
+        for (name, shape) in shapes {
+            let coils = [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
+            let rx = if receiver { coils } else { [0, 1, 2].map(Coil::ideal) };
+            let model = CoilModel::new(g, coils, rx);
+            let reps = if receiver { 20 } else { 400 };
+            let start = std::time::Instant::now();
+            let mut acc = 0.0;
+            for _ in 0..reps {
+                for p in &poses {
+                    acc += model.signals(p).unwrap()[(0, 0)];
+                }
+            }
+            let per = start.elapsed().as_secs_f64() / (reps * poses.len()) as f64;
+            println!("{label} {name}: {:.2} µs per model evaluation ({acc:.1e})", per * 1e6);
+        }
+    }
+}
