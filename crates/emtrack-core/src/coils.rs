@@ -423,7 +423,10 @@ impl Coil {
                     order_needed(clearance, h_turns),
                     |tl, tt| {
                         let a = mid + tl * depth;
-                        Some((a * a, circular_loop_field(a, &n, &(d - n * (tt * length_m)))?))
+                        Some((
+                            a * a,
+                            circular_loop_field(a, &n, &(d - n * (tt * length_m)))?,
+                        ))
                     },
                 )
             }
@@ -588,8 +591,8 @@ impl Coil {
                         let c = self.centre_m + self.axis * (tt * length_m);
                         for (xi, wi) in X.iter().zip(W) {
                             for (yj, wj) in X.iter().zip(W) {
-                                let off = width_axis * ((xi - 0.5) * width)
-                                    + v * ((yj - 0.5) * height);
+                                let off =
+                                    width_axis * ((xi - 0.5) * width) + v * ((yj - 0.5) * height);
                                 f(c + off, wa * wt * wi * wj);
                             }
                         }

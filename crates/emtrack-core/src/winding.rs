@@ -171,12 +171,7 @@ impl Rules {
         let mut at = 0;
         for q in ORDERS {
             if (q as u32) < r.n {
-                discrete_gauss_rule(
-                    r.n,
-                    q,
-                    &mut r.nodes[at..at + q],
-                    &mut r.weights[at..at + q],
-                );
+                discrete_gauss_rule(r.n, q, &mut r.nodes[at..at + q], &mut r.weights[at..at + q]);
             }
             at += q;
         }

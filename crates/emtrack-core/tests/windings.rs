@@ -287,7 +287,8 @@ fn issue11_single_turn_windings_are_the_loop_and_the_rectangle() {
     let tx = [0, 1, 2].map(Coil::ideal);
     let p = pose(0.1, 20.0, 70.0, 10.0, 20.0, 30.0);
     let on = |c: &Coil| {
-        let rx = [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), *c.shape()).unwrap());
+        let rx = [0, 1, 2]
+            .map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), *c.shape()).unwrap());
         CoilModel::new(g, tx, rx).signals(&p).unwrap()
     };
     let (a, b) = (on(&circle), on(&w1));
@@ -317,7 +318,8 @@ fn issue11_receiver_winding_is_the_area_weighted_mean_of_its_turns() {
         layers,
         turns_per_layer: turns,
     };
-    let rx = [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), winding).unwrap());
+    let rx =
+        [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), winding).unwrap());
     let model = CoilModel::new(g, tx, rx);
     for p in [
         pose(0.06, 30.0, 60.0, 10.0, 20.0, 30.0),
@@ -331,15 +333,23 @@ fn issue11_receiver_winding_is_the_area_weighted_mean_of_its_turns() {
             for tt in cells(turns) {
                 let rx = [0, 1, 2].map(|i| {
                     let axis = *Coil::ideal(i).axis();
-                    Coil::new(i, axis, axis * (tt * length), CoilShape::Circle { radius_m: a })
-                        .unwrap()
+                    Coil::new(
+                        i,
+                        axis,
+                        axis * (tt * length),
+                        CoilShape::Circle { radius_m: a },
+                    )
+                    .unwrap()
                 });
                 sum += CoilModel::new(g, tx, rx).signals(&p).unwrap() * (a * a);
                 area += a * a;
             }
         }
         let e = (s - sum / area).amax() / s.amax();
-        println!("receiver winding vs its 12 loops at {:.2} m: {e:.1e}", p.position_m.norm());
+        println!(
+            "receiver winding vs its 12 loops at {:.2} m: {e:.1e}",
+            p.position_m.norm()
+        );
         assert!(e < 1e-12, "{e}");
     }
 }
@@ -373,8 +383,13 @@ fn issue11_stack_of_nine_rectangles_tracked_with_three_models() {
         width_axis: Vector3::zeros(),
     };
     let trio = |shape: CoilShape| {
-        let tx = [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
-        CoilModel::new(GainMatrix::paper_experiment(), tx, [0, 1, 2].map(Coil::ideal))
+        let tx = [0, 1, 2]
+            .map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
+        CoilModel::new(
+            GainMatrix::paper_experiment(),
+            tx,
+            [0, 1, 2].map(Coil::ideal),
+        )
     };
     let truth_model = trio(stack);
     // The far-field check of the equivalence: stack − equal-moment rectangle falls as
@@ -385,7 +400,10 @@ fn issue11_stack_of_nine_rectangles_tracked_with_three_models() {
         trio(rect(side)).transmitter()[2],
     );
     let d = Vector3::new(0.3, -0.5, 0.8).normalize();
-    let rel = |c: &Coil, r: f64| (c.field(&(d * r)).unwrap() - st.field(&(d * r)).unwrap()).norm() / st.field(&(d * r)).unwrap().norm();
+    let rel = |c: &Coil, r: f64| {
+        (c.field(&(d * r)).unwrap() - st.field(&(d * r)).unwrap()).norm()
+            / st.field(&(d * r)).unwrap().norm()
+    };
     assert!((rel(&nom, 0.1) / rel(&nom, 1.0) - 100.0).abs() < 2.0);
     let ratio = rel(&eq, 0.1) / rel(&eq, 1.0);
     assert!((ratio - 1e4).abs() < 300.0, "{ratio}");
@@ -394,7 +412,10 @@ fn issue11_stack_of_nine_rectangles_tracked_with_three_models() {
     for x in [0.08, 0.12, 0.16, 0.2] {
         for y in [-0.06, 0.0, 0.06] {
             for z in [-0.06, 0.0, 0.06] {
-                for (k, e) in [(10.0, 20.0, 30.0), (-40.0, 60.0, 120.0)].iter().enumerate() {
+                for (k, e) in [(10.0, 20.0, 30.0), (-40.0, 60.0, 120.0)]
+                    .iter()
+                    .enumerate()
+                {
                     let att = EulerAngles::from_degrees(e.0 + 7.0 * k as f64, e.1, e.2);
                     let p = Pose::from_spherical_euler(
                         SphericalPosition::from_cartesian(&Vector3::new(x, y, z)),
@@ -542,13 +563,27 @@ fn issue11_cost_of_a_model_evaluation_per_shape() {
         ),
     ];
     let poses: Vec<Pose> = (0..64)
-        .map(|k| pose(0.1 + 0.2 * (k as f64 / 63.0), 10.0 + k as f64, 40.0 + 2.0 * k as f64, 5.0, 6.0, 7.0))
+        .map(|k| {
+            pose(
+                0.1 + 0.2 * (k as f64 / 63.0),
+                10.0 + k as f64,
+                40.0 + 2.0 * k as f64,
+                5.0,
+                6.0,
+                7.0,
+            )
+        })
         .collect();
     let g = GainMatrix::paper_experiment();
     for (receiver, label) in [(false, "transmitter"), (true, "transmitter and receiver")] {
         for (name, shape) in shapes {
-            let coils = [0, 1, 2].map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
-            let rx = if receiver { coils } else { [0, 1, 2].map(Coil::ideal) };
+            let coils = [0, 1, 2]
+                .map(|i| Coil::new(i, *Coil::ideal(i).axis(), Vector3::zeros(), shape).unwrap());
+            let rx = if receiver {
+                coils
+            } else {
+                [0, 1, 2].map(Coil::ideal)
+            };
             let model = CoilModel::new(g, coils, rx);
             let reps = if receiver { 20 } else { 400 };
             let start = std::time::Instant::now();
@@ -559,7 +594,10 @@ fn issue11_cost_of_a_model_evaluation_per_shape() {
                 }
             }
             let per = start.elapsed().as_secs_f64() / (reps * poses.len()) as f64;
-            println!("{label} {name}: {:.2} µs per model evaluation ({acc:.1e})", per * 1e6);
+            println!(
+                "{label} {name}: {:.2} µs per model evaluation ({acc:.1e})",
+                per * 1e6
+            );
         }
     }
 }

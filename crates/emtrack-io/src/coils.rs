@@ -104,7 +104,8 @@ fn shape_allows(shape: &str, key: &str) -> bool {
         "circle" => key == "radius_m",
         "rectangle" => ["width_m", "height_m", "width_axis"].contains(&key),
         "circular-winding" => {
-            ["radius_m", "inner_radius_m", "outer_radius_m"].contains(&key) || winding.contains(&key)
+            ["radius_m", "inner_radius_m", "outer_radius_m"].contains(&key)
+                || winding.contains(&key)
         }
         "rectangular-winding" => {
             [
@@ -185,7 +186,10 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
         let given = |keys: &[(&str, Option<f64>)]| keys.iter().any(|(_, v)| v.is_some());
         let all = |keys: &[(&str, Option<f64>)]| keys.iter().all(|(_, v)| v.is_some());
         let names = |keys: &[(&str, Option<f64>)]| {
-            keys.iter().map(|(k, _)| *k).collect::<Vec<_>>().join(" and ")
+            keys.iter()
+                .map(|(k, _)| *k)
+                .collect::<Vec<_>>()
+                .join(" and ")
         };
         match (given(thin), given(thick)) {
             (true, true) => Err(format!(
@@ -524,6 +528,90 @@ area_m2 = 3.0
         ] {
             assert!(coils_from_toml_str(bad, "bad.toml").is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn issue11_winding_shapes_round_trip() {
+        let text = r#"
+[[transmitter]]
+shape = "circular-winding"
+inner_radius_m = 0.004
+outer_radius_m = 0.006
+length_m = 0.008
+layers = 3
+turns_per_layer = 9
+[[transmitter]]
+shape = "circular-winding"
+radius_m = 0.005
+length_m = 0.0
+turns_per_layer = 1
+[[transmitter]]
+shape = "rectangular-winding"
+width_m = 0.02
+height_m = 0.02
+length_m = 0.00675
+turns_per_layer = 9
+[[receiver]]
+shape = "rectangular-winding"
+inner_width_m = 0.003
+inner_height_m = 0.002
+depth_m = 0.0005
+length_m = 0.002
+layers = 2
+turns_per_layer = 5
+width_axis = [0, 0, 2]
+[[receiver]]
+[[receiver]]
+"#;
+        let m = coils_from_toml_str(text, "w.toml").unwrap();
+        assert_eq!(
+            *m.transmitter()[0].shape(),
+            CoilShape::CircularWinding {
+                inner_radius_m: 0.004,
+                outer_radius_m: 0.006,
+                length_m: 0.008,
+                layers: 3,
+                turns_per_layer: 9
+            }
+        );
+        let CoilShape::CircularWinding {
+            inner_radius_m,
+            outer_radius_m,
+            layers,
+            ..
+        } = *m.transmitter()[1].shape()
+        else {
+            panic!("{:?}", m.transmitter()[1].shape())
+        };
+        assert_eq!((inner_radius_m, outer_radius_m, layers), (0.005, 0.005, 1));
+        let CoilShape::RectangularWinding {
+            depth_m, layers, ..
+        } = *m.transmitter()[2].shape()
+        else {
+            panic!()
+        };
+        assert_eq!((depth_m, layers), (0.0, 1));
+        let back =
+            coils_from_toml_str(&toml::to_string(&coils_to_toml_table(&m)).unwrap(), "b").unwrap();
+        for (a, b) in back
+            .transmitter()
+            .iter()
+            .chain(back.receiver())
+            .zip(m.transmitter().iter().chain(m.receiver()))
+        {
+            assert_eq!(a.shape(), b.shape());
+            assert_eq!(a.centre_m(), b.centre_m());
+        }
+        assert_eq!(
+            back.signals(&emtrack_core::Pose::new(
+                Vector3::new(0.1, 0.02, 0.03),
+                emtrack_core::nalgebra::Rotation3::identity()
+            )),
+            m.signals(&emtrack_core::Pose::new(
+                Vector3::new(0.1, 0.02, 0.03),
+                emtrack_core::nalgebra::Rotation3::identity()
+            ))
+        );
     }
 
     #[test]
