@@ -125,6 +125,10 @@ fn issue11_windings_simulate_and_solve_exactly() {
     let worst = worst_error(s(&truth), s(&truth));
     println!("windings, characterized model: worst position error {worst:.2e} m");
     assert!(worst < 1e-9, "{worst:e}");
+    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/coils-windings.toml");
+    let worst = worst_error(example, example);
+    println!("docs/coils-windings.toml: worst position error {worst:.2e} m");
+    assert!(worst < 1e-9, "{worst:e}");
     // The same coils as single nominal rectangles and loops miss by a fraction of a mm.
     let nominal = TRUTH
         .replace("rectangular-winding", "rectangle")
