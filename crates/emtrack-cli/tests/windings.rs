@@ -125,7 +125,10 @@ fn issue11_windings_simulate_and_solve_exactly() {
     let worst = worst_error(s(&truth), s(&truth));
     println!("windings, characterized model: worst position error {worst:.2e} m");
     assert!(worst < 1e-9, "{worst:e}");
-    let example = concat!(env!("CARGO_MANIFEST_DIR"), "/../../docs/coils-windings.toml");
+    let example = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../docs/coils-windings.toml"
+    );
     let worst = worst_error(example, example);
     println!("docs/coils-windings.toml: worst position error {worst:.2e} m");
     assert!(worst < 1e-9, "{worst:e}");
@@ -138,7 +141,6 @@ fn issue11_windings_simulate_and_solve_exactly() {
         .replace("turns_per_layer = 9\n", "")
         .replace("turns_per_layer = 3\n", "")
         .replace("layers = 1\n", "")
-        .replace("radius_m = 0.00125", "radius_m = 0.00125")
         .replace(
             "inner_radius_m = 0.001\nouter_radius_m = 0.0015\n",
             "radius_m = 0.00125\n",

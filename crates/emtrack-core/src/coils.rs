@@ -17,11 +17,15 @@
 //! nodes in `ρ²` (uniform in area) × 8 equally spaced angles, exact for polynomial
 //! fields of degree ≤ 7 over the disc (error ~ (b/r)⁸ for a coil of radius `b` at
 //! distance `r`: 4e-9 relative for a 5 mm coil at 5 cm); for a rectangle, 4 × 4
-//! Gauss–Legendre nodes (exact to degree 7 in each direction).
+//! Gauss–Legendre nodes (exact to degree 7 in each direction). A winding
+//! ([`CoilShape::CircularWinding`], [`CoilShape::RectangularWinding`]) is the
+//! area-weighted mean over its turns: as a transmitter with a Gauss rule of the discrete
+//! turns whose order follows the distance ([`crate::winding`]), as a receiver with at
+//! most [`RECEIVER_ORDER`] nodes across its layers and along its turns.
 //!
 //! # Reference
 //! The paper, eq. 1–6 (the special case); Jackson §5.5–5.6; Simpson et al. (NASA 2001)
-//! for the loop.
+//! for the loop; Golub & Welsch (1969) for the winding rules.
 
 use nalgebra::{Matrix3, Vector3};
 

@@ -14,6 +14,10 @@
 //! shape = "circle"                      # "point" (default), "circle" or "rectangle"
 //! radius_m = 0.005                      # circle
 //! # width_m = 0.01, height_m = 0.008, width_axis = [0, 1, 0]   # rectangle
+//! # shape = "circular-winding": inner_radius_m, outer_radius_m, layers (or radius_m for
+//! #   one thin layer), length_m, turns_per_layer
+//! # shape = "rectangular-winding": inner_width_m, inner_height_m, depth_m, layers (or
+//! #   width_m, height_m for one thin layer), length_m, turns_per_layer, width_axis
 //!
 //! [[receiver]]                          # x, y, z; same keys (K_r of eq. 2)
 //! ```
@@ -171,16 +175,14 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
         "circular-winding",
         "rectangular-winding",
     ];
-    if known.contains(&shape_name) {
-        if let Some((key, _)) = raw
-            .shape_keys()
-            .into_iter()
-            .find(|&(key, present)| present && !shape_allows(shape_name, key))
-        {
-            return Err(format!(
-                "{name}: {key} does not belong to shape {shape_name:?}"
-            ));
-        }
+    let foreign = raw
+        .shape_keys()
+        .into_iter()
+        .find(|&(key, present)| present && !shape_allows(shape_name, key));
+    if let (true, Some((key, _))) = (known.contains(&shape_name), foreign) {
+        return Err(format!(
+            "{name}: {key} does not belong to shape {shape_name:?}"
+        ));
     }
     let either = |thin: &[(&str, Option<f64>)], thick: &[(&str, Option<f64>)]| {
         let given = |keys: &[(&str, Option<f64>)]| keys.iter().any(|(_, v)| v.is_some());

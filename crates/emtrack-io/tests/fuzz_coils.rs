@@ -166,7 +166,7 @@ fn winding_table(kind: &'static str) -> impl Strategy<Value = String> {
             if !odd[0] {
                 t += &format!("length_m = {}\n", n[3]);
             }
-            if !(thin && !odd[1]) {
+            if !thin || odd[1] {
                 t += &format!("layers = {}\n", c[0]);
             }
             t += &format!("turns_per_layer = {}\n", c[1]);
