@@ -14,6 +14,10 @@
 //! shape = "circle"                      # "point" (default), "circle" or "rectangle"
 //! radius_m = 0.005                      # circle
 //! # width_m = 0.01, height_m = 0.008, width_axis = [0, 1, 0]   # rectangle
+//! # shape = "circular-winding": inner_radius_m, outer_radius_m, layers (or radius_m for
+//! #   one thin layer), length_m, turns_per_layer
+//! # shape = "rectangular-winding": inner_width_m, inner_height_m, depth_m, layers (or
+//! #   width_m, height_m for one thin layer), length_m, turns_per_layer, width_axis
 //!
 //! [[receiver]]                          # x, y, z; same keys (K_r of eq. 2)
 //! ```
@@ -67,6 +71,72 @@ struct RawCoil {
     width_m: Option<f64>,
     height_m: Option<f64>,
     width_axis: Option<toml::Value>,
+    inner_radius_m: Option<f64>,
+    outer_radius_m: Option<f64>,
+    inner_width_m: Option<f64>,
+    inner_height_m: Option<f64>,
+    depth_m: Option<f64>,
+    length_m: Option<f64>,
+    layers: Option<i64>,
+    turns_per_layer: Option<i64>,
+}
+
+impl RawCoil {
+    /// The shape keys present, by name.
+    fn shape_keys(&self) -> [(&'static str, bool); 12] {
+        [
+            ("radius_m", self.radius_m.is_some()),
+            ("width_m", self.width_m.is_some()),
+            ("height_m", self.height_m.is_some()),
+            ("width_axis", self.width_axis.is_some()),
+            ("inner_radius_m", self.inner_radius_m.is_some()),
+            ("outer_radius_m", self.outer_radius_m.is_some()),
+            ("inner_width_m", self.inner_width_m.is_some()),
+            ("inner_height_m", self.inner_height_m.is_some()),
+            ("depth_m", self.depth_m.is_some()),
+            ("length_m", self.length_m.is_some()),
+            ("layers", self.layers.is_some()),
+            ("turns_per_layer", self.turns_per_layer.is_some()),
+        ]
+    }
+}
+
+/// The keys each shape accepts (besides `gain`, `area_m2`, `turns`, `axis`, `centre_m`).
+fn shape_allows(shape: &str, key: &str) -> bool {
+    let winding = ["length_m", "layers", "turns_per_layer"];
+    match shape {
+        "circle" => key == "radius_m",
+        "rectangle" => ["width_m", "height_m", "width_axis"].contains(&key),
+        "circular-winding" => {
+            ["radius_m", "inner_radius_m", "outer_radius_m"].contains(&key)
+                || winding.contains(&key)
+        }
+        "rectangular-winding" => {
+            [
+                "width_m",
+                "height_m",
+                "width_axis",
+                "inner_width_m",
+                "inner_height_m",
+                "depth_m",
+            ]
+            .contains(&key)
+                || winding.contains(&key)
+        }
+        _ => false,
+    }
+}
+
+/// `layers` or `turns_per_layer`: a required integer from 1 to
+/// [`emtrack_core::winding::MAX_COUNT`] (`default` where absent, if any).
+fn count(v: Option<i64>, default: Option<u32>, key: &str, shape: &str) -> Result<u32, String> {
+    let max = emtrack_core::winding::MAX_COUNT;
+    match (v, default) {
+        (None, Some(d)) => Ok(d),
+        (None, None) => Err(format!("shape {shape:?} needs {key}")),
+        (Some(n), _) if n >= 1 && n <= max as i64 => Ok(n as u32),
+        (Some(n), _) => Err(format!("{key} must be an integer from 1 to {max}, not {n}")),
+    }
 }
 
 #[derive(Deserialize)]
@@ -97,7 +167,55 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
     let axis = vector(&raw.axis, "axis")?.unwrap_or_else(|| *Coil::ideal(index).axis());
     let centre = vector(&raw.centre_m, "centre_m")?.unwrap_or_else(Vector3::zeros);
     let width_axis = vector(&raw.width_axis, "width_axis")?;
-    let shape = match raw.shape.as_deref().unwrap_or("point") {
+    let shape_name = raw.shape.as_deref().unwrap_or("point");
+    let known = [
+        "point",
+        "circle",
+        "rectangle",
+        "circular-winding",
+        "rectangular-winding",
+    ];
+    let foreign = raw
+        .shape_keys()
+        .into_iter()
+        .find(|&(key, present)| present && !shape_allows(shape_name, key));
+    if let (true, Some((key, _))) = (known.contains(&shape_name), foreign) {
+        return Err(format!(
+            "{name}: {key} does not belong to shape {shape_name:?}"
+        ));
+    }
+    let either = |thin: &[(&str, Option<f64>)], thick: &[(&str, Option<f64>)]| {
+        let given = |keys: &[(&str, Option<f64>)]| keys.iter().any(|(_, v)| v.is_some());
+        let all = |keys: &[(&str, Option<f64>)]| keys.iter().all(|(_, v)| v.is_some());
+        let names = |keys: &[(&str, Option<f64>)]| {
+            keys.iter()
+                .map(|(k, _)| *k)
+                .collect::<Vec<_>>()
+                .join(" and ")
+        };
+        match (given(thin), given(thick)) {
+            (true, true) => Err(format!(
+                "{name}: give either {} or {}, not both",
+                names(thin),
+                names(thick)
+            )),
+            (true, false) if all(thin) => Ok(true),
+            (false, true) if all(thick) => Ok(false),
+            _ => Err(format!(
+                "{name}: shape {shape_name:?} needs {} (a single thin layer) or {}",
+                names(thin),
+                names(thick)
+            )),
+        }
+    };
+    let positive = |v: f64, key: &str| {
+        if v > 0.0 && v.is_finite() {
+            Ok(v)
+        } else {
+            Err(format!("{name}: {key} must be finite and positive"))
+        }
+    };
+    let shape = match shape_name {
         "point" => CoilShape::Point,
         "circle" => CoilShape::Circle {
             radius_m: raw
@@ -117,13 +235,91 @@ fn coil(raw: &RawCoil, index: usize, what: &str) -> Result<(Coil, f64), String> 
                 width_axis,
             }
         }
+        "circular-winding" => {
+            let thin = either(
+                &[("radius_m", raw.radius_m)],
+                &[
+                    ("inner_radius_m", raw.inner_radius_m),
+                    ("outer_radius_m", raw.outer_radius_m),
+                ],
+            )?;
+            let (inner_radius_m, outer_radius_m) = if thin {
+                let r = positive(raw.radius_m.unwrap_or(0.0), "radius_m")?;
+                (r, r)
+            } else {
+                (
+                    raw.inner_radius_m.unwrap_or(0.0),
+                    raw.outer_radius_m.unwrap_or(0.0),
+                )
+            };
+            let err = |e: String| format!("{name}: {e}");
+            if thin && raw.layers.is_some_and(|l| l != 1) {
+                return Err(err(
+                    "a thin winding (radius_m) has one layer: give inner_radius_m and outer_radius_m for several".into(),
+                ));
+            }
+            CoilShape::CircularWinding {
+                inner_radius_m,
+                outer_radius_m,
+                length_m: raw
+                    .length_m
+                    .ok_or_else(|| err(format!("shape {shape_name:?} needs length_m")))?,
+                layers: count(raw.layers, thin.then_some(1), "layers", shape_name).map_err(err)?,
+                turns_per_layer: count(raw.turns_per_layer, None, "turns_per_layer", shape_name)
+                    .map_err(err)?,
+            }
+        }
+        "rectangular-winding" => {
+            let thin = either(
+                &[("width_m", raw.width_m), ("height_m", raw.height_m)],
+                &[
+                    ("inner_width_m", raw.inner_width_m),
+                    ("inner_height_m", raw.inner_height_m),
+                    ("depth_m", raw.depth_m),
+                ],
+            )?;
+            let err = |e: String| format!("{name}: {e}");
+            let (inner_width_m, inner_height_m, depth_m) = if thin {
+                (
+                    positive(raw.width_m.unwrap_or(0.0), "width_m")?,
+                    positive(raw.height_m.unwrap_or(0.0), "height_m")?,
+                    0.0,
+                )
+            } else {
+                (
+                    raw.inner_width_m.unwrap_or(0.0),
+                    raw.inner_height_m.unwrap_or(0.0),
+                    raw.depth_m.unwrap_or(0.0),
+                )
+            };
+            if thin && raw.layers.is_some_and(|l| l != 1) {
+                return Err(err(
+                    "a thin winding (width_m, height_m) has one layer: give inner_width_m, inner_height_m and depth_m for several".into(),
+                ));
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m: raw
+                    .length_m
+                    .ok_or_else(|| err(format!("shape {shape_name:?} needs length_m")))?,
+                layers: count(raw.layers, thin.then_some(1), "layers", shape_name).map_err(err)?,
+                turns_per_layer: count(raw.turns_per_layer, None, "turns_per_layer", shape_name)
+                    .map_err(err)?,
+                width_axis: width_axis.unwrap_or_else(|| *Coil::ideal((index + 1) % 3).axis()),
+            }
+        }
         other => {
             return Err(format!(
-                "{name}: unknown shape {other:?} (point, circle or rectangle)"
+                "{name}: unknown shape {other:?} (point, circle, rectangle, circular-winding or rectangular-winding)"
             ));
         }
     };
-    let c = Coil::new(index, axis, centre, shape).map_err(|e| format!("{name}: {e}"))?;
+    let c = Coil::new(index, axis, centre, shape).map_err(|e| match e {
+        emtrack_core::CoilError::Winding { reason, .. } => format!("{name}: {reason}"),
+        e => format!("{name}: {e}"),
+    })?;
     Ok((c, gain))
 }
 
@@ -196,6 +392,38 @@ fn coil_table(c: &Coil) -> toml::Table {
             t.insert("shape".into(), "rectangle".into());
             t.insert("width_m".into(), width_m.into());
             t.insert("height_m".into(), height_m.into());
+            t.insert("width_axis".into(), v3(&width_axis));
+        }
+        CoilShape::CircularWinding {
+            inner_radius_m,
+            outer_radius_m,
+            length_m,
+            layers,
+            turns_per_layer,
+        } => {
+            t.insert("shape".into(), "circular-winding".into());
+            t.insert("inner_radius_m".into(), inner_radius_m.into());
+            t.insert("outer_radius_m".into(), outer_radius_m.into());
+            t.insert("length_m".into(), length_m.into());
+            t.insert("layers".into(), i64::from(layers).into());
+            t.insert("turns_per_layer".into(), i64::from(turns_per_layer).into());
+        }
+        CoilShape::RectangularWinding {
+            inner_width_m,
+            inner_height_m,
+            depth_m,
+            length_m,
+            layers,
+            turns_per_layer,
+            width_axis,
+        } => {
+            t.insert("shape".into(), "rectangular-winding".into());
+            t.insert("inner_width_m".into(), inner_width_m.into());
+            t.insert("inner_height_m".into(), inner_height_m.into());
+            t.insert("depth_m".into(), depth_m.into());
+            t.insert("length_m".into(), length_m.into());
+            t.insert("layers".into(), i64::from(layers).into());
+            t.insert("turns_per_layer".into(), i64::from(turns_per_layer).into());
             t.insert("width_axis".into(), v3(&width_axis));
         }
     }
@@ -302,6 +530,90 @@ area_m2 = 3.0
         ] {
             assert!(coils_from_toml_str(bad, "bad.toml").is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn issue11_winding_shapes_round_trip() {
+        let text = r#"
+[[transmitter]]
+shape = "circular-winding"
+inner_radius_m = 0.004
+outer_radius_m = 0.006
+length_m = 0.008
+layers = 3
+turns_per_layer = 9
+[[transmitter]]
+shape = "circular-winding"
+radius_m = 0.005
+length_m = 0.0
+turns_per_layer = 1
+[[transmitter]]
+shape = "rectangular-winding"
+width_m = 0.02
+height_m = 0.02
+length_m = 0.00675
+turns_per_layer = 9
+[[receiver]]
+shape = "rectangular-winding"
+inner_width_m = 0.003
+inner_height_m = 0.002
+depth_m = 0.0005
+length_m = 0.002
+layers = 2
+turns_per_layer = 5
+width_axis = [0, 0, 2]
+[[receiver]]
+[[receiver]]
+"#;
+        let m = coils_from_toml_str(text, "w.toml").unwrap();
+        assert_eq!(
+            *m.transmitter()[0].shape(),
+            CoilShape::CircularWinding {
+                inner_radius_m: 0.004,
+                outer_radius_m: 0.006,
+                length_m: 0.008,
+                layers: 3,
+                turns_per_layer: 9
+            }
+        );
+        let CoilShape::CircularWinding {
+            inner_radius_m,
+            outer_radius_m,
+            layers,
+            ..
+        } = *m.transmitter()[1].shape()
+        else {
+            panic!("{:?}", m.transmitter()[1].shape())
+        };
+        assert_eq!((inner_radius_m, outer_radius_m, layers), (0.005, 0.005, 1));
+        let CoilShape::RectangularWinding {
+            depth_m, layers, ..
+        } = *m.transmitter()[2].shape()
+        else {
+            panic!()
+        };
+        assert_eq!((depth_m, layers), (0.0, 1));
+        let back =
+            coils_from_toml_str(&toml::to_string(&coils_to_toml_table(&m)).unwrap(), "b").unwrap();
+        for (a, b) in back
+            .transmitter()
+            .iter()
+            .chain(back.receiver())
+            .zip(m.transmitter().iter().chain(m.receiver()))
+        {
+            assert_eq!(a.shape(), b.shape());
+            assert_eq!(a.centre_m(), b.centre_m());
+        }
+        assert_eq!(
+            back.signals(&emtrack_core::Pose::new(
+                Vector3::new(0.1, 0.02, 0.03),
+                emtrack_core::nalgebra::Rotation3::identity()
+            )),
+            m.signals(&emtrack_core::Pose::new(
+                Vector3::new(0.1, 0.02, 0.03),
+                emtrack_core::nalgebra::Rotation3::identity()
+            ))
+        );
     }
 
     #[test]
