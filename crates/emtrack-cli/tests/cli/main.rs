@@ -9,3 +9,4 @@ mod coils;
 mod common;
 mod inputs;
 mod track;
+mod windings;

@@ -10,3 +10,4 @@ mod eigen;
 mod reference;
 mod refine;
 mod round_trip;
+mod windings;

@@ -6,8 +6,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-mod common;
-use common::run;
+use crate::common::run;
 
 fn ok(args: &[&str], stdin: &str) -> String {
     let o = run(args, stdin);

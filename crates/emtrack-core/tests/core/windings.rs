@@ -514,7 +514,7 @@ proptest! {
 
 /// Cost of one characterized model evaluation (`CoilModel::signals`) per transmitter
 /// shape, point receivers, at 0.1–0.3 m. A timed loop; run in release:
-/// `cargo test --release -p emtrack-core --test windings cost -- --ignored --nocapture`.
+/// `cargo test --release -p emtrack-core --test core windings::cost -- --ignored --nocapture`.
 #[test]
 #[ignore = "timing; run in release"]
 fn issue11_cost_of_a_model_evaluation_per_shape() {
