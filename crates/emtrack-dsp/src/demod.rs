@@ -264,6 +264,16 @@ impl Demodulator {
         self
     }
 
+    /// The clip level (sample units; infinite for none).
+    pub fn clip_level(&self) -> f64 {
+        self.clip_level
+    }
+
+    /// The reciprocal gains used for the global sign.
+    pub fn gains_reciprocal(&self) -> &Matrix3<f64> {
+        &self.gains_reciprocal
+    }
+
     /// The framing.
     pub fn framing(&self) -> &Framing {
         &self.framing

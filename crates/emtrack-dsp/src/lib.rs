@@ -39,7 +39,11 @@
 extern crate alloc;
 
 pub mod demod;
+pub mod excite;
 pub mod framing;
+pub mod phase;
+pub mod plant;
+pub mod sync;
 pub mod synth;
 
 pub use demod::{
@@ -47,4 +51,11 @@ pub use demod::{
     resolve_sign,
 };
 pub use framing::{ConfigError, Framing, MAX_SLOT_SAMPLES};
+pub use excite::{ExciteError, Excitation, Preset};
+pub use phase::{
+    Corrected, IqFrame, PhaseCorrection, PhaseFit, ReferenceError, corrected, estimate_phases,
+    normalized,
+};
+pub use plant::Plant;
+pub use sync::{EdgeEstimate, SyncError, energy_profile, idle_ratio, locate_edge};
 pub use synth::{Gaussian, Impairments, Synthesizer};

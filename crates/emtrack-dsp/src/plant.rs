@@ -1,0 +1,154 @@
+//! A plant simulation for closed-loop tests and the demo: the drive of
+//! [`Excitation`] → coil currents (per-coil phase, slow current drift) → the field at
+//! the sensor (a signal matrix) → receiver channels with their own phases and gains, a
+//! reference channel across the sense resistor, a latency and a sample clock that the
+//! tracker does not know, mains hum, noise, and quantization.
+
+use core::f64::consts::TAU;
+
+use nalgebra::Matrix3;
+
+use crate::{Excitation, Gaussian};
+
+/// The plant between the transmitter's output and the receiver's input.
+///
+/// Receiver sample `n` (the input device's clock) is taken at the transmitter's
+/// sample position `τ = n / (1 + ε) − L` (`ε = clock_ppm · 10⁻⁶`, `L` the latency in
+/// transmitter samples). Coil `t`'s current (per unit of drive) is
+/// `i_t(τ) = k_t(τ) · e_t(τ) · cos(ωτ + b_t)`, with the drive envelope `e_t`
+/// ([`Excitation::envelope_at`]), the slot phase `b_t` and the drift
+/// `k_t(τ) = 1 + d · sin(2π f_d τ/fs + 2πt/3)`. Receiver channel `r` records
+/// `g_r Σ_t S[r][t] · k_t e_t cos(ωτ + b_t + a_r)` (phase `a_r`, gain `g_r`), the
+/// reference channel `ρ Σ_t k_t e_t cos(ωτ + b_t)` (the series sense resistor: the
+/// current of whichever coil is on), plus hum `h cos(2π f_h n/fs + 0.3 − 2πr/3)` on
+/// the receivers and white noise; everything is then saturated at ±full scale and,
+/// with `bits`, rounded to that many bits.
+///
+/// # Reference
+/// The paper, eq. 1–2 (the gain of a coil pair is proportional to the current) and §2
+/// (sequential excitation); SPEC §5.3 for the capture it produces.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plant {
+    /// The drive.
+    pub drive: Excitation,
+    /// Receiver channel phases `a_r`, radians.
+    pub receiver_phase_rad: [f64; 3],
+    /// Receiver channel gains `g_r`.
+    pub receiver_gain: [f64; 3],
+    /// Coil current phases `b_t`, radians.
+    pub slot_phase_rad: [f64; 3],
+    /// Latency `L`, transmitter samples (any real number ≥ 0).
+    pub latency_samples: f64,
+    /// Receiver clock offset, ppm (positive: the receiver samples faster).
+    pub clock_ppm: f64,
+    /// Relative driver-current drift `d` (0.05 for 5 %).
+    pub current_drift: f64,
+    /// Drift frequency `f_d`, Hz.
+    pub drift_hz: f64,
+    /// Mains hum amplitude `h` on each receiver channel.
+    pub hum_amplitude: f64,
+    /// Mains frequency, Hz.
+    pub hum_hz: f64,
+    /// White noise, standard deviation per sample (every channel).
+    pub noise_rms: f64,
+    /// Receiver channels of the capture: `[x, y, z]` input channel numbers.
+    pub receiver_channels: [usize; 3],
+    /// The reference channel (sense resistor), if any, and its scale `ρ`.
+    pub reference: Option<(usize, f64)>,
+    /// Channels of the capture.
+    pub channels: usize,
+    /// Saturation level.
+    pub full_scale: f64,
+    /// Quantization to this many bits (24 for a 24-bit converter), or none.
+    pub bits: Option<u32>,
+}
+
+impl Plant {
+    /// An ideal plant for a drive: receivers on channels 0, 1, 2, no reference, no
+    /// phases, unit gains, no latency, no clock offset, drift, hum, noise or
+    /// quantization.
+    pub fn ideal(drive: Excitation, full_scale: f64) -> Self {
+        Self {
+            drive,
+            receiver_phase_rad: [0.0; 3],
+            receiver_gain: [1.0; 3],
+            slot_phase_rad: [0.0; 3],
+            latency_samples: 0.0,
+            clock_ppm: 0.0,
+            current_drift: 0.0,
+            drift_hz: 0.2,
+            hum_amplitude: 0.0,
+            hum_hz: 50.0,
+            noise_rms: 0.0,
+            receiver_channels: [0, 1, 2],
+            reference: None,
+            channels: 3,
+            full_scale,
+            bits: None,
+        }
+    }
+
+    /// The transmitter sample position of receiver sample `n`.
+    pub fn transmitter_position(&self, n: u64) -> f64 {
+        n as f64 / (1.0 + self.clock_ppm * 1e-6) - self.latency_samples
+    }
+
+    /// Receiver samples `start, start + 1, …` for a sensor whose noise-free signal
+    /// matrix is `s` (at nominal current), into `out` (whole samples of `channels`
+    /// interleaved values).
+    pub fn fill(&self, start: u64, s: &Matrix3<f64>, rng: &mut Gaussian, out: &mut [f64]) {
+        let f = self.drive.framing();
+        let omega = TAU * f.carrier_hz / f.sample_rate_hz;
+        let fs = f.sample_rate_hz;
+        let a = self.drive.amplitude();
+        let period = f.slot_samples as f64;
+        let q = self.bits.map(|b| libm::pow(2.0, b as f64 - 1.0) - 1.0);
+        for (i, chunk) in out.chunks_exact_mut(self.channels).enumerate() {
+            let n = start + i as u64;
+            let tau = self.transmitter_position(n);
+            chunk.fill(0.0);
+            // The carrier phase ωτ, taken modulo a slot (whole cycles) to stay exact.
+            let wrapped = tau - libm::floor(tau / period) * period;
+            let mut current = [(0.0, 0.0); 3];
+            for (t, c) in current.iter_mut().enumerate() {
+                let e = self.drive.envelope_at(tau, t);
+                if e != 0.0 {
+                    let k = 1.0
+                        + self.current_drift
+                            * libm::sin(TAU * self.drift_hz * tau / fs + TAU * t as f64 / 3.0);
+                    *c = (a * k * e, omega * wrapped + self.slot_phase_rad[t]);
+                }
+            }
+            for r in 0..3 {
+                let mut v = 0.0;
+                for (t, &(amp, ph)) in current.iter().enumerate() {
+                    if amp != 0.0 {
+                        v += s[(r, t)] * amp * libm::cos(ph + self.receiver_phase_rad[r]);
+                    }
+                }
+                v *= self.receiver_gain[r];
+                if self.hum_amplitude != 0.0 {
+                    v += self.hum_amplitude
+                        * libm::cos(TAU * self.hum_hz * n as f64 / fs + 0.3 - TAU * r as f64 / 3.0);
+                }
+                chunk[self.receiver_channels[r]] += v;
+            }
+            if let Some((ch, rho)) = self.reference {
+                chunk[ch] += current
+                    .iter()
+                    .map(|&(amp, ph)| if amp != 0.0 { rho * amp * libm::cos(ph) } else { 0.0 })
+                    .sum::<f64>();
+            }
+            for v in chunk.iter_mut() {
+                if self.noise_rms > 0.0 {
+                    *v += self.noise_rms * rng.normal();
+                }
+                let x = v.clamp(-self.full_scale, self.full_scale);
+                *v = match q {
+                    Some(q) => libm::round(x / self.full_scale * q) / q * self.full_scale,
+                    None => x,
+                };
+            }
+        }
+    }
+}

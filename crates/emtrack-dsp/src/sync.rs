@@ -1,0 +1,170 @@
+//! Frame lock from the data: the idle slot (every coil off) marks where a frame ends.
+//!
+//! A block of one frame's length (4 slots: x, y, z, idle) is reduced to its carrier
+//! energy per sample position, `E[j] = Σ_c x_c[j]²` over the sync channels (the
+//! reference channel, or the receivers), smoothed over half a carrier period (the
+//! ripple of `cos²`). The idle slot is the one long quiet run of `E` (below a
+//! fraction of its mean; the block is read as circular, since the signal repeats from
+//! frame to frame); the next frame starts where the quiet run ends, at the rising
+//! edge of coil x. Every coil-on slot has energy (a dipole's column norms are within
+//! a factor 2 of each other), so the quiet run is unique, and the slot order
+//! x, y, z after it is what the drive wrote: a cyclic shift of the slots cannot be
+//! mistaken for another order.
+
+/// Fraction of the mean energy below which a position is quiet.
+pub const QUIET_FRACTION: f64 = 0.02;
+
+/// How a block was located.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EdgeEstimate {
+    /// Fractional position in the block of the rising edge that ends the quiet run (the
+    /// start of coil x), in `[0, len)`.
+    pub edge: f64,
+    /// Length of the quiet run, samples.
+    pub quiet_samples: usize,
+}
+
+/// Why no frame start was found in a block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum SyncError {
+    /// No carrier at all (a silent or disconnected input).
+    #[error("no carrier on the sync channels")]
+    Silent,
+    /// No quiet run as long as a third of a slot.
+    #[error("no idle slot found (longest quiet run {longest} samples, a slot is {slot_samples})")]
+    NoIdleSlot {
+        /// Longest quiet run.
+        longest: usize,
+        /// Slot length.
+        slot_samples: usize,
+    },
+    /// More than one quiet run, or one much longer than a slot.
+    #[error(
+        "the quiet part of the frame is not one idle slot (runs of {longest} and {second} samples, a slot is {slot_samples})"
+    )]
+    Ambiguous {
+        /// Longest quiet run.
+        longest: usize,
+        /// The next one.
+        second: usize,
+        /// Slot length.
+        slot_samples: usize,
+    },
+}
+
+/// The smoothed energy profile of a block: `out[j] = (1/P) Σ_{|i| ≤ P/2} E[(j+i) mod L]`
+/// with `E[j] = Σ_{c ∈ channels} x_c[j]²` and `P` = `smooth` (odd).
+pub fn energy_profile(
+    block: &[f32],
+    channels: usize,
+    sync_channels: &[usize],
+    smooth: usize,
+    raw: &mut [f64],
+    out: &mut [f64],
+) {
+    let len = out.len().min(raw.len()).min(block.len() / channels.max(1));
+    for (j, e) in raw.iter_mut().take(len).enumerate() {
+        let x = &block[j * channels..(j + 1) * channels];
+        *e = sync_channels
+            .iter()
+            .map(|&c| {
+                let v = x[c] as f64;
+                v * v
+            })
+            .sum();
+    }
+    let half = smooth / 2;
+    let p = (2 * half + 1) as f64;
+    if len == 0 {
+        return;
+    }
+    let mut acc: f64 = (0..=2 * half).map(|i| raw[(i + len - half) % len]).sum();
+    for j in 0..len {
+        out[j] = acc / p;
+        acc -= raw[(j + len - half) % len];
+        acc += raw[(j + half + 1) % len];
+    }
+}
+
+/// Finds the idle slot's quiet run in a circular energy profile of one frame and the
+/// rising edge after it.
+pub fn locate_edge(profile: &[f64], slot_samples: usize) -> Result<EdgeEstimate, SyncError> {
+    let len = profile.len();
+    let mean = profile.iter().sum::<f64>() / len.max(1) as f64;
+    if !(mean > 0.0 && mean.is_finite()) {
+        return Err(SyncError::Silent);
+    }
+    let threshold = QUIET_FRACTION * mean;
+    let quiet = |j: usize| profile[j % len] < threshold;
+    // Start scanning just after a loud sample, so that no run wraps.
+    let Some(loud) = (0..len).find(|&j| !quiet(j)) else {
+        return Err(SyncError::Silent);
+    };
+    let (mut best, mut second, mut best_end) = (0usize, 0usize, 0usize);
+    let mut run = 0usize;
+    for k in 1..=len {
+        let j = loud + k;
+        if quiet(j) {
+            run += 1;
+        } else {
+            if run > best {
+                second = best;
+                best = run;
+                best_end = j % len;
+            } else if run > second {
+                second = run;
+            }
+            run = 0;
+        }
+    }
+    if best < slot_samples / 3 {
+        return Err(SyncError::NoIdleSlot {
+            longest: best,
+            slot_samples,
+        });
+    }
+    if second > slot_samples / 4 || best > slot_samples + slot_samples / 2 {
+        return Err(SyncError::Ambiguous {
+            longest: best,
+            second,
+            slot_samples,
+        });
+    }
+    // Sub-sample: where the profile crosses the threshold between the last quiet
+    // sample and the first loud one.
+    let lo = profile[(best_end + len - 1) % len];
+    let hi = profile[best_end];
+    let frac = if hi > lo {
+        ((threshold - lo) / (hi - lo)).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    let mut edge = best_end as f64 - 1.0 + frac;
+    if edge < 0.0 {
+        edge += len as f64;
+    }
+    Ok(EdgeEstimate {
+        edge,
+        quiet_samples: best,
+    })
+}
+
+/// Energy in the idle slot's detection window relative to the coil slots' windows of
+/// a block that starts at a frame start: near 0 when the framing is right (noise
+/// only), near 1 or more when a coil is on in the "idle" slot (a cyclic shift of the
+/// slots, a lost lock).
+pub fn idle_ratio(profile: &[f64], slot_samples: usize, settle_samples: usize) -> f64 {
+    let n = slot_samples;
+    let m = settle_samples;
+    if profile.len() < 4 * n || m >= n {
+        return f64::NAN;
+    }
+    let window = |t: usize| profile[t * n + m..(t + 1) * n].iter().sum::<f64>();
+    let active = (window(0) + window(1) + window(2)) / 3.0;
+    let idle = window(3);
+    if active > 0.0 {
+        idle / active
+    } else {
+        f64::INFINITY
+    }
+}
