@@ -19,6 +19,12 @@ pub const DEFAULT_FULL_SCALE: f64 = 250_000.0;
 /// 200-sample slots, 40 settle samples, no offset.
 #[derive(clap::Args, Debug, Clone)]
 pub struct FramingArgs {
+    /// A framing preset for a sound card or DAQ rate, giving whole carrier cycles per
+    /// slot: 44.1k (carrier 5512.5 Hz, slots 176, settle 44), 48k (6 kHz, 192, 48),
+    /// 96k (12 kHz, 384, 96), 100k (10 kHz, 200, 40: the default framing). Sets
+    /// --sample-rate, --carrier-hz, --slot-samples and --settle-samples.
+    #[arg(long, value_enum, conflicts_with_all = ["sample_rate", "carrier_hz", "slot_samples", "settle_samples"])]
+    pub preset: Option<PresetArg>,
     /// Sample rate, Hz (default 100000; a WAV file's header gives its own, and a
     /// different --sample-rate is an error).
     #[arg(long, value_name = "HZ")]
@@ -41,6 +47,46 @@ pub struct FramingArgs {
     /// as clipped.
     #[arg(long, value_name = "V", default_value_t = DEFAULT_FULL_SCALE)]
     pub full_scale: f64,
+}
+
+/// `--preset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum PresetArg {
+    /// 44.1 kHz.
+    #[value(name = "44.1k")]
+    Fs44k1,
+    /// 48 kHz.
+    #[value(name = "48k")]
+    Fs48k,
+    /// 96 kHz.
+    #[value(name = "96k")]
+    Fs96k,
+    /// 100 kHz.
+    #[value(name = "100k")]
+    Fs100k,
+}
+
+impl PresetArg {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Fs44k1 => "44.1k",
+            Self::Fs48k => "48k",
+            Self::Fs96k => "96k",
+            Self::Fs100k => "100k",
+        }
+    }
+}
+
+impl From<PresetArg> for emtrack_dsp::Preset {
+    fn from(p: PresetArg) -> Self {
+        match p {
+            PresetArg::Fs44k1 => Self::Fs44k1,
+            PresetArg::Fs48k => Self::Fs48k,
+            PresetArg::Fs96k => Self::Fs96k,
+            PresetArg::Fs100k => Self::Fs100k,
+        }
+    }
 }
 
 /// Most channels a capture may have.
@@ -75,22 +121,52 @@ impl FramingArgs {
             ))
             .into());
         }
-        let f = Framing {
-            sample_rate_hz,
-            carrier_hz: self.carrier_hz,
-            slot_samples: self.slot_samples,
-            settle_samples: self.settle_samples,
-            frame_offset_samples: self.frame_offset,
+        let f = match self.preset {
+            Some(p) => {
+                let f = Framing {
+                    frame_offset_samples: self.frame_offset,
+                    ..emtrack_dsp::Preset::from(p).framing()
+                };
+                if f.sample_rate_hz != sample_rate_hz {
+                    anyhow::bail!(
+                        "--preset {}: the capture is sampled at {sample_rate_hz} Hz, the preset at {} Hz",
+                        p.name(),
+                        f.sample_rate_hz
+                    );
+                }
+                f
+            }
+            None => Framing {
+                sample_rate_hz,
+                carrier_hz: self.carrier_hz,
+                slot_samples: self.slot_samples,
+                settle_samples: self.settle_samples,
+                frame_offset_samples: self.frame_offset,
+            },
         };
         f.validate().context("framing")?;
         Ok(f)
+    }
+
+    /// The sample rate these flags ask for: the preset's, `--sample-rate`, or the
+    /// default.
+    pub fn requested_sample_rate(&self) -> Option<f64> {
+        self.preset
+            .map(|p| emtrack_dsp::Preset::from(p).framing().sample_rate_hz)
+            .or(self.sample_rate)
+    }
+
+    /// The slot length in force (the preset's or `--slot-samples`).
+    pub fn slot_len(&self) -> usize {
+        self.preset
+            .map_or(self.slot_samples, |p| emtrack_dsp::Preset::from(p).framing().slot_samples)
     }
 
     /// Refuses framing whose frame buffers and detector tables would take more than
     /// [`MAX_FRAME_BUFFER_BYTES`] with `channels` channels (a usage error saying what
     /// was asked), so that no flag can make the tracker allocate without bound.
     pub fn check_buffers(&self, channels: usize) -> anyhow::Result<()> {
-        let n = self.slot_samples as u64;
+        let n = self.slot_len() as u64;
         let c = channels as u64;
         // A frame of f64 values (the widest any command keeps), and about 16 detector
         // tables of f64 per window sample.

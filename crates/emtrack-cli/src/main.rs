@@ -39,6 +39,10 @@ enum Command {
     /// Poses from raw receiver samples (a WAV or raw f32 capture, or stdin), one record
     /// per frame.
     Track(cmd::track::Args),
+    /// The transmitter drive: one channel per coil, three sequential states per frame
+    /// (optionally an idle state and raised-cosine ramps), as WAV or raw f32 (stdout
+    /// with -), for N frames or endlessly.
+    Excite(cmd::excite::Args),
     /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory, a
     /// file of signal matrices, or a raw capture (live from stdin too).
     Serve(cmd::serve::Args),
@@ -68,6 +72,7 @@ fn main() -> ExitCode {
         Some(Command::Solve(a)) => cmd::solve::run(&a),
         Some(Command::Track(a)) => cmd::track::run(&a),
         Some(Command::Serve(a)) => cmd::serve::run(&a),
+        Some(Command::Excite(a)) => cmd::excite::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
         Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
         Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),

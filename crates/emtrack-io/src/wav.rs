@@ -500,3 +500,117 @@ fn decode(encoding: Encoding, scale: f64, bytes: &[u8], out: &mut [f32]) {
 
 #[cfg(test)]
 mod tests;
+
+/// A streaming WAV writer: integer PCM (16, 24 or 32 bits) or 32-bit float, any
+/// number of channels. The header is written first with placeholder lengths
+/// ([`STREAMING_DATA_BYTES`]-style `0xFFFFFFFF`, what `arecord` writes to a pipe and
+/// `aplay` and emtrack's own reader accept), so a pipe works; a file is finished by
+/// [`patch_wav_lengths`].
+///
+/// Values are in full-scale units: ±1 is the largest code of integer PCM (rounded,
+/// saturating), and float samples are written as they are.
+pub struct WavWriter<W: std::io::Write> {
+    out: W,
+    encoding: Encoding,
+    data_bytes: u64,
+}
+
+impl<W: std::io::Write> WavWriter<W> {
+    /// Writes the header (44 bytes, `WAVE_FORMAT_PCM` or `WAVE_FORMAT_IEEE_FLOAT`).
+    pub fn new(
+        mut out: W,
+        channels: u16,
+        sample_rate_hz: u32,
+        encoding: Encoding,
+    ) -> std::io::Result<Self> {
+        let (tag, bits): (u16, u16) = match encoding {
+            Encoding::I16 => (1, 16),
+            Encoding::I24 => (1, 24),
+            Encoding::I32 => (1, 32),
+            Encoding::F32 => (3, 32),
+            Encoding::U8 | Encoding::F64 => {
+                return Err(std::io::Error::new(
+                    ErrorKind::InvalidInput,
+                    "the writer writes 16/24/32-bit PCM or 32-bit float",
+                ));
+            }
+        };
+        let block = channels as u32 * bits as u32 / 8;
+        let mut h = Vec::with_capacity(44);
+        h.extend_from_slice(b"RIFF");
+        h.extend_from_slice(&0xFFFF_FFFFu32.to_le_bytes());
+        h.extend_from_slice(b"WAVEfmt ");
+        h.extend_from_slice(&16u32.to_le_bytes());
+        h.extend_from_slice(&tag.to_le_bytes());
+        h.extend_from_slice(&channels.to_le_bytes());
+        h.extend_from_slice(&sample_rate_hz.to_le_bytes());
+        h.extend_from_slice(&(sample_rate_hz.saturating_mul(block)).to_le_bytes());
+        h.extend_from_slice(&(block as u16).to_le_bytes());
+        h.extend_from_slice(&bits.to_le_bytes());
+        h.extend_from_slice(b"data");
+        h.extend_from_slice(&0xFFFF_FFFFu32.to_le_bytes());
+        out.write_all(&h)?;
+        Ok(Self {
+            out,
+            encoding,
+            data_bytes: 0,
+        })
+    }
+
+    /// Writes interleaved values (full-scale units).
+    pub fn write(&mut self, values: &[f64]) -> std::io::Result<()> {
+        let mut buf = Vec::with_capacity(values.len() * self.encoding.bytes());
+        for &v in values {
+            let v = if v.is_nan() { 0.0 } else { v };
+            match self.encoding {
+                Encoding::I16 => {
+                    let k = (v * 32767.0).round().clamp(-32768.0, 32767.0) as i16;
+                    buf.extend_from_slice(&k.to_le_bytes());
+                }
+                Encoding::I24 => {
+                    let k = (v * 8_388_607.0).round().clamp(-8_388_608.0, 8_388_607.0) as i32;
+                    buf.extend_from_slice(&k.to_le_bytes()[..3]);
+                }
+                Encoding::I32 => {
+                    let k = (v * 2_147_483_647.0)
+                        .round()
+                        .clamp(-2_147_483_648.0, 2_147_483_647.0) as i32;
+                    buf.extend_from_slice(&k.to_le_bytes());
+                }
+                Encoding::F32 => buf.extend_from_slice(&(v as f32).to_le_bytes()),
+                Encoding::U8 | Encoding::F64 => unreachable!("refused by new"),
+            }
+        }
+        self.data_bytes += buf.len() as u64;
+        self.out.write_all(&buf)
+    }
+
+    /// Bytes of samples written so far.
+    pub fn data_bytes(&self) -> u64 {
+        self.data_bytes
+    }
+
+    /// Flushes and returns the output.
+    pub fn finish(mut self) -> std::io::Result<(W, u64)> {
+        self.out.flush()?;
+        Ok((self.out, self.data_bytes))
+    }
+}
+
+/// Replaces the placeholder lengths of a file written by [`WavWriter`] with the real
+/// ones (when they fit in 32 bits; a longer file keeps its placeholders, which mean
+/// "to the end").
+pub fn patch_wav_lengths<F: std::io::Write + std::io::Seek>(
+    f: &mut F,
+    data_bytes: u64,
+) -> std::io::Result<()> {
+    use std::io::SeekFrom;
+    if data_bytes + 36 >= STREAMING_DATA_BYTES as u64 {
+        return Ok(());
+    }
+    f.seek(SeekFrom::Start(4))?;
+    f.write_all(&((data_bytes + 36) as u32).to_le_bytes())?;
+    f.seek(SeekFrom::Start(40))?;
+    f.write_all(&(data_bytes as u32).to_le_bytes())?;
+    f.flush()
+}

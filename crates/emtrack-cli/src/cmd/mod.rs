@@ -4,6 +4,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod demo;
 pub mod evaluate;
+pub mod excite;
 pub mod paper;
 pub mod serve;
 pub mod simulate;

@@ -287,7 +287,10 @@ fn write_capture(
             args.channels
         );
     }
-    let fs = args.framing.sample_rate.unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
+    let fs = args
+        .framing
+        .requested_sample_rate()
+        .unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
     let framing = args.framing.framing(fs)?;
     args.framing.check_buffers(args.channels)?;
     let full_scale = args.framing.full_scale;

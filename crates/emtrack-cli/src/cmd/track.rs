@@ -243,7 +243,7 @@ impl CapturePoses {
             path,
             raw_f32: source.raw_f32,
             channels: source.channels,
-            sample_rate_hz: source.framing.sample_rate,
+            sample_rate_hz: source.framing.requested_sample_rate(),
             full_scale: source.framing.full_scale,
         })?;
         let framing = source
