@@ -363,11 +363,6 @@ impl Capture {
         self.sample_rate_hz
     }
 
-    /// Samples per channel delivered so far.
-    pub fn sample_offset(&self) -> u64 {
-        self.values_read / self.channels as u64
-    }
-
     fn error(&self, offset_values: u64, what: String) -> CaptureError {
         CaptureError {
             name: self.name.clone(),

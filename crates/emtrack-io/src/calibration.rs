@@ -101,6 +101,39 @@ impl CalibrationFile {
         })
     }
 
+    /// The phase calibration (`receiver_phase_deg = [3]`, `transmitter_phase_deg =
+    /// [3]`, degrees; SPEC §8), if the file has one: each key is optional (absent =
+    /// zeros) and must hold exactly three finite numbers.
+    pub fn phases_deg(&self, name: &str) -> Result<Option<[[f64; 3]; 2]>, CalibrationError> {
+        let key = |k: &str| -> Result<Option<[f64; 3]>, CalibrationError> {
+            self.extra
+                .get(k)
+                .map(|v| {
+                    let a = crate::toml_shape::numbers::<3>(v, k).map_err(|message| {
+                        CalibrationError::Format {
+                            path: name.to_string(),
+                            message,
+                        }
+                    })?;
+                    if a.iter().all(|x| x.is_finite()) {
+                        Ok(a)
+                    } else {
+                        Err(CalibrationError::Format {
+                            path: name.to_string(),
+                            message: format!("{k} must be three finite numbers"),
+                        })
+                    }
+                })
+                .transpose()
+        };
+        let r = key("receiver_phase_deg")?;
+        let t = key("transmitter_phase_deg")?;
+        Ok(match (r, t) {
+            (None, None) => None,
+            (r, t) => Some([r.unwrap_or([0.0; 3]), t.unwrap_or([0.0; 3])]),
+        })
+    }
+
     /// Reads a calibration file.
     pub fn load(path: &Path) -> Result<Self, CalibrationError> {
         let name = path.display().to_string();

@@ -37,6 +37,13 @@ pub struct PoseRecord {
     /// Saturated receiver samples in the frame of a capture (absent when none).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub clipped: Option<u32>,
+    /// Frame lock of `track --sync auto`: `"searching"`, `"locked"` or `"lost"`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lock: Option<&'static str>,
+    /// Quadrature left after the phase correction, relative: `‖S_q‖/‖S‖` (eddy
+    /// currents, an uncalibrated phase).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub quadrature: Option<f64>,
 }
 
 /// The pose fields of SPEC §5.1, angles in degrees, lengths in metres.
@@ -109,6 +116,8 @@ impl PoseRecord {
             pose: Some(PoseFields::new(pose, residual)),
             error: None,
             clipped: None,
+            lock: None,
+            quadrature: None,
         }
     }
 
@@ -130,6 +139,8 @@ impl PoseRecord {
             pose: Some(fields),
             error: None,
             clipped: None,
+            lock: None,
+            quadrature: None,
         }
     }
 
@@ -142,6 +153,8 @@ impl PoseRecord {
             pose: None,
             error: Some(message.into()),
             clipped: None,
+            lock: None,
+            quadrature: None,
         }
     }
 
@@ -166,7 +179,7 @@ impl PoseRecord {
 }
 
 /// CSV columns; new columns are appended at the end so existing ones keep their index.
-const CSV_HEADER: [&str; 27] = [
+const CSV_HEADER: [&str; 29] = [
     "line",
     "frame",
     "t_s",
@@ -194,6 +207,8 @@ const CSV_HEADER: [&str; 27] = [
     "clipped",
     "distortion",
     "distorted",
+    "lock",
+    "quadrature",
 ];
 
 /// Writes pose records in one format.
@@ -270,6 +285,8 @@ impl<W: Write> PoseWriter<W> {
                 let p = record.pose.as_ref();
                 row.push(opt(p.and_then(|p| p.distortion).map(|v| v.to_string())));
                 row.push(opt(p.and_then(|p| p.distorted).map(|v| v.to_string())));
+                row.push(record.lock.unwrap_or_default().to_string());
+                row.push(opt(record.quadrature.map(|v| v.to_string())));
                 w.write_record(&row).map_err(csv_io)
             }
         }

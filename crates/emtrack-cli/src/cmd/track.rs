@@ -6,7 +6,10 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use emtrack_core::nalgebra::Matrix3;
 use emtrack_core::{Pose, Tracker};
-use emtrack_dsp::{Demodulator, Framing};
+use emtrack_dsp::{
+    Demodulator, Framing, IqFrame, PhaseCorrection, corrected, energy_profile, idle_ratio,
+    locate_edge,
+};
 use emtrack_io::matrix_input::no_records_note;
 use emtrack_io::{PoseRecord, PoseWriter};
 
@@ -29,6 +32,60 @@ pub struct CaptureArgs {
     /// Amplitude detector.
     #[arg(long, value_enum, default_value_t = DetectorArg::LeastSquares)]
     pub detector: DetectorArg,
+    /// A frame has a fourth, idle slot with every coil off (`excite --idle-slot`):
+    /// frame = x, y, z, idle. A frame whose idle slot carries the carrier is reported
+    /// as misframed (a cyclic shift of the slots, a wrong --frame-offset).
+    #[arg(long)]
+    pub idle_slot: bool,
+    /// Frame lock: none (frames start at --frame-offset) or auto (found from the idle
+    /// slot, followed through sample-clock offsets, re-found after dropped samples;
+    /// needs --idle-slot). Records then carry "lock".
+    #[arg(long, value_enum, default_value_t = SyncArg::None)]
+    pub sync: SyncArg,
+    /// Input channels of receiver x, y, z (default 0,1,2).
+    #[arg(long, value_name = "A,B,C", value_parser = parse_receiver_channels)]
+    pub receiver_channels: Option<[usize; 3]>,
+    /// Input channel carrying the transmitter current (the voltage across a sense
+    /// resistor in series with the coils): each slot's column of S is divided by that
+    /// slot's complex current amplitude (driver drift, temperature and the slot phases
+    /// cancel), and with --sync auto it is the sync signal.
+    #[arg(long, value_name = "N")]
+    pub reference_channel: Option<usize>,
+}
+
+/// `--sync`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum SyncArg {
+    /// Frames start at --frame-offset, one every frame length.
+    #[default]
+    None,
+    /// Frames are found in the data (the idle slot).
+    Auto,
+}
+
+/// `--receiver-channels A,B,C`: three distinct channel numbers.
+pub fn parse_receiver_channels(text: &str) -> Result<[usize; 3], String> {
+    let v: Vec<usize> = text
+        .split(',')
+        .map(|t| t.trim().parse::<usize>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{text:?}: expected three channel numbers A,B,C"))?;
+    let [a, b, c] = v[..] else {
+        return Err(format!(
+            "{text:?}: expected three channel numbers A,B,C (receiver x, y, z), found {}",
+            v.len()
+        ));
+    };
+    if a == b || b == c || a == c {
+        return Err(format!("{text:?}: the three receiver channels must differ"));
+    }
+    if a.max(b).max(c) >= crate::capture::MAX_CHANNELS {
+        return Err(format!(
+            "{text:?}: channels are numbered below {}",
+            crate::capture::MAX_CHANNELS
+        ));
+    }
+    Ok([a, b, c])
 }
 
 /// Poses from a raw capture: a WAV file (8-, 16-, 24- or 32-bit PCM scaled by
@@ -60,12 +117,27 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
+    /// What to write per frame: poses, or the demodulated signal matrices as JSON lines
+    /// {"frame", "t_s", "s", "s_quadrature", "clipped", …} (the records `solve` reads,
+    /// and with known poses `calibrate points --capture-matrices`).
+    #[arg(long, value_enum, default_value_t = Emit::Poses)]
+    pub emit: Emit,
     /// Also stream every pose over OpenIGTLink, listening on this address (HOST:PORT or
     /// a port on loopback), while the records are written.
     #[arg(long, value_name = "ADDR", value_parser = listen_value)]
     pub igtl: Option<SocketAddr>,
     #[command(flatten)]
     pub igtl_options: IgtlArgs,
+}
+
+/// `--emit`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Default)]
+pub enum Emit {
+    /// Pose records.
+    #[default]
+    Poses,
+    /// Signal-matrix records.
+    Matrices,
 }
 
 /// One frame of a capture: its record, and the pose to stream if it has one.
@@ -76,6 +148,41 @@ pub struct Frame {
     pub pose: Option<Pose>,
     /// Start of the frame, seconds.
     pub t_s: f64,
+    /// The frame's signal-matrix record.
+    pub matrices: MatrixRecord,
+}
+
+/// A demodulated frame (`track --emit matrices`, SPEC §8).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MatrixRecord {
+    /// Frame number.
+    pub frame: u64,
+    /// Start of the frame, seconds.
+    pub t_s: f64,
+    /// The signed signal matrix, rows receiver.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub s: Option<[[f64; 3]; 3]>,
+    /// What is left at 90° to the common phase.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub s_quadrature: Option<[[f64; 3]; 3]>,
+    /// Saturated samples of the frame's windows.
+    pub clipped: u32,
+    /// `searching`, `locked`, `lost` (with --sync auto).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lock: Option<&'static str>,
+    /// The reference channel's amplitude per slot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_amplitude: Option<[f64; 3]>,
+    /// The common carrier phase removed, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase_deg: Option<f64>,
+    /// Why the frame has no matrix.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|t| m[(r, t)]))
 }
 
 /// Frames looked at before the framing is judged.
@@ -160,6 +267,7 @@ struct WindowFit {
 fn window_fit(
     frame: &[f32],
     channels: usize,
+    map: [usize; 3],
     f: &Framing,
     i: &Matrix3<f64>,
     q: &Matrix3<f64>,
@@ -177,7 +285,7 @@ fn window_fit(
                 let phase = omega * (m + k) as f64;
                 let fit = a * phase.cos() + b * phase.sin();
                 explained += fit * fit;
-                *rk = frame[(t * n + m + k) * channels + ch] as f64 - fit;
+                *rk = frame[(t * n + m + k) * channels + map[ch]] as f64 - fit;
             }
             // Remove the window's line (offset and drift; slow hum is nearly one).
             let lf = l as f64;
@@ -215,20 +323,119 @@ fn window_fit(
     }
 }
 
+/// Samples of a capture kept in memory around the frame being read: a window that
+/// can start anywhere at or after the previous one (frame lock moves it by fractions
+/// of a frame), in bounded memory.
+struct Stream {
+    buf: Vec<f32>,
+    /// Stream sample index of `buf[0]`.
+    start: u64,
+    /// Samples held.
+    held: usize,
+    channels: usize,
+    eof: bool,
+}
+
+impl Stream {
+    fn new(channels: usize, frame_samples: usize) -> Self {
+        Self {
+            buf: vec![0.0; 2 * frame_samples * channels],
+            start: 0,
+            held: 0,
+            channels,
+            eof: false,
+        }
+    }
+
+    /// Samples `at .. at + len` (fewer at the end of the capture); `at` must not lie
+    /// before an earlier window's start.
+    fn window(
+        &mut self,
+        capture: &mut Capture,
+        at: u64,
+        len: usize,
+    ) -> Result<&[f32], CaptureError> {
+        let c = self.channels;
+        debug_assert!(at >= self.start);
+        let drop = (at.saturating_sub(self.start)).min(self.held as u64) as usize;
+        self.buf.copy_within(drop * c..self.held * c, 0);
+        self.held -= drop;
+        self.start += drop as u64;
+        // Skip samples not yet read that lie before `at`.
+        while self.start < at && !self.eof {
+            let n = ((at - self.start) as usize).min(self.buf.len() / c);
+            let got = capture.fill(&mut self.buf[..n * c])? / c;
+            self.start += got as u64;
+            if got < n {
+                self.eof = true;
+            }
+        }
+        if self.buf.len() < len * c {
+            self.buf.resize(len * c, 0.0);
+        }
+        while self.held < len && !self.eof {
+            let got = capture.fill(&mut self.buf[self.held * c..len * c])? / c;
+            if got < len - self.held {
+                self.eof = true;
+            }
+            self.held += got;
+        }
+        let n = if self.start == at {
+            self.held.min(len)
+        } else {
+            0
+        };
+        Ok(&self.buf[..n * c])
+    }
+}
+
+/// Idle-slot energy (relative to the coil slots') above which a frame is misframed
+/// (fixed framing) or the lock is lost: clean data gives the noise-to-signal energy
+/// ratio (below 0.01 at any usable signal-to-noise ratio), a coil in the idle slot
+/// about 1.
+pub const IDLE_RATIO_MAX: f64 = 0.25;
+
+/// Frame lock (`--sync auto`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Lock {
+    Searching,
+    Locked {
+        /// Where the rising edge of coil x lies in a frame, samples from its start,
+        /// measured when the lock was found.
+        edge_ref: f64,
+        /// Smoothed timing error (samples).
+        error_avg: f64,
+    },
+}
+
 /// A capture turned into pose records frame by frame, in bounded memory.
 pub struct CapturePoses {
     capture: Capture,
     demod: Demodulator,
     tracker: Tracker,
     framing: Framing,
-    buf: Vec<f32>,
+    stream: Stream,
     frame: u64,
-    offset_skipped: bool,
+    /// Stream sample index of the next frame's start.
+    next_start: u64,
     done: bool,
     live: bool,
     check: FramingCheck,
     raw_f32: bool,
+    slots: usize,
+    map: [usize; 3],
+    reference: Option<usize>,
+    sync: Option<Lock>,
+    correction: PhaseCorrection,
+    emit: Emit,
+    profile_raw: Vec<f64>,
+    profile: Vec<f64>,
+    /// The first frame's offset check and WAV sniff are done.
+    started: bool,
 }
+
+/// Frames of timing error (smoothed) before the frame start is moved by a sample.
+const LOCK_SMOOTHING: f64 = 0.2;
 
 impl CapturePoses {
     /// Opens the capture and sets up the demodulator and the tracker.
@@ -237,8 +444,25 @@ impl CapturePoses {
         source: &CaptureArgs,
         tracking: &TrackingArgs,
     ) -> anyhow::Result<Self> {
+        Self::open_with(path, source, tracking, Emit::Poses)
+    }
+
+    /// [`CapturePoses::open`], for poses or matrices.
+    pub fn open_with(
+        path: &Path,
+        source: &CaptureArgs,
+        tracking: &TrackingArgs,
+        emit: Emit,
+    ) -> anyhow::Result<Self> {
+        if source.sync == SyncArg::Auto && !source.idle_slot {
+            return Err(crate::cli_args::UsageError(
+                "--sync auto finds frames by their idle slot: add --idle-slot (and drive with `emtrack excite --idle-slot`)".into(),
+            )
+            .into());
+        }
         let tracker = tracking.tracker()?;
         let gains = *tracker.gains();
+        let correction = phase_correction(tracking)?;
         let capture = Capture::open(&OpenOptions {
             path,
             raw_f32: source.raw_f32,
@@ -246,31 +470,65 @@ impl CapturePoses {
             sample_rate_hz: source.framing.requested_sample_rate(),
             full_scale: source.framing.full_scale,
         })?;
+        let channels = capture.channels();
+        let map = source.receiver_channels.unwrap_or([0, 1, 2]);
+        for (what, c) in map
+            .iter()
+            .map(|c| ("--receiver-channels", *c))
+            .chain(source.reference_channel.map(|c| ("--reference-channel", c)))
+        {
+            if c >= channels {
+                return Err(crate::cli_args::UsageError(format!(
+                    "{what}: channel {c} does not exist in {} ({channels} channels, numbered from 0)",
+                    capture.name()
+                ))
+                .into());
+            }
+        }
+        if let Some(r) = source.reference_channel
+            && map.contains(&r)
+        {
+            return Err(crate::cli_args::UsageError(format!(
+                "--reference-channel {r} is also a receiver channel ({},{},{})",
+                map[0], map[1], map[2]
+            ))
+            .into());
+        }
         let framing = source
             .framing
             .framing(capture.sample_rate_hz())
             .with_context(|| capture.name().to_string())?;
         source
             .framing
-            .check_buffers(capture.channels())
+            .check_buffers(channels)
             .with_context(|| capture.name().to_string())?;
         let demod = Demodulator::new(framing, source.detector.into())
             .with_context(|| format!("{}: framing", capture.name()))?
             .with_gains(&gains)
             .with_clip_level(source.framing.clip_level());
-        let buf = vec![0.0f32; demod.frame_len(capture.channels())];
+        let slots = if source.idle_slot { 4 } else { 3 };
+        let frame_samples = slots * framing.slot_samples;
         Ok(Self {
+            stream: Stream::new(channels, frame_samples),
             capture,
             demod,
             tracker,
             framing,
-            buf,
             frame: 0,
-            offset_skipped: false,
+            next_start: framing.frame_offset_samples,
             done: false,
             live: path.as_os_str() == "-",
             check: FramingCheck::default(),
             raw_f32: source.raw_f32,
+            slots,
+            map,
+            reference: source.reference_channel,
+            sync: (source.sync == SyncArg::Auto).then_some(Lock::Searching),
+            correction,
+            emit,
+            profile_raw: vec![0.0; frame_samples],
+            profile: vec![0.0; frame_samples],
+            started: false,
         })
     }
 
@@ -284,14 +542,23 @@ impl CapturePoses {
         self.capture.name()
     }
 
-    /// Whether the frame in the buffer looks misframed, given its solved residual
+    fn frame_samples(&self) -> usize {
+        self.slots * self.framing.slot_samples
+    }
+
+    /// Whether the frame in `block` looks misframed, given its solved residual
     /// (`None`: not solvable): windows that do not hold one steady carrier, or a model
     /// misfit far beyond what the measured noise explains, or no solution.
-    fn misframed(&self, residual: Option<f64>) -> bool {
-        let Ok((i, q, _)) = self.demod.iq(&self.buf, self.capture.channels()) else {
-            return false;
-        };
-        let w = window_fit(&self.buf, self.capture.channels(), &self.framing, &i, &q);
+    fn misframed(&self, block: &[f32], iq: &IqFrame, residual: Option<f64>) -> bool {
+        let n3 = 3 * self.framing.slot_samples * self.capture.channels();
+        let w = window_fit(
+            &block[..n3],
+            self.capture.channels(),
+            self.map,
+            &self.framing,
+            &iq.i,
+            &iq.q,
+        );
         if w.structured > FRAMING_CHECK_STRUCTURED {
             return true;
         }
@@ -314,7 +581,7 @@ impl CapturePoses {
             ""
         };
         eprintln!(
-            "emtrack: {}: the framing looks wrong: {} of the first {} frames do not fit one carrier per slot or the model; check --slot-samples ({}) and --carrier-hz ({} Hz), --frame-offset ({}: the first frame must start with transmitter x), --channels ({}){as_read}, and that --gains matches the hardware",
+            "emtrack: {}: the framing looks wrong: {} of the first {} frames do not fit one carrier per slot or the model; check --slot-samples ({}) and --carrier-hz ({} Hz), --frame-offset ({}: the first frame must start with transmitter x), --channels ({}){as_read}, and that --gains matches the hardware; with an idle slot in the drive, --idle-slot --sync auto finds the frames itself",
             self.capture.name(),
             self.check.bad,
             self.check.seen,
@@ -330,30 +597,45 @@ impl CapturePoses {
         self.live
     }
 
-    fn skip_offset(&mut self) -> Result<bool, CaptureError> {
-        let channels = self.capture.channels();
-        let mut left = self.framing.frame_offset_samples;
-        let piece = self.buf.len() / channels;
-        while left > 0 {
-            let n = (left.min(piece as u64)) as usize;
-            let got = self.capture.fill(&mut self.buf[..n * channels])?;
-            if got < n * channels {
-                eprintln!(
-                    "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
-                    self.capture.name(),
-                    self.capture.sample_offset(),
-                    self.framing.frame_offset_samples
-                );
-                return Ok(false);
-            }
-            left -= n as u64;
-        }
-        Ok(true)
-    }
-
     /// The frame rate of the capture (frames per second).
     pub fn frame_rate_hz(&self) -> f64 {
-        1.0 / (self.framing.frame_start_s(1) - self.framing.frame_start_s(0))
+        self.framing.sample_rate_hz / self.frame_samples() as f64
+    }
+
+    /// The channels whose energy marks the idle slot: the reference, or the receivers.
+    fn sync_channels(&self) -> Vec<usize> {
+        match self.reference {
+            Some(r) => vec![r],
+            None => self.map.to_vec(),
+        }
+    }
+
+    /// Half a carrier period, odd: the smoothing of the energy profile.
+    fn smoothing(&self) -> usize {
+        let half_period = self.framing.sample_rate_hz / self.framing.carrier_hz / 2.0;
+        (half_period.round() as usize) | 1
+    }
+
+    /// Samples by which a lock places the frame start before the measured edge of
+    /// coil x: the detection windows then end that much before their slot does, and
+    /// start that much later than the settle samples allow for.
+    fn guard_samples(&self) -> f64 {
+        ((self.framing.settle_samples / 8).max(2) + self.smoothing() / 2) as f64
+    }
+
+    fn fill_profile(&mut self, block_len: usize) {
+        let sync = self.sync_channels();
+        let smooth = self.smoothing();
+        let channels = self.capture.channels();
+        let block = &self.stream.buf[..block_len];
+        energy_profile(
+            block,
+            channels,
+            &sync,
+            smooth,
+            &mut self.profile_raw,
+            &mut self.profile,
+        );
     }
 
     /// The next frame: its record (`frame`, `t_s`, the pose or an error, `clipped`) and,
@@ -364,8 +646,8 @@ impl CapturePoses {
         if self.done {
             return Ok(None);
         }
-        if !self.offset_skipped {
-            self.offset_skipped = true;
+        if !self.started {
+            self.started = true;
             if self.capture.raw_starts_like_wav() {
                 // The surest misframing of all: one hint, and the check is done.
                 self.check.done = true;
@@ -374,63 +656,297 @@ impl CapturePoses {
                     self.capture.name()
                 );
             }
-            if !self.skip_offset()? {
-                self.done = true;
-                return Ok(None);
-            }
         }
         let frame = self.frame;
         let channels = self.capture.channels();
-        let got = self.capture.fill(&mut self.buf).map_err(|mut e| {
-            e.frame = format!(" (frame {frame})");
-            e
-        })?;
-        if got < self.buf.len() {
+        let len = self.frame_samples();
+        let at = self.next_start;
+        let got = self
+            .stream
+            .window(&mut self.capture, at, len)
+            .map_err(|mut e| {
+                e.frame = format!(" (frame {frame})");
+                e
+            })?
+            .len();
+        if got < len * channels {
             self.done = true;
             if self.check.finish() {
                 self.warn_framing();
             }
-            if got > 0 {
+            if self.stream.start < at {
+                eprintln!(
+                    "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
+                    self.capture.name(),
+                    self.stream.start,
+                    self.framing.frame_offset_samples
+                );
+            } else if got > 0 {
                 eprintln!(
                     "emtrack: {}: trailing partial frame {frame} ({} of {} samples from sample offset {}) is not a pose",
                     self.capture.name(),
                     got / channels,
-                    self.framing.frame_samples(),
-                    self.capture.sample_offset() - (got / channels) as u64,
+                    len,
+                    at,
                 );
             }
             return Ok(None);
         }
-        let t_s = self.framing.frame_start_s(frame);
-        let mut judged = None;
-        let (record, pose) = match self.demod.demodulate(&self.buf, channels) {
-            Ok(d) => {
-                let (record, pose, residual) = match self.tracker.solve(&d.s) {
-                    Ok(solved) => (
-                        PoseRecord::solved(&solved),
-                        Some(solved.pose),
-                        Some(solved.residual),
-                    ),
-                    Err(e) => (PoseRecord::error(e.to_string()), None, None),
-                };
-                let silent = d.s.iter().all(|v| *v == 0.0);
-                if self.check.wants(frame) && !silent && d.clipped_samples == 0 {
-                    judged = Some(self.misframed(residual));
-                }
-                (record.with_clipped(d.clipped_samples), pose)
-            }
-            Err(e) => (PoseRecord::error(e.to_string()), None),
+        let t_s = at as f64 / self.framing.sample_rate_hz;
+        self.frame += 1;
+        self.next_start = at + len as u64;
+        let lock_state = match self.sync {
+            Some(_) => Some(self.follow_lock(at, len * channels)),
+            None => None,
         };
+        if let Some(Err(why)) = &lock_state {
+            let (lock, message) = why;
+            return Ok(Some(self.error_frame(frame, t_s, 0, Some(lock), message.clone())));
+        }
+        let lock = lock_state.map(|_| "locked");
+        let block = &self.stream.buf[..len * channels];
+        let iq = match self
+            .demod
+            .iq_mapped(block, channels, self.map, self.reference)
+        {
+            Ok(iq) => iq,
+            Err(e) => return Ok(Some(self.error_frame(frame, t_s, 0, lock, e.to_string()))),
+        };
+        if self.sync.is_none() && self.slots == 4 {
+            self.fill_profile(len * channels);
+            let ratio = idle_ratio(
+                &self.profile,
+                self.framing.slot_samples,
+                self.framing.settle_samples,
+            );
+            if !(ratio <= IDLE_RATIO_MAX) {
+                return Ok(Some(self.error_frame(
+                    frame,
+                    t_s,
+                    iq.clipped_samples,
+                    lock,
+                    format!(
+                        "misframed: the idle slot carries {:.0}% of a coil slot's energy (the slots are shifted: check --frame-offset, or use --sync auto)",
+                        ratio * 100.0
+                    ),
+                )));
+            }
+        }
+        let c = match corrected(&iq, &self.correction, self.demod.gains_reciprocal()) {
+            Ok(c) => c,
+            Err(e) => {
+                return Ok(Some(self.error_frame(
+                    frame,
+                    t_s,
+                    iq.clipped_samples,
+                    lock,
+                    format!("reference channel {}: {e}", self.reference.unwrap_or(0)),
+                )));
+            }
+        };
+        let quadrature = {
+            let n = c.s.norm();
+            if n > 0.0 {
+                c.s_quadrature.norm() / n
+            } else {
+                0.0
+            }
+        };
+        let matrices = MatrixRecord {
+            frame,
+            t_s,
+            s: Some(rows(&c.s)),
+            s_quadrature: Some(rows(&c.s_quadrature)),
+            clipped: iq.clipped_samples,
+            lock,
+            reference_amplitude: c.reference_amplitude,
+            phase_deg: Some(c.phase_rad.to_degrees()),
+            error: None,
+        };
+        if self.emit == Emit::Matrices {
+            let mut record = PoseRecord::error("not solved (--emit matrices)");
+            record.error = None;
+            return Ok(Some(Frame {
+                record: record.at_frame(frame, t_s),
+                pose: None,
+                t_s,
+                matrices,
+            }));
+        }
+        let mut judged = None;
+        let (record, residual, pose) = match self.tracker.solve(&c.s) {
+            Ok(solved) => (
+                PoseRecord::solved(&solved),
+                Some(solved.residual),
+                Some(solved.pose),
+            ),
+            Err(e) => (PoseRecord::error(e.to_string()), None, None),
+        };
+        let silent = c.s.iter().all(|v| *v == 0.0);
+        if self.sync.is_none()
+            && self.slots == 3
+            && self.check.wants(frame)
+            && !silent
+            && iq.clipped_samples == 0
+        {
+            let block = &self.stream.buf[..len * channels];
+            judged = Some(self.misframed(block, &iq, residual));
+        }
         if self.check.record(judged) {
             self.warn_framing();
         }
-        self.frame += 1;
+        let mut record = record.with_clipped(iq.clipped_samples).at_frame(frame, t_s);
+        record.lock = lock;
+        record.quadrature = Some(quadrature);
         Ok(Some(Frame {
-            record: record.at_frame(frame, t_s),
+            record,
             pose,
             t_s,
+            matrices,
         }))
     }
+
+    fn error_frame(
+        &self,
+        frame: u64,
+        t_s: f64,
+        clipped: u32,
+        lock: Option<&'static str>,
+        message: String,
+    ) -> Frame {
+        let mut record = PoseRecord::error(message.clone())
+            .with_clipped(clipped)
+            .at_frame(frame, t_s);
+        record.lock = lock;
+        Frame {
+            record,
+            pose: None,
+            t_s,
+            matrices: MatrixRecord {
+                frame,
+                t_s,
+                s: None,
+                s_quadrature: None,
+                clipped,
+                lock,
+                reference_amplitude: None,
+                phase_deg: None,
+                error: Some(message),
+            },
+        }
+    }
+
+    /// Frame lock on the block just read (at stream sample `at`): keeps the lock
+    /// (moving the next frame's start to follow the clock), or finds it (the next
+    /// frame then starts at the measured frame start); `Err((state, why))` for a frame
+    /// that is not locked.
+    fn follow_lock(&mut self, at: u64, values: usize) -> Result<(), (&'static str, String)> {
+        let len = self.frame_samples();
+        self.fill_profile(values);
+        let n = self.framing.slot_samples;
+        let guard = self.guard_samples();
+        let edge = locate_edge(&self.profile, n);
+        let name = self.capture.name().to_string();
+        match (self.sync.expect("sync"), edge) {
+            (Lock::Locked { edge_ref, error_avg }, Ok(e)) => {
+                let ratio = idle_ratio(&self.profile, n, self.framing.settle_samples);
+                let mut pos = e.edge;
+                if pos > len as f64 / 2.0 {
+                    pos -= len as f64;
+                }
+                let error = pos - edge_ref;
+                if ratio <= IDLE_RATIO_MAX && error.abs() <= guard / 2.0 {
+                    let avg = (1.0 - LOCK_SMOOTHING) * error_avg + LOCK_SMOOTHING * error;
+                    let shift = avg.round();
+                    if shift != 0.0 {
+                        self.next_start = (self.next_start as i64 + shift as i64).max(at as i64 + 1) as u64;
+                    }
+                    self.sync = Some(Lock::Locked {
+                        edge_ref,
+                        error_avg: avg - shift,
+                    });
+                    return Ok(());
+                }
+                eprintln!(
+                    "emtrack: {name}: lost frame lock at frame {} (sample {at}): the coil-x edge moved by {error:.1} samples, idle slot at {:.0}% of a coil slot's energy; searching",
+                    self.frame - 1,
+                    ratio * 100.0
+                );
+                self.sync = Some(Lock::Searching);
+                // Search in this very block: the next frame is locked again.
+                self.acquire(at, e, guard);
+                Err(("lost", "frame lock lost (dropped samples?): not a pose".into()))
+            }
+            (Lock::Locked { .. }, Err(why)) => {
+                eprintln!(
+                    "emtrack: {name}: lost frame lock at frame {} (sample {at}): {why}; searching",
+                    self.frame - 1
+                );
+                self.sync = Some(Lock::Searching);
+                Err(("lost", format!("frame lock lost: {why}")))
+            }
+            (Lock::Searching, Ok(e)) => {
+                self.acquire(at, e, guard);
+                Err(("searching", "no frame lock yet (found: the next frame is locked)".into()))
+            }
+            (Lock::Searching, Err(why)) => {
+                Err(("searching", format!("no frame lock yet: {why}")))
+            }
+        }
+    }
+
+    /// Sets the next frame's start from an edge found in the block at `at`, and the
+    /// lock's reference edge position.
+    fn acquire(&mut self, at: u64, e: emtrack_dsp::EdgeEstimate, guard: f64) {
+        let len = self.frame_samples() as u64;
+        // Frame start = edge − guard, as a stream sample; the window can only move
+        // forwards, so a start before this block moves one frame on.
+        let target = at as f64 + e.edge - guard;
+        let mut start = target.round().max(0.0) as u64;
+        if start <= at {
+            start += len;
+        }
+        let edge_ref = e.edge - (start as f64 - at as f64);
+        let edge_ref = edge_ref.rem_euclid(len as f64);
+        let edge_ref = if edge_ref > len as f64 / 2.0 {
+            edge_ref - len as f64
+        } else {
+            edge_ref
+        };
+        self.next_start = start;
+        self.sync = Some(Lock::Locked {
+            edge_ref,
+            error_avg: 0.0,
+        });
+        eprintln!(
+            "emtrack: {}: frame lock: frames start at sample {start} (idle slot of {} quiet samples)",
+            self.capture.name(),
+            e.quiet_samples
+        );
+    }
+}
+
+/// The phase calibration of `--gains FILE` (`receiver_phase_deg`,
+/// `transmitter_phase_deg`), or none.
+pub fn phase_correction(tracking: &TrackingArgs) -> anyhow::Result<PhaseCorrection> {
+    let emtrack_io::GainSource::File(path) = &tracking.gains else {
+        return Ok(PhaseCorrection::default());
+    };
+    if tracking.coils.is_some() {
+        return Ok(PhaseCorrection::default());
+    }
+    let name = path.display().to_string();
+    let cal = emtrack_io::CalibrationFile::load(path).map_err(|e| anyhow::anyhow!("--gains {e}"))?;
+    Ok(match cal
+        .phases_deg(&name)
+        .map_err(|e| anyhow::anyhow!("--gains {e}"))?
+    {
+        Some([r, t]) => PhaseCorrection {
+            receiver_rad: r.map(f64::to_radians),
+            transmitter_rad: t.map(f64::to_radians),
+        },
+        None => PhaseCorrection::default(),
+    })
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
@@ -449,9 +965,33 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         ),
         None => None,
     };
-    let mut poses = CapturePoses::open(capture, &args.source, &args.tracking)?;
+    if args.emit == Emit::Matrices && args.format == Format::Csv {
+        return Err(crate::cli_args::UsageError(
+            "--emit matrices writes JSON lines: drop --format csv".into(),
+        )
+        .into());
+    }
+    let mut poses = CapturePoses::open_with(capture, &args.source, &args.tracking, args.emit)?;
     let stdout = std::io::stdout().lock();
-    let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
+    let mut out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
+    if args.emit == Emit::Matrices {
+        use std::io::Write;
+        let result = (|| -> anyhow::Result<()> {
+            while let Some(frame) = poses.next_frame()? {
+                serde_json::to_writer(&mut out, &frame.matrices)?;
+                out.write_all(b"\n")?;
+                if poses.is_live() {
+                    out.flush()?;
+                }
+            }
+            Ok(())
+        })();
+        out.flush()?;
+        if result.is_ok() && poses.frames() == 0 {
+            eprintln!("emtrack: {}", no_records_note(poses.name()));
+        }
+        return result;
+    }
     let mut writer = PoseWriter::new(out, args.format.into());
     let result = (|| -> anyhow::Result<()> {
         while let Some(frame) = poses.next_frame()? {
