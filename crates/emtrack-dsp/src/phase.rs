@@ -148,8 +148,9 @@ impl Demodulator {
 }
 
 /// The complex amplitudes `z[r][t]` after the phase correction and the reference
-/// normalization: `z' = z · e^{−i(a_r + b_t)} / z_ref,t` (without a reference,
-/// `z_ref,t = 1`). With a reference channel in series with the coils, its phase in
+/// normalization: `z' = V · z · e^{−i(a_r + b_t)} / z_ref,t` (without a reference,
+/// `V / z_ref,t = 1`), `V` = `reference_scale` (the reference amplitude at nominal
+/// current, so that `z'` keeps the units of an unnormalized capture). With a reference channel in series with the coils, its phase in
 /// slot `t` is `φ0 + b_t` and its amplitude the current `I_t`, so `z'` is
 /// `S[r][t] / I_t · e^{i(a_r − a_ref)}`: the carrier phase, the slot phases and the
 /// current drift cancel, and what is left is the receiver's phase relative to the
@@ -161,6 +162,7 @@ impl Demodulator {
 pub fn normalized(
     iq: &IqFrame,
     correction: &PhaseCorrection,
+    reference_scale: f64,
 ) -> Result<[[Complex<f64>; 3]; 3], ReferenceError> {
     let mut z = [[Complex::new(0.0, 0.0); 3]; 3];
     let mut scale = [Complex::new(1.0, 0.0); 3];
@@ -174,7 +176,7 @@ pub fn normalized(
                     amplitude: a,
                 });
             }
-            scale[t] = c.inv();
+            scale[t] = c.inv() * reference_scale;
         }
     }
     for (r, row) in z.iter_mut().enumerate() {
@@ -196,9 +198,10 @@ pub fn normalized(
 pub fn corrected(
     iq: &IqFrame,
     correction: &PhaseCorrection,
+    reference_scale: f64,
     gains_reciprocal: &Matrix3<f64>,
 ) -> Result<Corrected, ReferenceError> {
-    let z = normalized(iq, correction)?;
+    let z = normalized(iq, correction, reference_scale)?;
     let i = Matrix3::from_fn(|r, t| z[r][t].re);
     let q = Matrix3::from_fn(|r, t| -z[r][t].im);
     let (s, phase) = common_phase(&i, &q);

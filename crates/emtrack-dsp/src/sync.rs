@@ -87,8 +87,14 @@ pub fn energy_profile(
 }
 
 /// Finds the idle slot's quiet run in a circular energy profile of one frame and the
-/// rising edge after it.
-pub fn locate_edge(profile: &[f64], slot_samples: usize) -> Result<EdgeEstimate, SyncError> {
+/// rising edge after it. With `at_start` (the first block of a capture, where the
+/// drive may not have begun: the output-to-input latency) a quiet run longer than a
+/// slot is accepted too: its end is still where coil x starts.
+pub fn locate_edge(
+    profile: &[f64],
+    slot_samples: usize,
+    at_start: bool,
+) -> Result<EdgeEstimate, SyncError> {
     let len = profile.len();
     let mean = profile.iter().sum::<f64>() / len.max(1) as f64;
     if !(mean > 0.0 && mean.is_finite()) {
@@ -123,7 +129,7 @@ pub fn locate_edge(profile: &[f64], slot_samples: usize) -> Result<EdgeEstimate,
             slot_samples,
         });
     }
-    if second > slot_samples / 4 || best > slot_samples + slot_samples / 2 {
+    if second > slot_samples / 4 || (best > slot_samples + slot_samples / 2 && !at_start) {
         return Err(SyncError::Ambiguous {
             longest: best,
             second,

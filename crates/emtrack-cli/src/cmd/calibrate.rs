@@ -43,6 +43,10 @@ pub enum Sub {
     /// median; excluded and refitted unless --keep-outliers), with their line numbers.
     /// With --fit-coils: the gains and every coil's centre and axis (a coil file).
     Points(PointsArgs),
+    /// Phase offsets of the receiver channels and transmitter slots from a capture at
+    /// any fixed pose (or any poses): writes receiver_phase_deg and
+    /// transmitter_phase_deg beside the gains of --gains, for `track --gains CAL.toml`.
+    Phase(PhaseArgs),
     /// Signal matrices of the three-point setup (the input of `calibrate three-point`).
     SimulateThreePoint(SimThreePointArgs),
     /// Known-pose records (the input of `calibrate points`): random poses 0.15–0.5 m
@@ -162,6 +166,16 @@ pub struct PointsArgs {
     /// or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
+    /// Instead of the input: the signal matrices of a capture (`track --emit matrices`
+    /// output), joined with --poses by frame number.
+    #[arg(long, value_name = "M.jsonl", requires = "poses")]
+    pub capture_matrices: Option<PathBuf>,
+    /// Known poses per frame range, JSON lines {"frames": [FIRST, LAST], "position_m":
+    /// [x,y,z], "quat_wxyz": [w,x,y,z]} (or "frame": K): each becomes one point, the mean
+    /// of its frames' matrices (frames with an error, clipped samples or no lock are
+    /// left out).
+    #[arg(long, value_name = "P.jsonl", requires = "capture_matrices")]
+    pub poses: Option<PathBuf>,
     /// Calibration file to write, or - for standard output (see `three-point --help`).
     #[arg(long, short, value_name = "FILE|-")]
     pub output: PathBuf,
@@ -253,6 +267,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::ThreePoint(a) => run_three_point(a),
         Sub::Hardware(a) => run_hardware(a),
         Sub::Points(a) => run_points(a),
+        Sub::Phase(a) => run_phase(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),
@@ -518,8 +533,16 @@ fn outliers(fit: &FitResult, obs: &[Observation], weighting: Weighting) -> Vec<u
 }
 
 fn run_points(args: &PointsArgs) -> anyhow::Result<()> {
-    let (reader, name) = open_input(&args.input)?;
-    let records = read_points(reader, &name)?;
+    let (records, name) = match (&args.capture_matrices, &args.poses) {
+        (Some(m), Some(p)) => (
+            join_capture_poses(m, p)?,
+            format!("{} + {}", p.display(), m.display()),
+        ),
+        _ => {
+            let (reader, name) = open_input(&args.input)?;
+            (read_points(reader, &name)?, name)
+        }
+    };
     let lines: Vec<u64> = records.iter().map(|r| r.0).collect();
     let all: Vec<Observation> = records.iter().map(|r| r.1).collect();
     let weighting = match args.weights {
@@ -939,6 +962,189 @@ pub fn random_poses(n: usize, rng: &mut impl Rng) -> Vec<Pose> {
             Pose::new(d * r, rot)
         })
         .collect()
+}
+
+#[derive(serde::Deserialize)]
+struct KnownPose {
+    #[serde(default)]
+    frames: Option<[u64; 2]>,
+    #[serde(default)]
+    frame: Option<u64>,
+    position_m: [f64; 3],
+    quat_wxyz: [f64; 4],
+}
+
+#[derive(serde::Deserialize)]
+struct CaptureMatrix {
+    frame: u64,
+    #[serde(default)]
+    s: Option<[[f64; 3]; 3]>,
+    #[serde(default)]
+    clipped: u32,
+    #[serde(default)]
+    lock: Option<String>,
+    #[serde(default)]
+    error: Option<String>,
+}
+
+/// `calibrate points --capture-matrices M --poses P`: one known-pose observation per
+/// pose record, the mean of the usable matrices of its frames; numbered by the line
+/// of the pose record.
+fn join_capture_poses(matrices: &Path, poses: &Path) -> anyhow::Result<Vec<(u64, Observation)>> {
+    use emtrack_io::lines::BoundedLines;
+    let read = |path: &Path| -> anyhow::Result<Vec<(u64, String)>> {
+        let (reader, name) = open_input(path)?;
+        let mut lines = BoundedLines::new(reader);
+        let mut out = Vec::new();
+        while let Some(item) = lines.next_line() {
+            let (n, line) = item.map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
+            let t = line.trim();
+            if !(t.is_empty() || t.starts_with('#')) {
+                out.push((n, t.to_string()));
+            }
+        }
+        Ok(out)
+    };
+    let mname = matrices.display().to_string();
+    let pname = poses.display().to_string();
+    let mut by_frame = std::collections::BTreeMap::new();
+    for (line, text) in read(matrices)? {
+        let m: CaptureMatrix = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("{mname}: line {line}: expected a `track --emit matrices` record {{\"frame\", \"s\", …}}: {e}")
+        })?;
+        let usable = m.error.is_none()
+            && m.clipped == 0
+            && m.lock.as_deref().is_none_or(|l| l == "locked");
+        if let (true, Some(s)) = (usable, m.s) {
+            by_frame.insert(m.frame, Matrix3::from_fn(|r, t| s[r][t]));
+        }
+    }
+    let mut out = Vec::new();
+    for (line, text) in read(poses)? {
+        let p: KnownPose = serde_json::from_str(&text).map_err(|e| {
+            anyhow::anyhow!("{pname}: line {line}: expected {{\"frames\": [FIRST, LAST], \"position_m\": [x,y,z], \"quat_wxyz\": [w,x,y,z]}}: {e}")
+        })?;
+        let [first, last] = match (p.frames, p.frame) {
+            (Some(r), None) => r,
+            (None, Some(k)) => [k, k],
+            _ => bail!("{pname}: line {line}: give either \"frames\": [FIRST, LAST] or \"frame\": K"),
+        };
+        if first > last {
+            bail!("{pname}: line {line}: frames [{first}, {last}]: FIRST after LAST");
+        }
+        let found: Vec<&Matrix3<f64>> = by_frame.range(first..=last).map(|(_, s)| s).collect();
+        if found.is_empty() {
+            bail!(
+                "{pname}: line {line}: no usable matrix in frames {first}..={last} of {mname} (errors, clipped, not locked, or beyond the capture)"
+            );
+        }
+        let mean = found.iter().fold(Matrix3::zeros(), |a, s| a + **s) / found.len() as f64;
+        // The same checks as a points file: a unit quaternion.
+        let record = serde_json::json!({
+            "position_m": p.position_m,
+            "quat_wxyz": p.quat_wxyz,
+            "s": rows_of(&mean),
+        });
+        let obs = emtrack_io::points_input::parse_point_line(&record.to_string())
+            .map_err(|e| anyhow::anyhow!("{pname}: line {line}: {e}"))?
+            .expect("a record");
+        out.push((line, obs));
+    }
+    if out.is_empty() {
+        bail!("{pname}: no known poses");
+    }
+    Ok(out)
+}
+
+fn rows_of(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|t| m[(r, t)]))
+}
+
+#[derive(clap::Args, Debug)]
+pub struct PhaseArgs {
+    /// The capture (WAV or raw f32, - for standard input), at any fixed pose.
+    #[arg(value_name = "CAPTURE")]
+    pub capture: PathBuf,
+    #[command(flatten)]
+    pub source: crate::cmd::track::CaptureArgs,
+    #[command(flatten)]
+    pub tracking: crate::cli_args::TrackingArgs,
+    /// Calibration file to write (the gains of --gains with the phases beside them), or
+    /// - for standard output.
+    #[arg(long, short, value_name = "FILE|-")]
+    pub output: PathBuf,
+}
+
+/// `calibrate phase`.
+fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
+    use crate::cmd::track::{CapturePoses, Emit};
+    crate::cli_args::check_input_file(&args.capture)?;
+    let mut frames = CapturePoses::open_with(&args.capture, &args.source, &args.tracking, Emit::Matrices)?;
+    let mut z = Vec::new();
+    let mut total = 0u64;
+    while let Some(f) = frames.next_frame()? {
+        total += 1;
+        if f.matrices.error.is_none() && f.matrices.clipped == 0 {
+            if let Some(v) = f.z {
+                z.push(v);
+            }
+        }
+    }
+    let name = frames.name().to_string();
+    if z.len() < 3 {
+        bail!(
+            "{name}: {} usable frames of {total} (no error, no clipping, locked): the phase fit needs at least 3",
+            z.len()
+        );
+    }
+    let fit = emtrack_dsp::estimate_phases(&z)
+        .ok_or_else(|| anyhow::anyhow!("{name}: the phase fit did not converge"))?;
+    let mut cal = match &args.tracking.gains {
+        GainSource::File(p) => CalibrationFile::load(p).map_err(|e| anyhow::anyhow!("--gains {e}"))?,
+        GainSource::Named(_) => CalibrationFile::new(load_gains(&args.tracking.gains)?),
+    };
+    let deg = |v: [f64; 3]| toml::Value::Array(v.iter().map(|x| float(x.to_degrees())).collect());
+    let c = fit.correction;
+    let x = &mut cal.extra;
+    x.insert("receiver_phase_deg".into(), deg(c.receiver_rad));
+    x.insert("transmitter_phase_deg".into(), deg(c.transmitter_rad));
+    x.insert("phase_frames".into(), toml::Value::Integer(fit.frames as i64));
+    x.insert("phase_quadrature_rms".into(), float(fit.quadrature_rms));
+    x.insert(
+        "phase_reference_channel".into(),
+        match args.source.reference_channel {
+            Some(r) => toml::Value::Integer(r as i64),
+            None => text("none"),
+        },
+    );
+    x.insert("phase_source".into(), text(&name));
+    x.insert("phase_created".into(), text(&rfc3339_utc(std::time::SystemTime::now())));
+    crate::output::write_text(&args.output, &cal.to_toml_string())?;
+    let mut out = summary_out(&args.output);
+    let d = |v: [f64; 3]| format!("{:.3}°, {:.3}°, {:.3}°", v[0].to_degrees(), v[1].to_degrees(), v[2].to_degrees());
+    writeln!(
+        out,
+        "phases from {} of {total} frames of {name}{}: {}",
+        fit.frames,
+        match args.source.reference_channel {
+            Some(r) => format!(" (relative to reference channel {r})"),
+            None => String::new(),
+        },
+        crate::output::display_name(&args.output)
+    )?;
+    writeln!(out, "receiver x, y, z:    {}", d(c.receiver_rad))?;
+    writeln!(out, "transmitter x, y, z: {}", d(c.transmitter_rad))?;
+    writeln!(
+        out,
+        "quadrature left: {:.2e} of the amplitude (RMS){}",
+        fit.quadrature_rms,
+        if fit.quadrature_rms > 0.01 {
+            " — more than 1 %: eddy currents near the coils, or phases that vary with the pose?"
+        } else {
+            ""
+        }
+    )?;
+    Ok(())
 }
 
 fn run_sim_points(args: &SimPointsArgs) -> anyhow::Result<()> {

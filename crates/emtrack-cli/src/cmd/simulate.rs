@@ -104,6 +104,84 @@ pub struct Args {
     /// each slot, τ in samples (0: none).
     #[arg(long, value_name = "TAU", default_value_t = 0.0, value_parser = non_negative_f64)]
     pub transient_tau: f64,
+    #[command(flatten)]
+    pub plant: PlantArgs,
+}
+
+/// `simulate --capture … --plant`: the closed loop of real hardware.
+#[derive(clap::Args, Debug)]
+pub struct PlantArgs {
+    /// Simulate the whole plant: the drive of `emtrack excite` (same --idle-slot and
+    /// --ramp-samples) through the coils to receiver channels with their own phases and
+    /// gains, a reference channel, a latency and a sample-clock offset the tracker does
+    /// not know, driver-current drift, hum, noise and quantization (one pose per drive
+    /// frame).
+    #[arg(long, requires = "capture")]
+    pub plant: bool,
+    /// The drive has an idle slot per frame (`excite --idle-slot`).
+    #[arg(long, requires = "plant")]
+    pub idle_slot: bool,
+    /// Raised-cosine ramps of the drive, samples (`excite --ramp-samples`).
+    #[arg(long, value_name = "R", default_value_t = 0, requires = "plant")]
+    pub ramp_samples: usize,
+    /// Receiver channel phases x, y, z, degrees.
+    #[arg(long, value_name = "A,B,C", allow_hyphen_values = true, value_parser = parse_triple, requires = "plant")]
+    pub receiver_phase_deg: Option<[f64; 3]>,
+    /// Receiver channel gains x, y, z.
+    #[arg(long, value_name = "A,B,C", value_parser = parse_triple, requires = "plant")]
+    pub receiver_gain: Option<[f64; 3]>,
+    /// Coil current phases x, y, z (per slot), degrees.
+    #[arg(long, value_name = "A,B,C", allow_hyphen_values = true, value_parser = parse_triple, requires = "plant")]
+    pub slot_phase_deg: Option<[f64; 3]>,
+    /// Latency between output and input, samples (fractional allowed).
+    #[arg(long, value_name = "L", default_value_t = 0.0, value_parser = non_negative_f64, requires = "plant")]
+    pub latency_samples: f64,
+    /// Input sample clock offset from the output's, ppm.
+    #[arg(long, value_name = "PPM", default_value_t = 0.0, allow_hyphen_values = true, value_parser = finite_f64, requires = "plant")]
+    pub clock_ppm: f64,
+    /// Relative driver-current drift (0.05: ±5 %, a slow sinusoid per coil).
+    #[arg(long, value_name = "D", default_value_t = 0.0, value_parser = non_negative_f64, requires = "plant")]
+    pub current_drift: f64,
+    /// Receiver x, y, z on these input channels.
+    #[arg(long, value_name = "A,B,C", value_parser = crate::cmd::track::parse_receiver_channels, requires = "plant")]
+    pub receiver_channels: Option<[usize; 3]>,
+    /// The sense-resistor voltage (the coil current, 1 at full drive) on this channel.
+    #[arg(long, value_name = "N", requires = "plant")]
+    pub reference_channel: Option<usize>,
+    /// The reference channel's amplitude at full drive, signal units (default 40 % of
+    /// --full-scale; `track --reference-amplitude` takes the same value).
+    #[arg(long, value_name = "V", value_parser = positive_f64, requires = "reference_channel")]
+    pub reference_amplitude: Option<f64>,
+    /// Quantize to this many bits (24: a 24-bit converter at --full-scale).
+    #[arg(long, value_name = "BITS", value_parser = clap::value_parser!(u32).range(8..=32), requires = "plant")]
+    pub bits: Option<u32>,
+    /// Drop COUNT input samples from sample START on (a lost block).
+    #[arg(long, value_name = "START,COUNT", value_parser = parse_drop, requires = "plant")]
+    pub drop_samples: Option<(u64, u64)>,
+}
+
+fn parse_triple(text: &str) -> Result<[f64; 3], String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{text:?}: expected three numbers A,B,C"))?;
+    match v[..] {
+        [a, b, c] if v.iter().all(|x| x.is_finite()) => Ok([a, b, c]),
+        _ => Err(format!("{text:?}: expected three finite numbers A,B,C")),
+    }
+}
+
+fn parse_drop(text: &str) -> Result<(u64, u64), String> {
+    let v: Vec<u64> = text
+        .split(',')
+        .map(|t| t.trim().parse::<u64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{text:?}: expected START,COUNT (samples)"))?;
+    match v[..] {
+        [a, b] => Ok((a, b)),
+        _ => Err(format!("{text:?}: expected START,COUNT (samples)")),
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -183,6 +261,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 "--capture -: a WAV capture needs a file (it is finished by seeking); add --raw-f32 to write raw f32 samples to stdout".into(),
             )
             .into());
+        }
+        if args.plant.plant {
+            return write_plant_capture(args, &model, count, &pose_at, path);
         }
         return write_capture(args, &model, poses, count, path);
     }
@@ -347,6 +428,129 @@ fn write_capture(
     if peak > full_scale {
         eprintln!("emtrack: warning: amplitudes exceed --full-scale: samples saturate (clipped)");
     }
+    Ok(())
+}
+
+/// `simulate --capture --plant`: the drive through the plant (see
+/// [`emtrack_dsp::Plant`]), one pose per drive frame.
+fn write_plant_capture(
+    args: &Args,
+    model: &CoilModel,
+    count: usize,
+    pose_at: &dyn Fn(usize) -> Pose,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let p = &args.plant;
+    let fs = args
+        .framing
+        .requested_sample_rate()
+        .unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
+    let framing = args.framing.framing(fs)?;
+    let full_scale = args.framing.full_scale;
+    let map = p.receiver_channels.unwrap_or([0, 1, 2]);
+    let needed = map
+        .iter()
+        .chain(p.reference_channel.iter())
+        .max()
+        .map_or(3, |m| m + 1);
+    if args.channels < needed {
+        return Err(UsageError(format!(
+            "--channels {}: the plant writes channel {} (add --channels {needed})",
+            args.channels,
+            needed - 1
+        ))
+        .into());
+    }
+    if let Some(r) = p.reference_channel
+        && map.contains(&r)
+    {
+        return Err(UsageError(format!("--reference-channel {r} is a receiver channel")).into());
+    }
+    args.framing.check_buffers(args.channels)?;
+    let drive = emtrack_dsp::Excitation::new(framing, p.idle_slot, p.ramp_samples, 1.0, 3, None)
+        .map_err(|e| UsageError(e.to_string()))?;
+    let noise = amplitude(
+        args.sample_noise
+            .or(args.noise)
+            .unwrap_or(Noise::Absolute(0.0)),
+        full_scale,
+    );
+    let plant = emtrack_dsp::Plant {
+        receiver_phase_rad: p.receiver_phase_deg.unwrap_or([0.0; 3]).map(f64::to_radians),
+        receiver_gain: p.receiver_gain.unwrap_or([1.0; 3]),
+        slot_phase_rad: p.slot_phase_deg.unwrap_or([0.0; 3]).map(f64::to_radians),
+        latency_samples: p.latency_samples,
+        clock_ppm: p.clock_ppm,
+        current_drift: p.current_drift,
+        hum_amplitude: amplitude(args.hum, full_scale),
+        hum_hz: args.hum_hz,
+        noise_rms: noise,
+        receiver_channels: map,
+        reference: p
+            .reference_channel
+            .map(|c| (c, p.reference_amplitude.unwrap_or(0.4 * full_scale))),
+        channels: args.channels,
+        bits: p.bits,
+        ..emtrack_dsp::Plant::ideal(drive, full_scale)
+    };
+    let mut sink = CaptureSink::create(
+        &path.to_path_buf(),
+        args.raw_f32,
+        args.pcm16,
+        args.channels,
+        fs,
+        full_scale,
+    )?;
+    let mut rng = Gaussian::new(args.seed);
+    let k0 = framing.frame_offset_samples as f64;
+    let frame_len = drive.frame_samples() as f64;
+    // Receiver samples until the last drive frame has passed the plant.
+    let eps = 1.0 + p.clock_ppm * 1e-6;
+    let total = ((k0 + count as f64 * frame_len + p.latency_samples) * eps).ceil() as u64;
+    let (drop_at, drop_len) = p.drop_samples.unwrap_or((u64::MAX, 0));
+    let piece = 4096usize;
+    let mut buf = vec![0.0f64; piece * args.channels];
+    let mut n = 0u64;
+    let mut peak = 0.0f64;
+    let mut written = 0u64;
+    while n < total {
+        // The drive frame at this sample and the last sample still in it.
+        let tau = plant.transmitter_position(n);
+        let k = (((tau - k0) / frame_len).floor().max(0.0) as usize).min(count - 1);
+        let next_frame_tau = k0 + (k as f64 + 1.0) * frame_len;
+        let end = if k + 1 >= count {
+            total
+        } else {
+            (((next_frame_tau + p.latency_samples) * eps).ceil() as u64).clamp(n + 1, total)
+        };
+        let s = model_signals(args, model, &pose_at(k))?;
+        peak = peak.max(s.amax());
+        let mut at = n;
+        while at < end {
+            let len = ((end - at) as usize).min(piece);
+            let out = &mut buf[..len * args.channels];
+            plant.fill(at, &s, &mut rng, out);
+            // Skip the dropped samples.
+            let lo = drop_at.clamp(at, at + len as u64);
+            let hi = drop_at.saturating_add(drop_len).clamp(at, at + len as u64);
+            let c = args.channels;
+            sink.write(&out[..(lo - at) as usize * c], full_scale)?;
+            sink.write(&out[(hi - at) as usize * c..], full_scale)?;
+            written += len as u64 - (hi - lo);
+            at += len as u64;
+        }
+        n = end;
+    }
+    sink.finish()?;
+    eprintln!(
+        "emtrack: wrote {count} drive frames through the plant ({written} samples × {} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
+        args.channels,
+        written as f64 / fs,
+        crate::output::display_name(path),
+        peak,
+        peak / full_scale * 100.0,
+        full_scale
+    );
     Ok(())
 }
 

@@ -4,7 +4,7 @@ use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use emtrack_core::nalgebra::Matrix3;
+use emtrack_core::nalgebra::{Complex, Matrix3};
 use emtrack_core::{Pose, Tracker};
 use emtrack_dsp::{
     Demodulator, Framing, IqFrame, PhaseCorrection, corrected, energy_profile, idle_ratio,
@@ -51,6 +51,11 @@ pub struct CaptureArgs {
     /// cancel), and with --sync auto it is the sync signal.
     #[arg(long, value_name = "N")]
     pub reference_channel: Option<usize>,
+    /// The reference channel's amplitude at nominal current (signal units): the
+    /// normalized columns are multiplied by it, so that S keeps the units of the
+    /// gains (calibrate with the same value).
+    #[arg(long, value_name = "V", default_value_t = 1.0, value_parser = crate::cli_args::positive_f64, requires = "reference_channel")]
+    pub reference_amplitude: f64,
 }
 
 /// `--sync`.
@@ -150,6 +155,9 @@ pub struct Frame {
     pub t_s: f64,
     /// The frame's signal-matrix record.
     pub matrices: MatrixRecord,
+    /// The complex amplitudes before any phase correction (reference-normalized with
+    /// a reference channel), for the phase calibration; `None` for an error frame.
+    pub z: Option<[[Complex<f64>; 3]; 3]>,
 }
 
 /// A demodulated frame (`track --emit matrices`, SPEC §8).
@@ -427,6 +435,7 @@ pub struct CapturePoses {
     reference: Option<usize>,
     sync: Option<Lock>,
     correction: PhaseCorrection,
+    reference_scale: f64,
     emit: Emit,
     profile_raw: Vec<f64>,
     profile: Vec<f64>,
@@ -462,7 +471,7 @@ impl CapturePoses {
         }
         let tracker = tracking.tracker()?;
         let gains = *tracker.gains();
-        let correction = phase_correction(tracking)?;
+        let correction = phase_correction(tracking, source.reference_channel)?;
         let capture = Capture::open(&OpenOptions {
             path,
             raw_f32: source.raw_f32,
@@ -525,6 +534,7 @@ impl CapturePoses {
             reference: source.reference_channel,
             sync: (source.sync == SyncArg::Auto).then_some(Lock::Searching),
             correction,
+            reference_scale: source.reference_amplitude,
             emit,
             profile_raw: vec![0.0; frame_samples],
             profile: vec![0.0; frame_samples],
@@ -732,7 +742,12 @@ impl CapturePoses {
                 )));
             }
         }
-        let c = match corrected(&iq, &self.correction, self.demod.gains_reciprocal()) {
+        let c = match corrected(
+            &iq,
+            &self.correction,
+            self.reference_scale,
+            self.demod.gains_reciprocal(),
+        ) {
             Ok(c) => c,
             Err(e) => {
                 return Ok(Some(self.error_frame(
@@ -763,6 +778,7 @@ impl CapturePoses {
             phase_deg: Some(c.phase_rad.to_degrees()),
             error: None,
         };
+        let z = emtrack_dsp::normalized(&iq, &PhaseCorrection::default(), self.reference_scale).ok();
         if self.emit == Emit::Matrices {
             let mut record = PoseRecord::error("not solved (--emit matrices)");
             record.error = None;
@@ -771,6 +787,7 @@ impl CapturePoses {
                 pose: None,
                 t_s,
                 matrices,
+                z,
             }));
         }
         let mut judged = None;
@@ -803,6 +820,7 @@ impl CapturePoses {
             pose,
             t_s,
             matrices,
+            z,
         }))
     }
 
@@ -833,6 +851,7 @@ impl CapturePoses {
                 phase_deg: None,
                 error: Some(message),
             },
+            z: None,
         }
     }
 
@@ -845,7 +864,8 @@ impl CapturePoses {
         self.fill_profile(values);
         let n = self.framing.slot_samples;
         let guard = self.guard_samples();
-        let edge = locate_edge(&self.profile, n);
+        let at_start = at == self.framing.frame_offset_samples;
+        let edge = locate_edge(&self.profile, n, at_start);
         let name = self.capture.name().to_string();
         match (self.sync.expect("sync"), edge) {
             (Lock::Locked { edge_ref, error_avg }, Ok(e)) => {
@@ -928,7 +948,10 @@ impl CapturePoses {
 
 /// The phase calibration of `--gains FILE` (`receiver_phase_deg`,
 /// `transmitter_phase_deg`), or none.
-pub fn phase_correction(tracking: &TrackingArgs) -> anyhow::Result<PhaseCorrection> {
+pub fn phase_correction(
+    tracking: &TrackingArgs,
+    reference: Option<usize>,
+) -> anyhow::Result<PhaseCorrection> {
     let emtrack_io::GainSource::File(path) = &tracking.gains else {
         return Ok(PhaseCorrection::default());
     };
@@ -937,6 +960,17 @@ pub fn phase_correction(tracking: &TrackingArgs) -> anyhow::Result<PhaseCorrecti
     }
     let name = path.display().to_string();
     let cal = emtrack_io::CalibrationFile::load(path).map_err(|e| anyhow::anyhow!("--gains {e}"))?;
+    if let Some(v) = cal.extra.get("phase_reference_channel") {
+        let calibrated = v.as_integer().map(|c| c as usize);
+        if calibrated != reference {
+            let say = |r: Option<usize>| r.map_or("no reference channel".to_string(), |c| format!("reference channel {c}"));
+            eprintln!(
+                "emtrack: warning: --gains {name}: the phases were calibrated with {}, this capture is read with {}: they do not apply as they are (recalibrate, or use the same --reference-channel)",
+                say(calibrated),
+                say(reference)
+            );
+        }
+    }
     Ok(match cal
         .phases_deg(&name)
         .map_err(|e| anyhow::anyhow!("--gains {e}"))?
