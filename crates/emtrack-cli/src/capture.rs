@@ -158,8 +158,9 @@ impl FramingArgs {
 
     /// The slot length in force (the preset's or `--slot-samples`).
     pub fn slot_len(&self) -> usize {
-        self.preset
-            .map_or(self.slot_samples, |p| emtrack_dsp::Preset::from(p).framing().slot_samples)
+        self.preset.map_or(self.slot_samples, |p| {
+            emtrack_dsp::Preset::from(p).framing().slot_samples
+        })
     }
 
     /// Refuses framing whose frame buffers and detector tables would take more than

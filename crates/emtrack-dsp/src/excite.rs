@@ -253,12 +253,7 @@ mod tests {
 
     #[test]
     fn presets_hold_whole_cycles() {
-        for p in [
-            Preset::Fs44k1,
-            Preset::Fs48k,
-            Preset::Fs96k,
-            Preset::Fs100k,
-        ] {
+        for p in [Preset::Fs44k1, Preset::Fs48k, Preset::Fs96k, Preset::Fs100k] {
             let f = p.framing();
             f.validate().unwrap();
             let c = f.cycles_per_slot();

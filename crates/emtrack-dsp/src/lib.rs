@@ -50,8 +50,8 @@ pub use demod::{
     Demodulated, Demodulator, Detector, FrameError, Sample, common_phase, frame_buffer,
     resolve_sign,
 };
+pub use excite::{Excitation, ExciteError, Preset};
 pub use framing::{ConfigError, Framing, MAX_SLOT_SAMPLES};
-pub use excite::{ExciteError, Excitation, Preset};
 pub use phase::{
     Corrected, IqFrame, PhaseCorrection, PhaseFit, ReferenceError, corrected, estimate_phases,
     normalized,

@@ -136,7 +136,13 @@ impl Plant {
             if let Some((ch, rho)) = self.reference {
                 chunk[ch] += current
                     .iter()
-                    .map(|&(amp, ph)| if amp != 0.0 { rho * amp * libm::cos(ph) } else { 0.0 })
+                    .map(|&(amp, ph)| {
+                        if amp != 0.0 {
+                            rho * amp * libm::cos(ph)
+                        } else {
+                            0.0
+                        }
+                    })
                     .sum::<f64>();
             }
             for v in chunk.iter_mut() {

@@ -110,7 +110,10 @@ fn excite_ramps_are_raised_cosines_inside_the_settle_samples() {
             } else {
                 0.0
             };
-            assert!((out[k * 4 + t] - env * c).abs() < 1e-12, "sample {k} coil {t}");
+            assert!(
+                (out[k * 4 + t] - env * c).abs() < 1e-12,
+                "sample {k} coil {t}"
+            );
             // After the ramp (the detection window), one coil alone at full level.
             if m >= r && m >= f.settle_samples {
                 assert_eq!(env, if slot == t { 1.0 } else { 0.0 });

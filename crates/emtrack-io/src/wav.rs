@@ -574,7 +574,8 @@ impl<W: std::io::Write> WavWriter<W> {
                 Encoding::I32 => {
                     let k = (v * 2_147_483_647.0)
                         .round()
-                        .clamp(-2_147_483_648.0, 2_147_483_647.0) as i32;
+                        .clamp(-2_147_483_648.0, 2_147_483_647.0)
+                        as i32;
                     buf.extend_from_slice(&k.to_le_bytes());
                 }
                 Encoding::F32 => buf.extend_from_slice(&(v as f32).to_le_bytes()),

@@ -1012,9 +1012,8 @@ fn join_capture_poses(matrices: &Path, poses: &Path) -> anyhow::Result<Vec<(u64,
         let m: CaptureMatrix = serde_json::from_str(&text).map_err(|e| {
             anyhow::anyhow!("{mname}: line {line}: expected a `track --emit matrices` record {{\"frame\", \"s\", …}}: {e}")
         })?;
-        let usable = m.error.is_none()
-            && m.clipped == 0
-            && m.lock.as_deref().is_none_or(|l| l == "locked");
+        let usable =
+            m.error.is_none() && m.clipped == 0 && m.lock.as_deref().is_none_or(|l| l == "locked");
         if let (true, Some(s)) = (usable, m.s) {
             by_frame.insert(m.frame, Matrix3::from_fn(|r, t| s[r][t]));
         }
@@ -1027,7 +1026,9 @@ fn join_capture_poses(matrices: &Path, poses: &Path) -> anyhow::Result<Vec<(u64,
         let [first, last] = match (p.frames, p.frame) {
             (Some(r), None) => r,
             (None, Some(k)) => [k, k],
-            _ => bail!("{pname}: line {line}: give either \"frames\": [FIRST, LAST] or \"frame\": K"),
+            _ => {
+                bail!("{pname}: line {line}: give either \"frames\": [FIRST, LAST] or \"frame\": K")
+            }
         };
         if first > last {
             bail!("{pname}: line {line}: frames [{first}, {last}]: FIRST after LAST");
@@ -1079,7 +1080,8 @@ pub struct PhaseArgs {
 fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
     use crate::cmd::track::{CapturePoses, Emit};
     crate::cli_args::check_input_file(&args.capture)?;
-    let mut frames = CapturePoses::open_with(&args.capture, &args.source, &args.tracking, Emit::Matrices)?;
+    let mut frames =
+        CapturePoses::open_with(&args.capture, &args.source, &args.tracking, Emit::Matrices)?;
     let mut z = Vec::new();
     let mut total = 0u64;
     while let Some(f) = frames.next_frame()? {
@@ -1100,7 +1102,9 @@ fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
     let fit = emtrack_dsp::estimate_phases(&z)
         .ok_or_else(|| anyhow::anyhow!("{name}: the phase fit did not converge"))?;
     let mut cal = match &args.tracking.gains {
-        GainSource::File(p) => CalibrationFile::load(p).map_err(|e| anyhow::anyhow!("--gains {e}"))?,
+        GainSource::File(p) => {
+            CalibrationFile::load(p).map_err(|e| anyhow::anyhow!("--gains {e}"))?
+        }
         GainSource::Named(_) => CalibrationFile::new(load_gains(&args.tracking.gains)?),
     };
     let deg = |v: [f64; 3]| toml::Value::Array(v.iter().map(|x| float(x.to_degrees())).collect());
@@ -1108,7 +1112,10 @@ fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
     let x = &mut cal.extra;
     x.insert("receiver_phase_deg".into(), deg(c.receiver_rad));
     x.insert("transmitter_phase_deg".into(), deg(c.transmitter_rad));
-    x.insert("phase_frames".into(), toml::Value::Integer(fit.frames as i64));
+    x.insert(
+        "phase_frames".into(),
+        toml::Value::Integer(fit.frames as i64),
+    );
     x.insert("phase_quadrature_rms".into(), float(fit.quadrature_rms));
     x.insert(
         "phase_reference_channel".into(),
@@ -1118,10 +1125,20 @@ fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
         },
     );
     x.insert("phase_source".into(), text(&name));
-    x.insert("phase_created".into(), text(&rfc3339_utc(std::time::SystemTime::now())));
+    x.insert(
+        "phase_created".into(),
+        text(&rfc3339_utc(std::time::SystemTime::now())),
+    );
     crate::output::write_text(&args.output, &cal.to_toml_string())?;
     let mut out = summary_out(&args.output);
-    let d = |v: [f64; 3]| format!("{:.3}°, {:.3}°, {:.3}°", v[0].to_degrees(), v[1].to_degrees(), v[2].to_degrees());
+    let d = |v: [f64; 3]| {
+        format!(
+            "{:.3}°, {:.3}°, {:.3}°",
+            v[0].to_degrees(),
+            v[1].to_degrees(),
+            v[2].to_degrees()
+        )
+    };
     writeln!(
         out,
         "phases from {} of {total} frames of {name}{}: {}",

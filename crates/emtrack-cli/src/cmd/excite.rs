@@ -159,10 +159,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         } else {
             let f = std::fs::File::create(path)
                 .with_context(|| format!("cannot create {}", path.display()))?;
-            (
-                Box::new(std::io::BufWriter::new(f.try_clone()?)),
-                Some(f),
-            )
+            (Box::new(std::io::BufWriter::new(f.try_clone()?)), Some(f))
         };
         let channels16 = u16::try_from(channels).context("--channels")?;
         Sink::Wav(WavWriter::new(w, channels16, rate as u32, encoding)?, file)

@@ -476,7 +476,10 @@ fn write_plant_capture(
         full_scale,
     );
     let plant = emtrack_dsp::Plant {
-        receiver_phase_rad: p.receiver_phase_deg.unwrap_or([0.0; 3]).map(f64::to_radians),
+        receiver_phase_rad: p
+            .receiver_phase_deg
+            .unwrap_or([0.0; 3])
+            .map(f64::to_radians),
         receiver_gain: p.receiver_gain.unwrap_or([1.0; 3]),
         slot_phase_rad: p.slot_phase_deg.unwrap_or([0.0; 3]).map(f64::to_radians),
         latency_samples: p.latency_samples,

@@ -711,7 +711,13 @@ impl CapturePoses {
         };
         if let Some(Err(why)) = &lock_state {
             let (lock, message) = why;
-            return Ok(Some(self.error_frame(frame, t_s, 0, Some(lock), message.clone())));
+            return Ok(Some(self.error_frame(
+                frame,
+                t_s,
+                0,
+                Some(lock),
+                message.clone(),
+            )));
         }
         let lock = lock_state.map(|_| "locked");
         let block = &self.stream.buf[..len * channels];
@@ -778,7 +784,8 @@ impl CapturePoses {
             phase_deg: Some(c.phase_rad.to_degrees()),
             error: None,
         };
-        let z = emtrack_dsp::normalized(&iq, &PhaseCorrection::default(), self.reference_scale).ok();
+        let z =
+            emtrack_dsp::normalized(&iq, &PhaseCorrection::default(), self.reference_scale).ok();
         if self.emit == Emit::Matrices {
             let mut record = PoseRecord::error("not solved (--emit matrices)");
             record.error = None;
@@ -868,7 +875,13 @@ impl CapturePoses {
         let edge = locate_edge(&self.profile, n, at_start);
         let name = self.capture.name().to_string();
         match (self.sync.expect("sync"), edge) {
-            (Lock::Locked { edge_ref, error_avg }, Ok(e)) => {
+            (
+                Lock::Locked {
+                    edge_ref,
+                    error_avg,
+                },
+                Ok(e),
+            ) => {
                 let ratio = idle_ratio(&self.profile, n, self.framing.settle_samples);
                 let mut pos = e.edge;
                 if pos > len as f64 / 2.0 {
@@ -879,7 +892,8 @@ impl CapturePoses {
                     let avg = (1.0 - LOCK_SMOOTHING) * error_avg + LOCK_SMOOTHING * error;
                     let shift = avg.round();
                     if shift != 0.0 {
-                        self.next_start = (self.next_start as i64 + shift as i64).max(at as i64 + 1) as u64;
+                        self.next_start =
+                            (self.next_start as i64 + shift as i64).max(at as i64 + 1) as u64;
                     }
                     self.sync = Some(Lock::Locked {
                         edge_ref,
@@ -895,7 +909,10 @@ impl CapturePoses {
                 self.sync = Some(Lock::Searching);
                 // Search in this very block: the next frame is locked again.
                 self.acquire(at, e, guard);
-                Err(("lost", "frame lock lost (dropped samples?): not a pose".into()))
+                Err((
+                    "lost",
+                    "frame lock lost (dropped samples?): not a pose".into(),
+                ))
             }
             (Lock::Locked { .. }, Err(why)) => {
                 eprintln!(
@@ -907,11 +924,12 @@ impl CapturePoses {
             }
             (Lock::Searching, Ok(e)) => {
                 self.acquire(at, e, guard);
-                Err(("searching", "no frame lock yet (found: the next frame is locked)".into()))
+                Err((
+                    "searching",
+                    "no frame lock yet (found: the next frame is locked)".into(),
+                ))
             }
-            (Lock::Searching, Err(why)) => {
-                Err(("searching", format!("no frame lock yet: {why}")))
-            }
+            (Lock::Searching, Err(why)) => Err(("searching", format!("no frame lock yet: {why}"))),
         }
     }
 
@@ -959,11 +977,16 @@ pub fn phase_correction(
         return Ok(PhaseCorrection::default());
     }
     let name = path.display().to_string();
-    let cal = emtrack_io::CalibrationFile::load(path).map_err(|e| anyhow::anyhow!("--gains {e}"))?;
+    let cal =
+        emtrack_io::CalibrationFile::load(path).map_err(|e| anyhow::anyhow!("--gains {e}"))?;
     if let Some(v) = cal.extra.get("phase_reference_channel") {
         let calibrated = v.as_integer().map(|c| c as usize);
         if calibrated != reference {
-            let say = |r: Option<usize>| r.map_or("no reference channel".to_string(), |c| format!("reference channel {c}"));
+            let say = |r: Option<usize>| {
+                r.map_or("no reference channel".to_string(), |c| {
+                    format!("reference channel {c}")
+                })
+            };
             eprintln!(
                 "emtrack: warning: --gains {name}: the phases were calibrated with {}, this capture is read with {}: they do not apply as they are (recalibrate, or use the same --reference-channel)",
                 say(calibrated),
@@ -971,16 +994,18 @@ pub fn phase_correction(
             );
         }
     }
-    Ok(match cal
-        .phases_deg(&name)
-        .map_err(|e| anyhow::anyhow!("--gains {e}"))?
-    {
-        Some([r, t]) => PhaseCorrection {
-            receiver_rad: r.map(f64::to_radians),
-            transmitter_rad: t.map(f64::to_radians),
+    Ok(
+        match cal
+            .phases_deg(&name)
+            .map_err(|e| anyhow::anyhow!("--gains {e}"))?
+        {
+            Some([r, t]) => PhaseCorrection {
+                receiver_rad: r.map(f64::to_radians),
+                transmitter_rad: t.map(f64::to_radians),
+            },
+            None => PhaseCorrection::default(),
         },
-        None => PhaseCorrection::default(),
-    })
+    )
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
