@@ -2,10 +2,20 @@
 //! one thread): 64 frames of the default framing (100 kHz, 10 kHz carrier, 200-sample
 //! slots), three channels, float32 samples with noise and hum; per frame the six
 //! dot products of each slot, the common phase, the sign and the clip check.
+//!
+//! `locked_reference_phase`: what `track --idle-slot --sync auto --reference-channel 3`
+//! does per frame on a four-channel plant capture (frames of x, y, z and idle): the
+//! energy profile and the edge of the idle slot (frame lock), the idle-slot check, the
+//! I/Q of three receivers and the reference, the reference normalization, the phase
+//! correction, the common phase and the sign. Throughput counts every value of the
+//! capture (4 slots × 200 samples × 4 channels per frame).
 
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use emtrack_core::{EulerAngles, GainMatrix, Pose, SphericalPosition, signal_matrix};
-use emtrack_dsp::{Demodulator, Detector, Framing, Gaussian, Impairments, Synthesizer};
+use emtrack_dsp::{
+    Demodulator, Detector, Excitation, Framing, Gaussian, Impairments, PhaseCorrection, Plant,
+    Synthesizer, corrected, energy_profile, idle_ratio, locate_edge,
+};
 use std::hint::black_box;
 
 fn capture(framing: Framing, frames: usize) -> Vec<f32> {
@@ -61,6 +71,58 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // Frame lock, reference and phase correction.
+    let drive = Excitation::new(framing, true, 20, 1.0, 3, None).unwrap();
+    let plant = Plant {
+        receiver_phase_rad: [0.0, 0.17, 0.35],
+        slot_phase_rad: [0.0, 0.09, -0.09],
+        current_drift: 0.05,
+        noise_rms: 20.0,
+        reference: Some((3, 100_000.0)),
+        channels: 4,
+        bits: Some(24),
+        ..Plant::ideal(drive, 250_000.0)
+    };
+    let frame_len = drive.frame_samples() as usize;
+    let mut raw = vec![0.0f64; frame_len * 4];
+    let mut data4 = Vec::with_capacity(frames * raw.len());
+    let mut rng = Gaussian::new(5);
+    let s = signal_matrix(
+        &gains,
+        &Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 45.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        ),
+    );
+    for k in 0..frames {
+        plant.fill((k * frame_len) as u64, &s, &mut rng, &mut raw);
+        data4.extend(raw.iter().map(|&v| v as f32));
+    }
+    let demod = Demodulator::new(framing, Detector::default())
+        .unwrap()
+        .with_gains(&gains)
+        .with_clip_level(250_000.0);
+    let correction = PhaseCorrection {
+        receiver_rad: [0.0, 0.17, 0.35],
+        transmitter_rad: [0.0; 3],
+    };
+    let recip = *demod.gains_reciprocal();
+    let mut profile_raw = vec![0.0; frame_len];
+    let mut profile = vec![0.0; frame_len];
+    group.throughput(Throughput::Elements(data4.len() as u64));
+    group.bench_function("locked_reference_phase", |b| {
+        b.iter(|| {
+            for f in data4.chunks_exact(frame_len * 4) {
+                energy_profile(f, 4, &[3], 5, &mut profile_raw, &mut profile);
+                black_box(locate_edge(&profile, 200, false).ok());
+                black_box(idle_ratio(&profile, 200, 40));
+                let iq = demod
+                    .iq_mapped(black_box(f), 4, [0, 1, 2], Some(3))
+                    .unwrap();
+                black_box(corrected(&iq, &correction, 100_000.0, &recip).ok());
+            }
+        })
+    });
     group.finish();
 }
 

@@ -109,21 +109,44 @@ impl Demodulator {
             let start = (t * n + m) * channels;
             let window = &frame[start..start + wc.len() * channels];
             let mut acc = [0.0f64; 8];
-            for ((x, &c), &s) in window.chunks_exact(channels).zip(wc).zip(ws) {
-                let (a, b, d) = (x[map[0]].to_f64(), x[map[1]].to_f64(), x[map[2]].to_f64());
-                acc[0] += a * c;
-                acc[1] += b * c;
-                acc[2] += d * c;
-                acc[3] += a * s;
-                acc[4] += b * s;
-                acc[5] += d * s;
-                if let Some(rc) = reference {
-                    let v = x[rc].to_f64();
-                    acc[6] += v * c;
-                    acc[7] += v * s;
+            let mut peak = 0.0f64;
+            match reference {
+                Some(rc) => {
+                    for ((x, &c), &s) in window.chunks_exact(channels).zip(wc).zip(ws) {
+                        let (a, b, d) =
+                            (x[map[0]].to_f64(), x[map[1]].to_f64(), x[map[2]].to_f64());
+                        let v = x[rc].to_f64();
+                        acc[0] += a * c;
+                        acc[1] += b * c;
+                        acc[2] += d * c;
+                        acc[6] += v * c;
+                        acc[3] += a * s;
+                        acc[4] += b * s;
+                        acc[5] += d * s;
+                        acc[7] += v * s;
+                        let p = libm::fabs(a)
+                            .max(libm::fabs(b))
+                            .max(libm::fabs(d))
+                            .max(libm::fabs(v));
+                        peak = peak.max(p);
+                    }
+                }
+                None => {
+                    for ((x, &c), &s) in window.chunks_exact(channels).zip(wc).zip(ws) {
+                        let (a, b, d) =
+                            (x[map[0]].to_f64(), x[map[1]].to_f64(), x[map[2]].to_f64());
+                        acc[0] += a * c;
+                        acc[1] += b * c;
+                        acc[2] += d * c;
+                        acc[3] += a * s;
+                        acc[4] += b * s;
+                        acc[5] += d * s;
+                        let p = libm::fabs(a).max(libm::fabs(b)).max(libm::fabs(d));
+                        peak = peak.max(p);
+                    }
                 }
             }
-            if clip.is_finite() {
+            if peak >= clip {
                 for x in window.chunks_exact(channels) {
                     for &ch in map.iter().chain(reference.iter()) {
                         if libm::fabs(x[ch].to_f64()) >= clip {
@@ -337,4 +360,56 @@ pub fn estimate_phases(frames: &[[[Complex<f64>; 3]; 3]]) -> Option<PhaseFit> {
         },
         frames: frames.len(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Gaussian;
+
+    #[test]
+    fn estimate_phases_recovers_receiver_and_slot_phases_with_any_signs() {
+        let a = [0.0, 0.17, 0.35];
+        let b = [0.0, 0.09, -0.09];
+        let mut rng = Gaussian::new(4);
+        let frames: Vec<[[Complex<f64>; 3]; 3]> = (0..20)
+            .map(|f| {
+                let phi = 0.37 * f as f64;
+                core::array::from_fn(|r| {
+                    core::array::from_fn(|t| {
+                        let amp =
+                            if (r + t) % 3 == 0 { -1.0 } else { 1.0 } * (1.0 + rng.normal() * 0.1);
+                        polar(amp, phi + a[r] + b[t])
+                    })
+                })
+            })
+            .collect();
+        let fit = estimate_phases(&frames).unwrap();
+        for k in 0..3 {
+            assert!((fit.correction.receiver_rad[k] - a[k]).abs() < 1e-9);
+            assert!((fit.correction.transmitter_rad[k] - b[k]).abs() < 1e-9);
+        }
+        assert!(fit.quadrature_rms < 1e-9);
+        assert!(estimate_phases(&[]).is_none());
+    }
+
+    #[test]
+    fn reference_normalization_cancels_current_and_slot_phase() {
+        let iq = IqFrame {
+            i: Matrix3::new(2.0, 4.0, 6.0, 1.0, 1.0, 1.0, 3.0, 3.0, 3.0),
+            q: Matrix3::zeros(),
+            reference: Some([polar(0.5, 0.0), polar(2.0, 0.0), polar(1.0, 0.0)]),
+            clipped_samples: 0,
+        };
+        let z = normalized(&iq, &PhaseCorrection::default(), 1.0).unwrap();
+        assert!((z[0][0].re - 4.0).abs() < 1e-12 && (z[0][1].re - 2.0).abs() < 1e-12);
+        let dead = IqFrame {
+            reference: Some([polar(1.0, 0.0), polar(0.0, 0.0), polar(1.0, 0.0)]),
+            ..iq
+        };
+        assert!(matches!(
+            normalized(&dead, &PhaseCorrection::default(), 1.0),
+            Err(ReferenceError::NoCurrent { slot: 1, .. })
+        ));
+    }
 }

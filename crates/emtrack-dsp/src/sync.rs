@@ -63,26 +63,45 @@ pub fn energy_profile(
     out: &mut [f64],
 ) {
     let len = out.len().min(raw.len()).min(block.len() / channels.max(1));
-    for (j, e) in raw.iter_mut().take(len).enumerate() {
-        let x = &block[j * channels..(j + 1) * channels];
-        *e = sync_channels
-            .iter()
-            .map(|&c| {
-                let v = x[c] as f64;
-                v * v
-            })
-            .sum();
+    let raw = &mut raw[..len];
+    match sync_channels {
+        [c] => {
+            for (e, x) in raw.iter_mut().zip(block.chunks_exact(channels)) {
+                let v = x[*c] as f64;
+                *e = v * v;
+            }
+        }
+        _ => {
+            for (e, x) in raw.iter_mut().zip(block.chunks_exact(channels)) {
+                *e = sync_channels
+                    .iter()
+                    .map(|&c| {
+                        let v = x[c] as f64;
+                        v * v
+                    })
+                    .sum();
+            }
+        }
     }
     let half = smooth / 2;
-    let p = (2 * half + 1) as f64;
-    if len == 0 {
+    if len == 0 || 2 * half + 1 > len {
+        out[..len].copy_from_slice(raw);
         return;
     }
-    let mut acc: f64 = (0..=2 * half).map(|i| raw[(i + len - half) % len]).sum();
-    for j in 0..len {
-        out[j] = acc / p;
-        acc -= raw[(j + len - half) % len];
-        acc += raw[(j + half + 1) % len];
+    let p = (2 * half + 1) as f64;
+    // A running sum over the circular window [j − half, j + half].
+    let mut acc: f64 = raw[len - half..].iter().sum::<f64>() + raw[..=half].iter().sum::<f64>();
+    let mut leave = len - half;
+    let mut enter = half + 1;
+    for o in out[..len].iter_mut() {
+        *o = acc / p;
+        acc -= raw[leave];
+        acc += raw[if enter >= len { enter - len } else { enter }];
+        leave += 1;
+        if leave == len {
+            leave = 0;
+        }
+        enter += 1;
     }
 }
 
@@ -101,7 +120,7 @@ pub fn locate_edge(
         return Err(SyncError::Silent);
     }
     let threshold = QUIET_FRACTION * mean;
-    let quiet = |j: usize| profile[j % len] < threshold;
+    let quiet = |j: usize| profile[if j >= len { j - len } else { j }] < threshold;
     // Start scanning just after a loud sample, so that no run wraps.
     let Some(loud) = (0..len).find(|&j| !quiet(j)) else {
         return Err(SyncError::Silent);
@@ -172,5 +191,73 @@ pub fn idle_ratio(profile: &[f64], slot_samples: usize, settle_samples: usize) -
         idle / active
     } else {
         f64::INFINITY
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Excitation, Framing, Gaussian, Plant};
+    use alloc::vec;
+    use alloc::vec::Vec;
+    use nalgebra::Matrix3;
+
+    #[test]
+    fn energy_profile_is_the_circular_moving_average() {
+        let block: Vec<f32> = (0..40 * 2)
+            .map(|k| ((k * 7919) % 13) as f32 - 6.0)
+            .collect();
+        let (mut raw, mut out) = (vec![0.0; 40], vec![0.0; 40]);
+        energy_profile(&block, 2, &[0, 1], 5, &mut raw, &mut out);
+        for j in 0..40 {
+            let mut want = 0.0;
+            for i in 0..5 {
+                let k = (j + 40 + i - 2) % 40;
+                want += (block[2 * k] as f64).powi(2) + (block[2 * k + 1] as f64).powi(2);
+            }
+            assert!((out[j] - want / 5.0).abs() < 1e-9, "{j}");
+        }
+    }
+
+    #[test]
+    fn locates_coil_x_after_any_latency_and_detects_a_shifted_idle_slot() {
+        let framing = Framing::default();
+        let drive = Excitation::new(framing, true, 20, 1.0, 3, None).unwrap();
+        let s = Matrix3::new(1.0, 0.5, 0.2, 0.3, 1.2, 0.4, 0.1, 0.6, 0.9) * 1e4;
+        for latency in [0.0, 1.0, 123.4, 650.0, 799.0] {
+            let plant = Plant {
+                latency_samples: latency,
+                noise_rms: 1.0,
+                ..Plant::ideal(drive, 1e6)
+            };
+            // The second frame of the capture (the first may start in silence).
+            let mut block = vec![0.0f64; 800 * 3];
+            plant.fill(800, &s, &mut Gaussian::new(1), &mut block);
+            let block: Vec<f32> = block.iter().map(|&v| v as f32).collect();
+            let (mut raw, mut p) = (vec![0.0; 800], vec![0.0; 800]);
+            energy_profile(&block, 3, &[0, 1, 2], 5, &mut raw, &mut p);
+            let e = locate_edge(&p, 200, false).unwrap();
+            // Coil x starts at 800 + latency − 800 = latency (mod 800) in the block; the
+            // edge lies within the first samples of its ramp.
+            let want = latency % 800.0;
+            let mut d = e.edge - want;
+            if d > 400.0 {
+                d -= 800.0;
+            }
+            if d < -400.0 {
+                d += 800.0;
+            }
+            assert!(
+                (-3.0..=6.0).contains(&d),
+                "latency {latency}: edge {} ({d})",
+                e.edge
+            );
+            // Aligned on the frame start, the idle slot is quiet; one slot off, it is not.
+            let shift = |k: usize| -> Vec<f64> { (0..800).map(|j| p[(j + k) % 800]).collect() };
+            let start = want.round() as usize;
+            assert!(idle_ratio(&shift(start), 200, 40) < 0.01);
+            assert!(idle_ratio(&shift(start + 200), 200, 40) > 0.5);
+        }
+        assert_eq!(locate_edge(&[0.0; 800], 200, false), Err(SyncError::Silent));
     }
 }
