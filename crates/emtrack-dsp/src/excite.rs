@@ -137,7 +137,7 @@ impl Excitation {
     /// with another clock).
     pub fn envelope_at(&self, tau: f64, coil: usize) -> f64 {
         let k = self.framing.frame_offset_samples as f64;
-        if !(tau >= k) || coil > 2 {
+        if tau.is_nan() || tau < k || coil > 2 {
             return 0.0;
         }
         let j = tau - k;

@@ -193,7 +193,7 @@ pub fn normalized(
         let biggest = zr.iter().map(abs).fold(0.0, f64::max);
         for (t, c) in zr.iter().enumerate() {
             let a = abs(c);
-            if !(a > 1e-9 * biggest.max(f64::MIN_POSITIVE)) || !a.is_finite() || a < 1e-30 {
+            if !a.is_finite() || a <= 1e-9 * biggest.max(f64::MIN_POSITIVE) || a < 1e-30 {
                 return Err(ReferenceError::NoCurrent {
                     slot: t,
                     amplitude: a,

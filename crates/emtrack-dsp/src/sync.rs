@@ -92,8 +92,7 @@ pub fn energy_profile(
     // A running sum over the circular window [j − half, j + half].
     let mut acc: f64 = raw[len - half..].iter().sum::<f64>() + raw[..=half].iter().sum::<f64>();
     let mut leave = len - half;
-    let mut enter = half + 1;
-    for o in out[..len].iter_mut() {
+    for (enter, o) in (half + 1..).zip(out[..len].iter_mut()) {
         *o = acc / p;
         acc -= raw[leave];
         acc += raw[if enter >= len { enter - len } else { enter }];
@@ -101,7 +100,6 @@ pub fn energy_profile(
         if leave == len {
             leave = 0;
         }
-        enter += 1;
     }
 }
 
@@ -209,13 +207,13 @@ mod tests {
             .collect();
         let (mut raw, mut out) = (vec![0.0; 40], vec![0.0; 40]);
         energy_profile(&block, 2, &[0, 1], 5, &mut raw, &mut out);
-        for j in 0..40 {
+        for (j, o) in out.iter().enumerate() {
             let mut want = 0.0;
             for i in 0..5 {
                 let k = (j + 40 + i - 2) % 40;
                 want += (block[2 * k] as f64).powi(2) + (block[2 * k + 1] as f64).powi(2);
             }
-            assert!((out[j] - want / 5.0).abs() < 1e-9, "{j}");
+            assert!((o - want / 5.0).abs() < 1e-9, "{j}");
         }
     }
 

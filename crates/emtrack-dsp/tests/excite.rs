@@ -29,9 +29,9 @@ fn excite_state_order_phase_and_level() {
         }
         let slot = ((k - 13) / 200) % 3;
         let c = 0.5 * (omega * k as f64).cos();
-        for t in 0..3 {
+        for (t, xt) in x.iter().take(3).enumerate() {
             let want = if t == slot { c } else { 0.0 };
-            assert!((x[t] - want).abs() < 1e-12, "sample {k} coil {t}");
+            assert!((xt - want).abs() < 1e-12, "sample {k} coil {t}");
         }
         // The marker: the carrier during slot x.
         let want = if slot == 0 { c } else { 0.0 };

@@ -1086,10 +1086,11 @@ fn run_phase(args: &PhaseArgs) -> anyhow::Result<()> {
     let mut total = 0u64;
     while let Some(f) = frames.next_frame()? {
         total += 1;
-        if f.matrices.error.is_none() && f.matrices.clipped == 0 {
-            if let Some(v) = f.z {
-                z.push(v);
-            }
+        if f.matrices.error.is_none()
+            && f.matrices.clipped == 0
+            && let Some(v) = f.z
+        {
+            z.push(v);
         }
     }
     let name = frames.name().to_string();

@@ -705,10 +705,7 @@ impl CapturePoses {
         let t_s = at as f64 / self.framing.sample_rate_hz;
         self.frame += 1;
         self.next_start = at + len as u64;
-        let lock_state = match self.sync {
-            Some(_) => Some(self.follow_lock(at, len * channels)),
-            None => None,
-        };
+        let lock_state = self.sync.map(|_| self.follow_lock(at, len * channels));
         if let Some(Err(why)) = &lock_state {
             let (lock, message) = why;
             return Ok(Some(self.error_frame(
@@ -735,7 +732,7 @@ impl CapturePoses {
                 self.framing.slot_samples,
                 self.framing.settle_samples,
             );
-            if !(ratio <= IDLE_RATIO_MAX) {
+            if ratio.is_nan() || ratio > IDLE_RATIO_MAX {
                 return Ok(Some(self.error_frame(
                     frame,
                     t_s,
