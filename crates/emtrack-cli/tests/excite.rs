@@ -569,3 +569,37 @@ fn issue12_emit_matrices_then_calibrate_points_reproduces_the_ideal_calibration(
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("line 13"), "{}", stderr(&o));
 }
+
+#[test]
+fn issue12_sync_on_the_receivers_alone_through_mains_hum() {
+    // No reference channel: the idle slot is found on the receivers, with 1 % of full
+    // scale of 50 Hz hum on them (the first difference of the energy removes it).
+    let capture = path("hum.wav");
+    plant(&capture, POSE, 40, Some((431.0, -60.0)), &["--hum", "1%"]);
+    let o = run(
+        &[
+            "track",
+            &capture,
+            "--idle-slot",
+            "--sync",
+            "auto",
+            "--channels",
+            "4",
+        ],
+        b"",
+    );
+    let recs = jsonl(ok(&o));
+    let first = recs
+        .iter()
+        .position(|r| r["lock"] == "locked")
+        .unwrap_or_else(|| panic!("{}", stderr(&o)));
+    assert!(first <= 2, "{first}");
+    assert!(recs[first..].iter().all(|r| r["lock"] == "locked"));
+    // A reference channel that does not exist, or is a receiver, is a usage error.
+    for bad in [["--reference-channel", "4"], ["--reference-channel", "1"]] {
+        let mut a = vec!["track", capture.as_str(), "--idle-slot"];
+        a.extend(bad);
+        let o = run(&a, b"");
+        assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
+    }
+}

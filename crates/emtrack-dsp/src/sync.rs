@@ -1,9 +1,9 @@
 //! Frame lock from the data: the idle slot (every coil off) marks where a frame ends.
 //!
 //! A block of one frame's length (4 slots: x, y, z, idle) is reduced to its carrier
-//! energy per sample position, `E[j] = Σ_c x_c[j]²` over the sync channels (the
-//! reference channel, or the receivers), smoothed over half a carrier period (the
-//! ripple of `cos²`). The idle slot is the one long quiet run of `E` (below a
+//! energy per sample position, `E[j] = Σ_c (x_c[j] − x_c[j−1])²` over the sync channels
+//! (the reference channel, or the receivers; the first difference removes offsets and
+//! mains hum), smoothed over half a carrier period (the ripple of `cos²`). The idle slot is the one long quiet run of `E` (below a
 //! fraction of its mean; the block is read as circular, since the signal repeats from
 //! frame to frame); the next frame starts where the quiet run ends, at the rising
 //! edge of coil x. Every coil-on slot has energy (a dipole's column norms are within
@@ -53,7 +53,8 @@ pub enum SyncError {
 }
 
 /// The smoothed energy profile of a block: `out[j] = (1/P) Σ_{|i| ≤ P/2} E[(j+i) mod L]`
-/// with `E[j] = Σ_{c ∈ channels} x_c[j]²` and `P` = `smooth` (odd).
+/// with `E[j] = Σ_{c ∈ channels} (x_c[j] − x_c[j−1])²` (`E[0] = E[1]`) and `P` =
+/// `smooth` (odd).
 pub fn energy_profile(
     block: &[f32],
     channels: usize,
@@ -64,24 +65,61 @@ pub fn energy_profile(
 ) {
     let len = out.len().min(raw.len()).min(block.len() / channels.max(1));
     let raw = &mut raw[..len];
+    if len == 0 {
+        return;
+    }
+    // The energy of the first difference: the carrier's is scaled by 4 sin²(ω/2) on
+    // every channel alike, while DC offsets vanish and mains hum drops by
+    // (sin(π f_h/fs) / sin(ω/2))² (−46 dB for 50 Hz against 10 kHz at 100 kHz).
+    let first = &block[..channels];
+    let mut prev: [f32; 8] = [0.0; 8];
+    let few = sync_channels.len() <= 8;
+    if few {
+        for (p, &c) in prev.iter_mut().zip(sync_channels) {
+            *p = first[c];
+        }
+    }
     match sync_channels {
         [c] => {
+            let mut last = first[*c];
             for (e, x) in raw.iter_mut().zip(block.chunks_exact(channels)) {
-                let v = x[*c] as f64;
+                let v = (x[*c] - last) as f64;
+                last = x[*c];
                 *e = v * v;
             }
         }
-        _ => {
+        _ if few => {
             for (e, x) in raw.iter_mut().zip(block.chunks_exact(channels)) {
+                let mut acc = 0.0;
+                for (p, &c) in prev.iter_mut().zip(sync_channels) {
+                    let v = (x[c] - *p) as f64;
+                    *p = x[c];
+                    acc += v * v;
+                }
+                *e = acc;
+            }
+        }
+        _ => {
+            for (j, e) in raw.iter_mut().enumerate() {
+                let x = &block[j * channels..(j + 1) * channels];
+                let before = if j == 0 {
+                    x
+                } else {
+                    &block[(j - 1) * channels..j * channels]
+                };
                 *e = sync_channels
                     .iter()
                     .map(|&c| {
-                        let v = x[c] as f64;
+                        let v = (x[c] - before[c]) as f64;
                         v * v
                     })
                     .sum();
             }
         }
+    }
+    // The first sample has no predecessor in the block: its neighbour's value.
+    if len > 1 {
+        raw[0] = raw[1];
     }
     let half = smooth / 2;
     if len == 0 || 2 * half + 1 > len {
@@ -207,11 +245,16 @@ mod tests {
             .collect();
         let (mut raw, mut out) = (vec![0.0; 40], vec![0.0; 40]);
         energy_profile(&block, 2, &[0, 1], 5, &mut raw, &mut out);
+        let e = |k: usize| -> f64 {
+            let k = k.max(1);
+            (0..2)
+                .map(|c| (block[2 * k + c] as f64 - block[2 * (k - 1) + c] as f64).powi(2))
+                .sum()
+        };
         for (j, o) in out.iter().enumerate() {
             let mut want = 0.0;
             for i in 0..5 {
-                let k = (j + 40 + i - 2) % 40;
-                want += (block[2 * k] as f64).powi(2) + (block[2 * k + 1] as f64).powi(2);
+                want += e((j + 40 + i - 2) % 40);
             }
             assert!((o - want / 5.0).abs() < 1e-9, "{j}");
         }
