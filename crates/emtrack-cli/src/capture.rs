@@ -349,6 +349,24 @@ impl Capture {
         })
     }
 
+    /// A raw f32 capture held in memory (the demo's closed loop).
+    pub fn from_raw_bytes(
+        name: &str,
+        bytes: Vec<u8>,
+        channels: usize,
+        sample_rate_hz: f64,
+    ) -> Self {
+        let input: Box<dyn Read> = Box::new(std::io::Cursor::new(bytes));
+        Self {
+            name: name.to_string(),
+            samples: SampleReader::raw_f32(BufReader::new(input), channels),
+            channels,
+            sample_rate_hz,
+            values_read: 0,
+            sniff_raw: false,
+        }
+    }
+
     /// The capture's name in messages.
     pub fn name(&self) -> &str {
         &self.name

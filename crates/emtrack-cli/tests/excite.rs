@@ -603,3 +603,28 @@ fn issue12_sync_on_the_receivers_alone_through_mains_hum() {
         assert_eq!(o.status.code(), Some(2), "{bad:?}: {}", stderr(&o));
     }
 }
+
+#[test]
+fn issue12_demo_shows_the_closed_loop() {
+    let o = run(&["demo", "--closed-loop", "--poses", "300"], b"");
+    let text = String::from_utf8(ok(&o).stdout.clone()).unwrap();
+    let row = |name: &str| -> Vec<f64> {
+        let line = text
+            .lines()
+            .find(|l| l.trim_start().starts_with(name))
+            .unwrap_or_else(|| panic!("{name}:\n{text}"));
+        line[line.find(name).unwrap() + name.len()..]
+            .split_whitespace()
+            .map(|v| v.parse().unwrap())
+            .collect()
+    };
+    let ideal = row("ideal (no phases, known framing)");
+    let raw = row("real, phases not calibrated");
+    let cal = row("real, phases calibrated");
+    assert!(text.contains("lock at record 1"), "{text}");
+    assert!(raw[0] > 3.0 * ideal[0], "{text}");
+    assert!(
+        cal[0] <= 1.1 * ideal[0] && cal[2] <= 1.1 * ideal[2],
+        "{text}"
+    );
+}

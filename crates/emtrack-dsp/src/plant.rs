@@ -93,6 +93,65 @@ impl Plant {
         n as f64 / (1.0 + self.clock_ppm * 1e-6) - self.latency_samples
     }
 
+    /// The whole capture of `frames` drive frames, one signal matrix per drive frame
+    /// (`signals(k)`), handed to `sink` in pieces of at most 4096 samples: receiver
+    /// samples until the last drive frame has passed the plant, without the `drop`
+    /// block (`(start, count)`, receiver samples). Returns the samples delivered.
+    pub fn render<E>(
+        &self,
+        frames: usize,
+        signals: &mut dyn FnMut(usize) -> Result<Matrix3<f64>, E>,
+        drop: Option<(u64, u64)>,
+        rng: &mut Gaussian,
+        sink: &mut dyn FnMut(&[f64]) -> Result<(), E>,
+    ) -> Result<u64, E> {
+        if frames == 0 {
+            return Ok(0);
+        }
+        let f = self.drive.framing();
+        let k0 = f.frame_offset_samples as f64;
+        let frame_len = self.drive.frame_samples() as f64;
+        let eps = 1.0 + self.clock_ppm * 1e-6;
+        let total =
+            libm::ceil((k0 + frames as f64 * frame_len + self.latency_samples) * eps) as u64;
+        let (drop_at, drop_len) = drop.unwrap_or((u64::MAX, 0));
+        const PIECE: usize = 4096;
+        let c = self.channels;
+        let mut buf = alloc::vec![0.0f64; PIECE * c];
+        let mut n = 0u64;
+        let mut written = 0u64;
+        while n < total {
+            // The drive frame at this sample and the first sample of the next one.
+            let tau = self.transmitter_position(n);
+            let k = (libm::floor((tau - k0) / frame_len).max(0.0) as usize).min(frames - 1);
+            let end = if k + 1 >= frames {
+                total
+            } else {
+                let next = k0 + (k as f64 + 1.0) * frame_len;
+                (libm::ceil((next + self.latency_samples) * eps) as u64).clamp(n + 1, total)
+            };
+            let s = signals(k)?;
+            let mut at = n;
+            while at < end {
+                let len = ((end - at) as usize).min(PIECE);
+                let out = &mut buf[..len * c];
+                self.fill(at, &s, rng, out);
+                let lo = drop_at.clamp(at, at + len as u64);
+                let hi = drop_at.saturating_add(drop_len).clamp(at, at + len as u64);
+                if lo > at {
+                    sink(&out[..(lo - at) as usize * c])?;
+                }
+                if hi < at + len as u64 {
+                    sink(&out[(hi - at) as usize * c..])?;
+                }
+                written += len as u64 - (hi - lo);
+                at += len as u64;
+            }
+            n = end;
+        }
+        Ok(written)
+    }
+
     /// Receiver samples `start, start + 1, …` for a sensor whose noise-free signal
     /// matrix is `s` (at nominal current), into `out` (whole samples of `channels`
     /// interleaved values).

@@ -5,8 +5,11 @@
 use std::io::Write;
 use std::time::Instant;
 
+use emtrack_core::nalgebra::Matrix3;
 use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
-use emtrack_dsp::{Demodulator, Detector, Framing, Gaussian, Impairments, Synthesizer};
+use emtrack_dsp::{
+    Demodulator, Detector, Excitation, Framing, Gaussian, Impairments, Plant, Synthesizer,
+};
 
 use crate::capture::{DEFAULT_FULL_SCALE, amplitude};
 use crate::sim::{ErrorStats, Noise, demo_trajectory};
@@ -31,6 +34,12 @@ pub struct Args {
     /// Seed of the noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also run the closed loop of real hardware: `excite`'s drive through a plant with
+    /// receiver and slot phases, latency, clock offset, current drift and a reference
+    /// channel, tracked with frame lock, before and after the phase calibration (at most
+    /// 1000 poses).
+    #[arg(long)]
+    pub closed_loop: bool,
 }
 
 /// Most poses of a demo run.
@@ -43,6 +52,7 @@ impl Default for Args {
             noise: Noise::Relative(0.0002),
             hum: Noise::Relative(0.01),
             seed: 1,
+            closed_loop: false,
         }
     }
 }
@@ -218,9 +228,213 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "  what remains is measurement noise. ({:.2} s)",
         elapsed.as_secs_f64()
     )?;
+    if args.closed_loop {
+        closed_loop(args, &mut out)?;
+    }
     writeln!(
         out,
         "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track --capture c.wav`."
     )?;
+    Ok(())
+}
+
+/// The closed loop's plant: latency (samples), clock offset (ppm).
+const LOOP_LATENCY: f64 = 333.3;
+const LOOP_PPM: f64 = 100.0;
+const LOOP_REFERENCE: f64 = 100_000.0;
+
+#[derive(clap::Parser)]
+struct LoopOptions {
+    #[command(flatten)]
+    source: crate::cmd::track::CaptureArgs,
+    #[command(flatten)]
+    tracking: crate::cli_args::TrackingArgs,
+}
+
+/// Renders a plant capture to raw f32 bytes.
+fn render(plant: &Plant, signals: &[Matrix3<f64>], seed: u64) -> Vec<u8> {
+    let mut bytes = Vec::new();
+    let mut rng = Gaussian::new(seed);
+    let _ = plant.render::<std::convert::Infallible>(
+        signals.len(),
+        &mut |k| Ok(signals[k]),
+        None,
+        &mut rng,
+        &mut |piece| {
+            bytes.extend(piece.iter().flat_map(|&v| (v as f32).to_le_bytes()));
+            Ok(())
+        },
+    );
+    bytes
+}
+
+/// Tracks a plant capture as `track` does; for each solved record, the drive frame it
+/// belongs to (from its start time, the plant's latency and clock) and the pose.
+fn track_plant(
+    bytes: Vec<u8>,
+    flags: &[&str],
+    correction: Option<emtrack_dsp::PhaseCorrection>,
+    emit: crate::cmd::track::Emit,
+) -> anyhow::Result<(
+    Vec<crate::cmd::track::Frame>,
+    crate::cmd::track::CapturePoses,
+)> {
+    use clap::Parser;
+    let mut argv = vec!["demo"];
+    argv.extend_from_slice(flags);
+    let o = LoopOptions::try_parse_from(argv)?;
+    let fs = Framing::default().sample_rate_hz;
+    let capture = crate::capture::Capture::from_raw_bytes("<closed loop>", bytes, 4, fs);
+    let mut poses = crate::cmd::track::CapturePoses::from_capture(
+        capture,
+        &o.source,
+        &o.tracking,
+        emit,
+        false,
+    )?;
+    if let Some(c) = correction {
+        poses.set_phase_correction(c);
+    }
+    let mut frames = Vec::new();
+    while let Some(f) = poses.next_frame()? {
+        frames.push(f);
+    }
+    Ok((frames, poses))
+}
+
+fn loop_errors(frames: &[crate::cmd::track::Frame], truth: &[Pose], plant: &Plant) -> Summary {
+    let fs = Framing::default().sample_rate_hz;
+    let frame_len = plant.drive.frame_samples() as f64;
+    let mut s = Summary::default();
+    for f in frames {
+        let Some(pose) = &f.pose else {
+            s.failures += 1;
+            continue;
+        };
+        let k = (plant.transmitter_position((f.t_s * fs).round() as u64) / frame_len).round();
+        if let Some(t) = truth.get(k.max(0.0) as usize) {
+            s.position_m.push((pose.position_m - t.position_m).norm());
+            s.attitude_rad.push(pose.attitude_error_rad(t));
+        }
+    }
+    s
+}
+
+/// `demo --closed-loop`.
+fn closed_loop(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
+    use crate::cmd::track::Emit;
+    let framing = Framing::default();
+    let drive = Excitation::new(framing, true, 20, 1.0, 3, None)?;
+    let fs = DEFAULT_FULL_SCALE;
+    let deg = |v: [f64; 3]| v.map(f64::to_radians);
+    let ideal = Plant {
+        hum_amplitude: amplitude(args.hum, fs),
+        noise_rms: amplitude(args.noise, fs),
+        reference: Some((3, LOOP_REFERENCE)),
+        channels: 4,
+        bits: Some(24),
+        ..Plant::ideal(drive, fs)
+    };
+    let real = Plant {
+        receiver_phase_rad: deg([0.0, 10.0, 20.0]),
+        slot_phase_rad: deg([0.0, 5.0, -5.0]),
+        latency_samples: LOOP_LATENCY,
+        clock_ppm: LOOP_PPM,
+        current_drift: 0.05,
+        ..ideal.clone()
+    };
+    let gains = GainMatrix::paper_simulation();
+    let truth = demo_trajectory(args.poses.min(1000));
+    let signals: Vec<Matrix3<f64>> = truth.iter().map(|p| signal_matrix(&gains, p)).collect();
+    let reference = LOOP_REFERENCE.to_string();
+    let fixed = [
+        "--idle-slot",
+        "--reference-channel",
+        "3",
+        "--reference-amplitude",
+        &reference,
+    ];
+    let auto = [&fixed[..], &["--sync", "auto"]].concat();
+    // The phase calibration: 50 frames at one fixed pose.
+    let still = vec![signals[0]; 50];
+    let (cal, _) = track_plant(
+        render(&real, &still, args.seed + 1),
+        &auto,
+        None,
+        Emit::Matrices,
+    )?;
+    let z: Vec<_> = cal.iter().filter_map(|f| f.z).collect();
+    let fit = emtrack_dsp::estimate_phases(&z)
+        .ok_or_else(|| anyhow::anyhow!("closed loop: the phase fit failed"))?;
+    let (ideal_frames, _) = track_plant(
+        render(&ideal, &signals, args.seed),
+        &fixed,
+        None,
+        Emit::Poses,
+    )?;
+    let real_bytes = render(&real, &signals, args.seed);
+    let (raw_frames, _) = track_plant(real_bytes.clone(), &auto, None, Emit::Poses)?;
+    let (cal_frames, _) = track_plant(real_bytes, &auto, Some(fit.correction), Emit::Poses)?;
+    let first_locked = cal_frames
+        .iter()
+        .position(|f| f.record.lock == Some("locked"));
+    let d = |v: [f64; 3]| {
+        format!(
+            "{:.2}/{:.2}/{:.2}°",
+            v[0].to_degrees(),
+            v[1].to_degrees(),
+            v[2].to_degrees()
+        )
+    };
+    writeln!(
+        out,
+        "\n  Closed loop (excite → plant → track), {} poses: the drive with an idle slot and 20-sample",
+        truth.len()
+    )?;
+    writeln!(
+        out,
+        "  ramps; receiver phases 0/10/20°, slot phases 0/+5/−5°, latency {LOOP_LATENCY} samples, {LOOP_PPM:+} ppm,"
+    )?;
+    writeln!(
+        out,
+        "  5 % driver-current drift, the current on reference channel 3, 24-bit; tracked with"
+    )?;
+    writeln!(
+        out,
+        "  --idle-slot --sync auto --reference-channel 3: lock at record {} (the records before it",
+        first_locked.map_or("none".to_string(), |k| k.to_string())
+    )?;
+    writeln!(
+        out,
+        "  are flagged); `calibrate phase` on 50 frames at one pose: receivers {}, slots {}",
+        d(fit.correction.receiver_rad),
+        d(fit.correction.transmitter_rad)
+    )?;
+    writeln!(
+        out,
+        "  (relative to the reference; quadrature left {:.1e}).\n",
+        fit.quadrature_rms
+    )?;
+    writeln!(
+        out,
+        "  {:<34} {:>12} {:>12} {:>12} {:>12}",
+        "plant", "pos RMS mm", "pos max mm", "att RMS °", "att max °"
+    )?;
+    for (name, frames, plant) in [
+        ("ideal (no phases, known framing)", &ideal_frames, &ideal),
+        ("real, phases not calibrated", &raw_frames, &real),
+        ("real, phases calibrated", &cal_frames, &real),
+    ] {
+        let s = loop_errors(frames, &truth, plant);
+        writeln!(
+            out,
+            "  {:<34} {:>12.3} {:>12.3} {:>12.3} {:>12.3}",
+            name,
+            s.position_m.rms() * 1e3,
+            s.position_m.max() * 1e3,
+            s.attitude_rad.rms().to_degrees(),
+            s.attitude_rad.max().to_degrees()
+        )?;
+    }
     Ok(())
 }

@@ -505,45 +505,18 @@ fn write_plant_capture(
         full_scale,
     )?;
     let mut rng = Gaussian::new(args.seed);
-    let k0 = framing.frame_offset_samples as f64;
-    let frame_len = drive.frame_samples() as f64;
-    // Receiver samples until the last drive frame has passed the plant.
-    let eps = 1.0 + p.clock_ppm * 1e-6;
-    let total = ((k0 + count as f64 * frame_len + p.latency_samples) * eps).ceil() as u64;
-    let (drop_at, drop_len) = p.drop_samples.unwrap_or((u64::MAX, 0));
-    let piece = 4096usize;
-    let mut buf = vec![0.0f64; piece * args.channels];
-    let mut n = 0u64;
     let mut peak = 0.0f64;
-    let mut written = 0u64;
-    while n < total {
-        // The drive frame at this sample and the last sample still in it.
-        let tau = plant.transmitter_position(n);
-        let k = (((tau - k0) / frame_len).floor().max(0.0) as usize).min(count - 1);
-        let next_frame_tau = k0 + (k as f64 + 1.0) * frame_len;
-        let end = if k + 1 >= count {
-            total
-        } else {
-            (((next_frame_tau + p.latency_samples) * eps).ceil() as u64).clamp(n + 1, total)
-        };
-        let s = model_signals(args, model, &pose_at(k))?;
-        peak = peak.max(s.amax());
-        let mut at = n;
-        while at < end {
-            let len = ((end - at) as usize).min(piece);
-            let out = &mut buf[..len * args.channels];
-            plant.fill(at, &s, &mut rng, out);
-            // Skip the dropped samples.
-            let lo = drop_at.clamp(at, at + len as u64);
-            let hi = drop_at.saturating_add(drop_len).clamp(at, at + len as u64);
-            let c = args.channels;
-            sink.write(&out[..(lo - at) as usize * c], full_scale)?;
-            sink.write(&out[(hi - at) as usize * c..], full_scale)?;
-            written += len as u64 - (hi - lo);
-            at += len as u64;
-        }
-        n = end;
-    }
+    let written = plant.render(
+        count,
+        &mut |k| -> anyhow::Result<_> {
+            let s = model_signals(args, model, &pose_at(k))?;
+            peak = peak.max(s.amax());
+            Ok(s)
+        },
+        p.drop_samples,
+        &mut rng,
+        &mut |piece| sink.write(piece, full_scale),
+    )?;
     sink.finish()?;
     eprintln!(
         "emtrack: wrote {count} drive frames through the plant ({written} samples × {} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",

@@ -469,9 +469,6 @@ impl CapturePoses {
             )
             .into());
         }
-        let tracker = tracking.tracker()?;
-        let gains = *tracker.gains();
-        let correction = phase_correction(tracking, source.reference_channel)?;
         let capture = Capture::open(&OpenOptions {
             path,
             raw_f32: source.raw_f32,
@@ -479,6 +476,26 @@ impl CapturePoses {
             sample_rate_hz: source.framing.requested_sample_rate(),
             full_scale: source.framing.full_scale,
         })?;
+        Self::from_capture(capture, source, tracking, emit, path.as_os_str() == "-")
+    }
+
+    /// Tracks an open capture (`live`: flush every record).
+    pub fn from_capture(
+        capture: Capture,
+        source: &CaptureArgs,
+        tracking: &TrackingArgs,
+        emit: Emit,
+        live: bool,
+    ) -> anyhow::Result<Self> {
+        if source.sync == SyncArg::Auto && !source.idle_slot {
+            return Err(crate::cli_args::UsageError(
+                "--sync auto finds frames by their idle slot: add --idle-slot (and drive with `emtrack excite --idle-slot`)".into(),
+            )
+            .into());
+        }
+        let tracker = tracking.tracker()?;
+        let gains = *tracker.gains();
+        let correction = phase_correction(tracking, source.reference_channel)?;
         let channels = capture.channels();
         let map = source.receiver_channels.unwrap_or([0, 1, 2]);
         for (what, c) in map
@@ -526,7 +543,7 @@ impl CapturePoses {
             frame: 0,
             next_start: framing.frame_offset_samples,
             done: false,
-            live: path.as_os_str() == "-",
+            live,
             check: FramingCheck::default(),
             raw_f32: source.raw_f32,
             slots,
@@ -540,6 +557,11 @@ impl CapturePoses {
             profile: vec![0.0; frame_samples],
             started: false,
         })
+    }
+
+    /// Replaces the phase correction (of `--gains FILE`).
+    pub fn set_phase_correction(&mut self, correction: PhaseCorrection) {
+        self.correction = correction;
     }
 
     /// Frames delivered so far.
