@@ -107,10 +107,13 @@ fn csv_appends_the_distortion_columns_at_the_end() {
     assert_eq!(header[..3], ["line", "frame", "t_s"]);
     assert_eq!(header[16], "residual");
     assert_eq!(header[17], "error");
-    assert_eq!(header[header.len() - 2..], ["distortion", "distorted"]);
+    // Their index stays (later columns, such as `lock` and `quadrature` of `track`,
+    // come after them).
+    assert_eq!(header[25..27], ["distortion", "distorted"]);
+    assert_eq!(header[27..], ["lock", "quadrature"]);
     let row: Vec<&str> = csv.lines().nth(1).unwrap().split(',').collect();
     assert_eq!(row.len(), header.len());
-    assert_eq!(row[row.len() - 1], "false");
+    assert_eq!(row[26], "false");
 }
 
 #[test]

@@ -372,9 +372,11 @@ mod tests {
         drop(w);
         let text = String::from_utf8(out).unwrap();
         let mut r = csv::Reader::from_reader(text.as_bytes());
-        assert_eq!(r.headers().unwrap().len(), 27);
+        assert_eq!(r.headers().unwrap().len(), 29);
         assert_eq!(&r.headers().unwrap()[24], "clipped");
         assert_eq!(&r.headers().unwrap()[26], "distorted");
+        assert_eq!(&r.headers().unwrap()[27], "lock");
+        assert_eq!(&r.headers().unwrap()[28], "quadrature");
         let rows: Vec<csv::StringRecord> = r.records().map(|r| r.unwrap()).collect();
         assert_eq!(rows.len(), 2);
         assert!((rows[0][4].parse::<f64>().unwrap() - 30.0).abs() < 1e-9);

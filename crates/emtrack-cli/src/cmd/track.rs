@@ -102,6 +102,12 @@ pub fn parse_receiver_channels(text: &str) -> Result<[usize; 3], String> {
 /// --settle-samples of a slot are skipped; the carrier phase need not be known. One
 /// record per frame with "frame" and "t_s", written and flushed as soon as the frame is
 /// complete; frames with saturated samples carry "clipped": N.
+///
+/// Real hardware (`emtrack excite` driving the coils): --idle-slot (frames of x, y, z and
+/// an idle slot) with --sync auto finds the frames in the data and follows the clock;
+/// --reference-channel N divides each slot by the transmitter current; --receiver-channels
+/// A,B,C reads the receivers anywhere; --gains CAL.toml from `calibrate phase` corrects
+/// the channel and slot phases; --emit matrices writes signal matrices instead of poses.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The capture: a file, or - for standard input (also given as --capture or
