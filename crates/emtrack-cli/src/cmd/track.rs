@@ -447,7 +447,12 @@ pub struct CapturePoses {
     profile: Vec<f64>,
     /// The first frame's offset check and WAV sniff are done.
     started: bool,
+    /// Consecutive frames without lock (for the one-time hint).
+    searching: u32,
 }
+
+/// Frames searched without lock before the hint on stderr.
+const SEARCH_HINT_FRAMES: u32 = 10;
 
 /// Frames of timing error (smoothed) before the frame start is moved by a sample.
 const LOCK_SMOOTHING: f64 = 0.2;
@@ -562,6 +567,7 @@ impl CapturePoses {
             profile_raw: vec![0.0; frame_samples],
             profile: vec![0.0; frame_samples],
             started: false,
+            searching: 0,
         })
     }
 
@@ -734,6 +740,23 @@ impl CapturePoses {
         self.frame += 1;
         self.next_start = at + len as u64;
         let lock_state = self.sync.map(|_| self.follow_lock(at, len * channels));
+        if let Some(Err((state, _))) = &lock_state {
+            self.searching += u32::from(*state == "searching");
+            if self.searching == SEARCH_HINT_FRAMES {
+                eprintln!(
+                    "emtrack: {}: no frame lock after {SEARCH_HINT_FRAMES} frames: is the drive written with `emtrack excite --idle-slot`, with the same --slot-samples ({}) and --carrier-hz ({} Hz)? Is the {} connected?",
+                    self.capture.name(),
+                    self.framing.slot_samples,
+                    self.framing.carrier_hz,
+                    match self.reference {
+                        Some(r) => format!("reference channel {r}"),
+                        None => "receiver".to_string(),
+                    }
+                );
+            }
+        } else {
+            self.searching = 0;
+        }
         if let Some(Err(why)) = &lock_state {
             let (lock, message) = why;
             return Ok(Some(self.error_frame(
