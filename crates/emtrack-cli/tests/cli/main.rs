@@ -10,3 +10,4 @@ mod common;
 mod inputs;
 mod track;
 mod windings;
+mod excite;
