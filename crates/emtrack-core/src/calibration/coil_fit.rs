@@ -97,7 +97,7 @@ pub struct CoilFitResult {
     pub iterations: usize,
 }
 
-fn coil(model: &CoilModel, k: usize) -> &Coil {
+pub(super) fn coil(model: &CoilModel, k: usize) -> &Coil {
     if k < 3 {
         &model.transmitter()[k]
     } else {
@@ -129,7 +129,7 @@ fn apply(model: &CoilModel, delta: &VecN) -> Option<CoilModel> {
     ))
 }
 
-fn weight(weighting: Weighting, s: &Matrix3<f64>) -> f64 {
+pub(super) fn weight(weighting: Weighting, s: &Matrix3<f64>) -> f64 {
     match weighting {
         Weighting::Relative => 1.0 / s.amax(),
         Weighting::Uniform => 1.0,
@@ -140,7 +140,7 @@ fn pose_of(o: &Observation) -> Pose {
     Pose::new(o.position_m, o.sensor_from_transmitter)
 }
 
-fn param(i: usize) -> Param {
+pub(super) fn param(i: usize) -> Param {
     if i < 9 {
         return Param::Gain {
             row: i / 3,

@@ -97,6 +97,15 @@ pub enum Param {
         /// Angle 1 or 2 (0-based: along e₁, e₂).
         angle: usize,
     },
+    /// A coordinate of a rigid frame of the stage fit ([`super::StageFit`]).
+    Frame {
+        /// `mover_from_sensor` (else `stage_from_transmitter`).
+        mover: bool,
+        /// A rotation angle (radians, about the axis) (else a translation, metres).
+        rotation: bool,
+        /// Axis x, y, z.
+        axis: usize,
+    },
 }
 
 const AXES: [char; 3] = ['x', 'y', 'z'];
@@ -129,6 +138,21 @@ impl core::fmt::Display for Param {
                 if receiver { "receiver" } else { "transmitter" },
                 AXES[coil],
                 angle + 1
+            ),
+            Self::Frame {
+                mover,
+                rotation,
+                axis,
+            } => write!(
+                f,
+                "{} {} {}",
+                if mover {
+                    "mover_from_sensor"
+                } else {
+                    "stage_from_transmitter"
+                },
+                if rotation { "rotation about" } else { "translation" },
+                AXES[axis]
             ),
         }
     }

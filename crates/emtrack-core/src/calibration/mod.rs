@@ -8,6 +8,8 @@
 //!   matrix (linear), the rank-one `K Cᵀ` form, optionally with an unknown offset.
 //! * [`CoilFit`]: characterization from known poses: the gains and every coil's centre
 //!   and axis of a [`crate::CoilModel`] (39 unknowns).
+//! * [`StageFit`]: the same jointly with the two unknown frames of a motion stage
+//!   (`stage_from_transmitter`, `mover_from_sensor`), from the mover's poses.
 //!
 //! Everything is fixed-size and allocation-free: the normal equations (at most 39×39)
 //! are accumulated over a slice of observations.
@@ -25,6 +27,7 @@
 
 mod coil_fit;
 mod least_squares;
+mod stage_fit;
 mod three_point;
 
 pub use coil_fit::{
@@ -33,6 +36,10 @@ pub use coil_fit::{
 pub use least_squares::{
     FitResult, GainModel, Observation, Param, PointsFit, Weighting, coupling_gradient,
     offset_estimate, point_residual,
+};
+pub use stage_fit::{
+    STAGE_FIT_PARAMS, STAGE_FIT_UNKNOWNS, StageFit, StageFitResult, StageFrames, StageObservation,
+    UNDETERMINED_INFLATION, gauge_fixed, stage_param, stage_residual,
 };
 pub use three_point::{
     OffsetZSign, ThreePointError, ThreePointResult, ThreePointSetup, three_point,
