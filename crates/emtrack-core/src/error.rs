@@ -92,4 +92,16 @@ pub enum SolveError {
     /// a transmitter coil, or a non-finite prediction).
     #[error("the forward model is undefined at this pose (receiver on a transmitter coil?)")]
     ModelUndefined,
+    /// No start led to a pose that fits: the best refinement inside the calibrated
+    /// workspace leaves this relative misfit `‖S − Ŝ‖/‖S‖`.
+    #[error(
+        "no pose fits: the best fit in the calibrated workspace leaves a relative residual of {residual:.3} (a field the model does not describe, or a sensor outside the workspace)"
+    )]
+    NotConverged {
+        /// The best relative misfit found.
+        residual: f64,
+    },
+    /// Every fit found lies outside the calibrated workspace of the model.
+    #[error("no pose inside the calibrated workspace fits these signals")]
+    OutsideWorkspace,
 }

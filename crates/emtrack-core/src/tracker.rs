@@ -3,6 +3,7 @@
 
 use nalgebra::Matrix3;
 
+use crate::solver::{GlobalStart, Workspace};
 use crate::{ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError};
 
 /// Which solver a tracker runs.
@@ -172,6 +173,7 @@ pub struct Tracker {
     model: Option<CoilModel>,
     noise: NoiseLevel,
     distortion_threshold: f64,
+    workspace: Option<Workspace>,
 }
 
 impl Tracker {
@@ -187,7 +189,23 @@ impl Tracker {
             model: None,
             noise: NoiseLevel::default(),
             distortion_threshold: DEFAULT_DISTORTION_THRESHOLD,
+            workspace: None,
         }
+    }
+
+    /// The same with a calibrated workspace: the refined solve of a characterized model
+    /// then starts from [`GlobalStart`] (warm start from the previous pose, the closed
+    /// form, a grid over the workspace) instead of the closed form alone, the hemisphere
+    /// follows from the workspace (the hemisphere option is not used), and a record
+    /// whose pose lies outside the workspace or does not fit is an error.
+    pub fn with_workspace(mut self, workspace: Workspace) -> Self {
+        self.workspace = Some(workspace);
+        self
+    }
+
+    /// The calibrated workspace, if any.
+    pub fn workspace(&self) -> Option<&Workspace> {
+        self.workspace.as_ref()
     }
 
     /// The same tracking against a characterized model ([`CoilModel`]): the refinement
@@ -252,9 +270,14 @@ impl Tracker {
                 (self.refine.start.solve(s, &self.gains, &hemisphere)?, None)
             }
             (Method::Refined, model) => {
-                let r = match model {
-                    None => self.refine.solve(s, &self.gains, &hemisphere),
-                    Some(m) => self.refine.solve_model(s, m, &self.gains, &hemisphere),
+                let r = match (model, &self.workspace) {
+                    (None, _) => self.refine.solve(s, &self.gains, &hemisphere),
+                    (Some(m), Some(w)) => GlobalStart {
+                        refine: self.refine,
+                        ..GlobalStart::default()
+                    }
+                    .solve(s, m, w, self.previous.as_ref()),
+                    (Some(m), None) => self.refine.solve_model(s, m, &self.gains, &hemisphere),
                 };
                 let r = r.map_err(|e| match e {
                     // A model that cannot be evaluated at an absurd start distance: say

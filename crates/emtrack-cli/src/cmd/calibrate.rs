@@ -43,6 +43,13 @@ pub enum Sub {
     /// median; excluded and refitted unless --keep-outliers), with their line numbers.
     /// With --fit-coils: the gains and every coil's centre and axis (a coil file).
     Points(PointsArgs),
+    /// From a motion stage or robot: records {"stage_from_mover", "s"} → the coils
+    /// (gains, centres, axes) and both frames, stage_from_transmitter and
+    /// mover_from_sensor, fitted jointly (docs/design.md, "Calibrating your own tracker
+    /// on a stage or robot"). Reports the residual (overall, per file, worst records),
+    /// the condition and the standard errors; refuses a poor or undetermined fit unless
+    /// --force.
+    Stage(super::stage::StageArgs),
     /// Signal matrices of the three-point setup (the input of `calibrate three-point`).
     SimulateThreePoint(SimThreePointArgs),
     /// Known-pose records (the input of `calibrate points`): random poses 0.15–0.5 m
@@ -253,6 +260,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::ThreePoint(a) => run_three_point(a),
         Sub::Hardware(a) => run_hardware(a),
         Sub::Points(a) => run_points(a),
+        Sub::Stage(a) => super::stage::run_stage(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),

@@ -8,6 +8,7 @@ pub mod paper;
 pub mod serve;
 pub mod simulate;
 pub mod solve;
+pub mod stage;
 pub mod track;
 
 /// Whether the error is a closed output pipe (`emtrack … | head`): not a failure.

@@ -1,10 +1,12 @@
 //! Solvers from a signal matrix to a pose.
 
 mod closed_form;
+mod global;
 mod polar;
 mod refine;
 mod small;
 
 pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
+pub use global::{GlobalStart, Workspace};
 pub use polar::nearest_rotation;
 pub use refine::{CramerRao, Jacobian, Refine, Refined, field_matrix, model_and_jacobian};
