@@ -166,6 +166,44 @@ pub struct TrackingArgs {
     /// 0.1 % false-alarm rate on clean data with the assumed noise).
     #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD, value_parser = positive_f64)]
     pub distortion_threshold: f64,
+    /// Frame of the output poses: transmitter (the sensor in the transmitter frame) or
+    /// stage (the mover's pose stage_from_mover in the stage frame, with the frames of
+    /// a --coils file written by `calibrate stage`).
+    #[arg(long, value_enum, default_value = "transmitter")]
+    pub output_frame: OutputFrame,
+}
+
+/// `--output-frame`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum OutputFrame {
+    /// The sensor's pose in the transmitter frame.
+    #[default]
+    Transmitter,
+    /// The mover's pose in the stage frame (`stage_from_mover`).
+    Stage,
+}
+
+/// Converts solved records to the output frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct FrameOut(pub Option<emtrack_core::calibration::StageFrames>);
+
+impl FrameOut {
+    /// The record in the output frame: in the stage frame the pose is the mover's and
+    /// the transmitter-frame uncertainty is dropped.
+    pub fn solved(&self, s: &emtrack_core::Solved) -> emtrack_core::Solved {
+        match &self.0 {
+            None => *s,
+            Some(f) => emtrack_core::Solved {
+                pose: f.stage_pose(&s.pose),
+                uncertainty: None,
+                ..*s
+            },
+        }
+    }
+    /// A pose in the output frame.
+    pub fn pose(&self, p: &emtrack_core::Pose) -> emtrack_core::Pose {
+        self.0.as_ref().map_or(*p, |f| f.stage_pose(p))
+    }
 }
 
 /// `--model`.
@@ -185,12 +223,39 @@ pub fn load_coil_model(path: &std::path::Path) -> anyhow::Result<CoilModel> {
 }
 
 impl TrackingArgs {
+    /// The `[stage]` section of `--coils`, if any.
+    pub fn stage_section(&self) -> anyhow::Result<Option<emtrack_io::stage::StageSection>> {
+        let Some(path) = &self.coils else {
+            return Ok(None);
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
+        emtrack_io::stage::stage_from_toml_str(&text, &path.display().to_string())
+            .map_err(|e| anyhow::anyhow!("--coils {e}"))
+    }
+
+    /// The conversion to `--output-frame`; `stage` needs a `--coils` file with a
+    /// `[stage]` section.
+    pub fn frame_out(&self) -> anyhow::Result<FrameOut> {
+        if self.output_frame == OutputFrame::Transmitter {
+            return Ok(FrameOut(None));
+        }
+        match self.stage_section()? {
+            Some(s) => Ok(FrameOut(Some(s.frames))),
+            None => Err(UsageError(
+                "--output-frame stage needs --coils FILE with the [stage] frames (written by `emtrack calibrate stage`)".into(),
+            )
+            .into()),
+        }
+    }
+
     /// The tracker these options describe.
     pub fn tracker(&self) -> anyhow::Result<Tracker> {
         if self.model == ModelKind::Characterized && self.coils.is_none() {
             return Err(UsageError("--model characterized needs --coils FILE".into()).into());
         }
         let coils = self.coils.as_deref().map(load_coil_model).transpose()?;
+        let section = self.stage_section()?;
         let gains = match &coils {
             Some(c) => *c.gains(),
             None => load_gains(&self.gains)?,
@@ -201,7 +266,10 @@ impl TrackingArgs {
             .with_distortion_threshold(self.distortion_threshold);
         Ok(match (self.model, coils) {
             (ModelKind::Dipole, _) => tracker,
-            (ModelKind::Characterized, Some(c)) => tracker.with_model(c),
+            (ModelKind::Characterized, Some(c)) => match section.and_then(|s| s.workspace) {
+                Some(w) => tracker.with_model(c).with_workspace(w),
+                None => tracker.with_model(c),
+            },
             (ModelKind::Characterized, None) => {
                 unreachable!("checked above: --model characterized has --coils")
             }

@@ -32,6 +32,7 @@ pub struct Args {
 pub fn run(args: &Args) -> anyhow::Result<()> {
     crate::cli_args::check_input_file(&args.input)?;
     let tracker = args.tracking.tracker()?;
+    let frame = args.tracking.frame_out()?;
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
     if args.input.as_os_str() == "-" {
@@ -39,6 +40,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         solve_stream(
             MatrixReader::new(stdin, "<stdin>"),
             tracker,
+            frame,
             out,
             args.format,
         )
@@ -49,6 +51,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         solve_stream(
             MatrixReader::new(reader, args.input.display().to_string()),
             tracker,
+            frame,
             out,
             args.format,
         )
@@ -61,6 +64,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
     mut reader: MatrixReader<R>,
     mut tracker: Tracker,
+    frame: crate::cli_args::FrameOut,
     out: W,
     format: Format,
 ) -> anyhow::Result<()> {
@@ -71,7 +75,7 @@ pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
         match item {
             Ok((line, s)) => {
                 let record = match tracker.solve(&s) {
-                    Ok(solved) => PoseRecord::solved(&solved),
+                    Ok(solved) => PoseRecord::solved(&frame.solved(&solved)),
                     Err(e) => PoseRecord::error(e.to_string()),
                 };
                 writer.write(&record.at_line(line))?;

@@ -172,6 +172,17 @@ impl StageFrames {
         self.stage_from_transmitter * transmitter_from_sensor * self.mover_from_sensor.inverse()
     }
 
+    /// The mover's pose in the stage frame of a tracker pose, as a [`Pose`] whose
+    /// `position_m` and attitude (`transmitter_from_sensor`, i.e. `Pᵀ`) are those of
+    /// `stage_from_mover` (for the pose writers: `--output-frame stage`).
+    pub fn stage_pose(&self, pose: &Pose) -> Pose {
+        let m = self.stage_from_mover(pose);
+        Pose::new(
+            m.translation.vector,
+            m.rotation.to_rotation_matrix().transpose(),
+        )
+    }
+
     /// The same model and frames in the gauge of the module docs (frames defined by the
     /// coils); the signals at every mover pose are unchanged. `None` if a trio's x and y
     /// axes are parallel.
