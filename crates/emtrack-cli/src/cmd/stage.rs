@@ -68,6 +68,10 @@ pub struct StageArgs {
     /// excluding them and refitting.
     #[arg(long)]
     pub keep_outliers: bool,
+    /// Residual weights: relative (each record's residuals divided by its largest
+    /// signal) or uniform (signal units).
+    #[arg(long, value_enum, default_value = "relative")]
+    pub weights: crate::cmd::calibrate::Weights,
     /// Margin of the calibrated workspace around the calibration positions, metres.
     #[arg(long, default_value_t = 0.02, value_parser = crate::cli_args::non_negative_f64)]
     pub workspace_margin_m: f64,
@@ -304,7 +308,10 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         )?;
     }
     let fitter = StageFit {
-        weighting: Weighting::Relative,
+        weighting: match args.weights {
+            crate::cmd::calibrate::Weights::Relative => Weighting::Relative,
+            crate::cmd::calibrate::Weights::Uniform => Weighting::Uniform,
+        },
         ..StageFit::default()
     };
     let obs: Vec<StageObservation> = recs.iter().map(|r| r.obs).collect();
