@@ -171,6 +171,10 @@ pub struct TrackingArgs {
     /// a --coils file written by `calibrate stage`).
     #[arg(long, value_enum, default_value = "transmitter")]
     pub output_frame: OutputFrame,
+    /// Do not apply the polynomial [correction] of the --coils file (written by
+    /// `calibrate stage`; applied by default with --model characterized).
+    #[arg(long)]
+    pub no_correction: bool,
 }
 
 /// `--output-frame`.
@@ -183,26 +187,34 @@ pub enum OutputFrame {
     Stage,
 }
 
-/// Converts solved records to the output frame.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct FrameOut(pub Option<emtrack_core::calibration::StageFrames>);
+/// Converts solved records to the output: the polynomial correction of the coil file
+/// (if any and not --no-correction), then the output frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameOut {
+    /// The stage frames for `--output-frame stage`.
+    pub stage: Option<emtrack_core::calibration::StageFrames>,
+    /// The `[correction]` of the coil file.
+    pub correction: Option<crate::correction::Correction>,
+}
 
 impl FrameOut {
     /// The record in the output frame: in the stage frame the pose is the mover's and
     /// the transmitter-frame uncertainty is dropped.
     pub fn solved(&self, s: &emtrack_core::Solved) -> emtrack_core::Solved {
-        match &self.0 {
-            None => *s,
-            Some(f) => emtrack_core::Solved {
-                pose: f.stage_pose(&s.pose),
-                uncertainty: None,
-                ..*s
-            },
+        let mut out = *s;
+        if let Some(c) = &self.correction {
+            out.pose = c.apply(&out.pose);
         }
+        if let Some(f) = &self.stage {
+            out.pose = f.stage_pose(&out.pose);
+            out.uncertainty = None;
+        }
+        out
     }
     /// A pose in the output frame.
     pub fn pose(&self, p: &emtrack_core::Pose) -> emtrack_core::Pose {
-        self.0.as_ref().map_or(*p, |f| f.stage_pose(p))
+        let p = self.correction.as_ref().map_or(*p, |c| c.apply(p));
+        self.stage.as_ref().map_or(p, |f| f.stage_pose(&p))
     }
 }
 
@@ -234,14 +246,29 @@ impl TrackingArgs {
             .map_err(|e| anyhow::anyhow!("--coils {e}"))
     }
 
-    /// The conversion to `--output-frame`; `stage` needs a `--coils` file with a
-    /// `[stage]` section.
+    /// The conversion to `--output-frame` (and the correction of a characterized model
+    /// unless --no-correction); `stage` needs a `--coils` file with a `[stage]` section.
     pub fn frame_out(&self) -> anyhow::Result<FrameOut> {
+        let correction = match (&self.coils, self.model, self.no_correction) {
+            (Some(path), ModelKind::Characterized, false) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
+                crate::correction::Correction::from_toml_str(&text, &path.display().to_string())
+                    .map_err(|e| anyhow::anyhow!("--coils {e}"))?
+            }
+            _ => None,
+        };
         if self.output_frame == OutputFrame::Transmitter {
-            return Ok(FrameOut(None));
+            return Ok(FrameOut {
+                stage: None,
+                correction,
+            });
         }
         match self.stage_section()? {
-            Some(s) => Ok(FrameOut(Some(s.frames))),
+            Some(s) => Ok(FrameOut {
+                stage: Some(s.frames),
+                correction,
+            }),
             None => Err(UsageError(
                 "--output-frame stage needs --coils FILE with the [stage] frames (written by `emtrack calibrate stage`)".into(),
             )

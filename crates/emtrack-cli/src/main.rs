@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod capture;
 mod cli_args;
 mod cmd;
+mod correction;
 mod igtl_server;
 mod output;
 mod sim;

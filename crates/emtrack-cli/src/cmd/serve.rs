@@ -207,6 +207,7 @@ fn stream_demo(
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut pacer = Pacer::new(Some(args.rate_hz.unwrap_or(DEFAULT_RATE_HZ)));
     let mut skipped = Skipped { n: 0 };
+    let out = args.tracking.frame_out()?;
     for (k, truth) in path.iter().cycle().enumerate() {
         if budget.exhausted() {
             break;
@@ -215,7 +216,7 @@ fn stream_demo(
         let Some(t_s) = pacer.next(stop) else { break };
         match tracker.solve(&s) {
             Ok(solved) => {
-                sink.publish(&solved.pose, t_s);
+                sink.publish(&out.pose(&solved.pose), t_s);
                 budget.done += 1;
             }
             Err(e) => skipped.report("demo", k as u64 + 1, &e),
@@ -235,6 +236,7 @@ fn stream_file(
     let name = path.display().to_string();
     let mut pacer = Pacer::new(Some(args.rate_hz.unwrap_or(DEFAULT_RATE_HZ)));
     let mut skipped = Skipped { n: 0 };
+    let out = args.tracking.frame_out()?;
     loop {
         let file = std::fs::File::open(path).with_context(|| format!("cannot open {name}"))?;
         let mut records = 0u64;
@@ -249,7 +251,7 @@ fn stream_file(
             };
             match tracker.solve(&s) {
                 Ok(solved) => {
-                    sink.publish(&solved.pose, t_s);
+                    sink.publish(&out.pose(&solved.pose), t_s);
                     budget.done += 1;
                 }
                 Err(e) => skipped.report(&name, line, &e),
@@ -288,6 +290,7 @@ fn stream_stdin(
         .context("cannot start the input thread")?;
     let mut pacer = Pacer::new(args.rate_hz);
     let mut skipped = Skipped { n: 0 };
+    let out = args.tracking.frame_out()?;
     while !budget.exhausted() {
         let item = match rx.recv_timeout(Duration::from_millis(100)) {
             Ok(item) => item,
@@ -303,7 +306,7 @@ fn stream_stdin(
         let Some(t_s) = pacer.next(stop) else { break };
         match tracker.solve(&s) {
             Ok(solved) => {
-                sink.publish(&solved.pose, t_s);
+                sink.publish(&out.pose(&solved.pose), t_s);
                 budget.done += 1;
             }
             Err(e) => skipped.report("<stdin>", line, &e),

@@ -72,6 +72,9 @@ pub struct StageArgs {
     /// signal) or uniform (signal units).
     #[arg(long, value_enum, default_value = "relative")]
     pub weights: crate::cmd::calibrate::Weights,
+    /// Do not fit the polynomial correction of the solved poses ([correction]).
+    #[arg(long)]
+    pub no_correction: bool,
     /// Margin of the calibrated workspace around the calibration positions, metres.
     #[arg(long, default_value_t = 0.02, value_parser = crate::cli_args::non_negative_f64)]
     pub workspace_margin_m: f64,
@@ -596,11 +599,47 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         "gauge".into(),
         "transmitter frame: origin at the transmitter x coil's centre, x along its axis, y axis in the plane of the x and y coils' axes; sensor frame likewise from the receiver coils".into(),
     );
-    if let Some(w) = &workspace {
-        let _ = w;
+    if workspace.is_some() {
         f.insert("workspace_margin_m".into(), args.workspace_margin_m.into());
     }
     t.insert("fit".into(), toml::Value::Table(f));
+    // The correction beyond the model, from the calibration records solved with it.
+    if let (Some(w), false) = (&workspace, args.no_correction) {
+        let mut tracker = emtrack_core::Tracker::new(*fit.model.gains(), Default::default())
+            .with_model(fit.model)
+            .with_workspace(*w);
+        let mut pairs = Vec::new();
+        for &i in &used {
+            if let Ok(solved) = tracker.solve(&obs[i].s) {
+                pairs.push((fit.frames.pose(&obs[i].stage_from_mover), solved.pose));
+            }
+        }
+        match crate::correction::Correction::fit(w, &pairs) {
+            Some((c, table)) => {
+                writeln!(
+                    out,
+                    "correction beyond the model (5-fold cross-validation on {} solved calibration records; order 0 = none, 1 = affine):",
+                    pairs.len()
+                )?;
+                for (n, p, r) in &table {
+                    let show = |v: &Option<f64>, k: f64| v.map_or("-".to_string(), |v| format!("{:.4}", v * k));
+                    writeln!(
+                        out,
+                        "  order {n}: position {} mm, orientation {}°",
+                        show(p, 1e3),
+                        show(r, deg)
+                    )?;
+                }
+                writeln!(
+                    out,
+                    "  chosen: position order {}, orientation order {}",
+                    c.position_order, c.rotation_order
+                )?;
+                t.insert("correction".into(), toml::Value::Table(c.to_toml()));
+            }
+            None => writeln!(out, "correction: too few solved records to fit one")?,
+        }
+    }
     let text = format!(
         "# Coil characterization and stage frames: emtrack calibrate stage (docs/design.md).\n{}",
         toml::to_string(&t).context("serializing the coil file")?

@@ -220,6 +220,7 @@ pub struct CapturePoses {
     capture: Capture,
     demod: Demodulator,
     tracker: Tracker,
+    out: crate::cli_args::FrameOut,
     framing: Framing,
     buf: Vec<f32>,
     frame: u64,
@@ -238,6 +239,7 @@ impl CapturePoses {
         tracking: &TrackingArgs,
     ) -> anyhow::Result<Self> {
         let tracker = tracking.tracker()?;
+        let out = tracking.frame_out()?;
         let gains = *tracker.gains();
         let capture = Capture::open(&OpenOptions {
             path,
@@ -263,6 +265,7 @@ impl CapturePoses {
             capture,
             demod,
             tracker,
+            out,
             framing,
             buf,
             frame: 0,
@@ -407,8 +410,8 @@ impl CapturePoses {
             Ok(d) => {
                 let (record, pose, residual) = match self.tracker.solve(&d.s) {
                     Ok(solved) => (
-                        PoseRecord::solved(&solved),
-                        Some(solved.pose),
+                        PoseRecord::solved(&self.out.solved(&solved)),
+                        Some(self.out.pose(&solved.pose)),
                         Some(solved.residual),
                     ),
                     Err(e) => (PoseRecord::error(e.to_string()), None, None),
