@@ -804,4 +804,65 @@ mod tests {
         }
         assert!(fit.undetermined().is_none(), "{:?}", fit.worst);
     }
+
+    #[test]
+    fn noisy_stage_records_recover_every_parameter_within_three_standard_errors() {
+        use rand::{Rng, SeedableRng, rngs::StdRng};
+        let (model, frames) = truth();
+        let mut obs = records(&model, &frames);
+        let mut rng = StdRng::seed_from_u64(11);
+        // Gaussian noise of 0.1 % of each record's largest signal (Box–Muller).
+        for o in obs.iter_mut() {
+            let k = 1e-3 * o.s.amax();
+            for v in o.s.iter_mut() {
+                let (u1, u2): (f64, f64) = (rng.random_range(1e-12..1.0), rng.random());
+                *v += k * libm::sqrt(-2.0 * libm::log(u1)) * libm::cos(core::f64::consts::TAU * u2);
+            }
+        }
+        let start = CoilModel::ideal(GainMatrix::new(Matrix3::repeat(1.0)).unwrap());
+        let rough = StageFrames {
+            stage_from_transmitter: iso([0.0, 0.25, 0.0], Vector3::z(), 90.0),
+            mover_from_sensor: iso([0.0, 0.0, 0.02], Vector3::x(), 0.0),
+        };
+        let fit = StageFit::default().fit(&start, &rough, &obs).unwrap();
+        // σ̂ estimates the per-element noise, 1e-3 relative.
+        assert!((fit.sigma - 1e-3).abs() < 1e-4, "σ̂ {}", fit.sigma);
+        let se = &fit.std_err;
+        let mut z_max: f64 = 0.0;
+        let mut check = |i: usize, d: f64| {
+            assert!(se[i] > 0.0, "{}", stage_param(i));
+            let z = d.abs() / se[i];
+            z_max = z_max.max(z);
+            assert!(z <= 3.0, "{}: error {d:e} is {z:.2} standard errors", stage_param(i));
+        };
+        for i in 0..9 {
+            check(i, fit.model.gains().matrix()[(i / 3, i % 3)] - model.gains().matrix()[(i / 3, i % 3)]);
+        }
+        for k in 0..6 {
+            let (a, b) = (coil(&fit.model, k), coil(&model, k));
+            let base = 9 + 5 * k;
+            let dc = a.centre_m() - b.centre_m();
+            let (e1, e2) = tangents(k, a.axis());
+            let da = b.axis() - a.axis();
+            for (p, d) in [dc.x, dc.y, dc.z, da.dot(&e1), da.dot(&e2)].into_iter().enumerate() {
+                if gauge_fixed(base + p) {
+                    assert!(d.abs() < 1e-12, "gauge-fixed {} moved", stage_param(base + p));
+                } else {
+                    check(base + p, d);
+                }
+            }
+        }
+        for (f, t, base) in [
+            (&fit.frames.stage_from_transmitter, &frames.stage_from_transmitter, FRAMES),
+            (&fit.frames.mover_from_sensor, &frames.mover_from_sensor, FRAMES + 6),
+        ] {
+            let dr = (t.rotation * f.rotation.inverse()).scaled_axis();
+            let dt = t.translation.vector - f.translation.vector;
+            for i in 0..3 {
+                check(base + i, dr[i]);
+                check(base + 3 + i, dt[i]);
+            }
+        }
+        assert!(z_max > 0.5, "errors suspiciously small: max {z_max:.2} σ");
+    }
 }
