@@ -12,7 +12,8 @@
 //! calibration records (truth `p*`, `P*ᵀ`: `p* − p` and `log(P*ᵀ P)` on `φ`); order 1 is
 //! an affine map of the position (Kindratenko's and Ikits' field-distortion correction
 //! use higher orders). The order of each part is chosen by 5-fold cross-validation
-//! among 1–4 (0 where no order beats no correction).
+//! among 0–4: the lowest order within 2 % of the best (0 = none). The folds group the
+//! records by place, so that validation is between the calibration grid's nodes.
 //!
 //! # Reference
 //! Kindratenko, "A survey of electromagnetic position tracker calibration techniques",
@@ -199,15 +200,15 @@ impl Correction {
         let table: Vec<_> = (0..=MAX_ORDER)
             .map(|n| (n, Self::cv_rms(&pos, &folds, n), Self::cv_rms(&rot, &folds, n)))
             .collect();
+        // The lowest order within 2 % of the best cross-validated RMS (a higher order
+        // must earn its terms).
         let best = |k: usize| {
+            let cv = |row: &(usize, Option<f64>, Option<f64>)| if k == 0 { row.1 } else { row.2 };
+            let min = table.iter().filter_map(cv).fold(f64::INFINITY, f64::min);
             table
                 .iter()
-                .filter_map(|row| {
-                    let v = if k == 0 { row.1 } else { row.2 };
-                    v.map(|v| (row.0, v))
-                })
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .map_or(0, |b| b.0)
+                .find(|row| cv(row).is_some_and(|v| v <= 1.02 * min))
+                .map_or(0, |row| row.0)
         };
         c.position_order = best(0);
         c.rotation_order = best(1);

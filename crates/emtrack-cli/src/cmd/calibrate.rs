@@ -50,6 +50,9 @@ pub enum Sub {
     /// the condition and the standard errors; refuses a poor or undetermined fit unless
     /// --force.
     Stage(super::stage::StageArgs),
+    /// Stage records of a known truth (a coil file with [stage] frames): the input of
+    /// `calibrate stage`, on a grid like the ILEMT medium grid, three sensor fixtures.
+    SimulateStage(super::stage::SimStageArgs),
     /// Signal matrices of the three-point setup (the input of `calibrate three-point`).
     SimulateThreePoint(SimThreePointArgs),
     /// Known-pose records (the input of `calibrate points`): random poses 0.15–0.5 m
@@ -261,6 +264,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::Hardware(a) => run_hardware(a),
         Sub::Points(a) => run_points(a),
         Sub::Stage(a) => super::stage::run_stage(a),
+        Sub::SimulateStage(a) => super::stage::run_simulate_stage(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),

@@ -232,7 +232,11 @@ fn fit_with_search(
     if let Some(f) = nominal {
         match fitter.fit(start, f, obs) {
             Ok(r) => best = Some(r),
-            Err(e @ (FitError::NonFinite { .. } | FitError::ZeroSignal { .. })) => {
+            Err(
+                e @ (FitError::NonFinite { .. }
+                | FitError::ZeroSignal { .. }
+                | FitError::TooFewPoints { .. }),
+            ) => {
                 return Err(fit_error(e, recs));
             }
             Err(e) => writeln!(log, "fit from the nominal start failed: {e}")?,
@@ -247,6 +251,17 @@ fn fit_with_search(
                 100.0 * b.residual_rms
             )?;
         }
+    }
+    if obs.len() < fitter.min_points() {
+        return Err(fit_error(
+            FitError::TooFewPoints {
+                points: obs.len(),
+                needed: fitter.min_points(),
+                unknowns: emtrack_core::calibration::STAGE_FIT_UNKNOWNS,
+                model: "stage calibration (frames, gains, centres, axes)",
+            },
+            recs,
+        ));
     }
     for frames in global_search(fitter, start, nominal, obs) {
         if let Ok(r) = fitter.fit(start, &frames, obs) {
@@ -648,4 +663,89 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("internal: the fitted coil file does not load: {e}"))?;
     crate::output::write_text(&args.output, &text)?;
     Ok(())
+}
+
+/// `calibrate simulate-stage`.
+#[derive(clap::Args, Debug)]
+pub struct SimStageArgs {
+    /// The truth: a coil file with a [stage] table (the frames), e.g. written by
+    /// `calibrate stage`.
+    #[arg(long, value_name = "FILE")]
+    pub coils: PathBuf,
+    /// Noise added to each signal: SIGMA (signal units) or P% of each matrix's largest
+    /// element.
+    #[arg(long, value_parser = crate::sim::Noise::parse, default_value = "0")]
+    pub noise: crate::sim::Noise,
+    /// Random seed of the noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Grid nodes per axis (x, y ±50 mm, z ±48 mm, like the ILEMT medium grid).
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(2..=50))]
+    pub grid: u64,
+    /// Output file (- for stdout).
+    #[arg(long, short, default_value = "-")]
+    pub output: PathBuf,
+}
+
+/// The stage poses of the synthetic set: a grid of x, y, z, three sensor fixtures
+/// (identity, 90° about x, −90° about y) and stage yaw 0, ±45°, ±90°.
+pub fn stage_grid(n: usize) -> Vec<Isometry3<f64>> {
+    let h = std::f64::consts::FRAC_PI_2;
+    let fixtures = [
+        UnitQuaternion::identity(),
+        UnitQuaternion::from_scaled_axis(Vector3::x() * h),
+        UnitQuaternion::from_scaled_axis(Vector3::y() * -h),
+    ];
+    let mut out = Vec::new();
+    for (f, fixture) in fixtures.iter().enumerate() {
+        for i in 0..n * n * n {
+            let c = |k: usize| ((i / n.pow(k as u32)) % n) as f64 / (n - 1) as f64 * 2.0 - 1.0;
+            let yaw = ((i * 7 + f) % 5) as f64 - 2.0;
+            out.push(iso(
+                Vector3::new(0.05 * c(0), 0.05 * c(1), 0.048 * c(2)),
+                UnitQuaternion::from_scaled_axis(Vector3::z() * yaw * h / 2.0) * fixture,
+            ));
+        }
+    }
+    out
+}
+
+pub fn run_simulate_stage(args: &SimStageArgs) -> anyhow::Result<()> {
+    use rand::SeedableRng;
+    let model = crate::cli_args::load_coil_model(&args.coils)?;
+    let text = std::fs::read_to_string(&args.coils)?;
+    let Some(section) = stage_from_toml_str(&text, &args.coils.display().to_string())
+        .map_err(|e| anyhow::anyhow!("--coils {e}"))?
+    else {
+        return Err(UsageError(format!(
+            "--coils {}: needs a [stage] table with the true frames",
+            args.coils.display()
+        ))
+        .into());
+    };
+    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
+    let mut text = String::new();
+    for (k, m) in stage_grid(args.grid as usize).iter().enumerate() {
+        let pose = section.frames.pose(m);
+        let Some(s) = model.signals(&pose) else {
+            bail!("the model is undefined at stage pose {k} (a receiver on a transmitter coil)");
+        };
+        let s = args.noise.apply(&s, &mut rng);
+        let q = m.rotation;
+        let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|t| s[(r, t)]));
+        text.push_str(
+            &serde_json::json!({
+                "file": "simulate-stage",
+                "line": k + 1,
+                "stage_from_mover": {
+                    "position_m": [m.translation.x, m.translation.y, m.translation.z],
+                    "quat_wxyz": [q.w, q.i, q.j, q.k],
+                },
+                "s": rows,
+            })
+            .to_string(),
+        );
+        text.push('\n');
+    }
+    crate::output::write_text(&args.output, &text)
 }

@@ -100,7 +100,7 @@ impl Default for GlobalStart {
             refine: Refine::default(),
             cells_per_axis: 7,
             refine_cells: 3,
-            accept_residual: 0.02,
+            accept_residual: 0.005,
             max_residual: 0.2,
         }
     }
