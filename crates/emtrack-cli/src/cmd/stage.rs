@@ -86,6 +86,8 @@ struct Rec {
     line: u64,
     file: String,
     obs: StageObservation,
+    /// `‖s_quadrature‖_F / ‖s‖_F`, where the record has `s_quadrature`.
+    quadrature_ratio: Option<f64>,
 }
 
 fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
@@ -103,11 +105,16 @@ fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
             bail!("{name}: no stage records");
         }
         for r in records {
+            let quadrature_ratio = r
+                .s_quadrature
+                .map(|q| q.norm() / r.observation.s.norm())
+                .filter(|v| v.is_finite());
             out.push(Rec {
                 file: r.file.clone().unwrap_or_else(|| name.clone()),
                 source: name.clone(),
                 line: r.line,
                 obs: r.observation,
+                quadrature_ratio,
             });
         }
     }
@@ -429,15 +436,53 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
             .filter(|(i, _)| &recs[*i].file == f)
             .map(|(_, r)| *r)
             .collect();
-        writeln!(out, "  {f}: {:.4} % ({} records)", pct(rms(&v)), v.len())?;
+        let q: Vec<f64> = residuals
+            .iter()
+            .filter(|(i, _)| &recs[*i].file == f)
+            .filter_map(|(i, _)| recs[*i].quadrature_ratio)
+            .collect();
+        let quad = if q.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; quadrature ratio ‖s_quadrature‖/‖s‖ median {:.3} %, max {:.3} %",
+                pct(median(&q)),
+                pct(q.iter().fold(0.0, |a: f64, b| a.max(*b)))
+            )
+        };
+        writeln!(out, "  {f}: {:.4} % ({} records){quad}", pct(rms(&v)), v.len())?;
+    }
+    // Does the quadrature (eddy currents, phase errors) explain the misfit?
+    let pairs: Vec<(f64, f64)> = residuals
+        .iter()
+        .filter_map(|(i, r)| recs[*i].quadrature_ratio.map(|q| (q, *r)))
+        .collect();
+    if pairs.len() > 2 {
+        let n = pairs.len() as f64;
+        let (mq, mr) = (
+            pairs.iter().map(|p| p.0).sum::<f64>() / n,
+            pairs.iter().map(|p| p.1).sum::<f64>() / n,
+        );
+        let cov: f64 = pairs.iter().map(|p| (p.0 - mq) * (p.1 - mr)).sum();
+        let vq: f64 = pairs.iter().map(|p| (p.0 - mq).powi(2)).sum();
+        let vr: f64 = pairs.iter().map(|p| (p.1 - mr).powi(2)).sum();
+        writeln!(
+            out,
+            "quadrature: correlation of the per-record quadrature ratio with the residual {:.2} ({} records)",
+            cov / (vq * vr).sqrt(),
+            pairs.len()
+        )?;
     }
     let mut worst = residuals.clone();
     worst.sort_by(|a, b| b.1.total_cmp(&a.1));
     writeln!(out, "worst records:")?;
     for (i, r) in worst.iter().take(5) {
+        let q = recs[*i]
+            .quadrature_ratio
+            .map_or(String::new(), |q| format!(", quadrature ratio {:.3} %", pct(q)));
         writeln!(
             out,
-            "  {}: line {} ({}): {:.4} %",
+            "  {}: line {} ({}): {:.4} %{q}",
             recs[*i].source,
             recs[*i].line,
             recs[*i].file,
