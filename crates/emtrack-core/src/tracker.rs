@@ -109,6 +109,10 @@ pub struct Solved {
     pub distorted: bool,
 }
 
+/// Half-size of the search cube of a characterized model without a calibrated
+/// workspace ([`Workspace::half_space`]), metres.
+pub const DEFAULT_SEARCH_M: f64 = 0.6;
+
 /// Smallest distance the tracker reports, metres: below it the point-dipole model and
 /// any real coil are meaningless (coils are centimetres across), so such a result says
 /// the signal scale is wrong, not that the sensor is there.
@@ -277,7 +281,34 @@ impl Tracker {
                         ..GlobalStart::default()
                     }
                     .solve(s, m, w, self.previous.as_ref()),
-                    (Some(m), None) => self.refine.solve_model(s, m, &self.gains, &hemisphere),
+                    (Some(m), None) => {
+                        let first = self.refine.solve_model(s, m, &self.gains, &hemisphere);
+                        // The search cube is larger than a calibrated workspace: a finer
+                        // grid, more cells refined.
+                        let global = GlobalStart {
+                            refine: self.refine,
+                            cells_per_axis: 11,
+                            refine_cells: 8,
+                            ..GlobalStart::default()
+                        };
+                        let fits = |r: &Result<crate::Refined, SolveError>| {
+                            r.as_ref().is_ok_and(|r| {
+                                crate::solver::global::relative(r, s) <= global.accept_residual
+                            })
+                        };
+                        match Workspace::half_space(&hemisphere, DEFAULT_SEARCH_M) {
+                            // The closed-form start failed or led to a poor fit: search
+                            // the hemisphere's side for a start (any coil layout).
+                            Some(w) if !m.is_ideal() && !fits(&first) => {
+                                match (global.solve(s, m, &w, None), first) {
+                                    (Ok(g), Ok(f)) if f.cost <= g.cost => Ok(f),
+                                    (Ok(g), _) => Ok(g),
+                                    (Err(_), f) => f,
+                                }
+                            }
+                            _ => first,
+                        }
+                    }
                 };
                 let r = r.map_err(|e| match e {
                     // A model that cannot be evaluated at an absurd start distance: say

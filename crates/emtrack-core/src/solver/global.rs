@@ -55,6 +55,22 @@ impl Workspace {
         Self::new(lo - Vector3::repeat(margin_m), hi + Vector3::repeat(margin_m))
     }
 
+    /// Without a calibrated workspace: the half of the cube `[−r, r]³` on the side of
+    /// the hemisphere's dominant axis (`+x` → `x ≥ 0`; a general direction is rounded to
+    /// its largest component).
+    pub fn half_space(hemisphere: &Hemisphere, r_m: f64) -> Option<Self> {
+        let h = hemisphere.direction();
+        let k = h.iamax();
+        let mut min = Vector3::repeat(-r_m);
+        let mut max = Vector3::repeat(r_m);
+        if h[k] >= 0.0 {
+            min[k] = 0.0;
+        } else {
+            max[k] = 0.0;
+        }
+        Self::new(min, max)
+    }
+
     /// Lower corner.
     pub fn min_m(&self) -> &Vector3<f64> {
         &self.min_m
@@ -106,7 +122,8 @@ impl Default for GlobalStart {
     }
 }
 
-fn relative(r: &Refined, s: &Matrix3<f64>) -> f64 {
+/// `‖S − Ŝ‖/‖S‖` of a refinement.
+pub fn relative(r: &Refined, s: &Matrix3<f64>) -> f64 {
     libm::sqrt(r.cost.max(0.0)) / s.norm()
 }
 

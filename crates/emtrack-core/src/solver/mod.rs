@@ -1,7 +1,7 @@
 //! Solvers from a signal matrix to a pose.
 
 mod closed_form;
-mod global;
+pub mod global;
 mod polar;
 mod refine;
 mod small;
