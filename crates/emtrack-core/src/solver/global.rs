@@ -233,3 +233,89 @@ impl GlobalStart {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ClosedForm, Coil, CoilShape, GainMatrix};
+    use nalgebra::Rotation3;
+
+    /// A rotated-dipole source like the ILEMT 9_16 one: three coils 4–6 cm apart along
+    /// tipped axes.
+    fn rotated_dipoles() -> CoilModel {
+        let c = |i, a: [f64; 3], c: [f64; 3]| {
+            Coil::new(i, Vector3::from(a), Vector3::from(c), CoilShape::Point).unwrap()
+        };
+        CoilModel::new(
+            GainMatrix::new(Matrix3::new(0.6, -0.6, -0.63, -0.6, 0.6, 0.63, -0.61, 0.61, 0.64))
+                .unwrap(),
+            [
+                c(0, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+                c(1, [-0.01, 1.0, 0.0], [-0.046, -0.044, 0.0]),
+                c(2, [0.03, 0.0, 1.0], [-0.046, 0.001, -0.043]),
+            ],
+            [0, 1, 2].map(Coil::ideal),
+        )
+    }
+
+    fn pose(i: usize) -> Pose {
+        let f = |k: usize| ((i * (5 + 2 * k)) % 11) as f64 / 10.0 - 0.5;
+        Pose::new(
+            Vector3::new(0.05 + 0.2 * f(0), -0.1 + 0.2 * f(1), -0.16 + 0.18 * f(2)),
+            Rotation3::new(Vector3::new(1.5 * f(1), 1.5 * f(2), 3.0 * f(0))),
+        )
+    }
+
+    #[test]
+    fn any_layout_is_solved_in_the_workspace_where_the_closed_form_fails() {
+        let model = rotated_dipoles();
+        let w = Workspace::new(Vector3::new(-0.07, -0.22, -0.27), Vector3::new(0.17, 0.02, -0.05))
+            .unwrap();
+        let mut refused = 0;
+        for i in 0..40 {
+            let truth = pose(i);
+            assert!(w.contains(&truth.position_m));
+            let s = model.signals(&truth).unwrap();
+            if ClosedForm::default().solve(&s, model.gains(), &w.hemisphere().unwrap()).is_err() {
+                refused += 1;
+            }
+            let r = GlobalStart::default().solve(&s, &model, &w, None).unwrap();
+            assert!((r.pose.position_m - truth.position_m).norm() < 1e-9, "pose {i}");
+            assert!(r.pose.attitude_error_rad(&truth) < 1e-9, "pose {i}");
+        }
+        assert!(refused > 0, "the closed form should refuse some of these");
+    }
+
+    #[test]
+    fn a_record_outside_the_workspace_is_an_error_not_a_pose() {
+        let model = rotated_dipoles();
+        let w = Workspace::new(Vector3::new(-0.07, -0.22, -0.27), Vector3::new(0.17, 0.02, -0.05))
+            .unwrap();
+        let far = Pose::new(Vector3::new(0.3, 0.3, 0.3), Rotation3::identity());
+        let s = model.signals(&far).unwrap();
+        assert!(GlobalStart::default().solve(&s, &model, &w, None).is_err());
+        let nan = Matrix3::from_element(f64::NAN);
+        assert!(matches!(
+            GlobalStart::default().solve(&nan, &model, &w, None),
+            Err(SolveError::NonFinite { .. })
+        ));
+        assert_eq!(
+            GlobalStart::default().solve(&Matrix3::zeros(), &model, &w, None),
+            Err(SolveError::ZeroSignal)
+        );
+    }
+
+    #[test]
+    fn issue11_without_a_workspace_the_tracker_searches_the_hemisphere_side() {
+        let model = rotated_dipoles();
+        let h = crate::Hemisphere::new(Vector3::new(0.0, 0.0, -1.0)).unwrap();
+        let mut tracker = crate::Tracker::new(*model.gains(), crate::HemisphereMode::Fixed(h))
+            .with_model(model);
+        for i in 0..40 {
+            let truth = pose(i);
+            let s = model.signals(&truth).unwrap();
+            let r = tracker.solve(&s).unwrap();
+            assert!((r.pose.position_m - truth.position_m).norm() < 1e-8, "pose {i}");
+        }
+    }
+}
