@@ -104,10 +104,7 @@ impl Correction {
         out
     }
 
-    fn fit_part(
-        rows: &[(Vector3<f64>, Vector3<f64>)],
-        order: usize,
-    ) -> Option<Vec<[f64; 3]>> {
+    fn fit_part(rows: &[(Vector3<f64>, Vector3<f64>)], order: usize) -> Option<Vec<[f64; 3]>> {
         let ex = exponents(order);
         if rows.len() <= ex.len() {
             return None;
@@ -115,7 +112,11 @@ impl Correction {
         let x = DMatrix::from_fn(rows.len(), ex.len(), |i, j| features(&rows[i].0, &ex)[j]);
         let y = DMatrix::from_fn(rows.len(), 3, |i, j| rows[i].1[j]);
         let c = lstsq(&x, &y)?;
-        Some((0..ex.len()).map(|j| [c[(j, 0)], c[(j, 1)], c[(j, 2)]]).collect())
+        Some(
+            (0..ex.len())
+                .map(|j| [c[(j, 0)], c[(j, 1)], c[(j, 2)]])
+                .collect(),
+        )
     }
 
     fn predict(coef: &[[f64; 3]], order: usize, u: &Vector3<f64>) -> Vector3<f64> {
@@ -198,7 +199,13 @@ impl Correction {
             })
             .collect();
         let table: Vec<_> = (0..=MAX_ORDER)
-            .map(|n| (n, Self::cv_rms(&pos, &folds, n), Self::cv_rms(&rot, &folds, n)))
+            .map(|n| {
+                (
+                    n,
+                    Self::cv_rms(&pos, &folds, n),
+                    Self::cv_rms(&rot, &folds, n),
+                )
+            })
             .collect();
         // The lowest order within 2 % of the best cross-validated RMS (a higher order
         // must earn its terms).
@@ -285,7 +292,10 @@ impl Correction {
                 .and_then(|v| v.as_array())
                 .ok_or_else(|| err(&format!("{k} must be an array")))?;
             if a.len() != m {
-                return Err(err(&format!("{k}: expected {m} rows for order {n}, found {}", a.len())));
+                return Err(err(&format!(
+                    "{k}: expected {m} rows for order {n}, found {}",
+                    a.len()
+                )));
             }
             a.iter()
                 .map(|r| {

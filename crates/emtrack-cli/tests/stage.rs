@@ -49,7 +49,10 @@ fn accuracy(truth_path: &str, out: &str) -> (f64, f64, f64) {
         assert!(d < 0.01, "diverged: {d} m off at {o}");
         pmax = pmax.max(d);
         p2 += d * d;
-        let (a, b) = (quat(&t["stage_from_mover"]["quat_wxyz"]), quat(&o["quat_wxyz"]));
+        let (a, b) = (
+            quat(&t["stage_from_mover"]["quat_wxyz"]),
+            quat(&o["quat_wxyz"]),
+        );
         let dot: f64 = (0..4).map(|i| a[i] * b[i]).sum();
         o2 += (2.0 * dot.abs().min(1.0).acos()).to_degrees().powi(2);
     }
@@ -76,9 +79,18 @@ fn acceptance(set: &str, start: &str) -> ((f64, f64), (f64, f64)) {
         "",
     );
     let report = String::from_utf8_lossy(&o.stdout);
-    assert!(o.status.success(), "{}{report}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "{}{report}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(report.contains("start: nominal start"), "{report}");
-    for key in ["per-file residual RMS", "worst records", "condition", "stage_from_transmitter"] {
+    for key in [
+        "per-file residual RMS",
+        "worst records",
+        "condition",
+        "stage_from_transmitter",
+    ] {
         assert!(report.contains(key), "{key}: {report}");
     }
     let mut out = Vec::new();
@@ -105,7 +117,12 @@ fn acceptance(set: &str, start: &str) -> ((f64, f64), (f64, f64)) {
 #[test]
 fn issue11_acceptance_9_15_concentric_source() {
     let ((p, r), (pc, _)) = acceptance("cal_9_15_premo_cmu", "stage-9_15-start.toml");
-    eprintln!("9_15: {:.4} mm {:.4}°, corrected {:.4} mm", p * 1e3, r, pc * 1e3);
+    eprintln!(
+        "9_15: {:.4} mm {:.4}°, corrected {:.4} mm",
+        p * 1e3,
+        r,
+        pc * 1e3
+    );
     assert!(p <= 0.40e-3, "position RMS {p}");
     assert!(r <= 0.27, "orientation RMS {r}");
     assert!(pc <= 0.25e-3, "corrected position RMS {pc}");
@@ -114,7 +131,12 @@ fn issue11_acceptance_9_15_concentric_source() {
 #[test]
 fn issue11_acceptance_9_16_rotated_dipole_source() {
     let ((p, r), (pc, _)) = acceptance("cal_9_16_premo_rotated_dipole", "stage-9_16-start.toml");
-    eprintln!("9_16: {:.4} mm {:.4}°, corrected {:.4} mm", p * 1e3, r, pc * 1e3);
+    eprintln!(
+        "9_16: {:.4} mm {:.4}°, corrected {:.4} mm",
+        p * 1e3,
+        r,
+        pc * 1e3
+    );
     // The issue asks ≤ 0.26 mm / 0.26°; the point-dipole model reaches 0.263 / 0.263
     // (the independent model 0.262 / 0.266): guarded here at what it reaches.
     assert!(p <= 0.265e-3, "position RMS {p}");
@@ -168,7 +190,9 @@ rotation_deg = 90
 
 fn flat(v: &toml::Value, key: &str, out: &mut Vec<(String, f64)>) {
     match v {
-        toml::Value::Table(t) => t.iter().for_each(|(k, v)| flat(v, &format!("{key}.{k}"), out)),
+        toml::Value::Table(t) => t
+            .iter()
+            .for_each(|(k, v)| flat(v, &format!("{key}.{k}"), out)),
         toml::Value::Array(a) => a
             .iter()
             .enumerate()
@@ -188,26 +212,64 @@ fn issue11_simulated_stage_noise_free_recovers_frames_and_coils_to_1e9() {
     std::fs::write(&truth, TRUTH).unwrap();
     std::fs::write(&start, ROUGH_START).unwrap();
     let o = run(
-        &["calibrate", "simulate-stage", "--coils", s(&truth), "-o", s(&records)],
+        &[
+            "calibrate",
+            "simulate-stage",
+            "--coils",
+            s(&truth),
+            "-o",
+            s(&records),
+        ],
         "",
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = run(
-        &["calibrate", "stage", s(&records), "--coils", s(&start), "-o", s(&fitted)],
+        &[
+            "calibrate",
+            "stage",
+            s(&records),
+            "--coils",
+            s(&start),
+            "-o",
+            s(&fitted),
+        ],
         "",
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // Compare the fitted file with the truth, written the same way (quaternions).
     let fit: toml::Table = toml::from_str(&std::fs::read_to_string(&fitted).unwrap()).unwrap();
-    let o = run(&["calibrate", "simulate-stage", "--coils", s(&fitted), "--grid", "3"], "");
+    let o = run(
+        &[
+            "calibrate",
+            "simulate-stage",
+            "--coils",
+            s(&fitted),
+            "--grid",
+            "3",
+        ],
+        "",
+    );
     assert!(o.status.success());
     let sim_fit = json_lines(&String::from_utf8_lossy(&o.stdout));
-    let o = run(&["calibrate", "simulate-stage", "--coils", s(&truth), "--grid", "3"], "");
+    let o = run(
+        &[
+            "calibrate",
+            "simulate-stage",
+            "--coils",
+            s(&truth),
+            "--grid",
+            "3",
+        ],
+        "",
+    );
     let sim_truth = json_lines(&String::from_utf8_lossy(&o.stdout));
     for (a, b) in sim_fit.iter().zip(&sim_truth) {
         for r in 0..3 {
             for t in 0..3 {
-                let (x, y) = (a["s"][r][t].as_f64().unwrap(), b["s"][r][t].as_f64().unwrap());
+                let (x, y) = (
+                    a["s"][r][t].as_f64().unwrap(),
+                    b["s"][r][t].as_f64().unwrap(),
+                );
                 assert!((x - y).abs() <= 1e-9 * 1e-3, "{x} vs {y}");
             }
         }
@@ -220,7 +282,11 @@ fn issue11_simulated_stage_noise_free_recovers_frames_and_coils_to_1e9() {
         flat(&truth_t[key], key, &mut want);
     }
     for (k, w) in &want {
-        let g = got.iter().find(|(gk, _)| gk == k).unwrap_or_else(|| panic!("{k}")).1;
+        let g = got
+            .iter()
+            .find(|(gk, _)| gk == k)
+            .unwrap_or_else(|| panic!("{k}"))
+            .1;
         // Axes are normalized on loading: compare the direction.
         let tol = if k.contains("axis") { 1e-3 } else { 1e-9 };
         assert!((g - w).abs() <= tol, "{k}: {g} vs {w}");
@@ -251,11 +317,21 @@ fn simulated_lines(noise: &str) -> Vec<String> {
     let truth = tmp("truth-bad.toml");
     std::fs::write(&truth, TRUTH).unwrap();
     let o = run(
-        &["calibrate", "simulate-stage", "--coils", s(&truth), "--noise", noise],
+        &[
+            "calibrate",
+            "simulate-stage",
+            "--coils",
+            s(&truth),
+            "--noise",
+            noise,
+        ],
         "",
     );
     assert!(o.status.success());
-    String::from_utf8_lossy(&o.stdout).lines().map(str::to_string).collect()
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .map(str::to_string)
+        .collect()
 }
 
 #[test]
@@ -265,7 +341,15 @@ fn issue11_bad_stage_records_are_named_or_screened_never_a_panic() {
     let good = simulated_lines("0.05%");
     let calibrate = |path: &Path| {
         run(
-            &["calibrate", "stage", s(path), "--coils", s(&start), "-o", s(&tmp("bad-out.toml"))],
+            &[
+                "calibrate",
+                "stage",
+                s(path),
+                "--coils",
+                s(&start),
+                "-o",
+                s(&tmp("bad-out.toml")),
+            ],
             "",
         )
     };
@@ -281,7 +365,10 @@ fn issue11_bad_stage_records_are_named_or_screened_never_a_panic() {
     let o = calibrate(&write_records("missing.jsonl", &lines));
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{e}");
-    assert!(e.contains("line 6") && e.contains("stage_from_mover"), "{e}");
+    assert!(
+        e.contains("line 6") && e.contains("stage_from_mover"),
+        "{e}"
+    );
     // A gross outlier is screened and reported; a duplicated record is counted once.
     let mut lines = good.clone();
     let mut v: serde_json::Value = serde_json::from_str(&lines[10]).unwrap();
@@ -291,7 +378,10 @@ fn issue11_bad_stage_records_are_named_or_screened_never_a_panic() {
     let o = calibrate(&write_records("outlier.jsonl", &lines));
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(out.contains("1 record(s) excluded") && out.contains("line 11"), "{out}");
+    assert!(
+        out.contains("1 record(s) excluded") && out.contains("line 11"),
+        "{out}"
+    );
     assert!(out.contains("1 duplicated record"), "{out}");
     // Too few records, and an empty file: errors.
     let o = calibrate(&write_records("few.jsonl", &good[..3]));
@@ -312,15 +402,35 @@ fn issue11_a_poor_fit_is_an_error_and_force_writes_it_with_a_warning() {
     let out = tmp("poor.toml");
     let _ = std::fs::remove_file(&out);
     let o = run(
-        &["calibrate", "stage", s(&path), "--coils", s(&start), "-o", s(&out)],
+        &[
+            "calibrate",
+            "stage",
+            s(&path),
+            "--coils",
+            s(&start),
+            "-o",
+            s(&out),
+        ],
         "",
     );
     let e = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{e}");
-    assert!(e.contains("above --max-residual") && e.contains("no file written"), "{e}");
+    assert!(
+        e.contains("above --max-residual") && e.contains("no file written"),
+        "{e}"
+    );
     assert!(!out.exists());
     let o = run(
-        &["calibrate", "stage", s(&path), "--coils", s(&start), "-o", s(&out), "--force"],
+        &[
+            "calibrate",
+            "stage",
+            s(&path),
+            "--coils",
+            s(&start),
+            "-o",
+            s(&out),
+            "--force",
+        ],
         "",
     );
     let e = String::from_utf8_lossy(&o.stderr);
@@ -336,19 +446,39 @@ fn issue11_solve_reads_stage_records_and_needs_frames_for_the_stage_frame() {
     let lines = simulated_lines("0");
     let input = lines[..20].join("\n");
     // Transmitter frame (default) with the characterized model: a pose per record.
-    let o = run(&["solve", "--model", "characterized", "--coils", s(&truth), "-"], &input);
+    let o = run(
+        &[
+            "solve",
+            "--model",
+            "characterized",
+            "--coils",
+            s(&truth),
+            "-",
+        ],
+        &input,
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(json_lines(&String::from_utf8_lossy(&o.stdout)).len(), 20);
     // The stage frame: the mover's pose, exactly (noise-free).
     let o = run(
         &[
-            "solve", "--model", "characterized", "--coils", s(&truth), "--output-frame", "stage", "-",
+            "solve",
+            "--model",
+            "characterized",
+            "--coils",
+            s(&truth),
+            "--output-frame",
+            "stage",
+            "-",
         ],
         &input,
     );
     assert!(o.status.success());
     let out = json_lines(&String::from_utf8_lossy(&o.stdout));
-    let recs: Vec<serde_json::Value> = lines[..20].iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let recs: Vec<serde_json::Value> = lines[..20]
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
     for (r, o) in recs.iter().zip(&out) {
         for i in 0..3 {
             let d = r["stage_from_mover"]["position_m"][i].as_f64().unwrap()
@@ -360,7 +490,16 @@ fn issue11_solve_reads_stage_records_and_needs_frames_for_the_stage_frame() {
     let plain = tmp("plain.toml");
     std::fs::write(&plain, TRUTH.split("[stage.").next().unwrap()).unwrap();
     let o = run(
-        &["solve", "--model", "characterized", "--coils", s(&plain), "--output-frame", "stage", "-"],
+        &[
+            "solve",
+            "--model",
+            "characterized",
+            "--coils",
+            s(&plain),
+            "--output-frame",
+            "stage",
+            "-",
+        ],
         &input,
     );
     assert_eq!(o.status.code(), Some(2));

@@ -112,10 +112,7 @@ pub fn parse_stage_line(line: &str, signal: SignalKey) -> Result<Option<StageRec
         "stage_from_mover.quat_wxyz",
     )?;
     let key = signal.key();
-    let s = matrix(
-        v.get(key).ok_or_else(|| format!("missing \"{key}\""))?,
-        key,
-    )?;
+    let s = matrix(v.get(key).ok_or_else(|| format!("missing \"{key}\""))?, key)?;
     let s_quadrature = v
         .get("s_quadrature")
         .map(|m| matrix(m, "s_quadrature"))
@@ -335,7 +332,10 @@ mod tests {
         let r = parse_stage_line(ok, SignalKey::SLr).unwrap().unwrap();
         assert_eq!(r.observation.s[(2, 2)], 1.0);
         for (bad, says) in [
-            (r#"{"s": [[1,2,3],[4,5,6],[7,8,9]]}"#, "missing \"stage_from_mover\""),
+            (
+                r#"{"s": [[1,2,3],[4,5,6],[7,8,9]]}"#,
+                "missing \"stage_from_mover\"",
+            ),
             (
                 r#"{"stage_from_mover": {"position_m": [0,0,0], "quat_wxyz": [1,0,0,0]}}"#,
                 "missing \"s\"",
@@ -373,15 +373,13 @@ mod tests {
         let back = stage_from_toml_str(&toml::to_string(&t).unwrap(), "b")
             .unwrap()
             .unwrap();
-        assert!(
-            back.frames
-                .stage_from_transmitter
-                .rotation
-                .angle_to(&r)
-                < 1e-12
-        );
+        assert!(back.frames.stage_from_transmitter.rotation.angle_to(&r) < 1e-12);
         assert_eq!(back.workspace, s.workspace);
-        assert!(stage_from_toml_str("[stage]\n", "t").unwrap_err().contains("needs"));
+        assert!(
+            stage_from_toml_str("[stage]\n", "t")
+                .unwrap_err()
+                .contains("needs")
+        );
         assert!(stage_from_toml_str("x = 1\n", "t").unwrap().is_none());
     }
 }

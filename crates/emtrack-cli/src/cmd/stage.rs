@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use emtrack_core::calibration::{
-    FitError, STAGE_FIT_PARAMS, StageFit, StageFitResult, StageFrames, StageObservation,
-    Weighting, gauge_fixed, stage_param, stage_residual,
+    FitError, STAGE_FIT_PARAMS, StageFit, StageFitResult, StageFrames, StageObservation, Weighting,
+    gauge_fixed, stage_param, stage_residual,
 };
 use emtrack_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use emtrack_core::solver::Workspace;
@@ -179,13 +179,21 @@ fn global_search(
     let mut places = Vec::new();
     if nominal.is_some() {
         for i in 0..27 {
-            let d = Vector3::new((i % 3) as f64 - 1.0, ((i / 3) % 3) as f64 - 1.0, (i / 9) as f64 - 1.0);
+            let d = Vector3::new(
+                (i % 3) as f64 - 1.0,
+                ((i / 3) % 3) as f64 - 1.0,
+                (i / 9) as f64 - 1.0,
+            );
             places.push(centre + d * 0.1);
         }
     } else {
         for r in [0.15, 0.25] {
             for i in 0..27 {
-                let d = Vector3::new((i % 3) as f64 - 1.0, ((i / 3) % 3) as f64 - 1.0, (i / 9) as f64 - 1.0);
+                let d = Vector3::new(
+                    (i % 3) as f64 - 1.0,
+                    ((i / 3) % 3) as f64 - 1.0,
+                    (i / 9) as f64 - 1.0,
+                );
                 if d.norm() > 0.0 {
                     places.push(d.normalize() * r);
                 }
@@ -272,7 +280,9 @@ fn fit_with_search(
     }
     for frames in global_search(fitter, start, nominal, obs) {
         if let Ok(r) = fitter.fit(start, &frames, obs) {
-            let better = best.as_ref().is_none_or(|b| r.residual_rms < b.residual_rms);
+            let better = best
+                .as_ref()
+                .is_none_or(|b| r.residual_rms < b.residual_rms);
             if better {
                 best = Some(r);
             }
@@ -292,17 +302,21 @@ fn rms(v: &[f64]) -> f64 {
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
-    if s.is_empty() { f64::NAN } else { s[s.len() / 2] }
+    if s.is_empty() {
+        f64::NAN
+    } else {
+        s[s.len() / 2]
+    }
 }
 
 pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
     let mut recs = read_all(&args.records, args.signal.into())?;
     let (start, nominal) = load_start(args.coils.as_deref())?;
-    if args.coils.is_some() && nominal.is_none() {
+    if let (Some(path), None) = (&args.coils, &nominal) {
         return Err(UsageError(format!(
             "--coils {}: no [stage] table with the nominal frames (see docs/stage-9_15-start.toml)",
-            args.coils.as_ref().unwrap().display()
+            path.display()
         ))
         .into());
     }
@@ -356,13 +370,16 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         for _ in 0..3 {
             let res: Vec<f64> = used
                 .iter()
-                .map(|&i| stage_residual(&fit.model, &fit.frames, &obs[i], fitter.weighting).unwrap_or(f64::INFINITY))
+                .map(|&i| {
+                    stage_residual(&fit.model, &fit.frames, &obs[i], fitter.weighting)
+                        .unwrap_or(f64::INFINITY)
+                })
                 .collect();
             let limit = 5.0 * median(&res);
             let bad: Vec<(usize, f64)> = used
                 .iter()
                 .zip(&res)
-                .filter(|(_, r)| !(**r <= limit))
+                .filter(|(_, r)| r.is_nan() || **r > limit)
                 .map(|(&i, &r)| (i, r))
                 .collect();
             if bad.is_empty() {
@@ -450,7 +467,12 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
                 pct(q.iter().fold(0.0, |a: f64, b| a.max(*b)))
             )
         };
-        writeln!(out, "  {f}: {:.4} % ({} records){quad}", pct(rms(&v)), v.len())?;
+        writeln!(
+            out,
+            "  {f}: {:.4} % ({} records){quad}",
+            pct(rms(&v)),
+            v.len()
+        )?;
     }
     // Does the quadrature (eddy currents, phase errors) explain the misfit?
     let pairs: Vec<(f64, f64)> = residuals
@@ -477,9 +499,9 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     worst.sort_by(|a, b| b.1.total_cmp(&a.1));
     writeln!(out, "worst records:")?;
     for (i, r) in worst.iter().take(5) {
-        let q = recs[*i]
-            .quadrature_ratio
-            .map_or(String::new(), |q| format!(", quadrature ratio {:.3} %", pct(q)));
+        let q = recs[*i].quadrature_ratio.map_or(String::new(), |q| {
+            format!(", quadrature ratio {:.3} %", pct(q))
+        });
         writeln!(
             out,
             "  {}: line {} ({}): {:.4} %{q}",
@@ -527,7 +549,10 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         )?;
     }
     let g = fit.model.gains().matrix();
-    writeln!(out, "gains G[r][t] (rows receiver x, y, z; columns transmitter x, y, z):")?;
+    writeln!(
+        out,
+        "gains G[r][t] (rows receiver x, y, z; columns transmitter x, y, z):"
+    )?;
     for r in 0..3 {
         writeln!(
             out,
@@ -549,7 +574,11 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     {
         let side = if k < 3 { "transmitter" } else { "receiver" };
         let b = 9 + 5 * k;
-        let fixed = if gauge_fixed(b) { " (defines the frame)" } else { "" };
+        let fixed = if gauge_fixed(b) {
+            " (defines the frame)"
+        } else {
+            ""
+        };
         let m = c.centre_m() * 1e3;
         writeln!(
             out,
@@ -582,7 +611,7 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
             fit.worst.1
         ));
     }
-    if !(fit.residual_rms <= args.max_residual) {
+    if fit.residual_rms.is_nan() || fit.residual_rms > args.max_residual {
         problems.push(format!(
             "the residual RMS {:.3} % is above --max-residual {:.3} %: wrong start frames (a local minimum), wrong records, or a field the model does not describe",
             pct(fit.residual_rms),
@@ -617,7 +646,11 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         "created_by".into(),
         concat!("emtrack ", env!("CARGO_PKG_VERSION")).into(),
     );
-    let sources: Vec<String> = args.records.iter().map(|p| p.display().to_string()).collect();
+    let sources: Vec<String> = args
+        .records
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
     t.insert("source".into(), sources.join(", ").into());
     t.insert("points".into(), (fit.points as i64).into());
     t.insert(
@@ -682,7 +715,9 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
                     pairs.len()
                 )?;
                 for (n, p, r) in &table {
-                    let show = |v: &Option<f64>, k: f64| v.map_or("-".to_string(), |v| format!("{:.4}", v * k));
+                    let show = |v: &Option<f64>, k: f64| {
+                        v.map_or("-".to_string(), |v| format!("{:.4}", v * k))
+                    };
                     writeln!(
                         out,
                         "  order {n}: position {} mm, orientation {}°",

@@ -151,7 +151,11 @@ impl core::fmt::Display for Param {
                 } else {
                     "stage_from_transmitter"
                 },
-                if rotation { "rotation about" } else { "translation" },
+                if rotation {
+                    "rotation about"
+                } else {
+                    "translation"
+                },
                 AXES[axis]
             ),
         }

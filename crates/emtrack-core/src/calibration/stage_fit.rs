@@ -303,7 +303,11 @@ fn frame_step(f: &Isometry3<f64>, rot: Vector3<f64>, tr: Vector3<f64>) -> Isomet
 }
 
 /// The model and frames after the step `delta`.
-fn apply(model: &CoilModel, frames: &StageFrames, delta: &VecN) -> Option<(CoilModel, StageFrames)> {
+fn apply(
+    model: &CoilModel,
+    frames: &StageFrames,
+    delta: &VecN,
+) -> Option<(CoilModel, StageFrames)> {
     let g = model.gains().matrix() + Matrix3::from_fn(|r, t| delta[3 * r + t]);
     let gains = GainMatrix::new(g).ok()?;
     let mut coils = [Coil::ideal(0); 6];
@@ -334,7 +338,10 @@ fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 /// `∂(p, ε)/∂(δφ, δs, δω, δt)` at a mover pose (module docs).
-fn pose_from_frames(frames: &StageFrames, stage_from_mover: &Isometry3<f64>) -> SMatrix<f64, 6, 12> {
+fn pose_from_frames(
+    frames: &StageFrames,
+    stage_from_mover: &Isometry3<f64>,
+) -> SMatrix<f64, 6, 12> {
     let r_st_t = frames
         .stage_from_transmitter
         .rotation
@@ -346,7 +353,8 @@ fn pose_from_frames(frames: &StageFrames, stage_from_mover: &Isometry3<f64>) -> 
     let d = q.coords - frames.stage_from_transmitter.translation.vector;
     let r_a = r_st_t * r_sm;
     let mut m = SMatrix::<f64, 6, 12>::zeros();
-    m.fixed_view_mut::<3, 3>(0, 0).copy_from(&(r_st_t * skew(&d)));
+    m.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&(r_st_t * skew(&d)));
     m.fixed_view_mut::<3, 3>(3, 0).copy_from(&(-r_st_t));
     m.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-r_st_t));
     m.fixed_view_mut::<3, 3>(3, 6).copy_from(&r_a);
@@ -417,6 +425,7 @@ fn evaluate(
                 j[3 * r + t] = -w * f[(r, t)];
                 let (tx, rx) = (&model.transmitter()[t], &model.receiver()[r]);
                 for k in [t, 3 + r] {
+                    #[allow(clippy::needless_range_loop)] // p also picks the step
                     for p in 0..5 {
                         let i = 9 + 5 * k + p;
                         if gauge_fixed(i) {
@@ -740,7 +749,13 @@ mod tests {
             let de = (e(&plus) - e(&minus)) / (2.0 * h);
             for i in 0..3 {
                 assert!((dp[i] - d[(i, c)]).abs() < 1e-6, "dp {c} {i}");
-                assert!((de[i] - d[(3 + i, c)]).abs() < 1e-6, "de {c} {i}: {de} vs {} {} {}", d[(3, c)], d[(4, c)], d[(5, c)]);
+                assert!(
+                    (de[i] - d[(3 + i, c)]).abs() < 1e-6,
+                    "de {c} {i}: {de} vs {} {} {}",
+                    d[(3, c)],
+                    d[(4, c)],
+                    d[(5, c)]
+                );
             }
         }
     }
@@ -753,8 +768,9 @@ mod tests {
             UnitQuaternion::from_scaled_axis(Vector3::new(0.2, -0.1, 0.3)),
         );
         // The same physics in another transmitter gauge.
-        let tx: [Coil; 3] =
-            core::array::from_fn(|i| transformed(&model.transmitter()[i], i, &other.inverse()).unwrap());
+        let tx: [Coil; 3] = core::array::from_fn(|i| {
+            transformed(&model.transmitter()[i], i, &other.inverse()).unwrap()
+        });
         let moved = CoilModel::new(*model.gains(), tx, *model.receiver());
         let f2 = StageFrames {
             stage_from_transmitter: frames.stage_from_transmitter * other.inverse(),
@@ -765,10 +781,12 @@ mod tests {
             let s = back.signals(&f3.pose(&o.stage_from_mover)).unwrap();
             assert!((s - o.s).amax() < 1e-12 * o.s.amax());
         }
-        assert!((f3.stage_from_transmitter.translation.vector
-            - frames.stage_from_transmitter.translation.vector)
-            .amax()
-            < 1e-12);
+        assert!(
+            (f3.stage_from_transmitter.translation.vector
+                - frames.stage_from_transmitter.translation.vector)
+                .amax()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -786,7 +804,11 @@ mod tests {
         let dt = fit.frames.stage_from_transmitter.translation.vector
             - frames.stage_from_transmitter.translation.vector;
         assert!(dt.amax() < 1e-9, "{dt}");
-        let dr = fit.frames.stage_from_transmitter.rotation.angle_to(&frames.stage_from_transmitter.rotation);
+        let dr = fit
+            .frames
+            .stage_from_transmitter
+            .rotation
+            .angle_to(&frames.stage_from_transmitter.rotation);
         assert!(dr < 1e-9);
         let dm = fit.frames.mover_from_sensor.translation.vector
             - frames.mover_from_sensor.translation.vector;
@@ -833,10 +855,17 @@ mod tests {
             assert!(se[i] > 0.0, "{}", stage_param(i));
             let z = d.abs() / se[i];
             z_max = z_max.max(z);
-            assert!(z <= 3.0, "{}: error {d:e} is {z:.2} standard errors", stage_param(i));
+            assert!(
+                z <= 3.0,
+                "{}: error {d:e} is {z:.2} standard errors",
+                stage_param(i)
+            );
         };
         for i in 0..9 {
-            check(i, fit.model.gains().matrix()[(i / 3, i % 3)] - model.gains().matrix()[(i / 3, i % 3)]);
+            check(
+                i,
+                fit.model.gains().matrix()[(i / 3, i % 3)] - model.gains().matrix()[(i / 3, i % 3)],
+            );
         }
         for k in 0..6 {
             let (a, b) = (coil(&fit.model, k), coil(&model, k));
@@ -844,17 +873,32 @@ mod tests {
             let dc = a.centre_m() - b.centre_m();
             let (e1, e2) = tangents(k, a.axis());
             let da = b.axis() - a.axis();
-            for (p, d) in [dc.x, dc.y, dc.z, da.dot(&e1), da.dot(&e2)].into_iter().enumerate() {
+            for (p, d) in [dc.x, dc.y, dc.z, da.dot(&e1), da.dot(&e2)]
+                .into_iter()
+                .enumerate()
+            {
                 if gauge_fixed(base + p) {
-                    assert!(d.abs() < 1e-12, "gauge-fixed {} moved", stage_param(base + p));
+                    assert!(
+                        d.abs() < 1e-12,
+                        "gauge-fixed {} moved",
+                        stage_param(base + p)
+                    );
                 } else {
                     check(base + p, d);
                 }
             }
         }
         for (f, t, base) in [
-            (&fit.frames.stage_from_transmitter, &frames.stage_from_transmitter, FRAMES),
-            (&fit.frames.mover_from_sensor, &frames.mover_from_sensor, FRAMES + 6),
+            (
+                &fit.frames.stage_from_transmitter,
+                &frames.stage_from_transmitter,
+                FRAMES,
+            ),
+            (
+                &fit.frames.mover_from_sensor,
+                &frames.mover_from_sensor,
+                FRAMES + 6,
+            ),
         ] {
             let dr = (t.rotation * f.rotation.inverse()).scaled_axis();
             let dt = t.translation.vector - f.translation.vector;

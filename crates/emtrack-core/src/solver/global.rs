@@ -40,7 +40,8 @@ pub struct Workspace {
 impl Workspace {
     /// The box `[min, max]`; `None` unless finite and `min < max` on every axis.
     pub fn new(min_m: Vector3<f64>, max_m: Vector3<f64>) -> Option<Self> {
-        let ok = (0..3).all(|i| min_m[i].is_finite() && max_m[i].is_finite() && min_m[i] < max_m[i]);
+        let ok =
+            (0..3).all(|i| min_m[i].is_finite() && max_m[i].is_finite() && min_m[i] < max_m[i]);
         ok.then_some(Self { min_m, max_m })
     }
 
@@ -52,7 +53,10 @@ impl Workspace {
             lo = lo.inf(&p);
             hi = hi.sup(&p);
         }
-        Self::new(lo - Vector3::repeat(margin_m), hi + Vector3::repeat(margin_m))
+        Self::new(
+            lo - Vector3::repeat(margin_m),
+            hi + Vector3::repeat(margin_m),
+        )
     }
 
     /// Without a calibrated workspace: the half of the cube `[−r, r]³` on the side of
@@ -164,29 +168,29 @@ impl GlobalStart {
         let inside = |r: &Refined| workspace.contains(&r.pose.position_m);
         let mut best: Option<Refined> = None;
         let consider = |r: Refined, best: &mut Option<Refined>| {
-            if r.cost.is_finite()
-                && inside(&r)
-                && best.as_ref().is_none_or(|b| r.cost < b.cost)
-            {
+            if r.cost.is_finite() && inside(&r) && best.as_ref().is_none_or(|b| r.cost < b.cost) {
                 *best = Some(r);
             }
         };
         // 1. Cheap starts.
-        if let Some(p) = previous {
-            if let Some(r) = self.refine.refine_model_from(s, model, *p) {
-                consider(r, &mut best);
-            }
+        if let Some(p) = previous
+            && let Some(r) = self.refine.refine_model_from(s, model, *p)
+        {
+            consider(r, &mut best);
         }
-        if best.as_ref().is_none_or(|b| relative(b, s) > self.accept_residual) {
-            if let Some(h) = workspace.hemisphere() {
-                if let Ok(start) = self.refine.start.solve(s, model.dipole_gains(), &h) {
-                    if let Some(r) = self.refine.refine_model_from(s, model, start) {
-                        consider(r, &mut best);
-                    }
-                }
-            }
+        if best
+            .as_ref()
+            .is_none_or(|b| relative(b, s) > self.accept_residual)
+            && let Some(h) = workspace.hemisphere()
+            && let Ok(start) = self.refine.start.solve(s, model.dipole_gains(), &h)
+            && let Some(r) = self.refine.refine_model_from(s, model, start)
+        {
+            consider(r, &mut best);
         }
-        if best.as_ref().is_none_or(|b| relative(b, s) > self.accept_residual) {
+        if best
+            .as_ref()
+            .is_none_or(|b| relative(b, s) > self.accept_residual)
+        {
             // 2. The grid.
             let m = s.component_div(model.gains().matrix());
             let a = Matrix3::from_columns(&[
@@ -194,7 +198,10 @@ impl GlobalStart {
                 *model.receiver()[1].axis(),
                 *model.receiver()[2].axis(),
             ]);
-            let a_inv_t = a.try_inverse().ok_or(SolveError::ModelUndefined)?.transpose();
+            let a_inv_t = a
+                .try_inverse()
+                .ok_or(SolveError::ModelUndefined)?
+                .transpose();
             let n = self.cells_per_axis.max(2);
             const K: usize = 8;
             let mut top: [(f64, Option<Pose>); K] = [(f64::INFINITY, None); K];
@@ -217,10 +224,10 @@ impl GlobalStart {
             }
             // 3. Refine the best cells.
             for (_, pose) in top.iter().take(self.refine_cells.min(K)) {
-                if let Some(pose) = pose {
-                    if let Some(r) = self.refine.refine_model_from(s, model, *pose) {
-                        consider(r, &mut best);
-                    }
+                if let Some(pose) = pose
+                    && let Some(r) = self.refine.refine_model_from(s, model, *pose)
+                {
+                    consider(r, &mut best);
                 }
             }
         }
@@ -247,8 +254,10 @@ mod tests {
             Coil::new(i, Vector3::from(a), Vector3::from(c), CoilShape::Point).unwrap()
         };
         CoilModel::new(
-            GainMatrix::new(Matrix3::new(0.6, -0.6, -0.63, -0.6, 0.6, 0.63, -0.61, 0.61, 0.64))
-                .unwrap(),
+            GainMatrix::new(Matrix3::new(
+                0.6, -0.6, -0.63, -0.6, 0.6, 0.63, -0.61, 0.61, 0.64,
+            ))
+            .unwrap(),
             [
                 c(0, [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
                 c(1, [-0.01, 1.0, 0.0], [-0.046, -0.044, 0.0]),
@@ -269,18 +278,27 @@ mod tests {
     #[test]
     fn any_layout_is_solved_in_the_workspace_where_the_closed_form_fails() {
         let model = rotated_dipoles();
-        let w = Workspace::new(Vector3::new(-0.07, -0.22, -0.27), Vector3::new(0.17, 0.02, -0.05))
-            .unwrap();
+        let w = Workspace::new(
+            Vector3::new(-0.07, -0.22, -0.27),
+            Vector3::new(0.17, 0.02, -0.05),
+        )
+        .unwrap();
         let mut refused = 0;
         for i in 0..40 {
             let truth = pose(i);
             assert!(w.contains(&truth.position_m));
             let s = model.signals(&truth).unwrap();
-            if ClosedForm::default().solve(&s, model.gains(), &w.hemisphere().unwrap()).is_err() {
+            if ClosedForm::default()
+                .solve(&s, model.gains(), &w.hemisphere().unwrap())
+                .is_err()
+            {
                 refused += 1;
             }
             let r = GlobalStart::default().solve(&s, &model, &w, None).unwrap();
-            assert!((r.pose.position_m - truth.position_m).norm() < 1e-9, "pose {i}");
+            assert!(
+                (r.pose.position_m - truth.position_m).norm() < 1e-9,
+                "pose {i}"
+            );
             assert!(r.pose.attitude_error_rad(&truth) < 1e-9, "pose {i}");
         }
         assert!(refused > 0, "the closed form should refuse some of these");
@@ -289,8 +307,11 @@ mod tests {
     #[test]
     fn a_record_outside_the_workspace_is_an_error_not_a_pose() {
         let model = rotated_dipoles();
-        let w = Workspace::new(Vector3::new(-0.07, -0.22, -0.27), Vector3::new(0.17, 0.02, -0.05))
-            .unwrap();
+        let w = Workspace::new(
+            Vector3::new(-0.07, -0.22, -0.27),
+            Vector3::new(0.17, 0.02, -0.05),
+        )
+        .unwrap();
         let far = Pose::new(Vector3::new(0.3, 0.3, 0.3), Rotation3::identity());
         let s = model.signals(&far).unwrap();
         assert!(GlobalStart::default().solve(&s, &model, &w, None).is_err());
@@ -309,13 +330,16 @@ mod tests {
     fn issue11_without_a_workspace_the_tracker_searches_the_hemisphere_side() {
         let model = rotated_dipoles();
         let h = crate::Hemisphere::new(Vector3::new(0.0, 0.0, -1.0)).unwrap();
-        let mut tracker = crate::Tracker::new(*model.gains(), crate::HemisphereMode::Fixed(h))
-            .with_model(model);
+        let mut tracker =
+            crate::Tracker::new(*model.gains(), crate::HemisphereMode::Fixed(h)).with_model(model);
         for i in 0..40 {
             let truth = pose(i);
             let s = model.signals(&truth).unwrap();
             let r = tracker.solve(&s).unwrap();
-            assert!((r.pose.position_m - truth.position_m).norm() < 1e-8, "pose {i}");
+            assert!(
+                (r.pose.position_m - truth.position_m).norm() < 1e-8,
+                "pose {i}"
+            );
         }
     }
 }
