@@ -505,3 +505,40 @@ fn issue11_solve_reads_stage_records_and_needs_frames_for_the_stage_frame() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("[stage]"));
 }
+
+#[test]
+fn issue11_paper_table4_on_real_data_anisotropic_beats_isotropic_and_characterized_beats_both() {
+    let o = run(
+        &[
+            "paper",
+            "--real-data",
+            &format!("{DATA}/cal_9_15_premo_cmu"),
+        ],
+        "",
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let row = |name: &str| -> Vec<f64> {
+        let line = out
+            .lines()
+            .find(|l| l.starts_with(&format!("| {name} |")))
+            .unwrap_or_else(|| panic!("{name}: {out}"));
+        line.split('|')
+            .skip(2)
+            .filter_map(|c| c.trim().split([' ', '°']).next()?.parse().ok())
+            .collect()
+    };
+    let (iso, ls, ch) = (
+        row("isotropic gain"),
+        row("anisotropic K·Cᵀ, least squares"),
+        row("characterized coils"),
+    );
+    // α error, position (mm), orientation.
+    assert!(ls[0] < iso[0] && ch[0] < ls[0], "{iso:?} {ls:?} {ch:?}");
+    assert!(ls[1] < iso[1] && ch[1] < 0.5, "{iso:?} {ls:?} {ch:?}");
+    assert_eq!(
+        out.lines().filter(|l| l.starts_with("| 6 |")).count(),
+        2,
+        "{out}"
+    );
+}

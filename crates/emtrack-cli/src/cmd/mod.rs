@@ -5,6 +5,7 @@ pub mod calibrate;
 pub mod demo;
 pub mod evaluate;
 pub mod paper;
+pub mod paper_real;
 pub mod serve;
 pub mod simulate;
 pub mod solve;

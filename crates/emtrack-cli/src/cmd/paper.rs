@@ -21,6 +21,15 @@ pub struct Args {
     /// The radius must lie between 0 and 0.25 m (inside the stations).
     #[arg(long, value_name = "RADIUS_M", value_parser = loop_radius)]
     pub finite_coils: Option<f64>,
+    /// Instead: the Table 4 comparison (isotropic vs anisotropic gains, azimuth error at
+    /// six stations) on a real stage data set, a folder with calibration.jsonl and
+    /// test.jsonl (e.g. ../shared/data/ilemt/cal_9_15_premo_cmu), with the characterized
+    /// model beside it.
+    #[arg(long, value_name = "DIR")]
+    pub real_data: Option<std::path::PathBuf>,
+    /// Nominal start of the stage fit for --real-data (default: the global search).
+    #[arg(long, value_name = "START.toml", requires = "real_data")]
+    pub real_start: Option<std::path::PathBuf>,
 }
 
 /// `--finite-coils RADIUS_M`: a loop radius in (0, 0.25) m, inside both stations.
@@ -345,6 +354,9 @@ fn print_row(out: &mut impl Write, label: &str, r: &Row) -> std::io::Result<()> 
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
+    if let Some(dir) = &args.real_data {
+        return super::paper_real::run_real(dir, args.real_start.as_deref(), &mut out);
+    }
     let ours = emtrack_rows(ClosedForm::paper());
     let printed = printed_rows();
     if args.json {

@@ -81,16 +81,16 @@ pub struct StageArgs {
 }
 
 /// A record with where it came from.
-struct Rec {
+pub(crate) struct Rec {
     source: String,
     line: u64,
     file: String,
-    obs: StageObservation,
+    pub(crate) obs: StageObservation,
     /// `‖s_quadrature‖_F / ‖s‖_F`, where the record has `s_quadrature`.
     quadrature_ratio: Option<f64>,
 }
 
-fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
+pub(crate) fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
     let mut out = Vec::new();
     for path in paths {
         crate::cli_args::check_input_file(path)?;
@@ -122,7 +122,7 @@ fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
 }
 
 /// The start: coils (ideal unless given) and frames.
-fn load_start(path: Option<&Path>) -> anyhow::Result<(CoilModel, Option<StageFrames>)> {
+pub(crate) fn load_start(path: Option<&Path>) -> anyhow::Result<(CoilModel, Option<StageFrames>)> {
     let ideal = CoilModel::ideal(GainMatrix::isotropic(1.0)?);
     let Some(path) = path else {
         return Ok((ideal, None));
@@ -234,7 +234,7 @@ fn fit_error(e: FitError, recs: &[Rec]) -> anyhow::Error {
 }
 
 /// The fit from the nominal start, or from the global search where that is not enough.
-fn fit_with_search(
+pub(crate) fn fit_with_search(
     fitter: &StageFit,
     start: &CoilModel,
     nominal: Option<&StageFrames>,
