@@ -137,10 +137,8 @@ fn issue11_acceptance_9_16_rotated_dipole_source() {
         r,
         pc * 1e3
     );
-    // The issue asks ≤ 0.26 mm / 0.26°; the point-dipole model reaches 0.263 / 0.263
-    // (the independent model 0.262 / 0.266): guarded here at what it reaches.
-    assert!(p <= 0.265e-3, "position RMS {p}");
-    assert!(r <= 0.265, "orientation RMS {r}");
+    assert!(p <= 0.26e-3, "position RMS {p}");
+    assert!(r <= 0.26, "orientation RMS {r}");
     assert!(pc <= 0.17e-3, "corrected position RMS {pc}");
 }
 
