@@ -169,8 +169,15 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     let tracker = args.tracking.tracker()?;
     let stop = install_signal_handlers()?;
-    let server = IgtlServer::bind(args.igtl.config(args.listen))
-        .with_context(|| format!("cannot listen on {}", args.listen))?;
+    let mut config = args.igtl.config(args.listen);
+    // The mover's pose in the stage frame: PLUS-style `<From>To<To>` naming.
+    if args.tracking.output_frame == crate::cli_args::OutputFrame::Stage
+        && config.device_name == "SensorToTracker"
+    {
+        config.device_name = "MoverToStage".into();
+    }
+    let server =
+        IgtlServer::bind(config).with_context(|| format!("cannot listen on {}", args.listen))?;
 
     while server.client_count() < args.wait_clients {
         if stop.load(Ordering::Relaxed) {
