@@ -166,6 +166,56 @@ pub struct TrackingArgs {
     /// 0.1 % false-alarm rate on clean data with the assumed noise).
     #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD, value_parser = positive_f64)]
     pub distortion_threshold: f64,
+    /// Frame of the output poses: transmitter (the sensor in the transmitter frame) or
+    /// stage (the mover's pose stage_from_mover in the stage frame, with the frames of
+    /// a --coils file written by `calibrate stage`).
+    #[arg(long, value_enum, default_value = "transmitter")]
+    pub output_frame: OutputFrame,
+    /// Do not apply the polynomial [correction] of the --coils file (written by
+    /// `calibrate stage`; applied by default with --model characterized).
+    #[arg(long)]
+    pub no_correction: bool,
+}
+
+/// `--output-frame`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
+pub enum OutputFrame {
+    /// The sensor's pose in the transmitter frame.
+    #[default]
+    Transmitter,
+    /// The mover's pose in the stage frame (`stage_from_mover`).
+    Stage,
+}
+
+/// Converts solved records to the output: the polynomial correction of the coil file
+/// (if any and not --no-correction), then the output frame.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrameOut {
+    /// The stage frames for `--output-frame stage`.
+    pub stage: Option<emtrack_core::calibration::StageFrames>,
+    /// The `[correction]` of the coil file.
+    pub correction: Option<crate::correction::Correction>,
+}
+
+impl FrameOut {
+    /// The record in the output frame: in the stage frame the pose is the mover's and
+    /// the transmitter-frame uncertainty is dropped.
+    pub fn solved(&self, s: &emtrack_core::Solved) -> emtrack_core::Solved {
+        let mut out = *s;
+        if let Some(c) = &self.correction {
+            out.pose = c.apply(&out.pose);
+        }
+        if let Some(f) = &self.stage {
+            out.pose = f.stage_pose(&out.pose);
+            out.uncertainty = None;
+        }
+        out
+    }
+    /// A pose in the output frame.
+    pub fn pose(&self, p: &emtrack_core::Pose) -> emtrack_core::Pose {
+        let p = self.correction.as_ref().map_or(*p, |c| c.apply(p));
+        self.stage.as_ref().map_or(p, |f| f.stage_pose(&p))
+    }
 }
 
 /// `--model`.
@@ -185,12 +235,54 @@ pub fn load_coil_model(path: &std::path::Path) -> anyhow::Result<CoilModel> {
 }
 
 impl TrackingArgs {
+    /// The `[stage]` section of `--coils`, if any.
+    pub fn stage_section(&self) -> anyhow::Result<Option<emtrack_io::stage::StageSection>> {
+        let Some(path) = &self.coils else {
+            return Ok(None);
+        };
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
+        emtrack_io::stage::stage_from_toml_str(&text, &path.display().to_string())
+            .map_err(|e| anyhow::anyhow!("--coils {e}"))
+    }
+
+    /// The conversion to `--output-frame` (and the correction of a characterized model
+    /// unless --no-correction); `stage` needs a `--coils` file with a `[stage]` section.
+    pub fn frame_out(&self) -> anyhow::Result<FrameOut> {
+        let correction = match (&self.coils, self.model, self.no_correction) {
+            (Some(path), ModelKind::Characterized, false) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
+                crate::correction::Correction::from_toml_str(&text, &path.display().to_string())
+                    .map_err(|e| anyhow::anyhow!("--coils {e}"))?
+            }
+            _ => None,
+        };
+        if self.output_frame == OutputFrame::Transmitter {
+            return Ok(FrameOut {
+                stage: None,
+                correction,
+            });
+        }
+        match self.stage_section()? {
+            Some(s) => Ok(FrameOut {
+                stage: Some(s.frames),
+                correction,
+            }),
+            None => Err(UsageError(
+                "--output-frame stage needs --coils FILE with the [stage] frames (written by `emtrack calibrate stage`)".into(),
+            )
+            .into()),
+        }
+    }
+
     /// The tracker these options describe.
     pub fn tracker(&self) -> anyhow::Result<Tracker> {
         if self.model == ModelKind::Characterized && self.coils.is_none() {
             return Err(UsageError("--model characterized needs --coils FILE".into()).into());
         }
         let coils = self.coils.as_deref().map(load_coil_model).transpose()?;
+        let section = self.stage_section()?;
         let gains = match &coils {
             Some(c) => *c.gains(),
             None => load_gains(&self.gains)?,
@@ -201,7 +293,10 @@ impl TrackingArgs {
             .with_distortion_threshold(self.distortion_threshold);
         Ok(match (self.model, coils) {
             (ModelKind::Dipole, _) => tracker,
-            (ModelKind::Characterized, Some(c)) => tracker.with_model(c),
+            (ModelKind::Characterized, Some(c)) => match section.and_then(|s| s.workspace) {
+                Some(w) => tracker.with_model(c).with_workspace(w),
+                None => tracker.with_model(c),
+            },
             (ModelKind::Characterized, None) => {
                 unreachable!("checked above: --model characterized has --coils")
             }

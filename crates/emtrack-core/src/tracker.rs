@@ -3,6 +3,7 @@
 
 use nalgebra::Matrix3;
 
+use crate::solver::{GlobalStart, Workspace};
 use crate::{ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError};
 
 /// Which solver a tracker runs.
@@ -108,6 +109,10 @@ pub struct Solved {
     pub distorted: bool,
 }
 
+/// Half-size of the search cube of a characterized model without a calibrated
+/// workspace ([`Workspace::half_space`]), metres.
+pub const DEFAULT_SEARCH_M: f64 = 0.6;
+
 /// Smallest distance the tracker reports, metres: below it the point-dipole model and
 /// any real coil are meaningless (coils are centimetres across), so such a result says
 /// the signal scale is wrong, not that the sensor is there.
@@ -172,6 +177,7 @@ pub struct Tracker {
     model: Option<CoilModel>,
     noise: NoiseLevel,
     distortion_threshold: f64,
+    workspace: Option<Workspace>,
 }
 
 impl Tracker {
@@ -187,7 +193,23 @@ impl Tracker {
             model: None,
             noise: NoiseLevel::default(),
             distortion_threshold: DEFAULT_DISTORTION_THRESHOLD,
+            workspace: None,
         }
+    }
+
+    /// The same with a calibrated workspace: the refined solve of a characterized model
+    /// then starts from [`GlobalStart`] (warm start from the previous pose, the closed
+    /// form, a grid over the workspace) instead of the closed form alone, the hemisphere
+    /// follows from the workspace (the hemisphere option is not used), and a record
+    /// whose pose lies outside the workspace or does not fit is an error.
+    pub fn with_workspace(mut self, workspace: Workspace) -> Self {
+        self.workspace = Some(workspace);
+        self
+    }
+
+    /// The calibrated workspace, if any.
+    pub fn workspace(&self) -> Option<&Workspace> {
+        self.workspace.as_ref()
     }
 
     /// The same tracking against a characterized model ([`CoilModel`]): the refinement
@@ -252,9 +274,41 @@ impl Tracker {
                 (self.refine.start.solve(s, &self.gains, &hemisphere)?, None)
             }
             (Method::Refined, model) => {
-                let r = match model {
-                    None => self.refine.solve(s, &self.gains, &hemisphere),
-                    Some(m) => self.refine.solve_model(s, m, &self.gains, &hemisphere),
+                let r = match (model, &self.workspace) {
+                    (None, _) => self.refine.solve(s, &self.gains, &hemisphere),
+                    (Some(m), Some(w)) => GlobalStart {
+                        refine: self.refine,
+                        ..GlobalStart::default()
+                    }
+                    .solve(s, m, w, self.previous.as_ref()),
+                    (Some(m), None) => {
+                        let first = self.refine.solve_model(s, m, &self.gains, &hemisphere);
+                        // The search cube is larger than a calibrated workspace: a finer
+                        // grid, more cells refined.
+                        let global = GlobalStart {
+                            refine: self.refine,
+                            cells_per_axis: 11,
+                            refine_cells: 8,
+                            ..GlobalStart::default()
+                        };
+                        let fits = |r: &Result<crate::Refined, SolveError>| {
+                            r.as_ref().is_ok_and(|r| {
+                                crate::solver::global::relative(r, s) <= global.accept_residual
+                            })
+                        };
+                        match Workspace::half_space(&hemisphere, DEFAULT_SEARCH_M) {
+                            // The closed-form start failed or led to a poor fit: search
+                            // the hemisphere's side for a start (any coil layout).
+                            Some(w) if !m.is_ideal() && !fits(&first) => {
+                                match (global.solve(s, m, &w, None), first) {
+                                    (Ok(g), Ok(f)) if f.cost <= g.cost => Ok(f),
+                                    (Ok(g), _) => Ok(g),
+                                    (Err(_), f) => f,
+                                }
+                            }
+                            _ => first,
+                        }
+                    }
                 };
                 let r = r.map_err(|e| match e {
                     // A model that cannot be evaluated at an absurd start distance: say

@@ -6,9 +6,11 @@ pub mod demo;
 pub mod evaluate;
 pub mod excite;
 pub mod paper;
+pub mod paper_real;
 pub mod serve;
 pub mod simulate;
 pub mod solve;
+pub mod stage;
 pub mod track;
 
 /// Whether the error is a closed output pipe (`emtrack … | head`): not a failure.

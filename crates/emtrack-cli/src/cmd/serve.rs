@@ -14,6 +14,7 @@ use emtrack_io::MatrixReader;
 use emtrack_io::matrix_input::no_records_note;
 use rand::{SeedableRng, rngs::StdRng};
 
+use crate::cli_args::FrameOut;
 use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
 use crate::cmd::track::CaptureArgs;
 use crate::igtl_server::IgtlServer;
@@ -176,8 +177,17 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             }
         },
     };
-    let server = IgtlServer::bind(args.igtl.config(args.listen))
-        .with_context(|| format!("cannot listen on {}", args.listen))?;
+    // The output frame (and the coil file's correction) is checked before binding too.
+    let out = args.tracking.frame_out()?;
+    let mut config = args.igtl.config(args.listen);
+    // The mover's pose in the stage frame: PLUS-style `<From>To<To>` naming.
+    if args.tracking.output_frame == crate::cli_args::OutputFrame::Stage
+        && config.device_name == "SensorToTracker"
+    {
+        config.device_name = "MoverToStage".into();
+    }
+    let server =
+        IgtlServer::bind(config).with_context(|| format!("cannot listen on {}", args.listen))?;
     let result = (|| {
         if let Source::Capture(c) = &source
             && capture_stdin
@@ -200,9 +210,11 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             return Ok(());
         }
         match source {
-            Source::Demo(tracker) => stream_demo(args, tracker, &mut stream),
-            Source::File(tracker, records) => stream_file(args, *records, tracker, &mut stream),
-            Source::Stdin(tracker) => stream_stdin(tracker, &mut stream),
+            Source::Demo(tracker) => stream_demo(args, tracker, &out, &mut stream),
+            Source::File(tracker, records) => {
+                stream_file(args, *records, tracker, &out, &mut stream)
+            }
+            Source::Stdin(tracker) => stream_stdin(tracker, &out, &mut stream),
             Source::Capture(capture) => stream_capture(args, &capture, &mut stream),
         }
     })();
@@ -212,7 +224,12 @@ fn serve(args: &Args) -> anyhow::Result<()> {
 
 /// The built-in trajectory, generated pose by pose (bounded memory for any
 /// --demo-poses), again and again.
-fn stream_demo(args: &Args, mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
+fn stream_demo(
+    args: &Args,
+    mut tracker: Tracker,
+    out: &FrameOut,
+    stream: &mut PoseStream,
+) -> anyhow::Result<()> {
     let hardware = GainMatrix::paper_simulation();
     let n = args.demo_poses;
     let mut rng = StdRng::seed_from_u64(args.seed);
@@ -225,7 +242,7 @@ fn stream_demo(args: &Args, mut tracker: Tracker, stream: &mut PoseStream) -> an
         let s = simulate(&hardware, &truth, args.noise, &mut rng);
         let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
-            Ok(solved) => stream.publish(&solved.pose, t_s),
+            Ok(solved) => stream.publish(&out.pose(&solved.pose), t_s),
             Err(e) => skipped.report("demo", k + 1, &e),
         }
     }
@@ -236,6 +253,7 @@ fn stream_file(
     args: &Args,
     mut records: Records,
     mut tracker: Tracker,
+    out: &FrameOut,
     stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
     let path = args.input.as_ref().expect("a file source has a path");
@@ -250,7 +268,7 @@ fn stream_file(
                 return Ok(());
             };
             match tracker.solve(&s) {
-                Ok(solved) => stream.publish(&solved.pose, t_s),
+                Ok(solved) => stream.publish(&out.pose(&solved.pose), t_s),
                 Err(e) => skipped.report(&path.display().to_string(), line, &e),
             }
         }
@@ -267,7 +285,11 @@ fn stream_file(
 
 /// Standard input is read on its own thread, so that a signal is noticed while the
 /// producer is silent.
-fn stream_stdin(mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
+fn stream_stdin(
+    mut tracker: Tracker,
+    out: &FrameOut,
+    stream: &mut PoseStream,
+) -> anyhow::Result<()> {
     let (tx, rx) = sync_channel(256);
     std::thread::Builder::new()
         .name("stdin".into())
@@ -289,7 +311,7 @@ fn stream_stdin(mut tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result
         records += 1;
         let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
-            Ok(solved) => stream.publish(&solved.pose, t_s),
+            Ok(solved) => stream.publish(&out.pose(&solved.pose), t_s),
             Err(e) => skipped.report("<stdin>", line, &e),
         }
     }

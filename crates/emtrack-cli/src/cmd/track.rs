@@ -439,6 +439,8 @@ pub struct CapturePoses {
     capture: Capture,
     demod: Demodulator,
     tracker: Tracker,
+    /// `--output-frame` and the coil file's correction.
+    out: crate::cli_args::FrameOut,
     framing: Framing,
     stream: Stream,
     frame: u64,
@@ -517,6 +519,7 @@ impl CapturePoses {
             .into());
         }
         let tracker = tracking.tracker()?;
+        let out = tracking.frame_out()?;
         let gains = *tracker.gains();
         let correction = phase_correction(tracking, source.reference_channel)?;
         let channels = capture.channels();
@@ -562,6 +565,7 @@ impl CapturePoses {
             capture,
             demod,
             tracker,
+            out,
             framing,
             frame: 0,
             next_start: framing.frame_offset_samples,
@@ -860,9 +864,9 @@ impl CapturePoses {
         let mut judged = None;
         let (record, residual, pose) = match self.tracker.solve(&c.s) {
             Ok(solved) => (
-                PoseRecord::solved(&solved),
+                PoseRecord::solved(&self.out.solved(&solved)),
                 Some(solved.residual),
-                Some(solved.pose),
+                Some(self.out.pose(&solved.pose)),
             ),
             Err(e) => (PoseRecord::error(e.to_string()), None, None),
         };

@@ -7,7 +7,8 @@ mod cli;
 mod coils;
 #[path = "../common/mod.rs"]
 mod common;
+mod excite;
 mod inputs;
+mod stage;
 mod track;
 mod windings;
-mod excite;
