@@ -1,4 +1,4 @@
-//! Raw receiver captures (SPEC §5.3): the framing flags shared by `track` and
+//! Raw receiver captures (docs/reference.md §4.7): the framing flags shared by `track` and
 //! `simulate --capture`, and streaming readers of WAV and raw f32 captures.
 
 use std::io::{BufRead, BufReader, Read, Write};
@@ -10,12 +10,12 @@ use emtrack_io::wav::{self, SampleReader};
 
 use crate::sim::Noise;
 
-/// Default full scale, in signal-matrix units (SPEC §2 "volts"): the paper's Table 1
+/// Default full scale, in signal-matrix units (docs/reference.md §1 "volts"): the paper's Table 1
 /// hardware peaks at about 2.1e5 on the built-in trajectory (R = 0.16 m), so 2.5e5
 /// leaves room for noise and hum.
 pub const DEFAULT_FULL_SCALE: f64 = 250_000.0;
 
-/// The framing flags (SPEC §5.3), with emtrack's defaults: 100 kHz, 10 kHz carrier,
+/// The framing flags (docs/reference.md §4.7), with emtrack's defaults: 100 kHz, 10 kHz carrier,
 /// 200-sample slots, 40 settle samples, no offset.
 #[derive(clap::Args, Debug, Clone)]
 pub struct FramingArgs {

@@ -9,7 +9,7 @@ use emtrack_io::{GainSource, OutputFormat, load_coils, parse_hemisphere};
 use crate::sim::Noise;
 
 /// A value that parsed but makes no sense for the command (found after clap's parsing):
-/// reported like clap's own usage errors, with exit status 2 (SPEC §4).
+/// reported like clap's own usage errors, with exit status 2 (docs/reference.md §3).
 #[derive(Debug)]
 pub struct UsageError(pub String);
 
@@ -139,7 +139,7 @@ pub const DEFAULT_METHOD: &str = "refined";
 #[derive(clap::Args, Debug, Clone)]
 pub struct TrackingArgs {
     /// Gains: paper, paper-isotropic, paper-experiment, paper-experiment-isotropic, or
-    /// a calibration file (TOML, SPEC §5.2).
+    /// a calibration file (TOML, docs/reference.md §4.3).
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
     /// Hemisphere of the sensor: +x -x +y -y +z -z (any case, + optional), auto

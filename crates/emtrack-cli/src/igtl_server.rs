@@ -1,4 +1,4 @@
-//! The OpenIGTLink server (SPEC §6): every pose to every connected client as a
+//! The OpenIGTLink server (docs/reference.md §5): every pose to every connected client as a
 //! `TRANSFORM`, without ever blocking the pose source.
 //!
 //! Threads and `std::net` only:
@@ -231,7 +231,7 @@ fn is_disconnect(e: &std::io::Error) -> bool {
 /// translation `1000·p` (millimetres).
 ///
 /// # Reference
-/// SPEC §2 and §6; OpenIGTLink `transform.md` (column order, millimetres).
+/// docs/reference.md §1 and §6; OpenIGTLink `transform.md` (column order, millimetres).
 pub fn transform_of(pose: &Pose) -> Transform {
     let attitude = pose.transmitter_from_sensor();
     let m = attitude.matrix();
@@ -248,7 +248,7 @@ pub fn transform_of(pose: &Pose) -> Transform {
 /// protocol's order `ox, oy, oz, w`.
 ///
 /// # Reference
-/// SPEC §2; OpenIGTLink `position.md`.
+/// docs/reference.md §1; OpenIGTLink `position.md`.
 pub fn position_of(pose: &Pose) -> Position {
     let [w, x, y, z] = pose.quat_wxyz();
     let p = pose.position_m * 1000.0;

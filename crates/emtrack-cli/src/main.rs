@@ -1,4 +1,4 @@
-//! `emtrack`: the command line of the emtrack electromagnetic tracker (SPEC §4).
+//! `emtrack`: the command line of the emtrack electromagnetic tracker (docs/reference.md §3).
 //!
 //! A thin binary over `emtrack-core` and `emtrack-io`: parse arguments, run one
 //! command, print the error chain once, and exit 0 (success), 1 (runtime failure) or

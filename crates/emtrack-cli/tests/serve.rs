@@ -1,4 +1,4 @@
-//! `emtrack serve` end to end on loopback (SPEC §6): a load test with several clients
+//! `emtrack serve` end to end on loopback (docs/reference.md §5): a load test with several clients
 //! (CRC-checking readers, a silent one, one sending garbage, one sending unknown
 //! messages and a query) under attack (oversize headers, never-reading sockets, partial
 //! headers, churn, half-closes), with the delivered rate measured; and the command's

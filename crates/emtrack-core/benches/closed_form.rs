@@ -1,4 +1,4 @@
-//! Criterion benchmarks of the solvers (SPEC §7: closed-form pose with the
+//! Criterion benchmarks of the solvers (docs/reference.md §6: closed-form pose with the
 //! orthonormalized attitude ≤ 150 ns, refined pose ≤ 1.5 µs).
 
 use criterion::{Criterion, criterion_group, criterion_main};

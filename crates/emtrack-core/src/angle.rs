@@ -2,7 +2,7 @@
 
 use core::f64::consts::PI;
 
-/// Wraps an angle into `(−π, π]`, the range SPEC §2 fixes for `α`, `ψ` and `φ`.
+/// Wraps an angle into `(−π, π]`, the range docs/reference.md §1 fixes for `α`, `ψ` and `φ`.
 pub fn wrap_pi(angle_rad: f64) -> f64 {
     if angle_rad > -PI && angle_rad <= PI {
         return angle_rad;

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Vector3};
 use crate::GainError;
 
 /// Per coil-pair gains, `G[r][t]`: rows receiver x, y, z; columns transmitter x, y, z
-/// (SPEC §2). Every element is finite and non-zero.
+/// (docs/reference.md §1). Every element is finite and non-zero.
 ///
 /// The paper's model is rank one, `G = K Cᵀ` ([`GainMatrix::from_factors`]), but any full
 /// 3×3 matrix is allowed: a real instrument's cross-coupling gains need not factor.
@@ -36,7 +36,7 @@ pub const PAPER_EXPERIMENT_ROWS: [[f64; 3]; 3] = [
 /// The paper's Table 3 isotropic parameter.
 pub const PAPER_EXPERIMENT_ISOTROPIC: f64 = 321.0;
 
-/// Names accepted by [`GainMatrix::named`] (SPEC §3).
+/// Names accepted by [`GainMatrix::named`] (docs/reference.md §2).
 pub const NAMED_SETS: [&str; 4] = [
     "paper",
     "paper-isotropic",
@@ -90,7 +90,7 @@ impl GainMatrix {
         Self::new(receiver_k * transmitter_c.transpose())
     }
 
-    /// A named set of SPEC §3: `paper` (Table 1), `paper-isotropic` (362.36),
+    /// A named set of docs/reference.md §2: `paper` (Table 1), `paper-isotropic` (362.36),
     /// `paper-experiment` (Table 3), `paper-experiment-isotropic` (321).
     pub fn named(name: &str) -> Option<Self> {
         let m = match name {

@@ -2,7 +2,7 @@
 
 use nalgebra::{Unit, Vector3};
 
-/// A unit vector `h`; the reported position satisfies `p·h ≥ 0` (SPEC §2).
+/// A unit vector `h`; the reported position satisfies `p·h ≥ 0` (docs/reference.md §1).
 ///
 /// A dipole field cannot tell `p` from `−p` (`M = I − 3uuᵀ` is even in `u`), so every
 /// tracker has to be told which half-space the sensor lives in. Orientation is not

@@ -5,7 +5,7 @@
 //! location and orientation solver.
 //!
 //! Everything here follows *the paper* ("Study on Six Degree-of-Freedom Electromagnetic
-//! Tracking System", Yin, Wang, Shen, Yang) with the conventions of emtrack's SPEC §2:
+//! Tracking System", Yin, Wang, Shen, Yang) with the conventions of emtrack's docs/reference.md §1:
 //!
 //! * `S[r][t]` is the amplitude on receiver axis `r` while transmitter axis `t` is driven;
 //! * `S = −G ∘ (P·M)/R³` with `M = I − 3uuᵀ` and `G[r][t] = K_r C_t` (eq. 1–6);

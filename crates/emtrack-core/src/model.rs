@@ -26,7 +26,7 @@ pub fn coupling_matrix(pose: &Pose) -> Matrix3<f64> {
 }
 
 /// The signal matrix of a pose: `S = −G ∘ (P·M)/R³`, `S[r][t]` receiver `r`,
-/// transmitter `t` (SPEC §2).
+/// transmitter `t` (docs/reference.md §1).
 ///
 /// # Reference
 /// The paper, eq. 6.
@@ -34,7 +34,7 @@ pub fn signal_matrix(gains: &GainMatrix, pose: &Pose) -> Matrix3<f64> {
     gains.matrix().component_mul(&coupling_matrix(pose))
 }
 
-/// The relative model misfit `‖S − Ŝ(pose)‖_F / ‖S‖_F` (SPEC §5.1 `"residual"`).
+/// The relative model misfit `‖S − Ŝ(pose)‖_F / ‖S‖_F` (docs/reference.md §4.2 `"residual"`).
 pub fn relative_residual(s: &Matrix3<f64>, gains: &GainMatrix, pose: &Pose) -> f64 {
     (s - signal_matrix(gains, pose)).norm() / s.norm()
 }

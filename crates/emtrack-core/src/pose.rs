@@ -1,5 +1,5 @@
 //! Pose types and their conversions: spherical ↔ Cartesian position, Euler angles ↔
-//! orientation matrix `P` ↔ attitude quaternion (SPEC §2).
+//! orientation matrix `P` ↔ attitude quaternion (docs/reference.md §1).
 
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
@@ -9,7 +9,7 @@ use crate::angle::{atan2_wrapped, deg, to_deg};
 /// `β` (the polar angle from +z), so that `p = R·(sinβ cosα, sinβ sinα, cosβ)`.
 ///
 /// # Reference
-/// The paper, eq. 6 (vector `N`); SPEC §2.
+/// The paper, eq. 6 (vector `N`); docs/reference.md §1.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SphericalPosition {
     /// `R` in metres.
@@ -72,7 +72,7 @@ impl SphericalPosition {
 /// written as the paper's matrix (first row `cosψ cosθ, sinψ cosθ, −sinθ`).
 ///
 /// # Reference
-/// The paper, eq. 6 (matrix `P`) and eq. 17; SPEC §2.
+/// The paper, eq. 6 (matrix `P`) and eq. 17; docs/reference.md §1.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EulerAngles {
     /// `ψ` in radians, `(−π, π]`.
@@ -126,7 +126,7 @@ impl EulerAngles {
         ))
     }
 
-    /// The angles of a rotation `P`, with `atan2` (SPEC §2; the paper's eq. 17 uses
+    /// The angles of a rotation `P`, with `atan2` (docs/reference.md §1; the paper's eq. 17 uses
     /// `tan⁻¹` and `sin⁻¹`, which lose quadrants).
     ///
     /// `θ = atan2(−P₁₃, √(P₁₁² + P₁₂²))`, `ψ = atan2(P₁₂, P₁₁)`. The roll is taken from the
@@ -210,7 +210,7 @@ impl Pose {
         }
     }
 
-    /// The attitude quaternion as `[w, x, y, z]` (SPEC §2).
+    /// The attitude quaternion as `[w, x, y, z]` (docs/reference.md §1).
     pub fn quat_wxyz(&self) -> [f64; 4] {
         let q = self.attitude_quaternion();
         [q.w, q.i, q.j, q.k]

@@ -25,7 +25,7 @@ pub struct Uncertainty {
     pub attitude_std_rad: [f64; 3],
 }
 
-/// How the hemisphere is chosen along a stream (SPEC §2).
+/// How the hemisphere is chosen along a stream (docs/reference.md §1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum HemisphereMode {
     /// Always the same half-space.
@@ -121,7 +121,7 @@ pub const MIN_DISTANCE_M: f64 = 1e-4;
 /// noise within metres; a larger result says the signals and the gains disagree.
 pub const MAX_DISTANCE_M: f64 = 1e3;
 
-/// Checks that a solved record is finite and physical (SPEC §4: an out-of-range record is
+/// Checks that a solved record is finite and physical (docs/reference.md §3: an out-of-range record is
 /// an error record), so every front end (solve, track, serve) refuses the same records.
 fn validate(
     pose: &Pose,

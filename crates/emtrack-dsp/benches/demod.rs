@@ -1,4 +1,4 @@
-//! Criterion benchmark of demodulation (SPEC §7: ≥ 300 M channel-samples per second,
+//! Criterion benchmark of demodulation (docs/reference.md §6: ≥ 300 M channel-samples per second,
 //! one thread): 64 frames of the default framing (100 kHz, 10 kHz carrier, 200-sample
 //! slots), three channels, float32 samples with noise and hum; per frame the six
 //! dot products of each slot, the common phase, the sign and the clip check.

@@ -147,7 +147,7 @@ impl Demodulator {
     /// # Reference
     /// Least-squares sinusoid fitting (IEEE Std 1057, four-parameter fit with a known
     /// frequency) with polynomial detrending; Frisch–Waugh–Lovell for the partialled-out
-    /// regressors. SPEC §5.3 for the framing.
+    /// regressors. docs/reference.md §4.7 for the framing.
     pub fn new(framing: Framing, detector: Detector) -> Result<Self, ConfigError> {
         framing.validate()?;
         let l = framing.window_samples();
@@ -437,7 +437,7 @@ fn wrap_pi(a: f64) -> f64 {
 ///
 /// # Reference
 /// Principal component (orthogonal regression) of a 2-D point set through the origin;
-/// SPEC §5.3 for the signal form.
+/// docs/reference.md §4.7 for the signal form.
 pub fn common_phase(i: &Matrix3<f64>, q: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
     let sxx = i.iter().map(|v| v * v).sum::<f64>();
     let syy = q.iter().map(|v| v * v).sum::<f64>();
@@ -454,7 +454,7 @@ pub fn common_phase(i: &Matrix3<f64>, q: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
 /// and whether it was negated.
 ///
 /// # Reference
-/// The paper, eq. 6; SPEC §5.3 (a sign flip of `S` shows up as `det P = −1`).
+/// The paper, eq. 6; docs/reference.md §4.7 (a sign flip of `S` shows up as `det P = −1`).
 pub fn resolve_sign(s: &Matrix3<f64>, gains_reciprocal: &Matrix3<f64>) -> (Matrix3<f64>, bool) {
     let f = s.component_mul(gains_reciprocal);
     if f.determinant() < 0.0 {

@@ -1,4 +1,4 @@
-//! The transmitter drive (SPEC §8 "Excitation"): one channel per transmitter coil, one
+//! The transmitter drive (docs/reference.md §4.9): one channel per transmitter coil, one
 //! carrier at the same phase for every coil, three sequential excitation states per
 //! frame (the paper's "three sequential excitation states"), optionally a fourth idle
 //! state with every coil off, and raised-cosine ramps at the state edges.

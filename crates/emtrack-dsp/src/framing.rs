@@ -1,4 +1,4 @@
-//! Time-division framing of a capture (SPEC §5.3) and its validation.
+//! Time-division framing of a capture (docs/reference.md §4.7) and its validation.
 
 /// Why a framing or detector configuration was refused.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
@@ -73,7 +73,7 @@ pub enum ConfigError {
 /// representable.
 pub const MAX_SLOT_SAMPLES: usize = 1 << 24;
 
-/// How a capture is cut into frames (SPEC §5.3): a frame is three slots (transmitter
+/// How a capture is cut into frames (docs/reference.md §4.7): a frame is three slots (transmitter
 /// x, y, z), each `slot_samples` long, starting `frame_offset_samples` into the
 /// capture; the first `settle_samples` of each slot are transient and not used.
 ///

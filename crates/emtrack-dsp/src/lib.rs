@@ -1,6 +1,6 @@
 //! # emtrack-dsp
 //!
-//! The signal chain of emtrack (SPEC §5.3), `no_std` (with `alloc` for the detector's
+//! The signal chain of emtrack (docs/reference.md §4.7), `no_std` (with `alloc` for the detector's
 //! precomputed weights): raw receiver samples of a time-division capture in, signal
 //! matrices out.
 //!

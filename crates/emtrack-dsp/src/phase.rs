@@ -181,7 +181,7 @@ impl Demodulator {
 ///
 /// # Reference
 /// Ratiometric (reference-normalized) synchronous detection, e.g. Meade, "Lock-in
-/// amplifiers: principles and applications" (1983), ch. 2; SPEC §8.
+/// amplifiers: principles and applications" (1983), ch. 2; docs/reference.md §4.3.
 pub fn normalized(
     iq: &IqFrame,
     correction: &PhaseCorrection,

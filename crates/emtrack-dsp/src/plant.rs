@@ -26,7 +26,7 @@ use crate::{Excitation, Gaussian};
 ///
 /// # Reference
 /// The paper, eq. 1–2 (the gain of a coil pair is proportional to the current) and §2
-/// (sequential excitation); SPEC §5.3 for the capture it produces.
+/// (sequential excitation); docs/reference.md §4.7 for the capture it produces.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Plant {
     /// The drive.

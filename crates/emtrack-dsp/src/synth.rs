@@ -1,4 +1,4 @@
-//! Synthetic captures: what the receiver of the paper's hardware records (SPEC §5.3),
+//! Synthetic captures: what the receiver of the paper's hardware records (docs/reference.md §4.7),
 //! with noise, mains hum, drift, a settle transient and an arbitrary carrier phase.
 
 use alloc::vec::Vec;
@@ -52,7 +52,7 @@ impl Gaussian {
 }
 
 /// What besides the carrier the synthetic receiver records, in sample units (the
-/// signal-matrix units, SPEC §2).
+/// signal-matrix units, docs/reference.md §1).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Impairments {
     /// Carrier phase `φ0`, radians (unknown to the tracker).

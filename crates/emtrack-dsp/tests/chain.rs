@@ -1,4 +1,4 @@
-//! The signal chain against SPEC §5.3: synthetic frames → demodulator → signal matrix
+//! The signal chain against docs/reference.md §4.7: synthetic frames → demodulator → signal matrix
 //! (→ pose through the core tracker).
 
 use emtrack_core::{

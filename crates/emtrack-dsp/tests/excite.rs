@@ -1,4 +1,4 @@
-//! The drive of `emtrack excite` against its documented waveform (SPEC §8).
+//! The drive of `emtrack excite` against its documented waveform (docs/reference.md §4.9).
 
 use std::f64::consts::{PI, TAU};
 

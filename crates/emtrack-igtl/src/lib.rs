@@ -1,6 +1,6 @@
 //! # emtrack-igtl
 //!
-//! OpenIGTLink encoding and decoding with no I/O, for emtrack's pose stream (SPEC §6).
+//! OpenIGTLink encoding and decoding with no I/O, for emtrack's pose stream (docs/reference.md §5).
 //!
 //! * the 58-byte big-endian message header ([`Header`]): header version, type name,
 //!   device name, timestamp (seconds + 2⁻³² fractions, [`Timestamp`]), body size and the

@@ -1,4 +1,4 @@
-//! The textual forms of gains and hemispheres on the command line (SPEC §4).
+//! The textual forms of gains and hemispheres on the command line (docs/reference.md §3).
 
 use std::path::{Path, PathBuf};
 
@@ -6,12 +6,12 @@ use emtrack_core::{GainMatrix, Hemisphere, HemisphereMode, gains::NAMED_SETS, na
 
 use crate::{CalibrationError, CalibrationFile};
 
-/// Where gains come from: a named set of SPEC §3 or a calibration file.
+/// Where gains come from: a named set of docs/reference.md §2 or a calibration file.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum GainSource {
     /// `paper`, `paper-isotropic`, `paper-experiment`, `paper-experiment-isotropic`.
     Named(String),
-    /// A calibration file (SPEC §5.2).
+    /// A calibration file (docs/reference.md §4.3).
     File(PathBuf),
 }
 

@@ -1,4 +1,4 @@
-//! Calibration files (SPEC §5.2): TOML with `gains` (`G[r][t]`, rows receiver) and an
+//! Calibration files (docs/reference.md §4.3): TOML with `gains` (`G[r][t]`, rows receiver) and an
 //! optional `transmitter_offset_m`; any further keys are kept.
 
 use std::path::Path;
@@ -102,7 +102,7 @@ impl CalibrationFile {
     }
 
     /// The phase calibration (`receiver_phase_deg = [3]`, `transmitter_phase_deg =
-    /// [3]`, degrees; SPEC §8), if the file has one: each key is optional (absent =
+    /// [3]`, degrees; docs/reference.md §4.3), if the file has one: each key is optional (absent =
     /// zeros) and must hold exactly three finite numbers.
     pub fn phases_deg(&self, name: &str) -> Result<Option<[[f64; 3]; 2]>, CalibrationError> {
         let key = |k: &str| -> Result<Option<[f64; 3]>, CalibrationError> {
@@ -224,7 +224,7 @@ pub fn rfc3339_utc(time: std::time::SystemTime) -> String {
 mod tests {
     use super::*;
 
-    const SPEC_EXAMPLE: &str = r#"
+    const REFERENCE_EXAMPLE: &str = r#"
 gains = [[299.76, 356.78, 400.54], [308.91, 367.66, 412.76], [316.12, 376.25, 422.40]]
 transmitter_offset_m = [0.0, 0.0, 0.0]   # optional: transmitter centre in the lab frame
 method = "three-point"
@@ -232,7 +232,7 @@ method = "three-point"
 
     #[test]
     fn reads_the_spec_example_and_keeps_extra_keys() {
-        let c = CalibrationFile::from_toml_str(SPEC_EXAMPLE, "cal.toml").unwrap();
+        let c = CalibrationFile::from_toml_str(REFERENCE_EXAMPLE, "cal.toml").unwrap();
         assert_eq!(c.gains, GainMatrix::paper_simulation());
         assert_eq!(c.transmitter_offset_m, Some([0.0; 3]));
         assert_eq!(c.extra["method"].as_str(), Some("three-point"));

@@ -1,6 +1,6 @@
 //! # emtrack-io
 //!
-//! emtrack's file formats (SPEC §5): signal-matrix records in, pose records out,
+//! emtrack's file formats (docs/reference.md §4): signal-matrix records in, pose records out,
 //! calibration files, and the textual forms of gains and hemispheres used on the
 //! command line.
 //!

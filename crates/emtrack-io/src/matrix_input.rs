@@ -1,8 +1,8 @@
-//! Signal-matrix records (SPEC §5.1): nine numbers row-major per line, separated by
+//! Signal-matrix records (docs/reference.md §4.2): nine numbers row-major per line, separated by
 //! commas and/or blanks, or a JSON object `{"s": [[…],[…],[…]]}`; blank lines and `#`
 //! comments are skipped.
 //!
-//! Beyond the SPEC: a leading UTF-8 byte order mark is dropped; the first line that
+//! Beyond the basic format: a leading UTF-8 byte order mark is dropped; the first line that
 //! holds anything may be a header (every field a name such as `s00` or `r_m`, none a
 //! number: a spreadsheet's or our own CSV header), which is skipped; an empty field
 //! (`1,,2`) is an error, not skipped; a line is at most
@@ -134,7 +134,7 @@ pub fn is_header(content: &str) -> bool {
 /// Parses one line: `Ok(None)` for blank and comment lines, `Ok(Some(S))` for a record.
 ///
 /// Numbers are Rust's `f64` syntax, so `nan` and `inf` parse: they are records, and the
-/// solver reports them as degenerate (SPEC §4), rather than malformed lines. Anything
+/// solver reports them as degenerate (docs/reference.md §3), rather than malformed lines. Anything
 /// after a `#` is a comment. JSON objects may carry further keys besides `"s"`. An
 /// empty field between commas is an error.
 pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {

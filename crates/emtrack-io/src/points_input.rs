@@ -2,7 +2,7 @@
 //! `{"position_m": [x, y, z], "quat_wxyz": [w, x, y, z], "s": [[…], […], […]]}`,
 //! the sensor's pose in the transmitter frame (or lab frame, when the transmitter
 //! offset is fitted) and the matrix measured there. `quat_wxyz` is the attitude `Pᵀ`
-//! (sensor → transmitter, SPEC §2). Blank lines and `#` comments are skipped; further
+//! (sensor → transmitter, docs/reference.md §1). Blank lines and `#` comments are skipped; further
 //! keys are allowed.
 
 use std::io::BufRead;

@@ -1,4 +1,4 @@
-//! Pose records (SPEC §5.1): JSON lines or CSV with a header, one record per input
+//! Pose records (docs/reference.md §4.2): JSON lines or CSV with a header, one record per input
 //! record, an `"error"` field where a record could not be solved.
 
 use std::io::Write;
@@ -46,7 +46,7 @@ pub struct PoseRecord {
     pub quadrature: Option<f64>,
 }
 
-/// The pose fields of SPEC §5.1, angles in degrees, lengths in metres.
+/// The pose fields of docs/reference.md §4.2, angles in degrees, lengths in metres.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
 pub struct PoseFields {
     /// `R`.

@@ -1,6 +1,6 @@
 //! Stage records and the stage section of a coil file.
 //!
-//! **Records** (JSON lines, SPEC §8; extra keys ignored):
+//! **Records** (JSON lines, docs/reference.md §4.11; extra keys ignored):
 //! `{"stage_from_mover": {"position_m": [x,y,z], "quat_wxyz": [w,x,y,z]}, "s": [[…]×3],
 //! "s_quadrature"?: [[…]×3], "s_lr"?: [[…]×3], "file"?: NAME, "line"?: N}` — the mover's
 //! pose in the stage frame (`x_stage = R·x_mover + t`) and the signals measured there.

@@ -1,4 +1,4 @@
-//! `emtrack bench`: in-process throughput figures (SPEC §7), median over repeated
+//! `emtrack bench`: in-process throughput figures (docs/reference.md §6), median over repeated
 //! batches on one thread.
 
 use std::hint::black_box;

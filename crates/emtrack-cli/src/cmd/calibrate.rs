@@ -113,10 +113,10 @@ pub struct ThreePointArgs {
     /// still determine every gain, and with this flag the least-squares fit uses them.
     #[arg(long)]
     pub allow_zero_dx: bool,
-    /// Input: three signal matrices (SPEC §5.1), or - for standard input.
+    /// Input: three signal matrices (docs/reference.md §4.1), or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
-    /// Calibration file to write (TOML, SPEC §5.2), or - for standard output (the
+    /// Calibration file to write (TOML, docs/reference.md §4.3), or - for standard output (the
     /// summary then goes to stderr). A regular file is replaced atomically; a symbolic
     /// link's target is written; a device or a named pipe is written in place.
     #[arg(long, short, value_name = "FILE|-")]

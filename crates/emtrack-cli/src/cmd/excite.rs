@@ -1,4 +1,4 @@
-//! `emtrack excite`: the transmitter drive (SPEC §8 "Excitation").
+//! `emtrack excite`: the transmitter drive (docs/reference.md §4.9).
 
 use std::io::Write;
 use std::path::PathBuf;

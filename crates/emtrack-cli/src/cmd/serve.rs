@@ -1,4 +1,4 @@
-//! `emtrack serve`: stream poses over OpenIGTLink (SPEC §6).
+//! `emtrack serve`: stream poses over OpenIGTLink (docs/reference.md §5).
 
 use std::fs::File;
 use std::io::BufReader;

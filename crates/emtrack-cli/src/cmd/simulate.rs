@@ -21,7 +21,7 @@ use crate::sim::{Noise, demo_pose};
 /// or, without --pose, of the built-in trajectory (a figure-eight in front of the
 /// transmitter), with optional Gaussian measurement noise.
 ///
-/// With --capture, writes instead the raw receiver samples of those poses (SPEC §5.3),
+/// With --capture, writes instead the raw receiver samples of those poses (docs/reference.md §4.7),
 /// one frame per pose, the input of `track`: a WAV file (32-bit float, or 16-bit PCM
 /// with --pcm16), or raw interleaved little-endian f32 with --raw-f32 (`-` for stdout).
 /// Samples are in signal units (S as volts): in slot t channel r carries

@@ -1,4 +1,4 @@
-//! `emtrack solve`: poses from signal matrices (SPEC §4, §5.1).
+//! `emtrack solve`: poses from signal matrices (docs/reference.md §3, §5.1).
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;

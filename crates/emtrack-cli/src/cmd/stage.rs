@@ -1,5 +1,5 @@
 //! `emtrack calibrate stage`: the coils and both frames of a motion stage or robot, from
-//! its records (SPEC §8), and `calibrate simulate-stage`, a synthetic stage data set.
+//! its records (docs/reference.md §4.11), and `calibrate simulate-stage`, a synthetic stage data set.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};

@@ -1,4 +1,4 @@
-//! `emtrack track`: poses from raw receiver samples (SPEC §4, §5.3).
+//! `emtrack track`: poses from raw receiver samples (docs/reference.md §3, §5.3).
 
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
@@ -178,7 +178,7 @@ pub struct Frame {
     pub z: Option<[[Complex<f64>; 3]; 3]>,
 }
 
-/// A demodulated frame (`track --emit matrices`, SPEC §8).
+/// A demodulated frame (`track --emit matrices`, docs/reference.md §4.8).
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct MatrixRecord {
     /// Frame number.

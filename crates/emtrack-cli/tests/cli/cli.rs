@@ -1,4 +1,4 @@
-//! End-to-end tests of the `emtrack` binary against SPEC §4–5.
+//! End-to-end tests of the `emtrack` binary against docs/reference.md §3–5.
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Output, Stdio};

@@ -1,5 +1,5 @@
 //! End-to-end tests of `emtrack simulate --capture` and `emtrack track` (issue 4,
-//! SPEC §5.3).
+//! docs/reference.md §4.7).
 
 use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;

@@ -4,7 +4,7 @@
 Usage: pyigtl_client.py PATH/TO/emtrack
 
 The expected transform is computed here, independently of emtrack, from the pose
-(R, alpha, beta, psi, theta, phi) with SPEC section 2's conventions:
+(R, alpha, beta, psi, theta, phi) with the conventions of docs/reference.md §1:
 p = R (sin b cos a, sin b sin a, cos b), P = Rx(phi) Ry(theta) Rz(psi) written as the
 paper's matrix, S = -G o (P M) / R^3 with M = I - 3 u u^T and the paper's Table 1 gains.
 The OpenIGTLink TRANSFORM must carry [P^T | 1000 p] (millimetres).

@@ -47,7 +47,7 @@ impl GainModel {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Weighting {
     /// Each matrix's residuals divided by its largest `|S|` element: optimal for noise
-    /// proportional to the signal level (SPEC's `--noise P%`). Residuals are relative.
+    /// proportional to the signal level (`--matrix-noise P%`). Residuals are relative.
     #[default]
     Relative,
     /// All residuals alike: optimal for a constant noise floor. Residuals in signal units.

@@ -69,7 +69,7 @@ impl ClosedForm {
         }
     }
 
-    /// The pose of the sensor from a signal matrix `s` (`S[r][t]`, SPEC §2).
+    /// The pose of the sensor from a signal matrix `s` (`S[r][t]`, docs/reference.md §1).
     ///
     /// 1. `F = S ⊘ G = −P·M/R³` and `Y = FᵀF = M²/R⁶` (eq. 7–8). `F` is first divided
     ///    by its largest element so that no product over- or underflows.

@@ -1,5 +1,5 @@
 //! Noise-free round trips of the model and the closed-form solver over dense grids,
-//! including the awkward angles (SPEC §7: position and attitude back to 1e-9).
+//! including the awkward angles (docs/reference.md §6: position and attitude back to 1e-9).
 
 use emtrack_core::{
     ClosedForm, EulerAngles, GainMatrix, Hemisphere, Pose, SphericalPosition, closed_form,
