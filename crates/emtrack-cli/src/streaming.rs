@@ -347,10 +347,12 @@ fn read_capture(
     let mut base_s = 0.0;
     loop {
         let mut last_s = None;
+        let mut posed_this_pass = false;
         loop {
             match poses.next_frame() {
                 Ok(Some(mut frame)) => {
                     last_s = Some(frame.t_s);
+                    posed_this_pass |= frame.pose.is_some();
                     frame.t_s += base_s;
                     if frames.send(Ok(frame)).is_err() {
                         return;
@@ -367,6 +369,15 @@ fn read_capture(
         let Some(last_s) = last_s.filter(|_| repeat) else {
             return;
         };
+        // So would replaying a capture none of whose frames gave a pose: it would
+        // stream nothing for ever.
+        if !posed_this_pass {
+            let _ = frames.send(Err(anyhow::anyhow!(
+                "{}: --loop: no frame of the capture gave a pose (see the first errors above)",
+                path.display()
+            )));
+            return;
+        }
         base_s += last_s + period_s;
         poses = match CapturePoses::open(path, options, tracking) {
             Ok(p) => p,

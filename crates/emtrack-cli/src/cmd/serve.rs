@@ -217,6 +217,7 @@ fn stream_demo(args: &Args, mut tracker: Tracker, stream: &mut PoseStream) -> an
     let n = args.demo_poses;
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut skipped = Skipped { n: 0 };
+    let mut streamed_this_loop = false;
     for k in 0u64.. {
         if stream.done() {
             break;
@@ -225,8 +226,21 @@ fn stream_demo(args: &Args, mut tracker: Tracker, stream: &mut PoseStream) -> an
         let s = simulate(&hardware, &truth, args.noise, &mut rng);
         let Some(t_s) = stream.due(None) else { break };
         match tracker.solve(&s) {
-            Ok(solved) => stream.publish(&solved.pose, t_s),
+            Ok(solved) => {
+                stream.publish(&solved.pose, t_s);
+                streamed_this_loop = true;
+            }
             Err(e) => skipped.report("demo", k + 1, &e),
+        }
+        // A loop without a pose would stream nothing for ever (e.g. --gains far from
+        // the simulated hardware): an error, not a silent hang.
+        if k % n == n - 1 {
+            if !streamed_this_loop {
+                anyhow::bail!(
+                    "demo: none of the {n} poses of the trajectory could be solved with these gains (see the first errors above)"
+                );
+            }
+            streamed_this_loop = false;
         }
     }
     Ok(())
@@ -241,6 +255,7 @@ fn stream_file(
     let path = args.input.as_ref().expect("a file source has a path");
     let mut skipped = Skipped { n: 0 };
     loop {
+        let mut streamed_this_pass = false;
         for item in records {
             if stream.done() {
                 return Ok(());
@@ -250,12 +265,22 @@ fn stream_file(
                 return Ok(());
             };
             match tracker.solve(&s) {
-                Ok(solved) => stream.publish(&solved.pose, t_s),
+                Ok(solved) => {
+                    stream.publish(&solved.pose, t_s);
+                    streamed_this_pass = true;
+                }
                 Err(e) => skipped.report(&path.display().to_string(), line, &e),
             }
         }
         if !args.repeat || stream.done() {
             return Ok(());
+        }
+        // Replaying a file without a single pose would stream nothing for ever.
+        if !streamed_this_pass {
+            anyhow::bail!(
+                "{}: --loop: no record of the file could be solved (see the first errors above)",
+                path.display()
+            );
         }
         records = match open_records(path)? {
             Some(records) => records,

@@ -263,9 +263,18 @@ fn model_signals(
     model: &CoilModel,
     pose: &Pose,
 ) -> anyhow::Result<emtrack_core::nalgebra::Matrix3<f64>> {
-    let mut s = model
-        .signals(pose)
-        .context("the simulated pose lies on a coil")?;
+    let Some(mut s) = model.signals(pose) else {
+        // Not finite: either the sensor sits on a coil (a characterized coil's
+        // singularity, or R = 0), or the gains are so large that the field overflows.
+        let largest_gain = model.gains().matrix().amax();
+        let r_m = pose.position_m.norm();
+        if r_m > 0.0 && model.is_ideal() || !largest_gain.is_finite() {
+            bail!(
+                "the simulated signals are not finite: gains up to {largest_gain:e} overflow at R = {r_m} m"
+            );
+        }
+        bail!("the simulated pose lies on a coil");
+    };
     for sphere in &args.sphere {
         s += sphere
             .scattered_signals(model, pose)

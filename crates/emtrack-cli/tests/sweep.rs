@@ -1,0 +1,216 @@
+//! Regressions from the hostile-input acceptance sweep of issue 10
+//! (`scripts/hostile_sweep.py`), one test per defect it found, and the sweep itself
+//! (quick form) as an ignored test: `cargo test -p emtrack --test sweep -- --ignored`.
+
+use std::path::PathBuf;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::{emtrack, run};
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn dir() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("emtrack-sweep-test-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn write(name: &str, text: impl AsRef<[u8]>) -> String {
+    let p = dir().join(name);
+    std::fs::write(&p, text).unwrap();
+    p.display().to_string()
+}
+
+/// Runs `emtrack ARGS` (stdin empty) and kills it after `timeout`: `None` if it had to.
+fn run_with_timeout(args: &[&str], timeout: Duration) -> Option<Output> {
+    let mut child = emtrack()
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + timeout;
+    while child.try_wait().unwrap().is_none() {
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Some(child.wait_with_output().unwrap())
+}
+
+const HUGE_GAINS: &str =
+    "gains = [[1e308, 1e308, 1e308], [1e308, 1e308, 1e308], [1e308, 1e308, 1e308]]\n";
+const TINY_GAINS: &str =
+    "gains = [[1e-308, 1e-308, 1e-308], [1e-308, 1e-308, 1e-308], [1e-308, 1e-308, 1e-308]]\n";
+
+/// `serve --gains G` with gains far from the demo's simulated hardware solved no demo
+/// pose, skipped them all and looped for ever (even with `--count`): a silent hang.
+#[test]
+fn issue10_sweep_serve_demo_with_unsolvable_gains_fails_instead_of_hanging() {
+    for (name, text) in [("huge.toml", HUGE_GAINS), ("tiny.toml", TINY_GAINS)] {
+        let gains = write(name, text);
+        for rate in ["0", "1000"] {
+            let args = [
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--rate-hz",
+                rate,
+                "--count",
+                "3",
+                "--demo-poses",
+                "50",
+                "--gains",
+                &gains,
+            ];
+            let o = run_with_timeout(&args, Duration::from_secs(30))
+                .unwrap_or_else(|| panic!("serve {args:?} hung"));
+            assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+            let err = stderr(&o);
+            assert!(
+                err.contains("none of the 50 poses of the trajectory could be solved"),
+                "{err}"
+            );
+        }
+    }
+}
+
+/// `serve --input FILE --loop` and `serve --capture FILE --loop` where no record gives
+/// a pose replayed the file for ever, streaming nothing (and spinning at --rate-hz 0).
+#[test]
+fn issue10_sweep_serve_loop_without_any_pose_fails_instead_of_spinning() {
+    let zeros = write("zeros.txt", "0 0 0 0 0 0 0 0 0\n1 1 1 1 1 1 1 1 1\n");
+    let o = run_with_timeout(
+        &[
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--rate-hz",
+            "0",
+            "--input",
+            &zeros,
+            "--loop",
+        ],
+        Duration::from_secs(30),
+    )
+    .expect("serve --input --loop hung");
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--loop: no record of the file could be solved"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A WAV of silence: every frame is an all-zero matrix.
+    let samples = 600 * 3 * 5;
+    let mut wav = Vec::new();
+    wav.extend_from_slice(b"RIFF");
+    wav.extend_from_slice(&(36 + 4 * samples as u32).to_le_bytes());
+    wav.extend_from_slice(b"WAVEfmt ");
+    for v in [16u32] {
+        wav.extend_from_slice(&v.to_le_bytes());
+    }
+    wav.extend_from_slice(&3u16.to_le_bytes()); // IEEE float
+    wav.extend_from_slice(&3u16.to_le_bytes()); // channels
+    wav.extend_from_slice(&100_000u32.to_le_bytes());
+    wav.extend_from_slice(&1_200_000u32.to_le_bytes());
+    wav.extend_from_slice(&12u16.to_le_bytes());
+    wav.extend_from_slice(&32u16.to_le_bytes());
+    wav.extend_from_slice(b"data");
+    wav.extend_from_slice(&(4 * samples as u32).to_le_bytes());
+    wav.resize(wav.len() + 4 * samples, 0);
+    let silence = write("silence.wav", wav);
+    for rate in ["0", "10000"] {
+        let o = run_with_timeout(
+            &[
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--rate-hz",
+                rate,
+                "--capture",
+                &silence,
+                "--loop",
+            ],
+            Duration::from_secs(30),
+        )
+        .expect("serve --capture --loop hung");
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        assert!(
+            stderr(&o).contains("--loop: no frame of the capture gave a pose"),
+            "{}",
+            stderr(&o)
+        );
+    }
+    // A loop with poses still plays until --count.
+    let good = run(&["simulate", "--count", "2"], b"");
+    let good = write("good.txt", good.stdout);
+    let o = run_with_timeout(
+        &[
+            "serve",
+            "--listen",
+            "127.0.0.1:0",
+            "--rate-hz",
+            "0",
+            "--input",
+            &good,
+            "--loop",
+            "--count",
+            "7",
+        ],
+        Duration::from_secs(30),
+    )
+    .expect("serve --loop --count hung");
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("stopped: 7 poses"), "{}", stderr(&o));
+}
+
+/// `simulate --gains G` whose signals overflow said "the simulated pose lies on a
+/// coil": name the gains instead.
+#[test]
+fn issue10_sweep_simulate_overflowing_gains_names_the_gains_not_a_coil() {
+    let gains = write("huge-sim.toml", HUGE_GAINS);
+    for args in [
+        vec!["simulate", "--gains", &gains],
+        vec![
+            "simulate",
+            "--gains",
+            &gains,
+            "--pose",
+            "0.3,30,45,10,30,45",
+        ],
+    ] {
+        let o = run(&args, b"");
+        assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+        let err = stderr(&o);
+        assert!(!err.contains("lies on a coil"), "{err}");
+        assert!(err.contains("not finite") && err.contains("1e308"), "{err}");
+    }
+}
+
+/// The sweep itself, quick form (a few minutes; the multi-GB streams and the memory
+/// figures are left to `scripts/hostile_sweep.py` without `--quick`).
+#[test]
+#[ignore]
+fn hostile_sweep_quick() {
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../scripts/hostile_sweep.py");
+    let o = Command::new("python3")
+        .arg(&script)
+        .args(["--quick", "--bin", env!("CARGO_BIN_EXE_emtrack")])
+        .output()
+        .expect("python3");
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
