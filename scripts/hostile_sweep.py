@@ -854,8 +854,11 @@ def sweep_signals(bin_path, rng, tmp, quick):
     subprocess.run([E, "simulate", "--capture", cap, "--count", "2000"], capture_output=True)
     mat = os.path.join(tmp, "sig.txt")
     open(mat, "wb").write(subprocess.run([E, "simulate", "--count", "2000"], capture_output=True).stdout)
-    gen_mat = f"while :; do cat {mat}; done"
-    gen_raw = f"while :; do cat {cap}; done"  # a WAV stream that goes on (header repeated mid-stream = samples)
+    pts = os.path.join(tmp, "sig-points.jsonl")
+    open(pts, "wb").write(subprocess.run([E, "calibrate", "simulate-points", "--count", "2000"], capture_output=True).stdout)
+    gen_pts = f"while cat {pts}; do :; done"
+    gen_mat = f"while cat {mat}; do :; done"
+    gen_raw = f"while cat {cap}; do :; done"  # a WAV stream that goes on (header repeated mid-stream = samples)
     long_running = {
         "demo": f"exec {E} demo",
         "evaluate": f"exec {E} evaluate",
@@ -864,7 +867,7 @@ def sweep_signals(bin_path, rng, tmp, quick):
         "simulate": f"exec {E} simulate --count 100000000",
         "simulate capture": f"exec {E} simulate --capture - --raw-f32 --count 10000000",
         "solve stream": f"{gen_mat} | exec {E} solve -",
-        "points stream": f"{gen_mat} | exec {E} calibrate points --output - -",
+        "points stream": f"{gen_pts} | exec {E} calibrate points --output - -",
         "track stream": f"{gen_raw} | exec {E} track -",
         "track file": f"exec {E} track {cap}",
         "serve demo": f"exec {E} serve --listen 127.0.0.1:0",
@@ -884,8 +887,11 @@ def sweep_signals(bin_path, rng, tmp, quick):
             for _ in range(reps):
                 # The binary is the last `exec` of a bash whose process group we own; the
                 # signal goes to the binary only (its pid: the child of bash or bash itself).
+                # SIGINT back to its default: a sweep started in the background (`&`)
+                # would pass on an ignored SIGINT, as a shell does to background jobs.
                 p = subprocess.Popen(["bash", "-c", cmd], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
                 time.sleep(rng.uniform(0.05, 1.5))
                 target = find_emtrack(p.pid, E)
                 if target is None:

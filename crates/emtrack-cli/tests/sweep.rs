@@ -196,6 +196,31 @@ fn issue10_sweep_simulate_overflowing_gains_names_the_gains_not_a_coil() {
     }
 }
 
+/// `calibrate points` kept every record of its input: an endless stream (or a 1 GB
+/// file) took unbounded memory (530 bytes a point). At most 100 000 points now.
+#[test]
+fn issue10_sweep_calibrate_points_refuses_an_endless_input() {
+    let one = run(&["calibrate", "simulate-points", "--count", "1"], b"");
+    assert!(one.status.success(), "{}", stderr(&one));
+    let line = String::from_utf8(one.stdout).unwrap();
+    let line = line
+        .lines()
+        .find(|l| l.starts_with('{'))
+        .unwrap()
+        .to_string()
+        + "\n";
+    let o = run(
+        &["calibrate", "points", "--output", "-", "-"],
+        line.repeat(100_001),
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("<stdin>: line 100001: more than 100000 records"),
+        "{}",
+        stderr(&o)
+    );
+}
+
 /// The sweep itself, quick form (a few minutes; the multi-GB streams and the memory
 /// figures are left to `scripts/hostile_sweep.py` without `--quick`).
 #[test]

@@ -44,6 +44,12 @@ pub enum LineError {
     /// Bytes that are not UTF-8.
     #[error("not valid UTF-8 text")]
     NotUtf8,
+    /// More records than an input held in memory may have.
+    #[error("more than {max} records: far more than a calibration needs (thin the input)")]
+    TooManyRecords {
+        /// The limit.
+        max: usize,
+    },
 }
 
 /// An input that could not be read, with where.

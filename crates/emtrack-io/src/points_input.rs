@@ -66,10 +66,15 @@ pub fn point_line(obs: &Observation) -> String {
     .to_string()
 }
 
+/// The most records [`read_points`] holds: the fit keeps every point (for the outlier
+/// test), so an endless input must not take unbounded memory; the standard errors
+/// shrink as 1/√N, and 100 000 known poses are far more than any calibration needs.
+pub const MAX_POINTS: usize = 100_000;
+
 /// Reads every record of a points file, with its 1-based line number; stops at the
 /// first malformed line with the input name and line. Lines are read in bounded memory
-/// (at most [`MAX_LINE_BYTES`](crate::lines::MAX_LINE_BYTES) each); a leading UTF-8
-/// byte order mark is dropped.
+/// (at most [`MAX_LINE_BYTES`](crate::lines::MAX_LINE_BYTES) each), and at most
+/// [`MAX_POINTS`] records; a leading UTF-8 byte order mark is dropped.
 pub fn read_points<R: BufRead>(
     reader: R,
     source_name: &str,
@@ -100,6 +105,12 @@ pub fn read_points<R: BufRead>(
             }
         };
         match parse_point_line(line) {
+            Ok(Some(_)) if out.len() == MAX_POINTS => {
+                return Err(malformed(
+                    line_no,
+                    LineError::TooManyRecords { max: MAX_POINTS },
+                ));
+            }
             Ok(Some(o)) => out.push((line_no, o)),
             Ok(None) => {}
             Err(message) => return Err(malformed(line_no, LineError::Json(message))),
@@ -158,6 +169,26 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "pts.jsonl: line 2: line is longer than the limit of 1048576 bytes (1 MiB)"
+        );
+    }
+
+    #[test]
+    fn issue10_sweep_points_input_is_bounded() {
+        let obs = Observation {
+            position_m: Vector3::new(0.1, -0.2, 0.3),
+            sensor_from_transmitter: Rotation3::identity(),
+            s: Matrix3::from_fn(|r, t| (3 * r + t + 1) as f64),
+        };
+        let line = format!("{}\n", point_line(&obs));
+        let at_limit = read_points(std::io::Cursor::new(line.repeat(MAX_POINTS)), "p").unwrap();
+        assert_eq!(at_limit.len(), MAX_POINTS);
+        let e = read_points(std::io::Cursor::new(line.repeat(MAX_POINTS + 1)), "p").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!(
+                "p: line {}: more than {MAX_POINTS} records: far more than a calibration needs (thin the input)",
+                MAX_POINTS + 1
+            )
         );
     }
 }
