@@ -201,7 +201,7 @@ def time_v(cmdline, timeout):
 def sweep_stream(bin_path, gb, tmp):
     """Huge lines from a generator pipe (never newline-terminated), and GB streams of matrices."""
     E = bin_path
-    gbytes = int(gb * (1 << 30))
+    gbytes = int(gb * (1 << 30)) // 12288 * 12288  # whole samples of 3 and of 1024 channels
     cases = [
         ("solve huge line from a pipe", f"head -c {gbytes} /dev/zero | tr '\\0' '1' | /usr/bin/time -v {E} solve - >/dev/null", (1,)),
         ("serve --input huge line", f"head -c {gbytes} /dev/zero | tr '\\0' '1' | /usr/bin/time -v {E} serve --listen 127.0.0.1:0 --input - >/dev/null", (1,)),
@@ -229,7 +229,7 @@ def sweep_stream(bin_path, gb, tmp):
 def sweep_memory(bin_path, gb, tmp):
     """≥ 1 GB of valid input to solve, track and serve --input -; max RSS ≤ 64 MB."""
     E = bin_path
-    gbytes = int(gb * (1 << 30))
+    gbytes = int(gb * (1 << 30)) // 12288 * 12288  # whole samples of 3 and of 1024 channels
     # One frame-aligned raw capture, repeated to a GB stream (the framing stays aligned).
     cap = os.path.join(tmp, "mem.f32")
     rc, out, err = run(E, ["simulate", "--capture", cap, "--raw-f32", "--count", "2000"])
@@ -849,106 +849,92 @@ def sweep_pipes(bin_path, tmp, quick):
 
 
 def sweep_signals(bin_path, rng, tmp, quick):
+    """SIGINT, SIGTERM and SIGPIPE at random moments to every long-running command.
+
+    The binary is started directly (its stdin fed by a generator process, when it reads
+    one), so its own exit status is judged: exit 0/1 after a handled signal, or killed
+    by the very signal sent. SIGPIPE is ignored by Rust programs: the run goes on, and
+    the sweep then stops it with SIGTERM."""
     E = bin_path
     cap = os.path.join(tmp, "sig.wav")
     subprocess.run([E, "simulate", "--capture", cap, "--count", "2000"], capture_output=True)
+    raw = os.path.join(tmp, "sig.f32")
+    subprocess.run([E, "simulate", "--capture", raw, "--raw-f32", "--count", "2000"], capture_output=True)
     mat = os.path.join(tmp, "sig.txt")
     open(mat, "wb").write(subprocess.run([E, "simulate", "--count", "2000"], capture_output=True).stdout)
     pts = os.path.join(tmp, "sig-points.jsonl")
     open(pts, "wb").write(subprocess.run([E, "calibrate", "simulate-points", "--count", "2000"], capture_output=True).stdout)
-    gen_pts = f"while cat {pts}; do :; done"
-    gen_mat = f"while cat {mat}; do :; done"
-    gen_raw = f"while cat {cap}; do :; done"  # a WAV stream that goes on (header repeated mid-stream = samples)
+    forever = lambda path: f"while cat {path}; do :; done"
+    rawargs = ["--raw-f32", "--channels", "3", "--sample-rate", "100000"]
+    serve = ["serve", "--listen", "127.0.0.1:0"]
     long_running = {
-        "demo": f"exec {E} demo",
-        "evaluate": f"exec {E} evaluate",
-        "study": f"exec {E} calibrate study",
-        "bench": f"exec {E} bench",
-        "simulate": f"exec {E} simulate --count 100000000",
-        "simulate capture": f"exec {E} simulate --capture - --raw-f32 --count 10000000",
-        "solve stream": f"{gen_mat} | exec {E} solve -",
-        "points stream": f"{gen_pts} | exec {E} calibrate points --output - -",
-        "track stream": f"{gen_raw} | exec {E} track -",
-        "track file": f"exec {E} track {cap}",
-        "serve demo": f"exec {E} serve --listen 127.0.0.1:0",
-        "serve demo unpaced": f"exec {E} serve --listen 127.0.0.1:0 --rate-hz 0",
-        "serve input stream": f"{gen_mat} | exec {E} serve --listen 127.0.0.1:0 --input -",
-        "serve input idle": f"sleep 600 | exec {E} serve --listen 127.0.0.1:0 --input -",
-        "serve capture stream": f"{gen_raw} | exec {E} serve --listen 127.0.0.1:0 --capture -",
-        "serve capture idle": f"sleep 600 | exec {E} serve --listen 127.0.0.1:0 --capture - --raw-f32 --channels 3 --sample-rate 100000",
-        "serve capture file loop": f"exec {E} serve --listen 127.0.0.1:0 --capture {cap} --loop",
-        "track igtl": f"{gen_raw} | exec {E} track - --igtl 127.0.0.1:0",
-        "solve idle": f"sleep 600 | exec {E} solve -",
-        "track idle": f"sleep 600 | exec {E} track - --raw-f32 --channels 3 --sample-rate 100000",
+        "demo": (None, ["demo"]),
+        "evaluate": (None, ["evaluate"]),
+        "study": (None, ["calibrate", "study"]),
+        "bench": (None, ["bench"]),
+        "simulate": (None, ["simulate", "--count", "100000000"]),
+        "simulate capture": (None, ["simulate", "--capture", "-", "--raw-f32", "--count", "10000000"]),
+        "solve stream": (forever(mat), ["solve", "-"]),
+        "points stream": (forever(pts), ["calibrate", "points", "--output", "-", "-"]),
+        "track raw stream": (forever(raw), ["track", "-"] + rawargs),
+        "track file": (None, ["track", cap]),
+        "serve demo": (None, serve),
+        "serve demo unpaced": (None, serve + ["--rate-hz", "0"]),
+        "serve input stream": (forever(mat), serve + ["--input", "-"]),
+        "serve input idle": ("sleep 600", serve + ["--input", "-"]),
+        "serve capture stream": (forever(raw), serve + ["--capture", "-"] + rawargs),
+        "serve capture idle": ("sleep 600", serve + ["--capture", "-"] + rawargs),
+        "serve capture wav idle": ("sleep 600", serve + ["--capture", "-"]),
+        "serve capture file loop": (None, serve + ["--capture", cap, "--loop"]),
+        "serve wait-clients": (None, serve + ["--wait-clients", "1"]),
+        "track igtl": (forever(raw), ["track", "-", "--igtl", "127.0.0.1:0"] + rawargs),
+        "solve idle": ("sleep 600", ["solve", "-"]),
+        "track idle": ("sleep 600", ["track", "-"] + rawargs),
     }
     reps = 2 if quick else 5
-    for name, cmd in long_running.items():
+    # SIGINT back to its default in the children: a sweep started in the background
+    # (`&`) would pass on an ignored SIGINT, as a shell does to background jobs.
+    dfl = lambda: signal.signal(signal.SIGINT, signal.SIG_DFL)
+    for name, (gen, args) in long_running.items():
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGPIPE):
             for _ in range(reps):
-                # The binary is the last `exec` of a bash whose process group we own; the
-                # signal goes to the binary only (its pid: the child of bash or bash itself).
-                # SIGINT back to its default: a sweep started in the background (`&`)
-                # would pass on an ignored SIGINT, as a shell does to background jobs.
-                p = subprocess.Popen(["bash", "-c", cmd], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                                     stdin=subprocess.DEVNULL, start_new_session=True,
-                                     preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                g = None
+                if gen:
+                    g = subprocess.Popen(["bash", "-c", gen], stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                         start_new_session=True)
+                p = subprocess.Popen([E] + args, stdin=g.stdout if g else subprocess.DEVNULL,
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=dfl)
+                if g:
+                    g.stdout.close()
+                err_box = []
+                t = threading.Thread(target=lambda: err_box.append(p.stderr.read()), daemon=True)
+                t.start()
                 time.sleep(rng.uniform(0.05, 1.5))
-                target = find_emtrack(p.pid, E)
-                if target is None:
-                    # Finished already (short command): judge its exit.
+                sent = sig
+                if p.poll() is None:
+                    p.send_signal(sig)
+                    if sig == signal.SIGPIPE:
+                        time.sleep(0.3)
+                        if p.poll() is None:
+                            p.send_signal(signal.SIGTERM)
+                        sent = signal.SIGTERM
+                    what = f"signals {name} {sig.name}"
+                else:
+                    what = f"signals {name} (ended before {sig.name})"
+                try:
+                    rc = p.wait(30)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+                    rc = None
+                t.join(5)
+                judge(what, rc, err_box[0] if err_box else b"", sent_signal=sent)
+                if g:
                     try:
-                        _, err = p.communicate(timeout=120)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(p.pid, signal.SIGKILL)
-                        _, err = p.communicate()
-                    judge(f"signals {name} (ended before {sig.name})", p.returncode, err)
-                    continue
-                os.kill(target, sig)
-                if sig == signal.SIGPIPE:
-                    # Rust ignores SIGPIPE: the run goes on; stop it with SIGTERM afterwards.
-                    time.sleep(0.3)
-                    try:
-                        os.kill(target, signal.SIGTERM)
+                        os.killpg(g.pid, signal.SIGKILL)
                     except ProcessLookupError:
                         pass
-                    sent = signal.SIGTERM
-                else:
-                    sent = sig
-                try:
-                    _, err = p.communicate(timeout=30)
-                    rc = p.returncode
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    _, err = p.communicate()
-                    rc = None
-                # bash exec'ed the binary only in the single-stage commands; in a pipeline
-                # bash waits for its last stage, which is the binary: its status is ours.
-                if rc is not None and rc >= 128 and rc - 128 in (signal.SIGINT, signal.SIGTERM, signal.SIGPIPE):
-                    rc = -(rc - 128)
-                judge(f"signals {name} {sig.name}", rc, err, sent_signal=sent)
-                try:
-                    os.killpg(p.pid, signal.SIGKILL)
-                except ProcessLookupError:
-                    pass
-
-
-def find_emtrack(pid, bin_path):
-    """The pid of the emtrack process in pid's session (pid itself after exec)."""
-    deadline = time.time() + 2
-    real = os.path.realpath(bin_path)
-    while time.time() < deadline:
-        for d in os.listdir("/proc"):
-            if not d.isdigit():
-                continue
-            try:
-                if os.getsid(int(d)) != pid:
-                    continue
-                if os.path.realpath(f"/proc/{d}/exe") == real:
-                    return int(d)
-            except OSError:
-                continue
-        time.sleep(0.02)
-    return None
+                    g.wait()
 
 
 def main():

@@ -221,6 +221,44 @@ fn issue10_sweep_calibrate_points_refuses_an_endless_input() {
     );
 }
 
+/// TOML inputs were read whole: `calibrate hardware -` took 12 GB for a 2 GB stream and
+/// `--gains /dev/zero` never ended. Every TOML reader stops at 16 MiB with an error.
+#[test]
+fn issue10_sweep_toml_inputs_are_read_in_bounded_memory() {
+    let o = run(
+        &["calibrate", "hardware", "--output", "-", "-"],
+        vec![b'a'; 17 << 20],
+    );
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("<stdin>: larger than the limit of 16777216 bytes (16 MiB)"),
+        "{}",
+        stderr(&o)
+    );
+    for args in [
+        vec!["solve", "--gains", "/dev/zero", "-"],
+        vec![
+            "solve",
+            "--model",
+            "characterized",
+            "--coils",
+            "/dev/zero",
+            "-",
+        ],
+        vec!["calibrate", "hardware", "--output", "-", "/dev/zero"],
+        vec!["simulate", "--gains", "/dev/zero"],
+    ] {
+        let o = run_with_timeout(&args, Duration::from_secs(30))
+            .unwrap_or_else(|| panic!("{args:?} hung"));
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains("/dev/zero") && stderr(&o).contains("16 MiB"),
+            "{args:?}: {}",
+            stderr(&o)
+        );
+    }
+}
+
 /// The sweep itself, quick form (a few minutes; the multi-GB streams and the memory
 /// figures are left to `scripts/hostile_sweep.py` without `--quick`).
 #[test]

@@ -70,7 +70,7 @@ fn load_file(path: &Path) -> Result<GainMatrix, CalibrationError> {
 /// Whether `path` holds a hardware description (`calibrate hardware`'s input: carrier
 /// and coil tables, no gains) rather than a calibration file.
 fn is_hardware_description(path: &Path) -> bool {
-    let Ok(text) = std::fs::read_to_string(path) else {
+    let Ok(text) = crate::text_file::read_text_file(path) else {
         return false;
     };
     let Ok(table) = text.parse::<toml::Table>() else {

@@ -104,10 +104,11 @@ impl CalibrationFile {
     /// Reads a calibration file.
     pub fn load(path: &Path) -> Result<Self, CalibrationError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|error| CalibrationError::Io {
-            path: name.clone(),
-            error,
-        })?;
+        let text =
+            crate::text_file::read_text_file(path).map_err(|error| CalibrationError::Io {
+                path: name.clone(),
+                error,
+            })?;
         Self::from_toml_str(&text, &name)
     }
 

@@ -168,7 +168,7 @@ pub fn coils_from_toml_str(text: &str, name: &str) -> Result<CoilModel, CoilsErr
 /// Reads a characterization file.
 pub fn load_coils(path: &Path) -> Result<CoilModel, CoilsError> {
     let name = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|error| CoilsError::Io {
+    let text = crate::text_file::read_text_file(path).map_err(|error| CoilsError::Io {
         path: name.clone(),
         error,
     })?;

@@ -21,6 +21,7 @@ pub mod lines;
 pub mod matrix_input;
 pub mod points_input;
 pub mod pose_output;
+pub mod text_file;
 mod toml_shape;
 pub mod wav;
 

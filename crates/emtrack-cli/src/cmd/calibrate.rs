@@ -2,7 +2,7 @@
 //! paper, eq. 18–20), from hardware parameters (eq. 1–2), or from any number of known
 //! poses by least squares; simulators for their inputs; and the accuracy study.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
@@ -441,11 +441,9 @@ fn run_three_point(args: &ThreePointArgs) -> anyhow::Result<()> {
 }
 
 fn run_hardware(args: &HardwareArgs) -> anyhow::Result<()> {
-    let (mut reader, name) = open_input(&args.input)?;
-    let mut text_in = String::new();
-    reader
-        .read_to_string(&mut text_in)
-        .with_context(|| format!("cannot read {name}"))?;
+    let (reader, name) = open_input(&args.input)?;
+    let text_in =
+        emtrack_io::text_file::read_text(reader).with_context(|| format!("cannot read {name}"))?;
     let hw = emtrack_io::hardware_file::parse_hardware(&text_in)
         .map_err(|e| anyhow::anyhow!("{name}: {e}"))?;
     let err = |e: emtrack_core::GainError| anyhow::anyhow!("{name}: {e}");
