@@ -115,9 +115,7 @@ fn issue10_sweep_serve_loop_without_any_pose_fails_instead_of_spinning() {
     wav.extend_from_slice(b"RIFF");
     wav.extend_from_slice(&(36 + 4 * samples as u32).to_le_bytes());
     wav.extend_from_slice(b"WAVEfmt ");
-    for v in [16u32] {
-        wav.extend_from_slice(&v.to_le_bytes());
-    }
+    wav.extend_from_slice(&16u32.to_le_bytes()); // fmt chunk size
     wav.extend_from_slice(&3u16.to_le_bytes()); // IEEE float
     wav.extend_from_slice(&3u16.to_le_bytes()); // channels
     wav.extend_from_slice(&100_000u32.to_le_bytes());
