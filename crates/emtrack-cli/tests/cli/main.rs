@@ -10,5 +10,6 @@ mod common;
 mod excite;
 mod inputs;
 mod stage;
+mod sweep;
 mod track;
 mod windings;
