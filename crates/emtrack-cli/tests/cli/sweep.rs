@@ -1,6 +1,6 @@
 //! Regressions from the hostile-input acceptance sweep of issue 10
 //! (`scripts/hostile_sweep.py`), one test per defect it found, and the sweep itself
-//! (quick form) as an ignored test: `cargo test -p emtrack --test sweep -- --ignored`.
+//! (quick form) as an ignored test: `cargo test -p emtrack --test cli sweep:: -- --ignored`.
 
 use std::path::PathBuf;
 use std::process::{Command, Output, Stdio};
