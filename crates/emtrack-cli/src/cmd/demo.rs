@@ -233,7 +233,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     writeln!(
         out,
-        "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track --capture c.wav`."
+        "\n  Next: `emtrack paper` (Table 2), `emtrack simulate --capture c.wav && emtrack track c.wav`."
     )?;
     Ok(())
 }
