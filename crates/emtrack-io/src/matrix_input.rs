@@ -77,6 +77,27 @@ pub enum InputError {
     },
 }
 
+impl InputError {
+    /// The error of a line that [`BoundedLines`] could not read (too long, not UTF-8, or
+    /// an I/O error), at 1-based `line` of `source_name`.
+    pub(crate) fn from_line_read(source_name: &str, line: u64, e: LineReadError) -> Self {
+        let malformed = |error| InputError::Malformed {
+            source_name: source_name.to_string(),
+            line,
+            error,
+        };
+        match e {
+            LineReadError::TooLong { max_bytes } => malformed(LineError::TooLong { max_bytes }),
+            LineReadError::NotUtf8 => malformed(LineError::NotUtf8),
+            LineReadError::Io(error) => InputError::Io {
+                source_name: source_name.to_string(),
+                line,
+                error,
+            },
+        }
+    }
+}
+
 #[derive(serde::Deserialize)]
 struct JsonRecord {
     s: [[f64; 3]; 3],
@@ -260,17 +281,7 @@ impl<R: BufRead> Iterator for MatrixReader<R> {
                 Ok(l) => l,
                 Err(e) => {
                     let line = self.lines.line_no();
-                    return Some(Err(match e {
-                        LineReadError::TooLong { max_bytes } => {
-                            malformed(line, LineError::TooLong { max_bytes })
-                        }
-                        LineReadError::NotUtf8 => malformed(line, LineError::NotUtf8),
-                        LineReadError::Io(error) => InputError::Io {
-                            source_name: self.source_name.clone(),
-                            line,
-                            error,
-                        },
-                    }));
+                    return Some(Err(InputError::from_line_read(&self.source_name, line, e)));
                 }
             };
             if !self.seen_content {

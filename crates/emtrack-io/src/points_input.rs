@@ -11,7 +11,7 @@ use emtrack_core::calibration::Observation;
 use emtrack_core::nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 
 use crate::InputError;
-use crate::lines::{BoundedLines, LineReadError};
+use crate::lines::BoundedLines;
 use crate::matrix_input::LineError;
 
 #[derive(serde::Deserialize)]
@@ -91,17 +91,7 @@ pub fn read_points<R: BufRead>(
             Ok(l) => l,
             Err(e) => {
                 let line = lines.line_no();
-                return Err(match e {
-                    LineReadError::TooLong { max_bytes } => {
-                        malformed(line, LineError::TooLong { max_bytes })
-                    }
-                    LineReadError::NotUtf8 => malformed(line, LineError::NotUtf8),
-                    LineReadError::Io(error) => InputError::Io {
-                        source_name: source_name.to_string(),
-                        line,
-                        error,
-                    },
-                });
+                return Err(InputError::from_line_read(source_name, line, e));
             }
         };
         match parse_point_line(line) {

@@ -28,8 +28,9 @@ use emtrack_core::nalgebra::{
 use emtrack_core::solver::Workspace;
 
 use crate::InputError;
-use crate::lines::{BoundedLines, LineReadError};
+use crate::lines::BoundedLines;
 use crate::matrix_input::LineError;
+use crate::points_input::MAX_POINTS;
 
 /// Which signal matrix of a record is used.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -128,8 +129,9 @@ pub fn parse_stage_line(line: &str, signal: SignalKey) -> Result<Option<StageRec
     }))
 }
 
-/// Reads every record of a stage file (bounded lines, a leading BOM dropped); stops at
-/// the first malformed line with the input name and line number.
+/// Reads every record of a stage file (bounded lines, a leading BOM dropped, at most
+/// [`MAX_POINTS`] records: bounded memory for an endless input); stops at the first
+/// malformed line with the input name and line number.
 pub fn read_stage_records<R: BufRead>(
     reader: R,
     source_name: &str,
@@ -147,20 +149,16 @@ pub fn read_stage_records<R: BufRead>(
             Ok(l) => l,
             Err(e) => {
                 let line = lines.line_no();
-                return Err(match e {
-                    LineReadError::TooLong { max_bytes } => {
-                        malformed(line, LineError::TooLong { max_bytes })
-                    }
-                    LineReadError::NotUtf8 => malformed(line, LineError::NotUtf8),
-                    LineReadError::Io(error) => InputError::Io {
-                        source_name: source_name.to_string(),
-                        line,
-                        error,
-                    },
-                });
+                return Err(InputError::from_line_read(source_name, line, e));
             }
         };
         match parse_stage_line(line, signal) {
+            Ok(Some(_)) if out.len() == MAX_POINTS => {
+                return Err(malformed(
+                    line_no,
+                    LineError::TooManyRecords { max: MAX_POINTS },
+                ));
+            }
             Ok(Some(mut r)) => {
                 r.line = line_no;
                 out.push(r);
@@ -322,6 +320,28 @@ pub fn insert_stage_section(t: &mut toml::Table, section: &StageSection) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The stage reader kept every record of an endless input (the points reader was
+    /// bounded, this one was not): at most `MAX_POINTS` records, then an error naming
+    /// the line.
+    #[test]
+    fn an_endless_stage_input_is_bounded() {
+        let rec = r#"{"stage_from_mover": {"position_m": [0.01, 0, 0], "quat_wxyz": [1, 0, 0, 0]}, "s": [[1,2,3],[4,5,6],[7,8,10]]}"#;
+        struct Endless(&'static [u8], usize);
+        impl std::io::Read for Endless {
+            fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+                let n = buf.len().min(self.0.len() - self.1);
+                buf[..n].copy_from_slice(&self.0[self.1..self.1 + n]);
+                self.1 = (self.1 + n) % self.0.len();
+                Ok(n)
+            }
+        }
+        let line: &'static str = Box::leak(format!("{rec}\n").into_boxed_str());
+        let input = std::io::BufReader::new(Endless(line.as_bytes(), 0));
+        let e = read_stage_records(input, "endless", SignalKey::S).unwrap_err();
+        let text = e.to_string();
+        assert!(text.starts_with("endless: line 100001:"), "{text}");
+    }
 
     #[test]
     fn records_parse_and_refuse_clearly() {
