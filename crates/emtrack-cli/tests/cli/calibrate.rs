@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 
-use crate::common::run;
+use crate::common::{run, three_point_input};
 
 fn ok(args: &[&str], stdin: &str) -> String {
     let o = run(args, stdin);
@@ -721,23 +721,6 @@ fn issue7_characterization_cli_too_few_points_writes_no_file() {
 }
 
 // Issue 10: where `--output` writes, and `-`.
-
-/// The three matrices of a well-conditioned three-point setup.
-fn three_point_input() -> String {
-    ok(
-        &[
-            "calibrate",
-            "simulate-three-point",
-            "--a",
-            "0.2",
-            "--b",
-            "0.3",
-            "--offset",
-            "0.05,0.03,0.04",
-        ],
-        "",
-    )
-}
 
 /// Every calibrate command that writes a file: its arguments before `--output`, and
 /// its standard input.

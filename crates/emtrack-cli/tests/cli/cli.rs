@@ -5,7 +5,7 @@ use std::process::{Output, Stdio};
 
 use serde_json::Value;
 
-use crate::common::{emtrack, run};
+use crate::common::{emtrack, run, three_point_input};
 
 fn stdout(o: &Output) -> String {
     String::from_utf8(o.stdout.clone()).unwrap()
@@ -655,20 +655,7 @@ fn issue10_closed_stdout_exits_zero_for_every_command() {
         "",
     )
     .stdout;
-    let three = run(
-        &[
-            "calibrate",
-            "simulate-three-point",
-            "--a",
-            "0.2",
-            "--b",
-            "0.3",
-            "--offset",
-            "0.05,0.03,0.04",
-        ],
-        "",
-    )
-    .stdout;
+    let three = three_point_input().into_bytes();
     let points = run(&["calibrate", "simulate-points", "--count", "12"], "").stdout;
     let hw = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -942,19 +929,7 @@ fn issue10_implausible_units_warn_saying_what_was_understood() {
     let o = run(&["simulate", "--pose", "0.3,0,0,0,0,0"], "");
     assert!(o.stderr.is_empty(), "{}", stderr(&o));
     // Millimetres typed for metres in the three-point setup.
-    let three = stdout(&run(
-        &[
-            "calibrate",
-            "simulate-three-point",
-            "--a",
-            "0.2",
-            "--b",
-            "0.3",
-            "--offset",
-            "0.05,0.03,0.04",
-        ],
-        "",
-    ));
+    let three = three_point_input();
     let o = run(
         &[
             "calibrate",

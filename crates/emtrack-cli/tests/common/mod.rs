@@ -28,3 +28,26 @@ pub fn run(args: &[&str], stdin: impl AsRef<[u8]>) -> Output {
     writer.join().unwrap();
     out
 }
+
+/// The three matrices of a well-conditioned three-point setup (a = 0.2 m, b = 0.3 m,
+/// transmitter offset (0.05, 0.03, 0.04) m), as `calibrate simulate-three-point` writes
+/// them.
+pub fn three_point_input() -> String {
+    let args = [
+        "calibrate",
+        "simulate-three-point",
+        "--a",
+        "0.2",
+        "--b",
+        "0.3",
+        "--offset",
+        "0.05,0.03,0.04",
+    ];
+    let o = run(&args, "");
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).unwrap()
+}
