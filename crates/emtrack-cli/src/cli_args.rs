@@ -187,36 +187,7 @@ pub enum OutputFrame {
     Stage,
 }
 
-/// Converts solved records to the output: the polynomial correction of the coil file
-/// (if any and not --no-correction), then the output frame.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct FrameOut {
-    /// The stage frames for `--output-frame stage`.
-    pub stage: Option<emtrack_core::calibration::StageFrames>,
-    /// The `[correction]` of the coil file.
-    pub correction: Option<crate::correction::Correction>,
-}
-
-impl FrameOut {
-    /// The record in the output frame: in the stage frame the pose is the mover's and
-    /// the transmitter-frame uncertainty is dropped.
-    pub fn solved(&self, s: &emtrack_core::Solved) -> emtrack_core::Solved {
-        let mut out = *s;
-        if let Some(c) = &self.correction {
-            out.pose = c.apply(&out.pose);
-        }
-        if let Some(f) = &self.stage {
-            out.pose = f.stage_pose(&out.pose);
-            out.uncertainty = None;
-        }
-        out
-    }
-    /// A pose in the output frame.
-    pub fn pose(&self, p: &emtrack_core::Pose) -> emtrack_core::Pose {
-        let p = self.correction.as_ref().map_or(*p, |c| c.apply(p));
-        self.stage.as_ref().map_or(p, |f| f.stage_pose(&p))
-    }
-}
+pub use emtrack_stream::FrameOut;
 
 /// `--model`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Default)]
@@ -253,7 +224,7 @@ impl TrackingArgs {
             (Some(path), ModelKind::Characterized, false) => {
                 let text = std::fs::read_to_string(path)
                     .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
-                crate::correction::Correction::from_toml_str(&text, &path.display().to_string())
+                emtrack_stream::correction::Correction::from_toml_str(&text, &path.display().to_string())
                     .map_err(|e| anyhow::anyhow!("--coils {e}"))?
             }
             _ => None,

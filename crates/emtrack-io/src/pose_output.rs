@@ -6,6 +6,8 @@ use std::io::Write;
 use emtrack_core::{Pose, Solved, angle::to_deg};
 use serde::Serialize;
 
+use crate::pose_units::{LengthUnit, RecordMm};
+
 /// Output format of pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum OutputFormat {
@@ -28,6 +30,9 @@ pub struct PoseRecord {
     /// Start of the frame, seconds.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub t_s: Option<f64>,
+    /// The sensor's name, when the tracker names its sensors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<String>,
     /// The pose fields, absent for an error record.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub pose: Option<PoseFields>,
@@ -107,18 +112,23 @@ impl PoseFields {
 }
 
 impl PoseRecord {
-    /// A record with a pose.
-    pub fn pose(pose: &Pose, residual: f64) -> Self {
+    fn with_fields(pose: Option<PoseFields>, error: Option<String>) -> Self {
         Self {
             line: None,
             frame: None,
             t_s: None,
-            pose: Some(PoseFields::new(pose, residual)),
-            error: None,
+            sensor: None,
+            pose,
+            error,
             clipped: None,
             lock: None,
             quadrature: None,
         }
+    }
+
+    /// A record with a pose.
+    pub fn pose(pose: &Pose, residual: f64) -> Self {
+        Self::with_fields(Some(PoseFields::new(pose, residual)), None)
     }
 
     /// A record of a solved matrix: pose, residual and, if known, uncertainty.
@@ -132,30 +142,18 @@ impl PoseRecord {
             fields.distortion = Some(d);
             fields.distorted = Some(solved.distorted);
         }
-        Self {
-            line: None,
-            frame: None,
-            t_s: None,
-            pose: Some(fields),
-            error: None,
-            clipped: None,
-            lock: None,
-            quadrature: None,
-        }
+        Self::with_fields(Some(fields), None)
     }
 
     /// A record with an error.
     pub fn error(message: impl Into<String>) -> Self {
-        Self {
-            line: None,
-            frame: None,
-            t_s: None,
-            pose: None,
-            error: Some(message.into()),
-            clipped: None,
-            lock: None,
-            quadrature: None,
-        }
+        Self::with_fields(None, Some(message.into()))
+    }
+
+    /// The same record tagged with a sensor name (`None`: the unnamed sensor, no key).
+    pub fn for_sensor(mut self, sensor: Option<&str>) -> Self {
+        self.sensor = sensor.map(str::to_string);
+        self
     }
 
     /// The same record tagged with an input line.
@@ -217,6 +215,8 @@ pub struct PoseWriter<W: Write> {
     jsonl: Option<W>,
     csv: Option<csv::Writer<W>>,
     header_done: bool,
+    unit: LengthUnit,
+    sensor_column: bool,
 }
 
 impl<W: Write> PoseWriter<W> {
@@ -228,14 +228,40 @@ impl<W: Write> PoseWriter<W> {
                 jsonl: Some(out),
                 csv: None,
                 header_done: true,
+                unit: LengthUnit::Metres,
+                sensor_column: false,
             },
             OutputFormat::Csv => Self {
                 format,
                 jsonl: None,
                 csv: Some(csv::WriterBuilder::new().flexible(false).from_writer(out)),
                 header_done: false,
+                unit: LengthUnit::Metres,
+                sensor_column: false,
             },
         }
+    }
+
+    /// The same writer with lengths in `unit` (default metres; see
+    /// [`crate::pose_units`] for the keys).
+    pub fn with_units(mut self, unit: LengthUnit) -> Self {
+        self.unit = unit;
+        self
+    }
+
+    /// The same writer with a last CSV column `sensor` (records of named sensors;
+    /// JSON lines carry `"sensor"` whenever a record has one).
+    pub fn with_sensor_column(mut self, on: bool) -> Self {
+        self.sensor_column = on;
+        self
+    }
+
+    fn header(&self) -> Vec<String> {
+        let mut h = crate::pose_units::csv_header(&CSV_HEADER, self.unit);
+        if self.sensor_column {
+            h.push("sensor".into());
+        }
+        h
     }
 
     /// Writes one record (not flushed).
@@ -243,13 +269,20 @@ impl<W: Write> PoseWriter<W> {
         match self.format {
             OutputFormat::Jsonl => {
                 let out = self.jsonl.as_mut().expect("jsonl writer");
-                serde_json::to_writer(&mut *out, record)?;
+                match self.unit {
+                    LengthUnit::Metres => serde_json::to_writer(&mut *out, record)?,
+                    LengthUnit::Millimetres => {
+                        serde_json::to_writer(&mut *out, &RecordMm::from(record))?
+                    }
+                }
                 out.write_all(b"\n")
             }
             OutputFormat::Csv => {
+                let header = (!self.header_done).then(|| self.header());
+                let per_m = self.unit.per_metre();
                 let w = self.csv.as_mut().expect("csv writer");
-                if !self.header_done {
-                    w.write_record(CSV_HEADER).map_err(csv_io)?;
+                if let Some(h) = header {
+                    w.write_record(h).map_err(csv_io)?;
                     self.header_done = true;
                 }
                 let opt = |v: Option<String>| v.unwrap_or_default();
@@ -260,9 +293,10 @@ impl<W: Write> PoseWriter<W> {
                 ];
                 match &record.pose {
                     Some(p) => {
-                        for v in [p.r_m, p.alpha_deg, p.beta_deg]
+                        let position = p.position_m.map(|x| x * per_m);
+                        for v in [p.r_m * per_m, p.alpha_deg, p.beta_deg]
                             .iter()
-                            .chain(&p.position_m)
+                            .chain(&position)
                             .chain(&[p.psi_deg, p.theta_deg, p.phi_deg])
                             .chain(&p.quat_wxyz)
                             .chain(&[p.residual])
@@ -278,7 +312,12 @@ impl<W: Write> PoseWriter<W> {
                     .as_ref()
                     .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
                 match stds {
-                    Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
+                    Some((p, a)) => row.extend(
+                        p.map(|x| x * per_m)
+                            .iter()
+                            .chain(&a)
+                            .map(|v| v.to_string()),
+                    ),
                     None => row.extend(std::iter::repeat_n(String::new(), 6)),
                 }
                 row.push(opt(record.clipped.map(|v| v.to_string())));
@@ -287,6 +326,9 @@ impl<W: Write> PoseWriter<W> {
                 row.push(opt(p.and_then(|p| p.distorted).map(|v| v.to_string())));
                 row.push(record.lock.unwrap_or_default().to_string());
                 row.push(opt(record.quadrature.map(|v| v.to_string())));
+                if self.sensor_column {
+                    row.push(record.sensor.clone().unwrap_or_default());
+                }
                 w.write_record(&row).map_err(csv_io)
             }
         }
@@ -294,8 +336,11 @@ impl<W: Write> PoseWriter<W> {
 
     /// Flushes the underlying writer (a CSV output gets its header even with no record).
     pub fn flush(&mut self) -> std::io::Result<()> {
-        if let (Some(w), false) = (&mut self.csv, self.header_done) {
-            w.write_record(CSV_HEADER).map_err(csv_io)?;
+        if self.csv.is_some() && !self.header_done {
+            let h = self.header();
+            if let Some(w) = &mut self.csv {
+                w.write_record(h).map_err(csv_io)?;
+            }
             self.header_done = true;
         }
         match (&mut self.jsonl, &mut self.csv) {

@@ -1,6 +1,6 @@
 //! Diagnostics on stderr that never block the caller.
 //!
-//! A streaming command (`serve`, `track --igtl`) must keep publishing poses when its
+//! A streaming program (`emtrack serve`, `track --igtl`, an embedding node) must keep publishing poses when its
 //! stderr is a pipe that nobody reads: a blocked `eprintln!` would hold the stderr lock
 //! and stop every thread that logs, the pose path included. [`start`] therefore routes
 //! every [`log_line!`] through a bounded queue drained by a dedicated thread; when the
@@ -136,10 +136,11 @@ pub fn flush(timeout: Duration) {
     }
 }
 
-/// `eprintln!` that never blocks once [`start`] has run (see the module).
+/// `eprintln!` that never blocks once [`log::start`](crate::log::start) has run (see
+/// [`crate::log`]).
+#[macro_export]
 macro_rules! log_line {
     ($($arg:tt)*) => {
         $crate::log::line(format_args!($($arg)*))
     };
 }
-pub(crate) use log_line;

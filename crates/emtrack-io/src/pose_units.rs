@@ -1,0 +1,226 @@
+//! Lengths of pose records in millimetres (`--units mm`): the same records as in metres
+//! with every length key renamed (`r_mm`, `position_mm`, `position_std_mm`; CSV
+//! `r_mm`, `position_x_mm`, …, `position_std_x_mm`, …) and its values multiplied by
+//! 1000. Angles, quaternions, the residual and the distortion have no unit to change.
+
+use serde::Serialize;
+
+use crate::pose_output::{PoseFields, PoseRecord};
+
+/// The unit of lengths in pose records.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum LengthUnit {
+    /// Metres: `r_m`, `position_m`, `position_std_m` (the default).
+    #[default]
+    Metres,
+    /// Millimetres: `r_mm`, `position_mm`, `position_std_mm`.
+    Millimetres,
+}
+
+impl LengthUnit {
+    /// Metres to this unit.
+    pub fn per_metre(self) -> f64 {
+        match self {
+            Self::Metres => 1.0,
+            Self::Millimetres => 1000.0,
+        }
+    }
+
+    /// The suffix of length keys: `m` or `mm`.
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Self::Metres => "m",
+            Self::Millimetres => "mm",
+        }
+    }
+}
+
+/// [`PoseFields`] with lengths in millimetres.
+#[derive(Serialize)]
+struct FieldsMm {
+    r_mm: f64,
+    alpha_deg: f64,
+    beta_deg: f64,
+    position_mm: [f64; 3],
+    psi_deg: f64,
+    theta_deg: f64,
+    phi_deg: f64,
+    quat_wxyz: [f64; 4],
+    residual: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    position_std_mm: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    attitude_std_rad: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    distortion: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    distorted: Option<bool>,
+}
+
+fn mm(v: [f64; 3]) -> [f64; 3] {
+    v.map(|x| x * 1000.0)
+}
+
+impl From<&PoseFields> for FieldsMm {
+    fn from(p: &PoseFields) -> Self {
+        Self {
+            r_mm: p.r_m * 1000.0,
+            alpha_deg: p.alpha_deg,
+            beta_deg: p.beta_deg,
+            position_mm: mm(p.position_m),
+            psi_deg: p.psi_deg,
+            theta_deg: p.theta_deg,
+            phi_deg: p.phi_deg,
+            quat_wxyz: p.quat_wxyz,
+            residual: p.residual,
+            position_std_mm: p.position_std_m.map(mm),
+            attitude_std_rad: p.attitude_std_rad,
+            distortion: p.distortion,
+            distorted: p.distorted,
+        }
+    }
+}
+
+/// A [`PoseRecord`] serialized with millimetres, keys in the same order.
+#[derive(Serialize)]
+pub(crate) struct RecordMm<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    line: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    t_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    sensor: Option<&'a str>,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    pose: Option<FieldsMm>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    error: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    clipped: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lock: Option<&'static str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    quadrature: Option<f64>,
+}
+
+impl<'a> From<&'a PoseRecord> for RecordMm<'a> {
+    fn from(r: &'a PoseRecord) -> Self {
+        Self {
+            line: r.line,
+            frame: r.frame,
+            t_s: r.t_s,
+            sensor: r.sensor.as_deref(),
+            pose: r.pose.as_ref().map(FieldsMm::from),
+            error: r.error.as_deref(),
+            clipped: r.clipped,
+            lock: r.lock,
+            quadrature: r.quadrature,
+        }
+    }
+}
+
+/// The CSV header with lengths in `unit` (column `k` of the metre header renamed).
+pub(crate) fn csv_header(metres: &[&'static str], unit: LengthUnit) -> Vec<String> {
+    metres
+        .iter()
+        .map(|h| match unit {
+            LengthUnit::Metres => (*h).to_string(),
+            LengthUnit::Millimetres => match h.strip_suffix("_m") {
+                Some(stem) if h.starts_with("r_") || h.starts_with("position") => {
+                    format!("{stem}_mm")
+                }
+                _ => (*h).to_string(),
+            },
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{OutputFormat, PoseWriter};
+    use emtrack_core::{EulerAngles, Pose, SphericalPosition};
+
+    fn record() -> PoseRecord {
+        let pose = Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 45.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        );
+        let mut r = PoseRecord::pose(&pose, 1e-6).at_line(1);
+        if let Some(p) = &mut r.pose {
+            p.position_std_m = Some([1e-4, 2e-4, 3e-4]);
+            p.attitude_std_rad = Some([1e-3; 3]);
+        }
+        r
+    }
+
+    fn written(format: OutputFormat, unit: LengthUnit) -> String {
+        let mut out = Vec::new();
+        let mut w = PoseWriter::new(&mut out, format).with_units(unit);
+        w.write(&record()).unwrap();
+        w.write(&PoseRecord::error("no field").at_line(2)).unwrap();
+        w.flush().unwrap();
+        drop(w);
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn millimetre_records_rename_and_scale_every_length() {
+        let m: serde_json::Value =
+            serde_json::from_str(written(OutputFormat::Jsonl, LengthUnit::Metres).lines().next().unwrap())
+                .unwrap();
+        let mm: serde_json::Value = serde_json::from_str(
+            written(OutputFormat::Jsonl, LengthUnit::Millimetres)
+                .lines()
+                .next()
+                .unwrap(),
+        )
+        .unwrap();
+        let (m, mm) = (m.as_object().unwrap(), mm.as_object().unwrap());
+        assert_eq!(m.len(), mm.len());
+        for key in ["r_m", "position_m", "position_std_m"] {
+            assert!(!mm.contains_key(key), "{key}");
+        }
+        let close = |a: &serde_json::Value, b: &serde_json::Value, f: f64| {
+            let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+            assert!((a * f - b).abs() <= 1e-9 * b.abs().max(1.0), "{a} {b}");
+        };
+        close(&m["r_m"], &mm["r_mm"], 1000.0);
+        for i in 0..3 {
+            close(&m["position_m"][i], &mm["position_mm"][i], 1000.0);
+            close(&m["position_std_m"][i], &mm["position_std_mm"][i], 1000.0);
+            close(&m["attitude_std_rad"][i], &mm["attitude_std_rad"][i], 1.0);
+        }
+        assert_eq!(m["quat_wxyz"], mm["quat_wxyz"]);
+        assert_eq!(m["residual"], mm["residual"]);
+        // Same keys in the same order, lengths renamed.
+        let renamed: Vec<String> = m
+            .keys()
+            .map(|k| match k.as_str() {
+                "r_m" => "r_mm".into(),
+                "position_m" => "position_mm".into(),
+                "position_std_m" => "position_std_mm".into(),
+                k => k.to_string(),
+            })
+            .collect();
+        assert_eq!(renamed, mm.keys().cloned().collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn millimetre_csv_renames_the_length_columns() {
+        let text = written(OutputFormat::Csv, LengthUnit::Millimetres);
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let h = r.headers().unwrap().clone();
+        assert_eq!(h.len(), 29);
+        assert_eq!(&h[3], "r_mm");
+        assert_eq!(&h[6], "position_x_mm");
+        assert_eq!(&h[18], "position_std_x_mm");
+        assert_eq!(&h[21], "attitude_std_x_rad");
+        let row = r.records().next().unwrap().unwrap();
+        assert!((row[3].parse::<f64>().unwrap() - 300.0).abs() < 1e-9);
+        assert!((row[18].parse::<f64>().unwrap() - 0.1).abs() < 1e-12);
+        let metres = written(OutputFormat::Csv, LengthUnit::Metres);
+        assert!(metres.starts_with("line,frame,t_s,r_m,"));
+    }
+}

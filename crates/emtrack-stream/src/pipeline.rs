@@ -1,0 +1,101 @@
+//! Whole pipelines from a source through the stage to a record sink, as `solve` and
+//! `track` run them (an embedding program can run the same loops, or its own).
+//!
+//! The loops are generic over the caller's error type `E`, so that a write error stays
+//! the `std::io::Error` it is (a closed pipe is recognized as such by the caller).
+
+use std::io::{BufRead, Write};
+
+use emtrack_io::matrix_input::{BufferedInput, no_records_note};
+use emtrack_io::{MatrixReader, PoseWriter};
+
+use crate::log_line;
+use crate::sink::MatrixWriter;
+use crate::source::capture::CapturePoses;
+use crate::{StreamError, TrackingStage};
+
+/// Tracks every record of `reader` with the stage's first sensor onto `writer`,
+/// flushing whenever the input has nothing more buffered (so a live pipe sees each
+/// pose at once and a file is written in blocks). A degenerate record gets an
+/// `"error"` record; a malformed line stops the run after everything before it was
+/// written. An input without records succeeds with a note on stderr.
+pub fn track_matrices<R, W, E>(
+    mut reader: MatrixReader<R>,
+    stage: &mut TrackingStage,
+    writer: &mut PoseWriter<W>,
+) -> Result<(), E>
+where
+    R: BufRead + BufferedInput,
+    W: Write,
+    E: From<StreamError> + From<std::io::Error>,
+{
+    while let Some(item) = reader.next() {
+        match item {
+            Ok((line, s)) => {
+                writer.write(&stage.solve(0, &s).record().at_line(line))?;
+                if reader.buffer_is_empty() {
+                    writer.flush()?;
+                }
+            }
+            Err(e) => {
+                writer.flush()?;
+                return Err(StreamError::from(e).into());
+            }
+        }
+    }
+    writer.flush()?;
+    if reader.records() == 0 {
+        log_line!("emtrack: {}", no_records_note(reader.source_name()));
+    }
+    Ok(())
+}
+
+/// Writes every frame's records (one per sensor, in the stage's order) onto `writer`,
+/// flushed after every frame of a live capture. Everything before a read error is
+/// written; a capture without a frame succeeds with a note on stderr.
+pub fn track_capture<W, E>(poses: &mut CapturePoses, writer: &mut PoseWriter<W>) -> Result<(), E>
+where
+    W: Write,
+    E: From<StreamError> + From<std::io::Error>,
+{
+    let result = (|| -> Result<(), E> {
+        while let Some(frame) = poses.next_frame()? {
+            for sensor in &frame.sensors {
+                writer.write(&sensor.record)?;
+            }
+            if poses.is_live() {
+                writer.flush()?;
+            }
+        }
+        Ok(())
+    })();
+    writer.flush()?;
+    if result.is_ok() && poses.frames() == 0 {
+        log_line!("emtrack: {}", no_records_note(poses.name()));
+    }
+    result
+}
+
+/// [`track_capture`] for signal-matrix records (`--emit matrices`).
+pub fn emit_matrices<W, E>(poses: &mut CapturePoses, writer: &mut MatrixWriter<W>) -> Result<(), E>
+where
+    W: Write,
+    E: From<StreamError> + From<std::io::Error>,
+{
+    let result = (|| -> Result<(), E> {
+        while let Some(frame) = poses.next_frame()? {
+            for sensor in &frame.sensors {
+                writer.write(&sensor.matrices)?;
+            }
+            if poses.is_live() {
+                writer.flush()?;
+            }
+        }
+        Ok(())
+    })();
+    writer.flush()?;
+    if result.is_ok() && poses.frames() == 0 {
+        log_line!("emtrack: {}", no_records_note(poses.name()));
+    }
+    result
+}

@@ -1,0 +1,146 @@
+//! A stream of poses to an OpenIGTLink server: pacing and timestamps ([`crate::clock`]),
+//! a limit on the poses, waiting for clients, and a stop flag (SIGINT/SIGTERM) that
+//! every wait watches.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError};
+use std::time::Duration;
+
+use emtrack_core::Pose;
+
+use crate::StreamError;
+use crate::clock::{Clock, Pace, STOP_POLL};
+use crate::igtl::{FrameTransform, IgtlServer, PoseSink};
+
+/// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
+/// watches (at least every 50 ms): the command stops at once and exits 0. A second
+/// signal while it shuts down exits at once (status 1).
+pub fn install_signal_handlers() -> Result<Arc<AtomicBool>, StreamError> {
+    use signal_hook::consts::{SIGINT, SIGTERM};
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [SIGINT, SIGTERM] {
+        // Order matters: the conditional exit is checked before the flag is set.
+        signal_hook::flag::register_conditional_shutdown(sig, 1, Arc::clone(&stop))
+            .map_err(|e| StreamError::io("cannot install signal handlers", e))?;
+        signal_hook::flag::register(sig, Arc::clone(&stop))
+            .map_err(|e| StreamError::io("cannot install signal handlers", e))?;
+    }
+    Ok(stop)
+}
+
+/// Ends a stream: at the end of the source, clients get 2 s to receive what is queued
+/// for them; after a signal, half a second.
+pub fn shut_down(server: IgtlServer, stop: &AtomicBool) {
+    if stop.load(Ordering::Relaxed) {
+        crate::log::line_waiting(
+            format_args!("emtrack: signal received, shutting down"),
+            Duration::from_millis(100),
+        );
+        server.shutdown_with(Duration::from_millis(500));
+    } else {
+        server.shutdown();
+    }
+}
+
+/// A stream of poses to an OpenIGTLink server: pacing, timestamps, `--count`, and the
+/// stop flag.
+pub struct PoseStream<'a> {
+    server: &'a IgtlServer,
+    stop: &'a AtomicBool,
+    clock: Clock,
+    limit: Option<u64>,
+    published: u64,
+}
+
+impl<'a> PoseStream<'a> {
+    /// A stream paced by `pace` that ends after `limit` poses, if given.
+    pub fn new(
+        server: &'a IgtlServer,
+        stop: &'a AtomicBool,
+        pace: Pace,
+        limit: Option<u64>,
+    ) -> Self {
+        Self {
+            server,
+            stop,
+            clock: Clock::new(pace),
+            limit,
+            published: 0,
+        }
+    }
+
+    /// Whether a signal asked to stop.
+    pub fn stopped(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// Whether the stream is over: stopped, or the limit (`--count`) published.
+    pub fn done(&self) -> bool {
+        self.stopped() || self.limit.is_some_and(|l| self.published >= l)
+    }
+
+    /// Holds until `n` clients are connected (`--wait-clients`); false if stopped.
+    pub fn wait_for_clients(&self, n: usize) -> bool {
+        while self.server.client_count() < n {
+            if self.stopped() {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        !self.stopped()
+    }
+
+    /// Waits until the next record is due (its own frame time `own_s`, if any) and
+    /// returns its stream time; `None` when stopped. The first call starts the stream's
+    /// clock.
+    pub fn due(&mut self, own_s: Option<f64>) -> Option<f64> {
+        let first = self.clock.epoch_unix_s().is_none();
+        let t_s = self.clock.next(own_s, self.stop)?;
+        if first && let Some(epoch) = self.clock.epoch_unix_s() {
+            self.server.set_epoch_unix_s(epoch);
+        }
+        Some(t_s)
+    }
+
+    /// Publishes a pose at stream time `t_s` (from [`PoseStream::due`]).
+    pub fn publish(&mut self, pose: &Pose, t_s: f64) {
+        self.server.publish(pose, t_s);
+        self.published += 1;
+    }
+
+    /// Publishes a frame of named transforms at stream time `t_s` (one item towards
+    /// the limit).
+    pub fn publish_frame(
+        &mut self,
+        transforms: &[FrameTransform],
+        t_s: f64,
+    ) -> Result<(), StreamError> {
+        self.server.publish_frame(transforms, t_s)?;
+        self.published += 1;
+        Ok(())
+    }
+
+    /// The next item of a source read on its own thread, waiting in slices so that a
+    /// signal is noticed while the source is silent; `None` when stopped or when the
+    /// source has ended.
+    pub fn recv<T>(&self, rx: &Receiver<T>) -> Option<T> {
+        recv_or_stop(rx, self.stop)
+    }
+}
+
+/// `rx.recv()` that gives up (`None`) when `stop` is set; `None` too when the sender
+/// has gone.
+pub fn recv_or_stop<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
+    loop {
+        if stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        match rx.recv_timeout(STOP_POLL) {
+            Ok(item) => return Some(item),
+            Err(RecvTimeoutError::Timeout) => {}
+            Err(RecvTimeoutError::Disconnected) => return None,
+        }
+    }
+}
+

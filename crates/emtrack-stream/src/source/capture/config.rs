@@ -1,0 +1,180 @@
+//! How a capture is cut into frames and demodulated: the framing (docs/reference.md
+//! §4.7), the detector, the idle slot and frame lock, the reference channel.
+
+use emtrack_dsp::{Detector, Framing, Preset};
+
+use crate::StreamError;
+
+/// Most memory one framing's frame buffers and detector tables may take, bytes.
+pub const MAX_FRAME_BUFFER_BYTES: u64 = 256 << 20;
+
+/// The framing asked for, before the capture's sample rate is known.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FramingConfig {
+    /// A preset for a sound card or DAQ rate, with its name in messages (`48k`): it
+    /// gives the sample rate, carrier, slot and settle lengths.
+    pub preset: Option<(Preset, &'static str)>,
+    /// Sample rate, Hz (a WAV header gives its own).
+    pub sample_rate_hz: Option<f64>,
+    /// Carrier frequency, Hz.
+    pub carrier_hz: f64,
+    /// Samples per slot.
+    pub slot_samples: usize,
+    /// Transient samples at the start of each slot, not used.
+    pub settle_samples: usize,
+    /// Samples of the capture before the first frame.
+    pub frame_offset_samples: u64,
+    /// Full scale in signal units (PCM's largest code; the clip level).
+    pub full_scale: f64,
+}
+
+impl Default for FramingConfig {
+    /// emtrack's defaults: 10 kHz carrier, 200-sample slots, 40 settle samples, no
+    /// offset, full scale 2.5e5.
+    fn default() -> Self {
+        Self {
+            preset: None,
+            sample_rate_hz: None,
+            carrier_hz: 10_000.0,
+            slot_samples: 200,
+            settle_samples: 40,
+            frame_offset_samples: 0,
+            full_scale: 250_000.0,
+        }
+    }
+}
+
+impl FramingConfig {
+    /// The framing, with the sample rate given by the capture (WAV) or the settings.
+    pub fn framing(&self, sample_rate_hz: f64) -> Result<Framing, StreamError> {
+        if !(self.full_scale.is_finite() && self.full_scale > 0.0) {
+            return Err(StreamError::Usage(format!(
+                "--full-scale {}: must be finite and positive",
+                self.full_scale
+            )));
+        }
+        let f = match self.preset {
+            Some((p, name)) => {
+                let f = Framing {
+                    frame_offset_samples: self.frame_offset_samples,
+                    ..p.framing()
+                };
+                if f.sample_rate_hz != sample_rate_hz {
+                    return Err(StreamError::Input(format!(
+                        "--preset {name}: the capture is sampled at {sample_rate_hz} Hz, the preset at {} Hz",
+                        f.sample_rate_hz
+                    )));
+                }
+                f
+            }
+            None => Framing {
+                sample_rate_hz,
+                carrier_hz: self.carrier_hz,
+                slot_samples: self.slot_samples,
+                settle_samples: self.settle_samples,
+                frame_offset_samples: self.frame_offset_samples,
+            },
+        };
+        f.validate().map_err(|source| StreamError::Framing {
+            context: "framing".into(),
+            source,
+        })?;
+        Ok(f)
+    }
+
+    /// The sample rate asked for: the preset's or the setting's.
+    pub fn requested_sample_rate(&self) -> Option<f64> {
+        self.preset
+            .map(|(p, _)| p.framing().sample_rate_hz)
+            .or(self.sample_rate_hz)
+    }
+
+    /// The slot length in force (the preset's or the setting).
+    pub fn slot_len(&self) -> usize {
+        self.preset
+            .map_or(self.slot_samples, |(p, _)| p.framing().slot_samples)
+    }
+
+    /// Refuses framing whose frame buffers and detector tables would take more than
+    /// [`MAX_FRAME_BUFFER_BYTES`] with `channels` channels (a usage error saying what
+    /// was asked), so that no setting can make the tracker allocate without bound.
+    pub fn check_buffers(&self, channels: usize) -> Result<(), StreamError> {
+        let n = self.slot_len() as u64;
+        let c = channels as u64;
+        // A frame of f64 values (the widest any command keeps), and about 16 detector
+        // tables of f64 per window sample.
+        let bytes = n
+            .checked_mul(3)
+            .and_then(|v| v.checked_mul(c))
+            .and_then(|v| v.checked_mul(8))
+            .and_then(|v| v.checked_add(n.checked_mul(16 * 8)?));
+        match bytes {
+            Some(b) if b <= MAX_FRAME_BUFFER_BYTES => Ok(()),
+            _ => Err(StreamError::Usage(format!(
+                "--slot-samples {n} with {c} channels: a frame of 3 slots × {n} samples × {c} channels needs {} of buffers, more than the limit of 256 MiB: use shorter slots or fewer channels",
+                bytes.map_or_else(|| "more than 16 EiB".to_string(), human_bytes)
+            ))),
+        }
+    }
+
+    /// Clip level in signal units: just below the full scale (PCM 32767 and −32768,
+    /// and float samples at the rail, count; 32766 does not).
+    pub fn clip_level(&self) -> f64 {
+        self.full_scale * (1.0 - 1e-6)
+    }
+}
+
+/// `12.3 GB`, `45.6 MB`.
+fn human_bytes(b: u64) -> String {
+    let b = b as f64;
+    if b >= 1e9 {
+        format!("{:.1} GB", b / 1e9)
+    } else {
+        format!("{:.1} MB", b / 1e6)
+    }
+}
+
+/// How frames are found and demodulated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptureConfig {
+    /// The framing.
+    pub framing: FramingConfig,
+    /// Amplitude detector.
+    pub detector: Detector,
+    /// A frame has a fourth, idle slot with every coil off (frame = x, y, z, idle).
+    pub idle_slot: bool,
+    /// Frame lock: frames found from the idle slot and followed (needs `idle_slot`).
+    pub sync_auto: bool,
+    /// Input channel carrying the transmitter current (sense resistor).
+    pub reference_channel: Option<usize>,
+    /// The reference channel's amplitude at nominal current (signal units).
+    pub reference_amplitude: f64,
+    /// The capture is read as raw f32 (for the hint when it starts like a WAV file).
+    pub raw_f32: bool,
+}
+
+impl Default for CaptureConfig {
+    fn default() -> Self {
+        Self {
+            framing: FramingConfig::default(),
+            detector: Detector::default(),
+            idle_slot: false,
+            sync_auto: false,
+            reference_channel: None,
+            reference_amplitude: 1.0,
+            raw_f32: false,
+        }
+    }
+}
+
+impl CaptureConfig {
+    /// Refuses settings that cannot work together (`--sync auto` without an idle slot).
+    pub fn check(&self) -> Result<(), StreamError> {
+        if self.sync_auto && !self.idle_slot {
+            return Err(StreamError::Usage(
+                "--sync auto finds frames by their idle slot: add --idle-slot (and drive with `emtrack excite --idle-slot`)".into(),
+            ));
+        }
+        Ok(())
+    }
+}

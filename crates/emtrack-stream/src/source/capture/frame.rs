@@ -1,0 +1,214 @@
+//! What a capture frame gives: per sensor, its pose record (and pose), its
+//! signal-matrix record and its complex amplitudes.
+
+use std::sync::Arc;
+
+use emtrack_core::Pose;
+use emtrack_core::nalgebra::{Complex, Matrix3};
+use emtrack_dsp::{Corrected, IqFrame, PhaseCorrection, normalized};
+use emtrack_io::PoseRecord;
+
+/// One frame of a capture: one [`SensorFrame`] per sensor of the stage, in its order.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Frame number (from 0).
+    pub frame: u64,
+    /// Start of the frame, seconds.
+    pub t_s: f64,
+    /// Per sensor.
+    pub sensors: Vec<SensorFrame>,
+}
+
+impl Frame {
+    /// The first sensor's part (the only one of a single-sensor stage).
+    pub fn into_first(self) -> SensorFrame {
+        self.sensors
+            .into_iter()
+            .next()
+            .expect("a stage has at least one sensor")
+    }
+}
+
+/// One sensor's part of a frame: its record, and the pose to stream if it has one.
+#[derive(Debug, Clone)]
+pub struct SensorFrame {
+    /// The sensor's name (`None`: the unnamed sensor).
+    pub sensor: Option<Arc<str>>,
+    /// The output record.
+    pub record: PoseRecord,
+    /// The solved pose in the sensor's output frame (`None` for an error record).
+    pub pose: Option<Pose>,
+    /// Start of the frame, seconds.
+    pub t_s: f64,
+    /// The frame's signal-matrix record.
+    pub matrices: MatrixRecord,
+    /// The complex amplitudes before any phase correction (reference-normalized with
+    /// a reference channel), for the phase calibration; `None` for an error frame.
+    pub z: Option<[[Complex<f64>; 3]; 3]>,
+}
+
+/// A demodulated frame (`track --emit matrices`, docs/reference.md §4.8).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MatrixRecord {
+    /// Frame number.
+    pub frame: u64,
+    /// Start of the frame, seconds.
+    pub t_s: f64,
+    /// The sensor's name, when the tracker names its sensors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub sensor: Option<String>,
+    /// The signed signal matrix, rows receiver.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub s: Option<[[f64; 3]; 3]>,
+    /// What is left at 90° to the common phase.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub s_quadrature: Option<[[f64; 3]; 3]>,
+    /// Saturated samples of the frame's windows.
+    pub clipped: u32,
+    /// `searching`, `locked`, `lost` (with --sync auto).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lock: Option<&'static str>,
+    /// The reference channel's amplitude per slot.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference_amplitude: Option<[f64; 3]>,
+    /// The common carrier phase removed, degrees.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub phase_deg: Option<f64>,
+    /// Why the frame has no matrix.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+}
+
+/// A matrix's rows as arrays.
+pub(super) fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|t| m[(r, t)]))
+}
+
+/// A sensor's part of a frame that has no matrix: `message` in both records.
+pub(super) fn error_part(
+    sensor: Option<&Arc<str>>,
+    frame: u64,
+    t_s: f64,
+    clipped: u32,
+    lock: Option<&'static str>,
+    message: &str,
+) -> SensorFrame {
+    let mut record = PoseRecord::error(message)
+        .with_clipped(clipped)
+        .at_frame(frame, t_s)
+        .for_sensor(sensor.map(|s| &**s));
+    record.lock = lock;
+    SensorFrame {
+        sensor: sensor.cloned(),
+        record,
+        pose: None,
+        t_s,
+        matrices: MatrixRecord {
+            frame,
+            t_s,
+            sensor: sensor.map(|s| s.to_string()),
+            s: None,
+            s_quadrature: None,
+            clipped,
+            lock,
+            reference_amplitude: None,
+            phase_deg: None,
+            error: Some(message.to_string()),
+        },
+        z: None,
+    }
+}
+
+impl super::CapturePoses {
+    /// Sensor `k`'s part of a frame from its demodulated and corrected amplitudes, with
+    /// whether its matrix is silent and its residual (for the framing check).
+    pub(super) fn sensor_part(
+        &mut self,
+        k: usize,
+        iq: &IqFrame,
+        c: &Corrected,
+        frame: u64,
+        t_s: f64,
+        lock: Option<&'static str>,
+    ) -> (SensorFrame, bool, Option<f64>) {
+        let sensor = self.stage.name(k).cloned();
+        let quadrature = {
+            let n = c.s.norm();
+            if n > 0.0 {
+                c.s_quadrature.norm() / n
+            } else {
+                0.0
+            }
+        };
+        let matrices = MatrixRecord {
+            frame,
+            t_s,
+            sensor: sensor.as_deref().map(str::to_string),
+            s: Some(rows(&c.s)),
+            s_quadrature: Some(rows(&c.s_quadrature)),
+            clipped: iq.clipped_samples,
+            lock,
+            reference_amplitude: c.reference_amplitude,
+            phase_deg: Some(c.phase_rad.to_degrees()),
+            error: None,
+        };
+        let z = normalized(iq, &PhaseCorrection::default(), self.reference_scale).ok();
+        let silent = c.s.iter().all(|v| *v == 0.0);
+        if !self.solve {
+            let mut record = PoseRecord::error("not solved (--emit matrices)");
+            record.error = None;
+            let record = record
+                .at_frame(frame, t_s)
+                .for_sensor(sensor.as_deref());
+            let part = SensorFrame {
+                sensor,
+                record,
+                pose: None,
+                t_s,
+                matrices,
+                z,
+            };
+            return (part, silent, None);
+        }
+        let solved = self.stage.solve(k, &c.s);
+        let residual = solved.solved.as_ref().ok().map(|s| s.residual);
+        let mut record = solved
+            .record()
+            .with_clipped(iq.clipped_samples)
+            .at_frame(frame, t_s);
+        record.lock = lock;
+        record.quadrature = Some(quadrature);
+        let part = SensorFrame {
+            sensor,
+            record,
+            pose: solved.pose(),
+            t_s,
+            matrices,
+            z,
+        };
+        (part, silent, residual)
+    }
+
+    /// A frame without matrices: `message` for every sensor (`clipped`: per sensor, or
+    /// empty for none).
+    pub(super) fn error_frame(
+        &self,
+        frame: u64,
+        t_s: f64,
+        clipped: &[u32],
+        lock: Option<&'static str>,
+        message: &str,
+    ) -> Frame {
+        let sensors = (0..self.stage.len())
+            .map(|k| {
+                let n = clipped.get(k).copied().unwrap_or(0);
+                error_part(self.stage.name(k), frame, t_s, n, lock, message)
+            })
+            .collect();
+        Frame {
+            frame,
+            t_s,
+            sensors,
+        }
+    }
+}

@@ -1,0 +1,296 @@
+//! The tracking stage: one [`Tracker`] per sensor.
+//!
+//! A sensor is three receiver coils on three input channels (any channel map) with its
+//! own calibration (gains or a characterized coil model), hemisphere, workspace, output
+//! frame and channel phases. A capture frame gives one signal matrix per sensor (the
+//! demodulator picks each sensor's three receiver channels), and the stage one
+//! [`SensorPose`] per sensor: the pose in the sensor's output frame, or why there is
+//! none. A sensor without a name is the single unnamed sensor of the command line
+//! (its records carry no `"sensor"` key).
+
+use std::sync::Arc;
+
+use emtrack_core::nalgebra::Matrix3;
+use emtrack_core::{Pose, SolveError, Solved, Tracker};
+use emtrack_dsp::PhaseCorrection;
+use emtrack_io::PoseRecord;
+
+use crate::{FrameOut, StreamError};
+
+/// One sensor of the tracker: what the stage needs to track it.
+#[derive(Debug, Clone)]
+pub struct SensorSpec {
+    /// The sensor's name in records (`"sensor"`) and OpenIGTLink device names; `None`:
+    /// the single unnamed sensor (records without `"sensor"`).
+    pub name: Option<String>,
+    /// Input channels of receiver x, y, z.
+    pub receiver_channels: [usize; 3],
+    /// The sensor's tracker (gains or coil model, hemisphere, method, workspace).
+    pub tracker: Tracker,
+    /// Its output frame (and the polynomial correction of its coil file).
+    pub frame_out: FrameOut,
+    /// Phase offsets of its receiver channels and of the transmitter slots
+    /// (`calibrate phase`).
+    pub phase: PhaseCorrection,
+}
+
+impl SensorSpec {
+    /// An unnamed sensor on channels 0, 1, 2, in the transmitter frame, without phase
+    /// correction.
+    pub fn new(tracker: Tracker) -> Self {
+        Self {
+            name: None,
+            receiver_channels: [0, 1, 2],
+            tracker,
+            frame_out: FrameOut::default(),
+            phase: PhaseCorrection::default(),
+        }
+    }
+
+    /// The same sensor with a name.
+    pub fn named(mut self, name: impl Into<String>) -> Self {
+        self.name = Some(name.into());
+        self
+    }
+
+    /// The same sensor on other receiver channels (x, y, z).
+    pub fn on_channels(mut self, receiver_channels: [usize; 3]) -> Self {
+        self.receiver_channels = receiver_channels;
+        self
+    }
+
+    /// The same sensor with an output frame.
+    pub fn with_frame_out(mut self, frame_out: FrameOut) -> Self {
+        self.frame_out = frame_out;
+        self
+    }
+
+    /// The same sensor with a phase correction.
+    pub fn with_phase(mut self, phase: PhaseCorrection) -> Self {
+        self.phase = phase;
+        self
+    }
+}
+
+/// One sensor's result for one signal matrix.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorPose {
+    /// The sensor's name (`None`: the unnamed sensor).
+    pub sensor: Option<Arc<str>>,
+    /// The solution in the sensor's output frame, or why there is none.
+    pub solved: Result<Solved, SolveError>,
+}
+
+impl SensorPose {
+    /// The pose, if solved.
+    pub fn pose(&self) -> Option<Pose> {
+        self.solved.as_ref().ok().map(|s| s.pose)
+    }
+
+    /// The output record: the pose fields or `"error"`, and `"sensor"` when named.
+    pub fn record(&self) -> PoseRecord {
+        let record = match &self.solved {
+            Ok(solved) => PoseRecord::solved(solved),
+            Err(e) => PoseRecord::error(e.to_string()),
+        };
+        record.for_sensor(self.sensor.as_deref())
+    }
+}
+
+/// A sensor of a running stage: its spec and what is derived from it once.
+#[derive(Debug, Clone)]
+struct Sensor {
+    spec: SensorSpec,
+    name: Option<Arc<str>>,
+}
+
+/// The tracking stage: one tracker per sensor, in the order of the specs.
+#[derive(Debug, Clone)]
+pub struct TrackingStage {
+    sensors: Vec<Sensor>,
+}
+
+impl TrackingStage {
+    /// A stage for these sensors: at least one; names, when given, are unique and
+    /// non-empty; at most one sensor is unnamed, and only when it is the only one; no
+    /// input channel is shared between sensors or within one.
+    pub fn new(sensors: Vec<SensorSpec>) -> Result<Self, StreamError> {
+        if sensors.is_empty() {
+            return Err(StreamError::Usage("the tracker has no sensor".into()));
+        }
+        let mut channels: Vec<(usize, String)> = Vec::new();
+        for (k, s) in sensors.iter().enumerate() {
+            let label = sensor_label(s.name.as_deref(), k);
+            match &s.name {
+                Some(n) if n.is_empty() => {
+                    return Err(StreamError::Usage(format!(
+                        "sensor {}: an empty name",
+                        k + 1
+                    )));
+                }
+                None if sensors.len() > 1 => {
+                    return Err(StreamError::Usage(format!(
+                        "{label}: several sensors need a name each"
+                    )));
+                }
+                _ => {}
+            }
+            if let Some(n) = &s.name
+                && sensors[..k].iter().any(|o| o.name.as_deref() == Some(n))
+            {
+                return Err(StreamError::Usage(format!(
+                    "sensor {n:?} is named twice"
+                )));
+            }
+            for c in s.receiver_channels {
+                if let Some((_, other)) = channels.iter().find(|(o, _)| *o == c) {
+                    return Err(StreamError::Usage(format!(
+                        "{label}: receiver channel {c} is also a receiver channel of {other}"
+                    )));
+                }
+                channels.push((c, label.clone()));
+            }
+        }
+        Ok(Self {
+            sensors: sensors
+                .into_iter()
+                .map(|spec| Sensor {
+                    name: spec.name.as_deref().map(Arc::from),
+                    spec,
+                })
+                .collect(),
+        })
+    }
+
+    /// The stage of one unnamed sensor on channels 0, 1, 2 (`solve`, and `track`
+    /// without a tracker configuration).
+    pub fn single(spec: SensorSpec) -> Self {
+        Self {
+            sensors: vec![Sensor {
+                name: spec.name.as_deref().map(Arc::from),
+                spec,
+            }],
+        }
+    }
+
+    /// Sensors tracked.
+    pub fn len(&self) -> usize {
+        self.sensors.len()
+    }
+
+    /// Whether the stage has no sensor (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.sensors.is_empty()
+    }
+
+    /// The specs, in order.
+    pub fn specs(&self) -> impl Iterator<Item = &SensorSpec> {
+        self.sensors.iter().map(|s| &s.spec)
+    }
+
+    /// Sensor `k`'s spec.
+    pub fn spec(&self, k: usize) -> &SensorSpec {
+        &self.sensors[k].spec
+    }
+
+    /// Sensor `k`'s name as records carry it.
+    pub fn name(&self, k: usize) -> Option<&Arc<str>> {
+        self.sensors[k].name.as_ref()
+    }
+
+    /// Every receiver channel of every sensor, in sensor order.
+    pub fn receiver_channels(&self) -> Vec<usize> {
+        self.sensors
+            .iter()
+            .flat_map(|s| s.spec.receiver_channels)
+            .collect()
+    }
+
+    /// Tracks sensor `k` on its signal matrix `s`.
+    pub fn solve(&mut self, k: usize, s: &Matrix3<f64>) -> SensorPose {
+        let sensor = &mut self.sensors[k];
+        let solved = sensor
+            .spec
+            .tracker
+            .solve(s)
+            .map(|solved| sensor.spec.frame_out.solved(&solved));
+        SensorPose {
+            sensor: sensor.name.clone(),
+            solved,
+        }
+    }
+
+    /// Tracks every sensor, `s[k]` being sensor `k`'s signal matrix (`s` has one
+    /// matrix per sensor).
+    pub fn solve_all(&mut self, s: &[Matrix3<f64>]) -> Vec<SensorPose> {
+        assert_eq!(s.len(), self.len(), "one signal matrix per sensor");
+        s.iter()
+            .enumerate()
+            .map(|(k, s)| self.solve(k, s))
+            .collect()
+    }
+}
+
+/// `sensor "stylus"`, or `sensor 2` for an unnamed one.
+pub(crate) fn sensor_label(name: Option<&str>, k: usize) -> String {
+    match name {
+        Some(n) => format!("sensor {n:?}"),
+        None => format!("sensor {}", k + 1),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emtrack_core::{EulerAngles, GainMatrix, HemisphereMode, SphericalPosition};
+
+    fn tracker() -> Tracker {
+        Tracker::new(GainMatrix::paper_simulation(), HemisphereMode::default())
+    }
+
+    #[test]
+    fn sensors_must_be_named_and_distinct() {
+        let one = SensorSpec::new(tracker());
+        assert!(TrackingStage::new(vec![one.clone()]).is_ok());
+        let e = TrackingStage::new(vec![one.clone(), one.clone().on_channels([3, 4, 5])])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("need a name each"), "{e}");
+        let a = one.clone().named("a");
+        let e = TrackingStage::new(vec![a.clone(), a.clone().on_channels([3, 4, 5])])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("named twice"), "{e}");
+        let e = TrackingStage::new(vec![a.clone(), one.named("b").on_channels([2, 3, 4])])
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "sensor \"b\": receiver channel 2 is also a receiver channel of sensor \"a\""
+        );
+        assert!(TrackingStage::new(Vec::new()).is_err());
+    }
+
+    #[test]
+    fn each_sensor_is_solved_with_its_own_tracker() {
+        let pose = Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(0.3, 30.0, 20.0),
+            EulerAngles::from_degrees(10.0, 30.0, 45.0),
+        );
+        let gains = GainMatrix::paper_simulation();
+        let s = emtrack_core::signal_matrix(&gains, &pose);
+        let mut stage = TrackingStage::new(vec![
+            SensorSpec::new(tracker()).named("a"),
+            SensorSpec::new(tracker())
+                .named("b")
+                .on_channels([3, 4, 5]),
+        ])
+        .unwrap();
+        let out = stage.solve_all(&[s, Matrix3::zeros()]);
+        assert!((out[0].pose().unwrap().position_m - pose.position_m).norm() < 1e-9);
+        assert_eq!(out[0].record().sensor.as_deref(), Some("a"));
+        assert!(out[1].solved.is_err());
+        assert_eq!(out[1].record().sensor.as_deref(), Some("b"));
+        assert!(out[1].record().error.is_some());
+    }
+}
