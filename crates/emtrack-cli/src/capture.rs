@@ -1,12 +1,16 @@
 //! Raw receiver captures (docs/reference.md §4.7): the framing flags shared by `track` and
-//! `simulate --capture`, and streaming readers of WAV and raw f32 captures.
+//! `simulate --capture`, and where `simulate --capture` writes. The readers are
+//! `emtrack-stream`'s.
 
-use std::io::{BufRead, BufReader, Read, Write};
-use std::path::{Path, PathBuf};
+use std::io::Write;
+use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use emtrack_dsp::{Detector, Framing};
-use emtrack_io::wav::{self, SampleReader};
+pub use emtrack_stream::source::capture::{
+    Capture, DEFAULT_SAMPLE_RATE_HZ, MAX_CHANNELS, OpenOptions,
+};
+use emtrack_stream::source::capture::FramingConfig;
 
 use crate::sim::Noise;
 
@@ -108,97 +112,34 @@ pub fn channels_value(text: &str) -> Result<usize, String> {
 
 
 impl FramingArgs {
+    /// The framing asked for, as the pipeline takes it.
+    pub fn config(&self) -> FramingConfig {
+        FramingConfig {
+            preset: self.preset.map(|p| (p.into(), p.name())),
+            sample_rate_hz: self.sample_rate,
+            carrier_hz: self.carrier_hz,
+            slot_samples: self.slot_samples,
+            settle_samples: self.settle_samples,
+            frame_offset_samples: self.frame_offset,
+            full_scale: self.full_scale,
+        }
+    }
+
+    /// The sample rate these flags ask for: the preset's, `--sample-rate`, or none.
+    pub fn requested_sample_rate(&self) -> Option<f64> {
+        self.config().requested_sample_rate()
+    }
+
     /// The framing, with the sample rate given by the capture (WAV) or the flag.
     pub fn framing(&self, sample_rate_hz: f64) -> anyhow::Result<Framing> {
-        if !(self.full_scale.is_finite() && self.full_scale > 0.0) {
-            return Err(crate::cli_args::UsageError(format!(
-                "--full-scale {}: must be finite and positive",
-                self.full_scale
-            ))
-            .into());
-        }
-        let f = match self.preset {
-            Some(p) => {
-                let f = Framing {
-                    frame_offset_samples: self.frame_offset,
-                    ..emtrack_dsp::Preset::from(p).framing()
-                };
-                if f.sample_rate_hz != sample_rate_hz {
-                    anyhow::bail!(
-                        "--preset {}: the capture is sampled at {sample_rate_hz} Hz, the preset at {} Hz",
-                        p.name(),
-                        f.sample_rate_hz
-                    );
-                }
-                f
-            }
-            None => Framing {
-                sample_rate_hz,
-                carrier_hz: self.carrier_hz,
-                slot_samples: self.slot_samples,
-                settle_samples: self.settle_samples,
-                frame_offset_samples: self.frame_offset,
-            },
-        };
-        f.validate().context("framing")?;
-        Ok(f)
-    }
-
-    /// The sample rate these flags ask for: the preset's, `--sample-rate`, or the
-    /// default.
-    pub fn requested_sample_rate(&self) -> Option<f64> {
-        self.preset
-            .map(|p| emtrack_dsp::Preset::from(p).framing().sample_rate_hz)
-            .or(self.sample_rate)
-    }
-
-    /// The slot length in force (the preset's or `--slot-samples`).
-    pub fn slot_len(&self) -> usize {
-        self.preset.map_or(self.slot_samples, |p| {
-            emtrack_dsp::Preset::from(p).framing().slot_samples
-        })
+        Ok(self.config().framing(sample_rate_hz)?)
     }
 
     /// Refuses framing whose frame buffers and detector tables would take more than
-    /// [`MAX_FRAME_BUFFER_BYTES`] with `channels` channels (a usage error saying what
-    /// was asked), so that no flag can make the tracker allocate without bound.
+    /// [`emtrack_stream::source::capture::MAX_FRAME_BUFFER_BYTES`] with `channels`
+    /// channels (a usage error saying what was asked).
     pub fn check_buffers(&self, channels: usize) -> anyhow::Result<()> {
-        let n = self.slot_len() as u64;
-        let c = channels as u64;
-        // A frame of f64 values (the widest any command keeps), and about 16 detector
-        // tables of f64 per window sample.
-        let bytes = n
-            .checked_mul(3)
-            .and_then(|v| v.checked_mul(c))
-            .and_then(|v| v.checked_mul(8))
-            .and_then(|v| v.checked_add(n.checked_mul(16 * 8)?));
-        match bytes {
-            Some(b) if b <= MAX_FRAME_BUFFER_BYTES => Ok(()),
-            _ => Err(crate::cli_args::UsageError(format!(
-                "--slot-samples {n} with {c} channels: a frame of 3 slots × {n} samples × {c} channels needs {} of buffers, more than the limit of 256 MiB: use shorter slots or fewer channels",
-                bytes.map_or_else(|| "more than 16 EiB".to_string(), human_bytes)
-            ))
-            .into()),
-        }
-    }
-
-    /// Clip level in signal units: just below the full scale (PCM 32767 and −32768,
-    /// and float samples at the rail, count; 32766 does not).
-    pub fn clip_level(&self) -> f64 {
-        self.full_scale * (1.0 - 1e-6)
-    }
-}
-
-/// Most memory one framing's frame buffers and detector tables may take, bytes.
-pub const MAX_FRAME_BUFFER_BYTES: u64 = 256 << 20;
-
-/// `12.3 GB`, `45.6 MB`.
-fn human_bytes(b: u64) -> String {
-    let b = b as f64;
-    if b >= 1e9 {
-        format!("{:.1} GB", b / 1e9)
-    } else {
-        format!("{:.1} MB", b / 1e6)
+        Ok(self.config().check_buffers(channels)?)
     }
 }
 

@@ -1,6 +1,7 @@
 //! `emtrack`: the command line of the emtrack electromagnetic tracker (docs/reference.md §3).
 //!
-//! A thin binary over `emtrack-core` and `emtrack-io`: parse arguments, run one
+//! A thin binary over `emtrack-core`, `emtrack-io` and `emtrack-stream` (the pipeline):
+//! parse arguments, run one
 //! command, print the error chain once, and exit 0 (success), 1 (runtime failure) or
 //! 2 (usage error).
 
@@ -9,14 +10,16 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod capture;
+mod capture_args;
 mod cli_args;
 mod cmd;
-mod correction;
-mod igtl_server;
-mod log;
+mod igtl_args;
 mod output;
 mod sim;
 mod streaming;
+
+/// The coil file's polynomial correction (moved to `emtrack-stream`).
+use emtrack_stream::correction;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
 ///
@@ -87,9 +90,12 @@ fn main() -> ExitCode {
             eprintln!("emtrack: error: {e:#}");
             // An option value that clap accepted but the command cannot use (a carrier of
             // 0 Hz, a slot without whole carrier cycles, …) is a usage error too.
-            let usage = e
-                .chain()
-                .any(|c| c.is::<cli_args::UsageError>() || c.is::<emtrack_dsp::ConfigError>());
+            let usage = e.chain().any(|c| {
+                c.is::<cli_args::UsageError>()
+                    || c.is::<emtrack_dsp::ConfigError>()
+                    || c.downcast_ref::<emtrack_stream::StreamError>()
+                        .is_some_and(emtrack_stream::StreamError::is_usage)
+            });
             ExitCode::from(if usage { 2 } else { 1 })
         }
     }

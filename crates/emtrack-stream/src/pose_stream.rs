@@ -11,7 +11,8 @@ use emtrack_core::Pose;
 
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
-use crate::igtl::{FrameTransform, IgtlServer, PoseSink};
+use crate::igtl::{FrameTransform, IgtlServer, PoseSink, TransformStatus};
+use crate::source::capture::Frame;
 
 /// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
 /// watches (at least every 50 ms): the command stops at once and exits 0. A second
@@ -109,6 +110,25 @@ impl<'a> PoseStream<'a> {
         self.published += 1;
     }
 
+    /// Publishes a capture frame at stream time `t_s`: a single unnamed sensor's pose
+    /// as [`PoseStream::publish`] (nothing when it has none), named sensors as a frame
+    /// of [`tracker_transforms`]. Returns whether anything was published.
+    pub fn publish_capture_frame(&mut self, frame: &Frame, t_s: f64) -> Result<bool, StreamError> {
+        match &frame.sensors[..] {
+            [one] if one.sensor.is_none() => match &one.pose {
+                Some(pose) => {
+                    self.publish(pose, t_s);
+                    Ok(true)
+                }
+                None => Ok(false),
+            },
+            _ => {
+                self.publish_frame(&tracker_transforms(frame), t_s)?;
+                Ok(true)
+            }
+        }
+    }
+
     /// Publishes a frame of named transforms at stream time `t_s` (one item towards
     /// the limit).
     pub fn publish_frame(
@@ -144,3 +164,20 @@ pub fn recv_or_stop<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
     }
 }
 
+
+/// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`,
+/// OK with its pose, or MISSING without one (unnamed sensors are left out).
+pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
+    frame
+        .sensors
+        .iter()
+        .filter_map(|s| {
+            let name = s.sensor.as_deref()?;
+            let device = format!("{name}ToTracker");
+            Some(match s.pose {
+                Some(pose) => FrameTransform::ok(device, pose),
+                None => FrameTransform::missing(device, TransformStatus::Missing),
+            })
+        })
+        .collect()
+}

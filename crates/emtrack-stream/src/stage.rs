@@ -193,6 +193,11 @@ impl TrackingStage {
         &self.sensors[k].spec
     }
 
+    /// Replaces sensor `k`'s phase correction.
+    pub fn set_phase(&mut self, k: usize, phase: PhaseCorrection) {
+        self.sensors[k].spec.phase = phase;
+    }
+
     /// Sensor `k`'s name as records carry it.
     pub fn name(&self, k: usize) -> Option<&Arc<str>> {
         self.sensors[k].name.as_ref()

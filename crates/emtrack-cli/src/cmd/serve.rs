@@ -1,24 +1,20 @@
 //! `emtrack serve`: stream poses over OpenIGTLink (docs/reference.md §5).
 
-use std::fs::File;
-use std::io::BufReader;
-use std::iter::Peekable;
 use std::net::SocketAddr;
 use std::path::PathBuf;
-use std::sync::mpsc::sync_channel;
 use std::time::Duration;
 
 use anyhow::Context;
 use emtrack_core::{GainMatrix, Tracker};
-use emtrack_io::MatrixReader;
 use emtrack_io::matrix_input::no_records_note;
+use emtrack_stream::source::demo::DemoSource;
+use emtrack_stream::source::matrices::{MatrixFile, open_matrix_file, spawn_stdin_matrices};
+use emtrack_stream::{IgtlServer, log_line};
 use rand::{SeedableRng, rngs::StdRng};
 
+use crate::capture_args::CaptureArgs;
 use crate::cli_args::FrameOut;
 use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
-use crate::cmd::track::CaptureArgs;
-use crate::igtl_server::IgtlServer;
-use crate::log::log_line;
 use crate::sim::{Noise, demo_pose, simulate};
 use crate::streaming::{
     self, CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value,
@@ -101,26 +97,10 @@ impl Skipped {
     }
 }
 
-/// A matrix file, opened and its first record read before the server binds.
-type Records = Peekable<MatrixReader<BufReader<File>>>;
-
 /// The records of a matrix file, its first one read; `None` when it has none.
-fn open_records(path: &PathBuf) -> anyhow::Result<Option<Records>> {
-    let name = path.display().to_string();
+fn open_records(path: &PathBuf) -> anyhow::Result<Option<MatrixFile>> {
     crate::cli_args::check_input_file(path)?;
-    let file = File::open(path).with_context(|| format!("cannot open {name}"))?;
-    let mut records =
-        MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name.clone()).peekable();
-    match records.peek() {
-        None => return Ok(None),
-        Some(Err(_)) => {
-            if let Some(Err(e)) = records.next() {
-                return Err(e.into());
-            }
-        }
-        Some(Ok(_)) => {}
-    }
-    Ok(Some(records))
+    Ok(open_matrix_file(path)?)
 }
 
 /// Nothing to stream: said on stderr, as `solve` and `track` do; not an error.
@@ -131,7 +111,7 @@ fn note_no_records(name: &str) {
 /// The pose source, checked before the server binds.
 enum Source {
     Demo(Tracker),
-    File(Tracker, Box<Records>),
+    File(Tracker, Box<MatrixFile>),
     Stdin(Tracker),
     Capture(CaptureSource),
 }
@@ -139,7 +119,7 @@ enum Source {
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let result = serve(args);
     // Last words (the error) come after the queued log lines, not before them.
-    crate::log::flush(Duration::from_secs(1));
+    emtrack_stream::log::flush(Duration::from_secs(1));
     result
 }
 
@@ -160,7 +140,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     let source = match (&args.input, &args.capture) {
         (_, Some(path)) => {
             let capture =
-                CaptureSource::spawn(path, &args.capture_options, &args.tracking, args.repeat)?;
+                streaming::spawn_capture(path, &args.capture_options, &args.tracking, args.repeat)?;
             // Standard input's header may take a while: clients can connect meanwhile.
             if !capture_stdin && !capture.wait_opened(&stop)? {
                 return Ok(());
@@ -233,39 +213,31 @@ fn stream_demo(
     let hardware = GainMatrix::paper_simulation();
     let n = args.demo_poses;
     let mut rng = StdRng::seed_from_u64(args.seed);
+    let mut demo = DemoSource::new(n, |k| {
+        simulate(&hardware, &demo_pose(k as usize, n as usize), args.noise, &mut rng)
+    });
     let mut skipped = Skipped { n: 0 };
-    let mut streamed_this_loop = false;
-    for k in 0u64.. {
-        if stream.done() {
-            break;
-        }
-        let truth = demo_pose((k % n) as usize, n as usize);
-        let s = simulate(&hardware, &truth, args.noise, &mut rng);
+    while !stream.done() {
+        let (record, s) = demo.next_matrix();
         let Some(t_s) = stream.due(None) else { break };
-        match tracker.solve(&s) {
+        let posed = match tracker.solve(&s) {
             Ok(solved) => {
                 stream.publish(&out.pose(&solved.pose), t_s);
-                streamed_this_loop = true;
+                true
             }
-            Err(e) => skipped.report("demo", k + 1, &e),
-        }
-        // A loop without a pose would stream nothing for ever (e.g. --gains far from
-        // the simulated hardware): an error, not a silent hang.
-        if k % n == n - 1 {
-            if !streamed_this_loop {
-                anyhow::bail!(
-                    "demo: none of the {n} poses of the trajectory could be solved with these gains (see the first errors above)"
-                );
+            Err(e) => {
+                skipped.report("demo", record, &e);
+                false
             }
-            streamed_this_loop = false;
-        }
+        };
+        demo.solved(posed)?;
     }
     Ok(())
 }
 
 fn stream_file(
     args: &Args,
-    mut records: Records,
+    mut records: MatrixFile,
     mut tracker: Tracker,
     out: &FrameOut,
     stream: &mut PoseStream,
@@ -315,19 +287,7 @@ fn stream_stdin(
     out: &FrameOut,
     stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
-    let (tx, rx) = sync_channel(256);
-    std::thread::Builder::new()
-        .name("stdin".into())
-        .spawn(move || {
-            let stdin = std::io::stdin().lock();
-            for item in MatrixReader::new(stdin, "<stdin>") {
-                let last = item.is_err();
-                if tx.send(item).is_err() || last {
-                    break;
-                }
-            }
-        })
-        .context("cannot start the input thread")?;
+    let rx = spawn_stdin_matrices()?;
     let mut skipped = Skipped { n: 0 };
     let mut records = 0u64;
     while !stream.done() {
@@ -367,13 +327,13 @@ fn stream_capture(
         let Some(t_s) = stream.due(Some(frame.t_s)) else {
             break;
         };
-        match (&frame.pose, &frame.record.error) {
-            (Some(pose), _) => stream.publish(pose, t_s),
-            (None, error) => skipped.report(
+        if !stream.publish_capture_frame(&frame, t_s)? {
+            let first = &frame.sensors[0].record;
+            skipped.report(
                 &path.display().to_string(),
-                frame.record.frame.unwrap_or(0),
-                &error.as_deref().unwrap_or("no pose"),
-            ),
+                frame.frame,
+                &first.error.as_deref().unwrap_or("no pose"),
+            );
         }
     }
     if frames == 0 && !stream.stopped() {

@@ -4,11 +4,11 @@ use std::io::{BufRead, BufReader, Write};
 use std::path::PathBuf;
 
 use anyhow::Context;
-use emtrack_core::Tracker;
-use emtrack_io::matrix_input::{BufferedInput, no_records_note};
-use emtrack_io::{MatrixReader, PoseRecord, PoseWriter};
+use emtrack_io::matrix_input::BufferedInput;
+use emtrack_io::{MatrixReader, PoseWriter};
+use emtrack_stream::{SensorSpec, TrackingStage, pipeline};
 
-use crate::cli_args::{Format, TrackingArgs};
+use crate::cli_args::{Format, TrackingArgs, Units};
 
 /// Poses from signal matrices: nine numbers row-major per line (commas and/or blanks;
 /// `#` comments), or JSON lines {"s": [[…],[…],[…]]}. A first line of names only (a
@@ -24,6 +24,10 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
+    /// Lengths of the pose records: m (r_m, position_m, position_std_m) or mm (r_mm,
+    /// position_mm, position_std_mm).
+    #[arg(long, value_enum, default_value_t = Units::M)]
+    pub units: Units,
     /// Input file, or - for standard input.
     #[arg(default_value = "-")]
     pub input: PathBuf,
@@ -33,65 +37,27 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     crate::cli_args::check_input_file(&args.input)?;
     let tracker = args.tracking.tracker()?;
     let frame = args.tracking.frame_out()?;
+    let mut stage = TrackingStage::single(SensorSpec::new(tracker).with_frame_out(frame));
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
+    let mut writer = PoseWriter::new(out, args.format.into()).with_units(args.units.into());
     if args.input.as_os_str() == "-" {
         let stdin = std::io::stdin().lock();
-        solve_stream(
-            MatrixReader::new(stdin, "<stdin>"),
-            tracker,
-            frame,
-            out,
-            args.format,
-        )
+        solve_stream(MatrixReader::new(stdin, "<stdin>"), &mut stage, &mut writer)
     } else {
         let file = std::fs::File::open(&args.input)
             .with_context(|| format!("cannot open {}", args.input.display()))?;
         let reader = BufReader::with_capacity(64 * 1024, file);
-        solve_stream(
-            MatrixReader::new(reader, args.input.display().to_string()),
-            tracker,
-            frame,
-            out,
-            args.format,
-        )
+        let reader = MatrixReader::new(reader, args.input.display().to_string());
+        solve_stream(reader, &mut stage, &mut writer)
     }
 }
 
-/// Solves every record of `reader` onto `out`, flushing whenever the input has nothing
-/// more buffered (so a live pipe sees each pose at once and a file is written in
-/// blocks). Everything solved before a malformed line is written before the error.
-pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
-    mut reader: MatrixReader<R>,
-    mut tracker: Tracker,
-    frame: crate::cli_args::FrameOut,
-    out: W,
-    format: Format,
+/// Solves every record of `reader` onto `writer` ([`pipeline::track_matrices`]).
+fn solve_stream<R: BufRead + BufferedInput, W: Write>(
+    reader: MatrixReader<R>,
+    stage: &mut TrackingStage,
+    writer: &mut PoseWriter<W>,
 ) -> anyhow::Result<()> {
-    let mut writer = PoseWriter::new(out, format.into());
-    loop {
-        let item = reader.next();
-        let Some(item) = item else { break };
-        match item {
-            Ok((line, s)) => {
-                let record = match tracker.solve(&s) {
-                    Ok(solved) => PoseRecord::solved(&frame.solved(&solved)),
-                    Err(e) => PoseRecord::error(e.to_string()),
-                };
-                writer.write(&record.at_line(line))?;
-                if reader.buffer_is_empty() {
-                    writer.flush()?;
-                }
-            }
-            Err(e) => {
-                writer.flush()?;
-                return Err(e.into());
-            }
-        }
-    }
-    writer.flush()?;
-    if reader.records() == 0 {
-        eprintln!("emtrack: {}", no_records_note(reader.source_name()));
-    }
-    Ok(())
+    pipeline::track_matrices::<_, _, anyhow::Error>(reader, stage, writer)
 }
