@@ -37,6 +37,9 @@ pub enum StreamError {
         #[source]
         source: emtrack_dsp::ConfigError,
     },
+    /// Writing records failed (a closed pipe, a full disk).
+    #[error("cannot write the records")]
+    Write(#[from] std::io::Error),
     /// A malformed record of a matrix file or stream.
     #[error(transparent)]
     Matrix(#[from] emtrack_io::matrix_input::InputError),

@@ -1,0 +1,3 @@
+//! emtrack-stream's integration tests (one binary, one module per subject).
+
+mod sensors;
