@@ -12,4 +12,5 @@ mod inputs;
 mod stage;
 mod sweep;
 mod track;
+mod units;
 mod windings;
