@@ -7,10 +7,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, bail};
 use emtrack_dsp::{Detector, Framing};
+use emtrack_stream::source::capture::FramingConfig;
 pub use emtrack_stream::source::capture::{
     Capture, DEFAULT_SAMPLE_RATE_HZ, MAX_CHANNELS, OpenOptions,
 };
-use emtrack_stream::source::capture::FramingConfig;
 
 use crate::sim::Noise;
 
@@ -93,7 +93,6 @@ impl From<PresetArg> for emtrack_dsp::Preset {
     }
 }
 
-
 /// `--channels N`: 1 to [`MAX_CHANNELS`] (fewer than 3 is refused with the capture's
 /// name when the capture is opened).
 pub fn channels_value(text: &str) -> Result<usize, String> {
@@ -109,7 +108,6 @@ pub fn channels_value(text: &str) -> Result<usize, String> {
     }
     Ok(n)
 }
-
 
 impl FramingArgs {
     /// The framing asked for, as the pipeline takes it.

@@ -134,7 +134,11 @@ pub struct CapturePoses(lib::CapturePoses);
 
 impl CapturePoses {
     /// Opens the capture and sets up the demodulator and the tracker.
-    pub fn open(path: &Path, source: &CaptureArgs, tracking: &TrackingArgs) -> anyhow::Result<Self> {
+    pub fn open(
+        path: &Path,
+        source: &CaptureArgs,
+        tracking: &TrackingArgs,
+    ) -> anyhow::Result<Self> {
         Self::open_with(path, source, tracking, Emit::Poses)
     }
 
@@ -168,7 +172,9 @@ impl CapturePoses {
         config.check()?;
         let stage = TrackingStage::single(sensor_spec(tracking, source)?);
         let solve = emit == Emit::Poses;
-        Ok(Self(lib::CapturePoses::new(capture, &config, stage, solve, live)?))
+        Ok(Self(lib::CapturePoses::new(
+            capture, &config, stage, solve, live,
+        )?))
     }
 
     /// Replaces the phase correction (of `--gains FILE`).
@@ -235,4 +241,3 @@ pub fn phase_correction(
         },
     )
 }
-

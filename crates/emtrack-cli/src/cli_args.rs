@@ -224,8 +224,11 @@ impl TrackingArgs {
             (Some(path), ModelKind::Characterized, false) => {
                 let text = std::fs::read_to_string(path)
                     .map_err(|e| anyhow::anyhow!("--coils {}: {e}", path.display()))?;
-                emtrack_stream::correction::Correction::from_toml_str(&text, &path.display().to_string())
-                    .map_err(|e| anyhow::anyhow!("--coils {e}"))?
+                emtrack_stream::correction::Correction::from_toml_str(
+                    &text,
+                    &path.display().to_string(),
+                )
+                .map_err(|e| anyhow::anyhow!("--coils {e}"))?
             }
             _ => None,
         };

@@ -57,8 +57,6 @@ pub fn spawn_capture(
     let options = options.clone();
     let tracking = tracking.clone();
     let name = path.display().to_string();
-    let open = move || {
-        CapturePoses::open(&path, &options, &tracking).map(CapturePoses::into_inner)
-    };
+    let open = move || CapturePoses::open(&path, &options, &tracking).map(CapturePoses::into_inner);
     Ok(CaptureSource::spawn(name, open, repeat)?)
 }

@@ -177,7 +177,7 @@ impl PoseRecord {
 }
 
 /// CSV columns; new columns are appended at the end so existing ones keep their index.
-const CSV_HEADER: [&str; 29] = [
+pub(crate) const CSV_HEADER: [&str; 29] = [
     "line",
     "frame",
     "t_s",
@@ -215,8 +215,8 @@ pub struct PoseWriter<W: Write> {
     jsonl: Option<W>,
     csv: Option<csv::Writer<W>>,
     header_done: bool,
-    unit: LengthUnit,
-    sensor_column: bool,
+    pub(crate) unit: LengthUnit,
+    pub(crate) sensor_column: bool,
 }
 
 impl<W: Write> PoseWriter<W> {
@@ -240,28 +240,6 @@ impl<W: Write> PoseWriter<W> {
                 sensor_column: false,
             },
         }
-    }
-
-    /// The same writer with lengths in `unit` (default metres; see
-    /// [`crate::pose_units`] for the keys).
-    pub fn with_units(mut self, unit: LengthUnit) -> Self {
-        self.unit = unit;
-        self
-    }
-
-    /// The same writer with a last CSV column `sensor` (records of named sensors;
-    /// JSON lines carry `"sensor"` whenever a record has one).
-    pub fn with_sensor_column(mut self, on: bool) -> Self {
-        self.sensor_column = on;
-        self
-    }
-
-    fn header(&self) -> Vec<String> {
-        let mut h = crate::pose_units::csv_header(&CSV_HEADER, self.unit);
-        if self.sensor_column {
-            h.push("sensor".into());
-        }
-        h
     }
 
     /// Writes one record (not flushed).
@@ -312,12 +290,9 @@ impl<W: Write> PoseWriter<W> {
                     .as_ref()
                     .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
                 match stds {
-                    Some((p, a)) => row.extend(
-                        p.map(|x| x * per_m)
-                            .iter()
-                            .chain(&a)
-                            .map(|v| v.to_string()),
-                    ),
+                    Some((p, a)) => {
+                        row.extend(p.map(|x| x * per_m).iter().chain(&a).map(|v| v.to_string()))
+                    }
                     None => row.extend(std::iter::repeat_n(String::new(), 6)),
                 }
                 row.push(opt(record.clipped.map(|v| v.to_string())));

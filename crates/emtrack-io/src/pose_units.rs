@@ -5,7 +5,8 @@
 
 use serde::Serialize;
 
-use crate::pose_output::{PoseFields, PoseRecord};
+use crate::PoseWriter;
+use crate::pose_output::{CSV_HEADER, PoseFields, PoseRecord};
 
 /// The unit of lengths in pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -120,8 +121,32 @@ impl<'a> From<&'a PoseRecord> for RecordMm<'a> {
     }
 }
 
+impl<W: std::io::Write> PoseWriter<W> {
+    /// The same writer with lengths in `unit` (default metres; see
+    /// this module for the keys).
+    pub fn with_units(mut self, unit: LengthUnit) -> Self {
+        self.unit = unit;
+        self
+    }
+
+    /// The same writer with a last CSV column `sensor` (records of named sensors;
+    /// JSON lines carry `"sensor"` whenever a record has one).
+    pub fn with_sensor_column(mut self, on: bool) -> Self {
+        self.sensor_column = on;
+        self
+    }
+
+    pub(crate) fn header(&self) -> Vec<String> {
+        let mut h = csv_header(&CSV_HEADER, self.unit);
+        if self.sensor_column {
+            h.push("sensor".into());
+        }
+        h
+    }
+}
+
 /// The CSV header with lengths in `unit` (column `k` of the metre header renamed).
-pub(crate) fn csv_header(metres: &[&'static str], unit: LengthUnit) -> Vec<String> {
+fn csv_header(metres: &[&'static str], unit: LengthUnit) -> Vec<String> {
     metres
         .iter()
         .map(|h| match unit {
@@ -139,7 +164,7 @@ pub(crate) fn csv_header(metres: &[&'static str], unit: LengthUnit) -> Vec<Strin
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{OutputFormat, PoseWriter};
+    use crate::OutputFormat;
     use emtrack_core::{EulerAngles, Pose, SphericalPosition};
 
     fn record() -> PoseRecord {
@@ -167,9 +192,13 @@ mod tests {
 
     #[test]
     fn millimetre_records_rename_and_scale_every_length() {
-        let m: serde_json::Value =
-            serde_json::from_str(written(OutputFormat::Jsonl, LengthUnit::Metres).lines().next().unwrap())
-                .unwrap();
+        let m: serde_json::Value = serde_json::from_str(
+            written(OutputFormat::Jsonl, LengthUnit::Metres)
+                .lines()
+                .next()
+                .unwrap(),
+        )
+        .unwrap();
         let mm: serde_json::Value = serde_json::from_str(
             written(OutputFormat::Jsonl, LengthUnit::Millimetres)
                 .lines()

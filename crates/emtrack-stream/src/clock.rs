@@ -120,4 +120,3 @@ impl Clock {
         self.start.map(|(_, unix_s)| unix_s)
     }
 }
-

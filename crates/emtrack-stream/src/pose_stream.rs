@@ -164,7 +164,6 @@ pub fn recv_or_stop<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
     }
 }
 
-
 /// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`,
 /// OK with its pose, or MISSING without one (unnamed sensors are left out).
 pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {

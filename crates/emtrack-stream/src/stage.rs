@@ -138,9 +138,7 @@ impl TrackingStage {
             if let Some(n) = &s.name
                 && sensors[..k].iter().any(|o| o.name.as_deref() == Some(n))
             {
-                return Err(StreamError::Usage(format!(
-                    "sensor {n:?} is named twice"
-                )));
+                return Err(StreamError::Usage(format!("sensor {n:?} is named twice")));
             }
             for c in s.receiver_channels {
                 if let Some((_, other)) = channels.iter().find(|(o, _)| *o == c) {
@@ -286,9 +284,7 @@ mod tests {
         let s = emtrack_core::signal_matrix(&gains, &pose);
         let mut stage = TrackingStage::new(vec![
             SensorSpec::new(tracker()).named("a"),
-            SensorSpec::new(tracker())
-                .named("b")
-                .on_channels([3, 4, 5]),
+            SensorSpec::new(tracker()).named("b").on_channels([3, 4, 5]),
         ])
         .unwrap();
         let out = stage.solve_all(&[s, Matrix3::zeros()]);

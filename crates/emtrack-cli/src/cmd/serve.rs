@@ -1,7 +1,7 @@
 //! `emtrack serve`: stream poses over OpenIGTLink (docs/reference.md §5).
 
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
@@ -98,7 +98,7 @@ impl Skipped {
 }
 
 /// The records of a matrix file, its first one read; `None` when it has none.
-fn open_records(path: &PathBuf) -> anyhow::Result<Option<MatrixFile>> {
+fn open_records(path: &Path) -> anyhow::Result<Option<MatrixFile>> {
     crate::cli_args::check_input_file(path)?;
     Ok(open_matrix_file(path)?)
 }
@@ -214,7 +214,12 @@ fn stream_demo(
     let n = args.demo_poses;
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut demo = DemoSource::new(n, |k| {
-        simulate(&hardware, &demo_pose(k as usize, n as usize), args.noise, &mut rng)
+        simulate(
+            &hardware,
+            &demo_pose(k as usize, n as usize),
+            args.noise,
+            &mut rng,
+        )
     });
     let mut skipped = Skipped { n: 0 };
     while !stream.done() {

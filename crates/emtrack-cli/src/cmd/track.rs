@@ -11,9 +11,7 @@ use emtrack_stream::pipeline;
 use emtrack_stream::sink::MatrixWriter;
 use emtrack_stream::{IgtlServer, log_line};
 
-pub use crate::capture_args::{
-    CaptureArgs, CapturePoses, Emit, Frame, parse_receiver_channels,
-};
+pub use crate::capture_args::{CaptureArgs, CapturePoses, Emit, Frame, parse_receiver_channels};
 use crate::cli_args::{Format, IgtlArgs, TrackingArgs, Units, listen_value};
 use crate::streaming::{Pace, PoseStream, install_signal_handlers, rate_value};
 
@@ -120,7 +118,10 @@ fn track(args: &Args, capture: &Path) -> anyhow::Result<()> {
     if args.emit == Emit::Matrices {
         let stdout = std::io::stdout().lock();
         let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
-        return pipeline::emit_matrices::<_, anyhow::Error>(&mut poses, &mut MatrixWriter::new(out));
+        return pipeline::emit_matrices::<_, anyhow::Error>(
+            &mut poses,
+            &mut MatrixWriter::new(out),
+        );
     }
     pipeline::track_capture::<_, anyhow::Error>(&mut poses, &mut pose_writer(args))
 }

@@ -20,7 +20,10 @@ fn records(args: &[&str], stdin: &[u8]) -> Vec<Value> {
 
 fn close(a: &Value, b: &Value, factor: f64) {
     let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
-    assert!((a * factor - b).abs() <= 1e-9 * b.abs().max(1.0), "{a} · {factor} ≠ {b}");
+    assert!(
+        (a * factor - b).abs() <= 1e-9 * b.abs().max(1.0),
+        "{a} · {factor} ≠ {b}"
+    );
 }
 
 /// The same records in metres and millimetres: every length renamed and scaled by
@@ -51,7 +54,11 @@ fn issue14_solve_units_mm_renames_and_scales_every_length() {
     assert!(sim.status.success());
     let m = records(&["solve"], &sim.stdout);
     assert!(m[0].get("position_m").is_some() && m[0].get("position_std_m").is_some());
-    assert_eq!(m, records(&["solve", "--units", "m"], &sim.stdout), "m is the default");
+    assert_eq!(
+        m,
+        records(&["solve", "--units", "m"], &sim.stdout),
+        "m is the default"
+    );
     let mm = records(&["solve", "--units", "mm"], &sim.stdout);
     assert!(mm[0].get("position_m").is_none() && mm[0].get("r_m").is_none());
     same_in_mm(&m, &mm);
@@ -59,8 +66,14 @@ fn issue14_solve_units_mm_renames_and_scales_every_length() {
     let csv = run(&["solve", "--units", "mm", "--format", "csv"], &sim.stdout);
     let text = String::from_utf8(csv.stdout).unwrap();
     let header = text.lines().next().unwrap();
-    assert!(header.starts_with("line,frame,t_s,r_mm,alpha_deg,beta_deg,position_x_mm,"), "{header}");
-    assert!(header.contains(",position_std_x_mm,") && !header.contains("_m,"), "{header}");
+    assert!(
+        header.starts_with("line,frame,t_s,r_mm,alpha_deg,beta_deg,position_x_mm,"),
+        "{header}"
+    );
+    assert!(
+        header.contains(",position_std_x_mm,") && !header.contains("_m,"),
+        "{header}"
+    );
     // An error record stays an error record.
     let bad = records(&["solve", "--units", "mm"], b"0 0 0 0 0 0 0 0 0\n");
     assert!(bad[0]["error"].as_str().unwrap().contains("all zeros"));
@@ -68,7 +81,10 @@ fn issue14_solve_units_mm_renames_and_scales_every_length() {
 
 #[test]
 fn issue14_track_units_mm_and_bad_units_are_usage_errors() {
-    let sim = run(&["simulate", "--capture", "-", "--raw-f32", "--count", "3"], b"");
+    let sim = run(
+        &["simulate", "--capture", "-", "--raw-f32", "--count", "3"],
+        b"",
+    );
     assert!(sim.status.success());
     let m = records(&["track", "-", "--raw-f32"], &sim.stdout);
     let mm = records(&["track", "-", "--raw-f32", "--units", "mm"], &sim.stdout);

@@ -5,8 +5,7 @@ use std::sync::atomic::Ordering;
 
 use emtrack_core::Pose;
 use emtrack_igtl::{
-    Message, MetadataEntry, Packet, Position, Status, Timestamp, Transform, status_code,
-    type_names,
+    Message, MetadataEntry, Packet, Position, Status, Timestamp, Transform, status_code, type_names,
 };
 
 use super::{Shared, TransformStatus, lock, timestamp_of};
@@ -111,7 +110,11 @@ impl Shared {
                     .unwrap_or_else(|| self.epoch_ticks.load(Ordering::Relaxed));
                 (
                     type_names::STATUS,
-                    Some((Message::Status(status), timestamp_of(ticks), TransformStatus::Ok)),
+                    Some((
+                        Message::Status(status),
+                        timestamp_of(ticks),
+                        TransformStatus::Ok,
+                    )),
                 )
             }
             _ => return None,

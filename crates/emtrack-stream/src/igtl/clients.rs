@@ -30,7 +30,6 @@ pub(super) struct ClientThreads {
     pub(super) reader: JoinHandle<()>,
 }
 
-
 /// Why a client leaves.
 pub(super) enum Leave {
     /// The client ended its side: what is queued is still sent, then the connection
@@ -48,7 +47,6 @@ pub(super) enum Leave {
     Internal,
 }
 
-
 /// Whether a failed write means the peer went away (rather than stopped reading).
 fn is_disconnect(e: &std::io::Error) -> bool {
     !matches!(
@@ -56,7 +54,6 @@ fn is_disconnect(e: &std::io::Error) -> bool {
         std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
     )
 }
-
 
 impl Shared {
     /// Removes a client (once: later calls for the same id do nothing), counts and logs
@@ -371,4 +368,3 @@ fn reader_loop(s: &Shared, id: u64, mut stream: TcpStream) {
         }
     }
 }
-

@@ -88,4 +88,3 @@ pub(super) struct Counters {
     pub(super) refused: AtomicU64,
     pub(super) queries_answered: AtomicU64,
 }
-

@@ -30,6 +30,8 @@
 mod answer;
 mod clients;
 mod config;
+#[cfg(test)]
+mod frame_tests;
 mod publish;
 #[cfg(test)]
 mod tests;
@@ -45,8 +47,8 @@ use emtrack_igtl::Timestamp;
 
 pub use answer::{position_of, transform_of};
 use clients::{Client, ClientThreads, accept_loop};
-pub use config::{DEFAULT_MAX_CLIENTS, ServerConfig, ServerStats};
 use config::Counters;
+pub use config::{DEFAULT_MAX_CLIENTS, ServerConfig, ServerStats};
 pub use publish::{FrameTransform, TransformStatus};
 
 /// Something that takes the tracker's poses as they are produced: the OpenIGTLink
@@ -269,4 +271,3 @@ impl Drop for IgtlServer {
         self.stop(Duration::from_millis(200));
     }
 }
-

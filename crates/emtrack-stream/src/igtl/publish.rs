@@ -136,7 +136,11 @@ impl IgtlServer {
     /// the identity with its status. Header version 1 has no status, so there only the
     /// transforms whose status is OK (and that have a pose) are sent. Device names
     /// longer than 20 bytes are refused before anything is sent.
-    pub fn publish_frame(&self, transforms: &[FrameTransform], t_s: f64) -> Result<(), StreamError> {
+    pub fn publish_frame(
+        &self,
+        transforms: &[FrameTransform],
+        t_s: f64,
+    ) -> Result<(), StreamError> {
         if let Some(t) = transforms
             .iter()
             .find(|t| t.device.is_empty() || t.device.len() > emtrack_igtl::DEVICE_NAME_SIZE)
@@ -157,7 +161,13 @@ impl IgtlServer {
                 (Some(p), _) => transform_of(&p),
                 (None, _) => Transform::from_rotation_translation(IDENTITY, [0.0; 3]),
             };
-            let packet = s.packet(&t.device, Message::Transform(transform), stamp, version, t.status);
+            let packet = s.packet(
+                &t.device,
+                Message::Transform(transform),
+                stamp,
+                version,
+                t.status,
+            );
             match encode(&packet) {
                 Ok(b) => messages.push(Arc::<[u8]>::from(b)),
                 Err(e) => s.log(format_args!("cannot encode {}: {e}", t.device)),

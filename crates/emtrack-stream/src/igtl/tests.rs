@@ -11,18 +11,18 @@ use emtrack_igtl::{
 
 use super::*;
 
-fn pose() -> Pose {
+pub(super) fn pose() -> Pose {
     Pose::from_spherical_euler(
         SphericalPosition::from_degrees(0.3, 30.0, 45.0),
         EulerAngles::from_degrees(10.0, 30.0, 45.0),
     )
 }
 
-fn loopback() -> ServerConfig {
+pub(super) fn loopback() -> ServerConfig {
     ServerConfig::new("127.0.0.1:0".parse().unwrap())
 }
 
-fn read_packet(stream: &mut TcpStream) -> Packet {
+pub(super) fn read_packet(stream: &mut TcpStream) -> Packet {
     let mut d = StreamDecoder::new(1 << 16);
     let mut buf = [0u8; 512];
     loop {
@@ -35,7 +35,7 @@ fn read_packet(stream: &mut TcpStream) -> Packet {
     }
 }
 
-fn wait_for(mut f: impl FnMut() -> bool) {
+pub(super) fn wait_for(mut f: impl FnMut() -> bool) {
     let deadline = Instant::now() + Duration::from_secs(10);
     while !f() {
         assert!(Instant::now() < deadline, "timed out");
@@ -150,10 +150,8 @@ fn garbage_drops_only_that_client() {
     let mut bad = TcpStream::connect(server.local_addr()).unwrap();
     bad.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
     wait_for(|| server.client_count() == 2);
-    bad.write_all(
-        b"GET / HTTP/1.1\r\nHost: localhost:18944\r\n\r\nxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx",
-    )
-    .unwrap();
+    bad.write_all(b"GET / HTTP/1.1\r\nHost: localhost:18944\r\n\r\nxxxxxxxxxxxxxxxxxxxxxxxxxxxxxx")
+        .unwrap();
     wait_for(|| server.stats().dropped_protocol == 1);
     let mut rest = Vec::new();
     // Closed by the server (EOF or reset).
@@ -167,8 +165,7 @@ fn garbage_drops_only_that_client() {
     // A valid header with a wrong CRC drops the client too.
     let mut bad_crc = TcpStream::connect(server.local_addr()).unwrap();
     wait_for(|| server.client_count() == 2);
-    let mut bytes =
-        encode(&Packet::new("", Message::Status(Status::new(1, "OK", "")))).unwrap();
+    let mut bytes = encode(&Packet::new("", Message::Status(Status::new(1, "OK", "")))).unwrap();
     let last = bytes.len() - 2;
     bytes[last] ^= 0x55;
     bad_crc.write_all(&bytes).unwrap();
@@ -358,116 +355,4 @@ fn version_2_stream_carries_transform_status() {
     assert_eq!(p.timestamp, Timestamp::from_unix_s(1_700_000_002.5));
     let bytes = encode(&p).unwrap();
     assert_eq!(decode(&bytes).unwrap().0, p);
-}
-
-/// The next `n` packets (one decoder: several may arrive in one read).
-fn read_packets(stream: &mut TcpStream, n: usize) -> Vec<Packet> {
-    let mut d = StreamDecoder::new(1 << 16);
-    let mut buf = [0u8; 4096];
-    let mut out = Vec::new();
-    while out.len() < n {
-        match d.next_packet().unwrap() {
-            Some(p) => out.push(p),
-            None => {
-                let k = stream.read(&mut buf).unwrap();
-                assert!(k > 0, "server closed the connection");
-                d.push(&buf[..k]);
-            }
-        }
-    }
-    assert_eq!(d.buffered_len(), 0, "more than {n} packets");
-    out
-}
-
-fn other_pose() -> Pose {
-    Pose::from_spherical_euler(
-        SphericalPosition::from_degrees(0.4, -20.0, 10.0),
-        EulerAngles::from_degrees(-30.0, 5.0, 90.0),
-    )
-}
-
-fn frame() -> Vec<FrameTransform> {
-    vec![
-        FrameTransform::ok("StylusToTracker", pose()),
-        FrameTransform::missing("ProbeToTracker", TransformStatus::Missing),
-        FrameTransform {
-            device: "ReferenceToTracker".into(),
-            pose: Some(other_pose()),
-            status: TransformStatus::OutOfVolume,
-        },
-    ]
-}
-
-#[test]
-fn a_frame_is_one_transform_each_with_the_frame_timestamp_and_status() {
-    let mut config = loopback();
-    config.header_version = 2;
-    config.epoch_unix_s = Some(1_700_000_000.0);
-    let server = IgtlServer::bind(config).unwrap();
-    let mut c = TcpStream::connect(server.local_addr()).unwrap();
-    c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    wait_for(|| server.client_count() == 1);
-    server.publish_frame(&frame(), 1.5).unwrap();
-    server.publish_frame(&frame()[..1], 1.5).unwrap();
-    let got = read_packets(&mut c, 4);
-    let names: Vec<&str> = got.iter().map(|p| p.device_name.as_str()).collect();
-    assert_eq!(
-        names,
-        ["StylusToTracker", "ProbeToTracker", "ReferenceToTracker", "StylusToTracker"]
-    );
-    let statuses: Vec<_> = got
-        .iter()
-        .map(|p| p.metadata_value("TransformStatus"))
-        .collect();
-    assert_eq!(
-        statuses,
-        [Some("OK"), Some("MISSING"), Some("OUT_OF_VOLUME"), Some("OK")]
-    );
-    let stamp = Timestamp::from_unix_s(1_700_000_001.5);
-    assert!(got[..3].iter().all(|p| p.timestamp == stamp), "one stamp per frame");
-    assert!(got[3].timestamp > stamp, "a later frame, a later stamp");
-    match (&got[0].message, &got[1].message, &got[2].message) {
-        (Message::Transform(a), Message::Transform(b), Message::Transform(r)) => {
-            assert_eq!(*a, transform_of(&pose()));
-            assert_eq!(b.rotation(), [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
-            assert_eq!(b.translation_mm(), [0.0; 3]);
-            assert_eq!(*r, transform_of(&other_pose()));
-        }
-        m => panic!("{m:?}"),
-    }
-    // Queries name a device of the frame; one without a pose has no data.
-    for (name, want) in [
-        ("ReferenceToTracker", Some(transform_of(&other_pose()))),
-        ("ProbeToTracker", None),
-        ("", Some(transform_of(&pose()))),
-    ] {
-        c.write_all(&encode(&Packet::new(name, Message::GetTransform).with_version(2)).unwrap())
-            .unwrap();
-        let p = read_packet(&mut c);
-        match (p.message, want) {
-            (Message::Transform(t), Some(w)) => assert_eq!(t, w, "{name}"),
-            (Message::Empty { .. }, None) => assert_eq!(p.device_name, name),
-            (m, w) => panic!("{name}: {m:?}, wanted {w:?}"),
-        }
-    }
-    let stats = server.shutdown();
-    assert_eq!(stats.published, 4);
-}
-
-#[test]
-fn a_version_1_frame_sends_only_valid_transforms() {
-    let server = IgtlServer::bind(loopback()).unwrap();
-    let mut c = TcpStream::connect(server.local_addr()).unwrap();
-    c.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    wait_for(|| server.client_count() == 1);
-    server.publish_frame(&frame(), 0.0).unwrap();
-    server.publish(&other_pose(), 0.1);
-    let got = read_packets(&mut c, 2);
-    assert_eq!((got[0].version, got[0].device_name.as_str()), (1, "StylusToTracker"));
-    // Next is the single pose: the frame's MISSING and OUT_OF_VOLUME were not sent.
-    assert_eq!(got[1].device_name, "SensorToTracker");
-    let long = [FrameTransform::ok("ABCDEFGHIJKLMNOPQRSTU", pose())];
-    let e = server.publish_frame(&long, 0.2).unwrap_err().to_string();
-    assert!(e.contains("1 to 20 bytes"), "{e}");
-    assert_eq!(server.shutdown().published, 2);
 }

@@ -37,7 +37,7 @@ impl<F: FnMut(u64) -> Matrix3<f64>> DemoSource<F> {
     pub fn solved(&mut self, got_pose: bool) -> Result<(), StreamError> {
         self.posed_this_loop |= got_pose;
         let n = self.poses_per_loop;
-        if self.k % n == 0 {
+        if self.k.is_multiple_of(n) {
             if !self.posed_this_loop {
                 return Err(StreamError::Input(format!(
                     "demo: none of the {n} poses of the trajectory could be solved with these gains (see the first errors above)"

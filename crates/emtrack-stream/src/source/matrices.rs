@@ -21,8 +21,7 @@ pub type MatrixFile = Peekable<MatrixReader<BufReader<File>>>;
 pub fn open_matrix_file(path: &Path) -> Result<Option<MatrixFile>, StreamError> {
     let name = path.display().to_string();
     let file = File::open(path).map_err(|e| StreamError::io(format!("cannot open {name}"), e))?;
-    let mut records =
-        MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name).peekable();
+    let mut records = MatrixReader::new(BufReader::with_capacity(64 * 1024, file), name).peekable();
     match records.peek() {
         None => return Ok(None),
         Some(Err(_)) => {

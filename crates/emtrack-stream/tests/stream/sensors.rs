@@ -39,16 +39,10 @@ fn render(s: Matrix3<f64>, receivers: [usize; 3], noise_rms: f64, seed: u64) -> 
     let mut out = Vec::new();
     let mut rng = Gaussian::new(seed);
     plant
-        .render::<std::convert::Infallible>(
-            FRAMES,
-            &mut |_| Ok(s),
-            None,
-            &mut rng,
-            &mut |piece| {
-                out.extend_from_slice(piece);
-                Ok(())
-            },
-        )
+        .render::<std::convert::Infallible>(FRAMES, &mut |_| Ok(s), None, &mut rng, &mut |piece| {
+            out.extend_from_slice(piece);
+            Ok(())
+        })
         .unwrap();
     out
 }
@@ -92,9 +86,14 @@ fn two_sensors_on_six_channels_give_both_poses_per_frame() {
     let gains = GainMatrix::paper_simulation();
     let a = render(signal_matrix(&gains, &stylus()), [0, 1, 2], 0.0, 1);
     let b = render(signal_matrix(&gains, &reference()), [3, 4, 5], 0.0, 2);
-    let mut poses =
-        CapturePoses::new(capture(&a, &b), &CaptureConfig::default(), stage(), true, false)
-            .unwrap();
+    let mut poses = CapturePoses::new(
+        capture(&a, &b),
+        &CaptureConfig::default(),
+        stage(),
+        true,
+        false,
+    )
+    .unwrap();
     let mut frames = 0;
     while let Some(frame) = poses.next_frame().unwrap() {
         assert_eq!(frame.sensors.len(), 2);
@@ -126,9 +125,14 @@ fn a_dead_sensor_gets_error_records_and_the_other_its_poses() {
     let a = render(signal_matrix(&gains, &stylus()), [0, 1, 2], 0.0, 1);
     // The reference's channels carry nothing: its coils are disconnected.
     let b = render(Matrix3::zeros(), [3, 4, 5], 0.0, 2);
-    let mut poses =
-        CapturePoses::new(capture(&a, &b), &CaptureConfig::default(), stage(), true, false)
-            .unwrap();
+    let mut poses = CapturePoses::new(
+        capture(&a, &b),
+        &CaptureConfig::default(),
+        stage(),
+        true,
+        false,
+    )
+    .unwrap();
     let mut frames = 0;
     while let Some(frame) = poses.next_frame().unwrap() {
         let [stylus_part, reference_part] = &frame.sensors[..] else {
@@ -152,16 +156,23 @@ fn a_sensor_on_channels_the_capture_lacks_is_refused_naming_it() {
     let tracker = Tracker::new(gains, plus_x());
     let stage = TrackingStage::new(vec![
         SensorSpec::new(tracker.clone()).named("Stylus"),
-        SensorSpec::new(tracker).named("Probe").on_channels([5, 6, 7]),
+        SensorSpec::new(tracker)
+            .named("Probe")
+            .on_channels([5, 6, 7]),
     ])
     .unwrap();
-    let e = CapturePoses::new(capture(&a, &a), &CaptureConfig::default(), stage, true, false)
-        .err()
-        .expect("channel 6 does not exist");
+    let e = CapturePoses::new(
+        capture(&a, &a),
+        &CaptureConfig::default(),
+        stage,
+        true,
+        false,
+    )
+    .err()
+    .expect("channel 6 does not exist");
     assert!(e.is_usage());
     assert_eq!(
         e.to_string(),
         "sensor \"Probe\": receiver channels: channel 6 does not exist in <two sensors> (6 channels, numbered from 0)"
     );
 }
-

@@ -142,4 +142,3 @@ pub(super) fn window_fit(
         expected_residual: 3.0 * (sigma2 * 2.0 / l as f64).sqrt() / amp2.sqrt(),
     }
 }
-

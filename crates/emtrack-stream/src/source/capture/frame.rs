@@ -157,9 +157,7 @@ impl super::CapturePoses {
         if !self.solve {
             let mut record = PoseRecord::error("not solved (--emit matrices)");
             record.error = None;
-            let record = record
-                .at_frame(frame, t_s)
-                .for_sensor(sensor.as_deref());
+            let record = record.at_frame(frame, t_s).for_sensor(sensor.as_deref());
             let part = SensorFrame {
                 sensor,
                 record,

@@ -13,9 +13,9 @@ use super::frame::Frame;
 use super::lock::{IDLE_RATIO_MAX, Lock};
 use super::reader::Capture;
 use super::window::SampleWindow;
+use crate::StreamError;
 use crate::log_line;
 use crate::stage::{TrackingStage, sensor_label};
-use crate::StreamError;
 
 /// A capture turned into pose records frame by frame, in bounded memory.
 pub struct CapturePoses {
@@ -64,7 +64,10 @@ impl CapturePoses {
             let what = if single {
                 "--receiver-channels".to_string()
             } else {
-                format!("{}: receiver channels", sensor_label(spec.name.as_deref(), k))
+                format!(
+                    "{}: receiver channels",
+                    sensor_label(spec.name.as_deref(), k)
+                )
             };
             for (what, c) in map
                 .iter()
@@ -220,7 +223,13 @@ impl CapturePoses {
         let lock = match lock {
             Ok(lock) => lock,
             Err((state, message)) => {
-                return Ok(Some(self.error_frame(frame, t_s, &[], Some(state), &message)));
+                return Ok(Some(self.error_frame(
+                    frame,
+                    t_s,
+                    &[],
+                    Some(state),
+                    &message,
+                )));
             }
         };
         let channels = self.capture.channels();
@@ -233,7 +242,15 @@ impl CapturePoses {
                 .iq_mapped(block, channels, spec.receiver_channels, self.reference)
             {
                 Ok(iq) => iqs.push(iq),
-                Err(e) => return Ok(Some(self.error_frame(frame, t_s, &[], lock, &e.to_string()))),
+                Err(e) => {
+                    return Ok(Some(self.error_frame(
+                        frame,
+                        t_s,
+                        &[],
+                        lock,
+                        &e.to_string(),
+                    )));
+                }
             }
         }
         let clipped: Vec<u32> = iqs.iter().map(|iq| iq.clipped_samples).collect();
@@ -263,8 +280,7 @@ impl CapturePoses {
             ) {
                 Ok(c) => c,
                 Err(e) => {
-                    let message =
-                        format!("reference channel {}: {e}", self.reference.unwrap_or(0));
+                    let message = format!("reference channel {}: {e}", self.reference.unwrap_or(0));
                     return Ok(Some(self.error_frame(frame, t_s, &clipped, lock, &message)));
                 }
             };

@@ -67,4 +67,3 @@ impl SampleWindow {
         Ok(&self.buf[..n * c])
     }
 }
-
