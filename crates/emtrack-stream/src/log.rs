@@ -1,12 +1,12 @@
 //! Diagnostics on stderr that never block the caller.
 //!
-//! A streaming program (`emtrack serve`, `track --igtl`, an embedding node) must keep publishing poses when its
-//! stderr is a pipe that nobody reads: a blocked `eprintln!` would hold the stderr lock
-//! and stop every thread that logs, the pose path included. [`start`] therefore routes
-//! every [`log_line!`] through a bounded queue drained by a dedicated thread; when the
+//! A streaming program (`emtrack serve`, `track --igtl`, an embedding node) must keep
+//! publishing poses when its stderr is a pipe that nobody reads: a blocked `eprintln!`
+//! would hold the stderr lock and stop every thread that logs, the pose path included.
+//! [`start`] therefore routes every [`log_line!`](crate::log_line) through a bounded queue drained by a dedicated thread; when the
 //! queue is full the line is dropped and counted, and the count is written as soon as
 //! stderr accepts lines again (and reported by the server's summary). Without
-//! [`start`], [`log_line!`] is `eprintln!`.
+//! [`start`], [`log_line!`](crate::log_line) is `eprintln!`.
 
 use std::io::Write;
 use std::sync::OnceLock;

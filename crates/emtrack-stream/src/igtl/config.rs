@@ -10,7 +10,7 @@ pub const DEFAULT_MAX_CLIENTS: usize = 64;
 /// How the server runs.
 #[derive(Debug, Clone)]
 pub struct ServerConfig {
-    /// Address to bind (port 0: any free port; see [`IgtlServer::local_addr`]).
+    /// Address to bind (port 0: any free port; see [`IgtlServer::local_addr`](super::IgtlServer::local_addr)).
     pub listen: SocketAddr,
     /// Device name of the pose messages (at most 20 bytes).
     pub device_name: String,
@@ -31,7 +31,7 @@ pub struct ServerConfig {
     /// A client that sends nothing is never timed out.
     pub message_timeout: Duration,
     /// Unix time (s) of stream time 0: header timestamps are `epoch + t_s`. `None`: the
-    /// time the server started, until [`IgtlServer::set_epoch_unix_s`].
+    /// time the server started, until [`IgtlServer::set_epoch_unix_s`](super::IgtlServer::set_epoch_unix_s).
     pub epoch_unix_s: Option<f64>,
 }
 
