@@ -44,6 +44,7 @@ extern crate std;
 pub mod angle;
 pub mod calibration;
 pub mod coils;
+pub mod device_name;
 pub mod elliptic;
 pub mod error;
 pub mod field;
@@ -52,22 +53,29 @@ pub mod gains;
 pub mod hardware;
 pub mod hemisphere;
 pub mod model;
+pub mod pivot_motion;
 pub mod pose;
 pub mod solver;
+pub mod status;
+pub mod tool;
 pub mod tracker;
 pub mod winding;
 
 pub use coils::{Coil, CoilError, CoilModel, CoilShape, Sphere};
+pub use device_name::{DeviceName, NameError};
 pub use error::{GainError, SolveError};
 pub use forward::{DipoleModel, FieldModel, central_difference_jacobian};
 pub use gains::GainMatrix;
 pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
+pub use pivot_motion::{PivotMotion, PivotPoses, pivot_trajectory};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{
     ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
 };
+pub use status::{Reading, SensorStatus, StatusRules, classify};
+pub use tool::{SensorSample, Tool, ToolTransform, TransformKind};
 pub use tracker::{
     DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M, Method,
     NoiseLevel, Solved, Tracker, Uncertainty, distortion,
