@@ -43,6 +43,7 @@ pub mod excite;
 pub mod framing;
 pub mod phase;
 pub mod plant;
+pub mod sensors;
 pub mod sync;
 pub mod synth;
 
@@ -57,5 +58,6 @@ pub use phase::{
     normalized,
 };
 pub use plant::Plant;
+pub use sensors::{ChannelMapError, SensorSignal, check_channel_map, gather_channels};
 pub use sync::{EdgeEstimate, SyncError, energy_profile, idle_ratio, locate_edge};
 pub use synth::{Gaussian, Impairments, Synthesizer};

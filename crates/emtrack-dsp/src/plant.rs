@@ -8,6 +8,7 @@ use core::f64::consts::TAU;
 
 use nalgebra::Matrix3;
 
+use crate::sensors::{ChannelMapError, SensorSignal, check_channel_map};
 use crate::{Excitation, Gaussian};
 
 /// The plant between the transmitter's output and the receiver's input.
@@ -105,6 +106,70 @@ impl Plant {
         rng: &mut Gaussian,
         sink: &mut dyn FnMut(&[f64]) -> Result<(), E>,
     ) -> Result<u64, E> {
+        let channels = self.receiver_channels;
+        self.render_with(
+            frames,
+            &mut |k| signals(k).map(|s| alloc::vec![SensorSignal { s, channels }]),
+            drop,
+            rng,
+            sink,
+        )
+    }
+
+    /// The same for several sensors: `signals(k)` gives every sensor's matrix and
+    /// receiver channels for drive frame `k` (each sensor's receiver axes with the
+    /// plant's phases `a_r` and gains `g_r`; [`Plant::fill_sensors`]). The channel map
+    /// of the first frame is checked against the plant's channels (and the reference
+    /// channel) before anything is written; `Err(Ok(e))` is the map's error,
+    /// `Err(Err(e))` one of `signals` or `sink`.
+    pub fn render_sensors<E>(
+        &self,
+        frames: usize,
+        signals: &mut dyn FnMut(usize) -> Result<alloc::vec::Vec<SensorSignal>, E>,
+        drop: Option<(u64, u64)>,
+        rng: &mut Gaussian,
+        sink: &mut dyn FnMut(&[f64]) -> Result<(), E>,
+    ) -> Result<u64, Result<ChannelMapError, E>> {
+        let mut checked = false;
+        self.render_with(
+            frames,
+            &mut |k| {
+                let sensors = signals(k).map_err(Err)?;
+                if !checked {
+                    self.check_sensors(&sensors).map_err(Ok)?;
+                    checked = true;
+                }
+                Ok(sensors)
+            },
+            drop,
+            rng,
+            &mut |piece| sink(piece).map_err(Err),
+        )
+    }
+
+    /// Checks a channel map against the plant: channels that exist, none used twice
+    /// and none the reference channel.
+    pub fn check_sensors(&self, sensors: &[SensorSignal]) -> Result<(), ChannelMapError> {
+        check_channel_map(sensors.iter().map(|s| s.channels), self.channels)?;
+        if let Some((c, _)) = self.reference
+            && let Some(k) = sensors.iter().position(|s| s.channels.contains(&c))
+        {
+            return Err(ChannelMapError::ReferenceChannel {
+                sensor: k,
+                channel: c,
+            });
+        }
+        Ok(())
+    }
+
+    fn render_with<E>(
+        &self,
+        frames: usize,
+        signals: &mut dyn FnMut(usize) -> Result<alloc::vec::Vec<SensorSignal>, E>,
+        drop: Option<(u64, u64)>,
+        rng: &mut Gaussian,
+        sink: &mut dyn FnMut(&[f64]) -> Result<(), E>,
+    ) -> Result<u64, E> {
         if frames == 0 {
             return Ok(0);
         }
@@ -135,7 +200,7 @@ impl Plant {
             while at < end {
                 let len = ((end - at) as usize).min(PIECE);
                 let out = &mut buf[..len * c];
-                self.fill(at, &s, rng, out);
+                self.fill_sensors(at, &s, rng, out);
                 let lo = drop_at.clamp(at, at + len as u64);
                 let hi = drop_at.saturating_add(drop_len).clamp(at, at + len as u64);
                 if lo > at {
@@ -156,6 +221,24 @@ impl Plant {
     /// matrix is `s` (at nominal current), into `out` (whole samples of `channels`
     /// interleaved values).
     pub fn fill(&self, start: u64, s: &Matrix3<f64>, rng: &mut Gaussian, out: &mut [f64]) {
+        let sensor = SensorSignal {
+            s: *s,
+            channels: self.receiver_channels,
+        };
+        self.fill_sensors(start, &[sensor], rng, out);
+    }
+
+    /// The same for several sensors, each on its own receiver channels (every sensor's
+    /// receiver axis `r` with phase `a_r`, gain `g_r` and hum phase `−2πr/3`); channels
+    /// must exist and not repeat ([`Plant::check_sensors`]; a channel beyond the
+    /// capture's is skipped).
+    pub fn fill_sensors(
+        &self,
+        start: u64,
+        sensors: &[SensorSignal],
+        rng: &mut Gaussian,
+        out: &mut [f64],
+    ) {
         let f = self.drive.framing();
         let omega = TAU * f.carrier_hz / f.sample_rate_hz;
         let fs = f.sample_rate_hz;
@@ -178,19 +261,26 @@ impl Plant {
                     *c = (a * k * e, omega * wrapped + self.slot_phase_rad[t]);
                 }
             }
-            for r in 0..3 {
-                let mut v = 0.0;
-                for (t, &(amp, ph)) in current.iter().enumerate() {
-                    if amp != 0.0 {
-                        v += s[(r, t)] * amp * libm::cos(ph + self.receiver_phase_rad[r]);
+            for sensor in sensors {
+                let s = &sensor.s;
+                for r in 0..3 {
+                    let mut v = 0.0;
+                    for (t, &(amp, ph)) in current.iter().enumerate() {
+                        if amp != 0.0 {
+                            v += s[(r, t)] * amp * libm::cos(ph + self.receiver_phase_rad[r]);
+                        }
+                    }
+                    v *= self.receiver_gain[r];
+                    if self.hum_amplitude != 0.0 {
+                        v += self.hum_amplitude
+                            * libm::cos(
+                                TAU * self.hum_hz * n as f64 / fs + 0.3 - TAU * r as f64 / 3.0,
+                            );
+                    }
+                    if let Some(x) = chunk.get_mut(sensor.channels[r]) {
+                        *x += v;
                     }
                 }
-                v *= self.receiver_gain[r];
-                if self.hum_amplitude != 0.0 {
-                    v += self.hum_amplitude
-                        * libm::cos(TAU * self.hum_hz * n as f64 / fs + 0.3 - TAU * r as f64 / 3.0);
-                }
-                chunk[self.receiver_channels[r]] += v;
             }
             if let Some((ch, rho)) = self.reference {
                 chunk[ch] += current

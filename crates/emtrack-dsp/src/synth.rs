@@ -6,6 +6,7 @@ use core::f64::consts::TAU;
 
 use nalgebra::Matrix3;
 
+use crate::sensors::{ChannelMapError, SensorSignal, check_channel_map};
 use crate::{ConfigError, Framing};
 
 /// A small deterministic Gaussian generator (xorshift64* and Box–Muller), so that
@@ -101,7 +102,10 @@ pub struct Synthesizer {
     carrier: Vec<f64>,
     /// `exp(−m/τ)` over a slot.
     ring: Vec<f64>,
-    previous: Option<Matrix3<f64>>,
+    /// The previous frame's matrix of every sensor (for the settle transient).
+    previous: Vec<Matrix3<f64>>,
+    /// Per capture channel: the sensor and receiver axis it carries.
+    owners: Vec<Option<(usize, usize)>>,
 }
 
 impl Synthesizer {
@@ -129,7 +133,8 @@ impl Synthesizer {
             impairments,
             carrier,
             ring,
-            previous: None,
+            previous: Vec::new(),
+            owners: Vec::new(),
         })
     }
 
@@ -167,7 +172,8 @@ impl Synthesizer {
     }
 
     /// Frame `frame` of signal matrix `s` into `out` (`3N · channels` values,
-    /// interleaved). Frames must be written in order for the settle transient to carry
+    /// interleaved), receiver x, y, z on channels 0, 1, 2 (further channels carry noise
+    /// and hum only). Frames must be written in order for the settle transient to carry
     /// the previous slot's coil.
     pub fn frame(
         &mut self,
@@ -178,27 +184,86 @@ impl Synthesizer {
         out: &mut [f64],
     ) {
         let channels = channels.max(1);
+        // Fewer than three channels: the axes that fit (the old behaviour).
+        let map = [0, 1, 2].map(|c| if c < channels { c } else { usize::MAX });
+        self.write(
+            frame,
+            &[SensorSignal {
+                s: *s,
+                channels: map,
+            }],
+            channels,
+            rng,
+            out,
+        );
+    }
+
+    /// Frame `frame` of several sensors into `out` (`3N · channels` values,
+    /// interleaved): in slot `t`, sensor `k`'s receiver axis `r` on channel
+    /// `sensors[k].channels[r]` carries `S_k[r][t] · cos(2πF n/fs + φ0)` plus the
+    /// impairments; channels of no sensor carry noise and hum only. Every sensor sees
+    /// the same carrier (one transmitter). The settle transient carries each sensor's
+    /// previous slot; a change in the number of sensors starts them afresh.
+    ///
+    /// With one sensor on channels 0, 1, 2 this is exactly [`Synthesizer::frame`].
+    pub fn frame_sensors(
+        &mut self,
+        frame: u64,
+        sensors: &[SensorSignal],
+        channels: usize,
+        rng: &mut Gaussian,
+        out: &mut [f64],
+    ) -> Result<(), ChannelMapError> {
+        check_channel_map(sensors.iter().map(|s| s.channels), channels)?;
+        self.write(frame, sensors, channels.max(1), rng, out);
+        Ok(())
+    }
+
+    /// The body of [`Self::frame`] and [`Self::frame_sensors`]; channels beyond the
+    /// capture's (`usize::MAX`) are skipped.
+    fn write(
+        &mut self,
+        frame: u64,
+        sensors: &[SensorSignal],
+        channels: usize,
+        rng: &mut Gaussian,
+        out: &mut [f64],
+    ) {
         let n = self.framing.slot_samples;
         let start = self
             .framing
             .frame_offset_samples
             .wrapping_add(frame.wrapping_mul(self.framing.frame_samples() as u64));
-        let previous = self.previous.unwrap_or(*s);
+        if self.previous.len() != sensors.len() {
+            self.previous = sensors.iter().map(|x| x.s).collect();
+        }
+        self.owners.clear();
+        self.owners.resize(channels, None);
+        for (k, sensor) in sensors.iter().enumerate() {
+            for (r, &c) in sensor.channels.iter().enumerate() {
+                if let Some(o) = self.owners.get_mut(c) {
+                    *o = Some((k, r));
+                }
+            }
+        }
         for (idx, chunk) in out.chunks_exact_mut(channels).enumerate() {
             let t = (idx / n).min(2);
             let m = idx % n;
             let n_abs = start + idx as u64;
             let prev_col = if t == 0 { 2 } else { t - 1 };
-            let prev = if t == 0 { &previous } else { s };
             for (c, v) in chunk.iter_mut().enumerate() {
                 let mut x = self.background(n_abs, c, rng);
-                if c < 3 {
-                    x += s[(c, t)] * self.carrier[m];
-                    x += prev[(c, prev_col)] * self.ring[m] * self.carrier[m];
+                if let Some((k, r)) = self.owners[c] {
+                    let s = &sensors[k].s;
+                    let prev = if t == 0 { &self.previous[k] } else { s };
+                    x += s[(r, t)] * self.carrier[m];
+                    x += prev[(r, prev_col)] * self.ring[m] * self.carrier[m];
                 }
                 *v = x;
             }
         }
-        self.previous = Some(*s);
+        for (p, sensor) in self.previous.iter_mut().zip(sensors) {
+            *p = sensor.s;
+        }
     }
 }

@@ -11,6 +11,9 @@ use emtrack_dsp::{
 };
 use proptest::prelude::*;
 
+#[path = "chain/sensors.rs"]
+mod sensors;
+
 fn poses() -> Vec<Pose> {
     (0..24)
         .map(|k| {
