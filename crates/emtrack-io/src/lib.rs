@@ -24,6 +24,7 @@ pub mod pose_output;
 pub mod stage;
 pub mod text_file;
 mod toml_shape;
+pub mod tracker_config;
 pub mod wav;
 
 pub use args::{GainSource, parse_hemisphere};
@@ -31,3 +32,6 @@ pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};
 pub use coils::{CoilsError, coils_from_toml_str, coils_to_toml_table, load_coils};
 pub use matrix_input::{InputError, MatrixReader, parse_line};
 pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};
+pub use tracker_config::{
+    SensorCalibration, SensorConfig, SensorRole, TrackerConfig, TrackerConfigError,
+};

@@ -189,7 +189,9 @@ fn toml_numbers<const K: usize>(
         .transpose()
 }
 
-fn frame(t: &toml::Table, what: &str) -> Result<Isometry3<f64>, String> {
+/// A rigid frame table: `position_m` and `quat_wxyz` (or `rotation_axis` + `rotation_deg`),
+/// no other key; `what` names it in errors.
+pub(crate) fn frame(t: &toml::Table, what: &str) -> Result<Isometry3<f64>, String> {
     for k in t.keys() {
         if !["position_m", "quat_wxyz", "rotation_axis", "rotation_deg"].contains(&k.as_str()) {
             return Err(format!(

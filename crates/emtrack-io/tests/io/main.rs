@@ -5,3 +5,4 @@
 mod fuzz_coils;
 mod fuzz_parsers;
 mod fuzz_wav;
+mod tracker_config;
