@@ -10,4 +10,5 @@ mod eigen;
 mod reference;
 mod refine;
 mod round_trip;
+mod tools;
 mod windings;
