@@ -153,14 +153,12 @@ impl Tool {
     ) -> Result<Self, NameError> {
         let is_reference = reference == Some(name);
         let other_reference = reference.filter(|_| !is_reference);
-        // First the shortest name: a sensor name that passes fits `<name>Tip` in the
-        // buffer (13 + 3 bytes).
+        // First the shortest name: a sensor name that passes (≤ 11 bytes) fits
+        // `<name>Tip` in the buffer.
         let to_tracker = DeviceName::transform(name, TRACKER_FRAME)?;
         let mut buf = [0u8; MAX_DEVICE_NAME_BYTES];
-        let tip = match tip_from_sensor_m {
-            Some(_) => Some(tip_frame(name, &mut buf).expect("checked by to_tracker")),
-            None => None,
-        };
+        let tip =
+            tip_from_sensor_m.map(|_| tip_frame(name, &mut buf).expect("checked by to_tracker"));
         Ok(Self {
             to_tracker,
             to_reference: other_reference

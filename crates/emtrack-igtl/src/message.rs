@@ -39,10 +39,14 @@ pub mod status_code {
     pub const UNKNOWN_ERROR: u16 = 2;
     /// Not found (file, configuration, device).
     pub const NOT_FOUND: u16 = 4;
+    /// Overflow / can't be reached (a sensor outside the calibrated volume).
+    pub const OVERFLOW: u16 = 8;
     /// Illegal or unknown instruction, feature not implemented.
     pub const UNKNOWN_INSTRUCTION: u16 = 12;
     /// Device not ready (starting up).
     pub const NOT_READY: u16 = 13;
+    /// Device not present (a sensor with no signal).
+    pub const NOT_PRESENT: u16 = 16;
     /// Exiting, shutdown in progress.
     pub const SHUTDOWN: u16 = 19;
 }

@@ -375,14 +375,14 @@ impl TrackerConfig {
             }
             sensors.push(s);
         }
-        if let Some(r) = &reference {
-            if !sensors.iter().any(|s| &s.name == r) {
-                let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
-                return Err(format!(
-                    "reference: {r:?} is not a sensor (sensors: {})",
-                    names.join(", ")
-                ));
-            }
+        if let Some(r) = &reference
+            && !sensors.iter().any(|s| &s.name == r)
+        {
+            let names: Vec<&str> = sensors.iter().map(|s| s.name.as_str()).collect();
+            return Err(format!(
+                "reference: {r:?} is not a sensor (sensors: {})",
+                names.join(", ")
+            ));
         }
         for (i, (s, role)) in sensors.iter_mut().zip(roles).enumerate() {
             let what = format!("sensor[{i}] ({}): ", s.name);
