@@ -75,7 +75,7 @@ pub use solver::{
     ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
 };
 pub use status::{Reading, SensorStatus, StatusRules, classify};
-pub use tool::{SensorSample, Tool, ToolTransform, TransformKind};
+pub use tool::{SensorSample, Tool, ToolTransform, TransformKind, frame_transforms};
 pub use tracker::{
     DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M, Method,
     NoiseLevel, Solved, Tracker, Uncertainty, distortion,

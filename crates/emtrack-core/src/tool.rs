@@ -242,6 +242,24 @@ impl Tool {
     }
 }
 
+/// Every transform of one frame: `tools[k]` with `samples[k]`, relative to
+/// `samples[reference]` if there is a reference sensor, handed to `emit` with the
+/// sensor's index, sensor by sensor in order (the order of [`Tool::names`]).
+/// Sensors beyond the shorter of the two slices are skipped.
+pub fn frame_transforms(
+    tools: &[Tool],
+    samples: &[SensorSample],
+    reference: Option<usize>,
+    mut emit: impl FnMut(usize, ToolTransform),
+) {
+    let reference = reference.and_then(|r| samples.get(r));
+    for (k, (tool, sample)) in tools.iter().zip(samples).enumerate() {
+        for t in tool.transforms(sample, reference) {
+            emit(k, t);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -346,6 +364,17 @@ mod tests {
                 }
             }
         }
+        // The whole frame at once.
+        let mut count = 0;
+        frame_transforms(&[stylus, reference], &[s, r], Some(1), |k, t| {
+            assert!(k < 2);
+            count += 1;
+            if k == 1 {
+                assert_eq!(t.name.as_str(), "ReferenceToTracker");
+                assert_eq!(t.status, SensorStatus::Missing);
+            }
+        });
+        assert_eq!(count, 5);
         // The default set of serve: four names.
         let mut default = default_names(&stylus, &s, &r);
         default.extend(

@@ -303,6 +303,30 @@ impl TrackerConfig {
     }
 }
 
+impl SensorCalibration {
+    /// A tracker for this sensor: its gains and `hemisphere`, its coil model and (with
+    /// a model) its workspace, as `--gains`/`--coils` build one; set the method, noise
+    /// and distortion threshold with `Tracker::with_*`.
+    pub fn tracker(&self, hemisphere: HemisphereMode) -> emtrack_core::Tracker {
+        let tracker = emtrack_core::Tracker::new(self.gains, hemisphere);
+        match (&self.coils, self.workspace) {
+            (Some(m), Some(w)) => tracker.with_model(m.clone()).with_workspace(w),
+            (Some(m), None) => tracker.with_model(m.clone()),
+            (None, _) => tracker,
+        }
+    }
+
+    /// The status rules of this sensor: the defaults with its workspace (which also
+    /// applies to a dipole model, whose solve does not use it).
+    pub fn status_rules(&self) -> emtrack_core::StatusRules {
+        let rules = emtrack_core::StatusRules::default();
+        match self.workspace {
+            Some(w) => rules.with_workspace(w),
+            None => rules,
+        }
+    }
+}
+
 impl SensorConfig {
     /// The sensor as a [`Tool`] relative to `reference`.
     pub fn tool(&self, reference: Option<&str>) -> Result<Tool, emtrack_core::NameError> {

@@ -54,6 +54,14 @@ fn the_documented_example_reads_and_loads() {
     let w = r.workspace.unwrap();
     assert_eq!(w.min_m().x, 0.05);
     assert_eq!(w.max_m().z, 0.35);
+    // Its tracker is characterized with that workspace; the stylus's a dipole tracker.
+    let hemisphere = reference.hemisphere.unwrap();
+    let t = r.tracker(hemisphere);
+    assert!(t.model().is_some() && t.workspace() == Some(&w));
+    assert_eq!(r.status_rules().workspace, Some(w));
+    let t = s.tracker(stylus.hemisphere.unwrap());
+    assert!(t.model().is_none() && t.workspace().is_none());
+    assert_eq!(s.status_rules().workspace, None);
     // The PLUS names of the four default transforms.
     let tools = cfg.tools();
     let names: Vec<String> = tools
