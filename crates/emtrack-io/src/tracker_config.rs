@@ -310,8 +310,8 @@ impl SensorCalibration {
     pub fn tracker(&self, hemisphere: HemisphereMode) -> emtrack_core::Tracker {
         let tracker = emtrack_core::Tracker::new(self.gains, hemisphere);
         match (&self.coils, self.workspace) {
-            (Some(m), Some(w)) => tracker.with_model(m.clone()).with_workspace(w),
-            (Some(m), None) => tracker.with_model(m.clone()),
+            (Some(m), Some(w)) => tracker.with_model(*m).with_workspace(w),
+            (Some(m), None) => tracker.with_model(*m),
             (None, _) => tracker,
         }
     }
