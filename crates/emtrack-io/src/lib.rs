@@ -25,6 +25,7 @@ pub mod pose_units;
 pub mod stage;
 pub mod text_file;
 mod toml_shape;
+pub mod tracker_config;
 pub mod wav;
 
 pub use args::{GainSource, parse_hemisphere};
@@ -33,3 +34,6 @@ pub use coils::{CoilsError, coils_from_toml_str, coils_to_toml_table, load_coils
 pub use matrix_input::{InputError, MatrixReader, parse_line};
 pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};
 pub use pose_units::LengthUnit;
+pub use tracker_config::{
+    SensorCalibration, SensorConfig, SensorRole, TrackerConfig, TrackerConfigError,
+};
