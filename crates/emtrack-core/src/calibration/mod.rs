@@ -8,6 +8,8 @@
 //!   matrix (linear), the rank-one `K Cᵀ` form, optionally with an unknown offset.
 //! * [`CoilFit`]: characterization from known poses: the gains and every coil's centre
 //!   and axis of a [`crate::CoilModel`] (39 unknowns).
+//! * [`pivot_calibration`]: a tool's tip offset from poses pivoting about a fixed
+//!   point ([`PivotMotion`] simulates them).
 //! * [`StageFit`]: the same jointly with the two unknown frames of a motion stage
 //!   (`stage_from_transmitter`, `mover_from_sensor`), from the mover's poses.
 //!
@@ -27,6 +29,7 @@
 
 mod coil_fit;
 mod least_squares;
+mod pivot;
 mod stage_fit;
 mod three_point;
 
@@ -36,6 +39,10 @@ pub use coil_fit::{
 pub use least_squares::{
     FitResult, GainModel, Observation, Param, PointsFit, Weighting, coupling_gradient,
     offset_estimate, point_residual,
+};
+pub use pivot::{
+    DEFAULT_MIN_SWING_RAD, MIN_PIVOT_POSES, PivotError, PivotMotion, PivotResult, SensorDirection,
+    pivot_calibration, pivot_trajectory,
 };
 pub use stage_fit::{
     STAGE_FIT_PARAMS, STAGE_FIT_UNKNOWNS, StageFit, StageFitResult, StageFrames, StageObservation,

@@ -9,5 +9,6 @@ mod degenerate;
 mod eigen;
 mod reference;
 mod refine;
+mod pivot;
 mod round_trip;
 mod windings;
