@@ -20,6 +20,7 @@ pub mod hardware_file;
 pub mod lines;
 pub mod matrix_input;
 pub mod points_input;
+pub mod pose_input;
 pub mod pose_output;
 pub mod stage;
 pub mod text_file;

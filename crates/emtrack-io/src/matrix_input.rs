@@ -44,6 +44,9 @@ pub enum LineError {
     /// Bytes that are not UTF-8.
     #[error("not valid UTF-8 text")]
     NotUtf8,
+    /// A record of another format that is not well formed: the message says what.
+    #[error("{0}")]
+    Record(String),
     /// More records than an input held in memory may have.
     #[error("more than {max} records: far more than a calibration needs (thin the input)")]
     TooManyRecords {

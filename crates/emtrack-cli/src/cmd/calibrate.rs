@@ -54,6 +54,12 @@ pub enum Sub {
     /// the condition and the standard errors; refuses a poor or undetermined fit unless
     /// --force.
     Stage(super::stage::StageArgs),
+    /// A tool's tip offset (tip_from_sensor_m) and the pivot point from poses of the tool
+    /// pivoting about its tip (pose records of `solve`/`track`), with the RMS error;
+    /// refuses a motion that does not determine the tip and says which range is missing.
+    Pivot(super::pivot::PivotArgs),
+    /// Pose records of a tool pivoting about a point (the input of `simulate --poses`).
+    SimulatePivot(super::pivot::SimPivotArgs),
     /// Stage records of a known truth (a coil file with [stage] frames): the input of
     /// `calibrate stage`, on a grid like the ILEMT medium grid, three sensor fixtures.
     SimulateStage(super::stage::SimStageArgs),
@@ -280,6 +286,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::Phase(a) => run_phase(a),
         Sub::Stage(a) => super::stage::run_stage(a),
         Sub::SimulateStage(a) => super::stage::run_simulate_stage(a),
+        Sub::Pivot(a) => super::pivot::run_pivot(a),
+        Sub::SimulatePivot(a) => super::pivot::run_simulate_pivot(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),

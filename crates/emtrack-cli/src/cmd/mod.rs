@@ -7,6 +7,7 @@ pub mod evaluate;
 pub mod excite;
 pub mod paper;
 pub mod paper_real;
+pub mod pivot;
 pub mod serve;
 pub mod simulate;
 pub mod solve;

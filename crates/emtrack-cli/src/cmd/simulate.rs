@@ -33,6 +33,11 @@ pub struct Args {
     /// understood when R exceeds 10 m or every angle lies within ±2π (radians?).
     #[arg(long, allow_hyphen_values = true, value_parser = parse_pose)]
     pub pose: Option<Pose>,
+    /// Poses from a file instead: pose records as `solve` writes them (JSON lines with
+    /// position_m and quat_wxyz, transmitter frame), one matrix per record, in order (`-`:
+    /// standard input). A record with "error" is refused with its line.
+    #[arg(long, value_name = "FILE|-", conflicts_with_all = ["pose", "count"])]
+    pub poses: Option<PathBuf>,
     /// Gains: a named set or a calibration file.
     #[arg(long, short, value_parser = gains_value, default_value = "paper")]
     pub gains: GainSource,
@@ -246,13 +251,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Some(path) => load_coil_model(path)?,
         None => CoilModel::ideal(load_gains(&args.gains)?),
     };
+    let from_file = args.poses.as_deref().map(read_poses).transpose()?;
     // Poses are generated as they are written: any --count in bounded memory.
-    let count = args
-        .count
-        .unwrap_or(if args.pose.is_some() { 1 } else { 200 });
-    let pose_at = |k: usize| match args.pose {
-        Some(p) => p,
-        None => demo_pose(k, count),
+    let count = from_file.as_ref().map_or(
+        args.count
+            .unwrap_or(if args.pose.is_some() { 1 } else { 200 }),
+        Vec::len,
+    );
+    let pose_at = |k: usize| match (&from_file, args.pose) {
+        (Some(poses), _) => poses[k],
+        (None, Some(p)) => p,
+        (None, None) => demo_pose(k, count),
     };
     let poses = (0..count).map(pose_at);
     if let Some(path) = &args.capture {
@@ -305,6 +314,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     }
     out.flush()?;
     Ok(())
+}
+
+/// The poses of `simulate --poses FILE`: every record must carry a pose.
+fn read_poses(path: &Path) -> anyhow::Result<Vec<Pose>> {
+    let (reader, name) = crate::cmd::pivot::open_input(path)?;
+    emtrack_io::pose_input::read_pose_records(reader, &name)?
+        .into_iter()
+        .map(|r| {
+            r.pose.map_err(|e| {
+                anyhow::anyhow!("{name}: line {}: a record without a pose: {e}", r.line)
+            })
+        })
+        .collect()
 }
 
 /// The impairments of a capture from the command line.

@@ -9,6 +9,7 @@ mod coils;
 mod common;
 mod excite;
 mod inputs;
+mod pivot;
 mod stage;
 mod sweep;
 mod track;

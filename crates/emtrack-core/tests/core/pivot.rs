@@ -121,7 +121,10 @@ fn tilt_in_one_plane_plus_spin_is_enough() {
         .map(|k| {
             let s = 2.0 * k as f64 / (n - 1) as f64 - 1.0;
             let r = Rotation3::from_axis_angle(&Vector3::x_axis(), 30f64.to_radians() * s)
-                * Rotation3::from_axis_angle(&Vector3::z_axis(), 40f64.to_radians() * (5.0 * s).sin());
+                * Rotation3::from_axis_angle(
+                    &Vector3::z_axis(),
+                    40f64.to_radians() * (5.0 * s).sin(),
+                );
             Pose::new(pivot() - r * tip(), r.inverse())
         })
         .collect();
