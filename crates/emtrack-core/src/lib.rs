@@ -51,6 +51,7 @@ pub mod forward;
 pub mod gains;
 pub mod hardware;
 pub mod hemisphere;
+pub mod lab_frame;
 pub mod model;
 pub mod pose;
 pub mod solver;
@@ -63,6 +64,7 @@ pub use forward::{DipoleModel, FieldModel, central_difference_jacobian};
 pub use gains::GainMatrix;
 pub use hardware::{Hardware, ReceiverCoil, TransmitterCoil};
 pub use hemisphere::Hemisphere;
+pub use lab_frame::LabFrame;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{

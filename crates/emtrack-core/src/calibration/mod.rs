@@ -10,6 +10,8 @@
 //!   and axis of a [`crate::CoilModel`] (39 unknowns).
 //! * [`pivot_calibration`]: a tool's tip offset from poses pivoting about a fixed
 //!   point ([`PivotMotion`] simulates them).
+//! * [`register_points`]: paired-point rigid registration (`lab_from_tracker`) with its
+//!   fiducial registration errors.
 //! * [`StageFit`]: the same jointly with the two unknown frames of a motion stage
 //!   (`stage_from_transmitter`, `mover_from_sensor`), from the mover's poses.
 //!
@@ -30,6 +32,7 @@
 mod coil_fit;
 mod least_squares;
 mod pivot;
+mod registration;
 mod stage_fit;
 mod three_point;
 
@@ -43,6 +46,9 @@ pub use least_squares::{
 pub use pivot::{
     DEFAULT_MIN_SWING_RAD, MIN_PIVOT_POSES, PivotError, PivotMotion, PivotResult, SensorDirection,
     pivot_calibration, pivot_trajectory,
+};
+pub use registration::{
+    MIN_OFF_LINE_RATIO, PointSet, Registration, RegistrationError, register_points,
 };
 pub use stage_fit::{
     STAGE_FIT_PARAMS, STAGE_FIT_UNKNOWNS, StageFit, StageFitResult, StageFrames, StageObservation,

@@ -10,5 +10,6 @@ mod eigen;
 mod pivot;
 mod reference;
 mod refine;
+mod registration;
 mod round_trip;
 mod windings;
