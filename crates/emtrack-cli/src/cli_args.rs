@@ -166,11 +166,15 @@ pub struct TrackingArgs {
     /// 0.1 % false-alarm rate on clean data with the assumed noise).
     #[arg(long, default_value_t = DEFAULT_DISTORTION_THRESHOLD, value_parser = positive_f64)]
     pub distortion_threshold: f64,
-    /// Frame of the output poses: transmitter (the sensor in the transmitter frame) or
+    /// Frame of the output poses: transmitter (the sensor in the transmitter frame),
     /// stage (the mover's pose stage_from_mover in the stage frame, with the frames of
-    /// a --coils file written by `calibrate stage`).
+    /// a --coils file written by `calibrate stage`) or lab (lab_from_tracker of
+    /// --registration, else the transmitter_offset_m of the --gains file).
     #[arg(long, value_enum, default_value = "transmitter")]
     pub output_frame: OutputFrame,
+    /// Registration file for --output-frame lab (written by `calibrate register`).
+    #[arg(long, value_name = "FILE")]
+    pub registration: Option<PathBuf>,
     /// Do not apply the polynomial [correction] of the --coils file (written by
     /// `calibrate stage`; applied by default with --model characterized).
     #[arg(long)]
@@ -185,6 +189,8 @@ pub enum OutputFrame {
     Transmitter,
     /// The mover's pose in the stage frame (`stage_from_mover`).
     Stage,
+    /// The sensor's pose in the lab frame (`lab_from_tracker`, or the transmitter offset).
+    Lab,
 }
 
 /// Converts solved records to the output: the polynomial correction of the coil file
@@ -195,6 +201,8 @@ pub struct FrameOut {
     pub stage: Option<emtrack_core::calibration::StageFrames>,
     /// The `[correction]` of the coil file.
     pub correction: Option<crate::correction::Correction>,
+    /// The lab frame for `--output-frame lab`.
+    pub lab: Option<emtrack_core::LabFrame>,
 }
 
 impl FrameOut {
@@ -209,12 +217,16 @@ impl FrameOut {
             out.pose = f.stage_pose(&out.pose);
             out.uncertainty = None;
         }
+        if let Some(l) = &self.lab {
+            out = l.solved(&out);
+        }
         out
     }
     /// A pose in the output frame.
     pub fn pose(&self, p: &emtrack_core::Pose) -> emtrack_core::Pose {
         let p = self.correction.as_ref().map_or(*p, |c| c.apply(p));
-        self.stage.as_ref().map_or(p, |f| f.stage_pose(&p))
+        let p = self.stage.as_ref().map_or(p, |f| f.stage_pose(&p));
+        self.lab.as_ref().map_or(p, |l| l.pose(&p))
     }
 }
 
@@ -258,16 +270,41 @@ impl TrackingArgs {
             }
             _ => None,
         };
-        if self.output_frame == OutputFrame::Transmitter {
-            return Ok(FrameOut {
-                stage: None,
-                correction,
-            });
+        if self.registration.is_some() && self.output_frame != OutputFrame::Lab {
+            return Err(UsageError("--registration applies with --output-frame lab".into()).into());
+        }
+        match self.output_frame {
+            OutputFrame::Transmitter => {
+                return Ok(FrameOut {
+                    correction,
+                    ..FrameOut::default()
+                });
+            }
+            OutputFrame::Lab => {
+                let gains = self.coils.is_none().then_some(&self.gains);
+                if self.registration.is_none()
+                    && !matches!(gains, Some(emtrack_io::GainSource::File(_)))
+                {
+                    return Err(UsageError(
+                        "--output-frame lab needs --registration FILE (from `emtrack calibrate register`) or a --gains calibration file with transmitter_offset_m".into(),
+                    )
+                    .into());
+                }
+                let lab = emtrack_io::registration::lab_frame(self.registration.as_deref(), gains)
+                    .map_err(|e| anyhow::anyhow!("--output-frame lab: {e}"))?;
+                return Ok(FrameOut {
+                    correction,
+                    lab: Some(lab),
+                    ..FrameOut::default()
+                });
+            }
+            OutputFrame::Stage => {}
         }
         match self.stage_section()? {
             Some(s) => Ok(FrameOut {
                 stage: Some(s.frames),
                 correction,
+                lab: None,
             }),
             None => Err(UsageError(
                 "--output-frame stage needs --coils FILE with the [stage] frames (written by `emtrack calibrate stage`)".into(),

@@ -22,6 +22,7 @@ pub mod matrix_input;
 pub mod points_input;
 pub mod pose_input;
 pub mod pose_output;
+pub mod registration;
 pub mod stage;
 pub mod text_file;
 mod toml_shape;

@@ -189,7 +189,7 @@ fn toml_numbers<const K: usize>(
         .transpose()
 }
 
-fn frame(t: &toml::Table, what: &str) -> Result<Isometry3<f64>, String> {
+pub(crate) fn frame(t: &toml::Table, what: &str) -> Result<Isometry3<f64>, String> {
     for k in t.keys() {
         if !["position_m", "quat_wxyz", "rotation_axis", "rotation_deg"].contains(&k.as_str()) {
             return Err(format!(
@@ -282,7 +282,7 @@ fn vec_value(v: &[f64]) -> toml::Value {
     toml::Value::Array(v.iter().map(|&x| x.into()).collect())
 }
 
-fn frame_table(f: &Isometry3<f64>) -> toml::Value {
+pub(crate) fn frame_table(f: &Isometry3<f64>) -> toml::Value {
     let mut t = toml::Table::new();
     t.insert(
         "position_m".into(),

@@ -60,6 +60,10 @@ pub enum Sub {
     Pivot(super::pivot::PivotArgs),
     /// Pose records of a tool pivoting about a point (the input of `simulate --poses`).
     SimulatePivot(super::pivot::SimPivotArgs),
+    /// Paired-point rigid registration (closed form): lab_from_tracker from the same
+    /// points measured by the tracker and known in the lab, with the FRE per point and
+    /// overall; for `--output-frame lab --registration FILE`.
+    Register(super::register::RegisterArgs),
     /// Stage records of a known truth (a coil file with [stage] frames): the input of
     /// `calibrate stage`, on a grid like the ILEMT medium grid, three sensor fixtures.
     SimulateStage(super::stage::SimStageArgs),
@@ -288,6 +292,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::SimulateStage(a) => super::stage::run_simulate_stage(a),
         Sub::Pivot(a) => super::pivot::run_pivot(a),
         Sub::SimulatePivot(a) => super::pivot::run_simulate_pivot(a),
+        Sub::Register(a) => super::register::run_register(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),

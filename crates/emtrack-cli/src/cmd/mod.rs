@@ -8,6 +8,7 @@ pub mod excite;
 pub mod paper;
 pub mod paper_real;
 pub mod pivot;
+pub mod register;
 pub mod serve;
 pub mod simulate;
 pub mod solve;

@@ -10,6 +10,7 @@ mod common;
 mod excite;
 mod inputs;
 mod pivot;
+mod register;
 mod stage;
 mod sweep;
 mod track;

@@ -89,7 +89,9 @@ pub enum RegistrationError {
     },
     /// The points of a set lie on (or near) one line.
     #[error(
-        "the {set} points are collinear: they lie within {off_line_m:.3e} m (rms) of a line along which they spread {along_m:.3e} m (rms), so the rotation about that line is undetermined; use at least 3 points not on one line"
+        "the {set} points are collinear: they lie within {:.3} mm (rms) of a line along which they spread {:.3} mm (rms), so the rotation about that line is undetermined; use at least 3 points not on one line",
+        .off_line_m * 1e3,
+        .along_m * 1e3
     )]
     Collinear {
         /// The set.
