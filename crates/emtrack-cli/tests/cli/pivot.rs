@@ -136,10 +136,10 @@ fn issue14_a_small_cone_is_refused_with_the_reason() {
     assert_eq!(o.status.code(), Some(1));
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(
-        e.contains("<stdin>: pivot: 200 pose(s): the tool hardly turned"),
+        e.contains("<stdin>: pivot: 200 pose(s): the tool turned too little"),
         "{e}"
     );
-    assert!(e.contains("at least ±10° in two directions"), "{e}");
+    assert!(e.contains("at least ±15° in two directions"), "{e}");
 }
 
 #[test]

@@ -38,7 +38,8 @@ use crate::Pose;
 use crate::solver::nearest_rotation;
 
 /// Default smallest rms swing (see the module docs) that counts as determining the tip:
-/// 5° (rms), a pivot motion of about ±10° in each of two directions.
+/// 5° (rms): a pivot motion that covers a cone of ±10° evenly gives that much in its
+/// weakest direction (about half the cone's half-angle).
 pub const DEFAULT_MIN_SWING_RAD: f64 = 5.0 * core::f64::consts::PI / 180.0;
 
 /// Fewest poses of a pivot calibration.
@@ -81,19 +82,24 @@ pub enum PivotError {
         /// 0-based index of the pose.
         index: usize,
     },
-    /// The tool hardly turned at all.
+    /// The tool turned too little in some direction (and not mainly about one axis).
     #[error(
-        "the tool hardly turned: a point 1 m along any sensor direction swings at most {strongest_swing_deg:.2}° rms (at least {min_swing_deg:.1}° is needed); pivot the tool about its tip through at least ±10° in two directions"
+        "the tool turned too little: a point 1 m from the sensor along {weak_direction} swings only {weakest_swing_deg:.2}° rms (at least {min_swing_deg:.1}° is needed in every direction; the most in any direction is {strongest_swing_deg:.2}°); pivot the tool about its tip through at least ±15° in two directions"
     )]
-    NoRotation {
+    TooLittleRotation {
+        /// The worst-determined direction, sensor frame.
+        weak_direction: SensorDirection,
+        /// Its rms swing (degrees).
+        weakest_swing_deg: f64,
         /// The largest rms swing (degrees).
         strongest_swing_deg: f64,
         /// The threshold (degrees).
         min_swing_deg: f64,
     },
-    /// The tool turned about one axis only: the tip's component along it is undetermined.
+    /// The tool turned mainly about one axis (a point on it swings less than half as much
+    /// as the best-determined direction): the tip's component along it is undetermined.
     #[error(
-        "the rotations do not determine the tip offset along {weak_direction}: the tool turned about that axis only (a point on it swings {weak_swing_deg:.2}° rms, at least {min_swing_deg:.1}° needed; other directions {strong_swing_deg:.1}°); tilt the tool in a second direction — pivot through at least ±10° in two directions (a spin about the shaft alone does not determine the tip's distance along the shaft)"
+        "the rotations do not determine the tip offset along {weak_direction}: the tool turned mainly about that axis (a point on it swings {weak_swing_deg:.2}° rms, at least {min_swing_deg:.1}° needed; other directions {strong_swing_deg:.1}°); tilt the tool in a second direction — pivot through at least ±15° in two directions (a spin about the shaft alone does not determine the tip's distance along the shaft)"
     )]
     OneAxis {
         /// The undetermined direction, sensor frame.
@@ -183,20 +189,26 @@ pub fn pivot_calibration(poses: &[Pose], min_swing_rad: f64) -> Result<PivotResu
     let swing_rad = order.map(|i| libm::sqrt(eig.eigenvalues[i].max(0.0)));
     let swing_directions = order.map(|i| eig.eigenvectors.column(i).into_owned());
     let to_deg = crate::angle::to_deg;
-    if !(swing_rad[2] >= min_swing_rad) {
-        return Err(PivotError::NoRotation {
-            strongest_swing_deg: to_deg(swing_rad[2]),
-            min_swing_deg: to_deg(min_swing_rad),
-        });
-    }
     if !(swing_rad[0] >= min_swing_rad) {
         let d = swing_directions[0];
-        return Err(PivotError::OneAxis {
-            weak_direction: SensorDirection([d.x, d.y, d.z]),
-            weak_swing_deg: to_deg(swing_rad[0]),
-            strong_swing_deg: to_deg(swing_rad[2]),
-            min_swing_deg: to_deg(min_swing_rad),
-        });
+        let weak_direction = SensorDirection([d.x, d.y, d.z]);
+        return Err(
+            if swing_rad[2] >= min_swing_rad && swing_rad[0] < 0.5 * swing_rad[2] {
+                PivotError::OneAxis {
+                    weak_direction,
+                    weak_swing_deg: to_deg(swing_rad[0]),
+                    strong_swing_deg: to_deg(swing_rad[2]),
+                    min_swing_deg: to_deg(min_swing_rad),
+                }
+            } else {
+                PivotError::TooLittleRotation {
+                    weak_direction,
+                    weakest_swing_deg: to_deg(swing_rad[0]),
+                    strongest_swing_deg: to_deg(swing_rad[2]),
+                    min_swing_deg: to_deg(min_swing_rad),
+                }
+            },
+        );
     }
     // A t = b in the eigenbasis (every eigenvalue is at least min_swing² here).
     let mut tip = Vector3::zeros();

@@ -75,10 +75,10 @@ fn noisy_poses_give_the_tip_within_their_noise() {
 fn a_small_cone_is_refused_with_the_missing_range() {
     let poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 2f64.to_radians(), 200).collect();
     let e = pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap_err();
-    assert!(matches!(e, PivotError::NoRotation { .. }), "{e:?}");
+    assert!(matches!(e, PivotError::TooLittleRotation { .. }), "{e:?}");
     let text = e.to_string();
-    assert!(text.contains("hardly turned"), "{text}");
-    assert!(text.contains("at least ±10° in two directions"), "{text}");
+    assert!(text.contains("the tool turned too little"), "{text}");
+    assert!(text.contains("at least ±15° in two directions"), "{text}");
 }
 
 #[test]
@@ -98,7 +98,7 @@ fn tilting_in_one_plane_only_names_the_undetermined_axis() {
     assert!(weak_swing_deg < 1e-6 && strong_swing_deg > 10.0, "{e:?}");
     let text = e.to_string();
     assert!(
-        text.contains("along the sensor's x axis: the tool turned about that axis only"),
+        text.contains("along the sensor's x axis: the tool turned mainly about that axis"),
         "{text}"
     );
 }
