@@ -63,10 +63,9 @@ fn pose_of(obj: &serde_json::Map<String, serde_json::Value>) -> Result<Pose, Str
     Ok(Pose::new(Vector3::from(p), attitude.inverse()))
 }
 
-/// Parses one line of pose records: `Ok(None)` for blank and comment lines.
-pub fn parse_pose_line(
-    text: &str,
-) -> Result<Option<(Option<String>, Result<Pose, String>)>, String> {
+/// Parses one line of pose records: `Ok(None)` for blank and comment lines (the
+/// record's `line` is 0: the reader sets it).
+pub fn parse_pose_line(text: &str) -> Result<Option<PoseLine>, String> {
     let t = text.trim();
     if t.is_empty() || t.starts_with('#') {
         return Ok(None);
@@ -84,9 +83,17 @@ pub fn parse_pose_line(
     };
     if let Some(e) = obj.get("error") {
         let message = e.as_str().map_or_else(|| e.to_string(), str::to_string);
-        return Ok(Some((sensor, Err(message))));
+        return Ok(Some(PoseLine {
+            line: 0,
+            sensor,
+            pose: Err(message),
+        }));
     }
-    Ok(Some((sensor, Ok(pose_of(obj)?))))
+    Ok(Some(PoseLine {
+        line: 0,
+        sensor,
+        pose: Ok(pose_of(obj)?),
+    }))
 }
 
 /// Every record of `read` through `parse`, bounded in size and count; stops at the first
@@ -135,7 +142,7 @@ pub fn read_pose_records<R: BufRead>(
 ) -> Result<Vec<PoseLine>, InputError> {
     Ok(read_lines(reader, source_name, parse_pose_line)?
         .into_iter()
-        .map(|(line, (sensor, pose))| PoseLine { line, sensor, pose })
+        .map(|(line, record)| PoseLine { line, ..record })
         .collect())
 }
 
@@ -146,9 +153,9 @@ pub fn parse_point_list_line(text: &str) -> Result<Option<Vector3<f64>>, String>
         return Ok(None);
     }
     let xyz: [f64; 3] = if t.starts_with('{') {
-        match parse_pose_line(t)? {
-            Some((_, Ok(pose))) => return Ok(Some(pose.position_m)),
-            Some((_, Err(e))) => return Err(format!("the pose record has an error: {e}")),
+        match parse_pose_line(t)?.map(|r| r.pose) {
+            Some(Ok(pose)) => return Ok(Some(pose.position_m)),
+            Some(Err(e)) => return Err(format!("the pose record has an error: {e}")),
             None => unreachable!("a line starting with '{{' has content"),
         }
     } else if t.starts_with('[') {

@@ -46,7 +46,7 @@ pub enum Sub {
     /// Phase offsets of the receiver channels and transmitter slots from a capture at
     /// any fixed pose (or any poses): writes receiver_phase_deg and
     /// transmitter_phase_deg beside the gains of --gains, for `track --gains CAL.toml`.
-    Phase(PhaseArgs),
+    Phase(Box<PhaseArgs>),
     /// From a motion stage or robot: records {"stage_from_mover", "s"} → the coils
     /// (gains, centres, axes) and both frames, stage_from_transmitter and
     /// mover_from_sensor, fitted jointly (docs/design.md, "Calibrating your own tracker

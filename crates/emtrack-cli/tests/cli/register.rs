@@ -2,7 +2,7 @@
 //! registration written as lab_from_tracker, applied by `solve`; and the calibration
 //! file's transmitter_offset_m as the simplest lab frame.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use emtrack_core::nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::{Rng, SeedableRng, rngs::StdRng};
@@ -61,7 +61,7 @@ fn point_files(n: usize, sigma: f64, seed: u64) -> (PathBuf, PathBuf) {
     (t, l)
 }
 
-fn register(t: &PathBuf, l: &PathBuf, out: &PathBuf) -> serde_json::Value {
+fn register(t: &Path, l: &Path, out: &Path) -> serde_json::Value {
     let text = ok(
         &[
             "calibrate",
