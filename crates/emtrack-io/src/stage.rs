@@ -284,7 +284,7 @@ fn vec_value(v: &[f64]) -> toml::Value {
     toml::Value::Array(v.iter().map(|&x| x.into()).collect())
 }
 
-fn frame_table(f: &Isometry3<f64>) -> toml::Value {
+pub(crate) fn frame_table(f: &Isometry3<f64>) -> toml::Value {
     let mut t = toml::Table::new();
     t.insert(
         "position_m".into(),

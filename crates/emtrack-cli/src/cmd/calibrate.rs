@@ -46,7 +46,7 @@ pub enum Sub {
     /// Phase offsets of the receiver channels and transmitter slots from a capture at
     /// any fixed pose (or any poses): writes receiver_phase_deg and
     /// transmitter_phase_deg beside the gains of --gains, for `track --gains CAL.toml`.
-    Phase(PhaseArgs),
+    Phase(Box<PhaseArgs>),
     /// From a motion stage or robot: records {"stage_from_mover", "s"} → the coils
     /// (gains, centres, axes) and both frames, stage_from_transmitter and
     /// mover_from_sensor, fitted jointly (docs/design.md, "Calibrating your own tracker
@@ -54,6 +54,16 @@ pub enum Sub {
     /// the condition and the standard errors; refuses a poor or undetermined fit unless
     /// --force.
     Stage(super::stage::StageArgs),
+    /// A tool's tip offset (tip_from_sensor_m) and the pivot point from poses of the tool
+    /// pivoting about its tip (pose records of `solve`/`track`), with the RMS error;
+    /// refuses a motion that does not determine the tip and says which range is missing.
+    Pivot(super::pivot::PivotArgs),
+    /// Pose records of a tool pivoting about a point (the input of `simulate --poses`).
+    SimulatePivot(super::pivot::SimPivotArgs),
+    /// Paired-point rigid registration (closed form): lab_from_tracker from the same
+    /// points measured by the tracker and known in the lab, with the FRE per point and
+    /// overall; for `--output-frame lab --registration FILE`.
+    Register(super::register::RegisterArgs),
     /// Stage records of a known truth (a coil file with [stage] frames): the input of
     /// `calibrate stage`, on a grid like the ILEMT medium grid, three sensor fixtures.
     SimulateStage(super::stage::SimStageArgs),
@@ -280,6 +290,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         Sub::Phase(a) => run_phase(a),
         Sub::Stage(a) => super::stage::run_stage(a),
         Sub::SimulateStage(a) => super::stage::run_simulate_stage(a),
+        Sub::Pivot(a) => super::pivot::run_pivot(a),
+        Sub::SimulatePivot(a) => super::pivot::run_simulate_pivot(a),
+        Sub::Register(a) => super::register::run_register(a),
         Sub::SimulateThreePoint(a) => run_sim_three_point(a),
         Sub::SimulatePoints(a) => run_sim_points(a),
         Sub::Study(a) => run_study(a),

@@ -9,6 +9,8 @@ mod coils;
 mod common;
 mod excite;
 mod inputs;
+mod pivot;
+mod register;
 mod stage;
 mod sweep;
 mod track;
