@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
 use emtrack_core::Pose;
-use emtrack_core::calibration::{PivotMotion, PivotResult, SensorDirection, pivot_calibration};
+use emtrack_core::calibration::{PivotResult, PivotSweep, SensorDirection, pivot_calibration};
 use emtrack_core::nalgebra::{Rotation3, Vector3};
 use emtrack_io::pose_input::{PoseLine, read_pose_records};
 
@@ -273,10 +273,10 @@ pub fn run_simulate_pivot(args: &SimPivotArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let motion = PivotMotion {
+    let motion = PivotSweep {
         neutral_tracker_from_sensor: Rotation3::new(args.neutral_deg.map(f64::to_radians)),
         spin_rad: args.spin_deg.to_radians(),
-        ..PivotMotion::new(args.pivot, args.tip, args.cone_deg.to_radians(), args.count)
+        ..PivotSweep::new(args.pivot, args.tip, args.cone_deg.to_radians(), args.count)
     };
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     for pose in motion.poses() {

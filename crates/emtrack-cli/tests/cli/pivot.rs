@@ -4,7 +4,7 @@
 
 use std::path::PathBuf;
 
-use emtrack_core::calibration::PivotMotion;
+use emtrack_core::calibration::PivotSweep;
 use emtrack_core::nalgebra::{Rotation3, Vector3};
 
 use crate::common::run;
@@ -26,7 +26,7 @@ fn ok(args: &[&str], stdin: impl AsRef<[u8]>) -> String {
 }
 
 /// Pose records of a motion, as `solve` writes them.
-fn records(motion: &PivotMotion) -> String {
+fn records(motion: &PivotSweep) -> String {
     motion
         .poses()
         .map(|p| {
@@ -66,10 +66,10 @@ fn vec3(v: &serde_json::Value) -> Vector3<f64> {
     )
 }
 
-fn stylus() -> PivotMotion {
-    PivotMotion {
+fn stylus() -> PivotSweep {
+    PivotSweep {
         neutral_tracker_from_sensor: Rotation3::new(Vector3::new(0.3, -0.2, 0.5)),
-        ..PivotMotion::new(
+        ..PivotSweep::new(
             Vector3::new(0.28, 0.04, -0.03),
             Vector3::new(0.003, -0.002, -0.14),
             30f64.to_radians(),
@@ -168,7 +168,7 @@ fn issue14_a_tilt_in_one_plane_names_the_missing_direction() {
 
 #[test]
 fn issue14_error_records_are_skipped_and_sensors_selected() {
-    let motion = PivotMotion::new(
+    let motion = PivotSweep::new(
         Vector3::new(0.3, 0.0, 0.0),
         Vector3::new(0.0, 0.0, -0.15),
         0.5,

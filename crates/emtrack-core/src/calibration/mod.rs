@@ -9,7 +9,7 @@
 //! * [`CoilFit`]: characterization from known poses: the gains and every coil's centre
 //!   and axis of a [`crate::CoilModel`] (39 unknowns).
 //! * [`pivot_calibration`]: a tool's tip offset from poses pivoting about a fixed
-//!   point ([`PivotMotion`] simulates them).
+//!   point ([`PivotSweep`] samples such poses evenly over a cone; [`crate::PivotMotion`] is the demo's motion in time).
 //! * [`register_points`]: paired-point rigid registration (`lab_from_tracker`) with its
 //!   fiducial registration errors.
 //! * [`StageFit`]: the same jointly with the two unknown frames of a motion stage
@@ -44,8 +44,8 @@ pub use least_squares::{
     offset_estimate, point_residual,
 };
 pub use pivot::{
-    DEFAULT_MIN_SWING_RAD, MIN_PIVOT_POSES, PivotError, PivotMotion, PivotResult, SensorDirection,
-    pivot_calibration, pivot_trajectory,
+    DEFAULT_MIN_SWING_RAD, MIN_PIVOT_POSES, PivotError, PivotResult, PivotSweep, SensorDirection,
+    pivot_calibration, pivot_sweep,
 };
 pub use registration::{
     MIN_OFF_LINE_RATIO, PointSet, Registration, RegistrationError, register_points,

@@ -261,7 +261,7 @@ pub fn pivot_calibration(poses: &[Pose], min_swing_rad: f64) -> Result<PivotResu
 /// Module docs; the spiral: Á. González, "Measurement of areas on a sphere using Fibonacci
 /// and latitude–longitude lattices", Math. Geosci. 42 (2010).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PivotMotion {
+pub struct PivotSweep {
     /// The pivot point (tracker frame), metres.
     pub pivot_m: Vector3<f64>,
     /// The tip in the sensor frame, metres.
@@ -276,7 +276,7 @@ pub struct PivotMotion {
     pub count: usize,
 }
 
-impl PivotMotion {
+impl PivotSweep {
     /// The motion with the neutral attitude the identity and no spin.
     pub fn new(
         pivot_m: Vector3<f64>,
@@ -333,14 +333,14 @@ impl PivotMotion {
 }
 
 /// `count` poses of a tool pivoting about `pivot_m` within a cone of half-angle
-/// `cone_rad` about the identity attitude, without spin ([`PivotMotion`]).
-pub fn pivot_trajectory(
+/// `cone_rad` about the identity attitude, without spin ([`PivotSweep`]).
+pub fn pivot_sweep(
     pivot_m: Vector3<f64>,
     tip_from_sensor_m: Vector3<f64>,
     cone_rad: f64,
     count: usize,
 ) -> impl Iterator<Item = Pose> {
-    let motion = PivotMotion::new(pivot_m, tip_from_sensor_m, cone_rad, count);
+    let motion = PivotSweep::new(pivot_m, tip_from_sensor_m, cone_rad, count);
     (0..count).map(move |k| motion.pose(k))
 }
 
@@ -350,9 +350,9 @@ mod tests {
 
     #[test]
     fn the_generator_keeps_the_tip_on_the_pivot() {
-        let motion = PivotMotion {
+        let motion = PivotSweep {
             spin_rad: 0.5,
-            ..PivotMotion::new(
+            ..PivotSweep::new(
                 Vector3::new(0.3, 0.02, -0.01),
                 Vector3::new(0.01, -0.005, -0.12),
                 0.5,

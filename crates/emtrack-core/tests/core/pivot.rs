@@ -4,8 +4,7 @@
 
 use emtrack_core::Pose;
 use emtrack_core::calibration::{
-    DEFAULT_MIN_SWING_RAD, PivotError, PivotMotion, SensorDirection, pivot_calibration,
-    pivot_trajectory,
+    DEFAULT_MIN_SWING_RAD, PivotError, PivotSweep, SensorDirection, pivot_calibration, pivot_sweep,
 };
 use emtrack_core::nalgebra::{Rotation3, Unit, Vector3};
 use proptest::prelude::*;
@@ -33,7 +32,7 @@ fn about_one_axis(axis: Vector3<f64>, range_rad: f64, n: usize) -> Vec<Pose> {
 
 #[test]
 fn noise_free_cone_gives_tip_and_pivot_to_1e_9() {
-    let poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 30f64.to_radians(), 200).collect();
+    let poses: Vec<Pose> = pivot_sweep(pivot(), tip(), 30f64.to_radians(), 200).collect();
     let r = pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap();
     assert!((r.tip_from_sensor_m - tip()).norm() < 1e-9, "{r:?}");
     assert!((r.pivot_m - pivot()).norm() < 1e-9, "{r:?}");
@@ -53,7 +52,7 @@ fn noisy_poses_give_the_tip_within_their_noise() {
         let u2: f64 = rng.random();
         (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
     };
-    let poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 30f64.to_radians(), 200)
+    let poses: Vec<Pose> = pivot_sweep(pivot(), tip(), 30f64.to_radians(), 200)
         .map(|p| {
             let dp = Vector3::new(gauss(), gauss(), gauss()) * 1e-4;
             let dr = Rotation3::new(Vector3::new(gauss(), gauss(), gauss()) * 1e-3);
@@ -73,7 +72,7 @@ fn noisy_poses_give_the_tip_within_their_noise() {
 
 #[test]
 fn a_small_cone_is_refused_with_the_missing_range() {
-    let poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 2f64.to_radians(), 200).collect();
+    let poses: Vec<Pose> = pivot_sweep(pivot(), tip(), 2f64.to_radians(), 200).collect();
     let e = pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap_err();
     assert!(matches!(e, PivotError::TooLittleRotation { .. }), "{e:?}");
     let text = e.to_string();
@@ -134,12 +133,12 @@ fn tilt_in_one_plane_plus_spin_is_enough() {
 
 #[test]
 fn too_few_or_non_finite_poses_are_refused() {
-    let poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 0.5, 2).collect();
+    let poses: Vec<Pose> = pivot_sweep(pivot(), tip(), 0.5, 2).collect();
     assert_eq!(
         pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap_err(),
         PivotError::TooFewPoses { poses: 2 }
     );
-    let mut poses: Vec<Pose> = pivot_trajectory(pivot(), tip(), 0.5, 10).collect();
+    let mut poses: Vec<Pose> = pivot_sweep(pivot(), tip(), 0.5, 10).collect();
     poses[4].position_m.y = f64::NAN;
     assert_eq!(
         pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap_err(),
@@ -168,10 +167,10 @@ proptest! {
         ax in -3.0f64..3.0, ay in -3.0f64..3.0, az in -3.0f64..3.0,
         cone_deg in 15.0f64..80.0, spin_deg in 0.0f64..90.0, n in 20usize..300,
     ) {
-        let motion = PivotMotion {
+        let motion = PivotSweep {
             neutral_tracker_from_sensor: Rotation3::new(Vector3::new(ax, ay, az)),
             spin_rad: spin_deg.to_radians(),
-            ..PivotMotion::new(Vector3::new(px, py, pz), Vector3::new(tx, ty, tz), cone_deg.to_radians(), n)
+            ..PivotSweep::new(Vector3::new(px, py, pz), Vector3::new(tx, ty, tz), cone_deg.to_radians(), n)
         };
         let poses: Vec<Pose> = motion.poses().collect();
         let r = pivot_calibration(&poses, DEFAULT_MIN_SWING_RAD).unwrap();
