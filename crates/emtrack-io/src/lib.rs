@@ -26,6 +26,7 @@ pub mod pose_units;
 pub mod registration;
 pub mod stage;
 pub mod text_file;
+pub mod tool_fields;
 mod toml_shape;
 pub mod tracker_config;
 pub mod wav;
@@ -34,7 +35,7 @@ pub use args::{GainSource, parse_hemisphere};
 pub use calibration::{CalibrationError, CalibrationFile, rfc3339_utc};
 pub use coils::{CoilsError, coils_from_toml_str, coils_to_toml_table, load_coils};
 pub use matrix_input::{InputError, MatrixReader, parse_line};
-pub use pose_output::{OutputFormat, PoseRecord, PoseWriter};
+pub use pose_output::{OutputFormat, PoseRecord, PoseWriter, ToolFields};
 pub use pose_units::LengthUnit;
 pub use tracker_config::{
     SensorCalibration, SensorConfig, SensorRole, TrackerConfig, TrackerConfigError,

@@ -7,6 +7,7 @@ use emtrack_core::{Pose, Solved, angle::to_deg};
 use serde::Serialize;
 
 use crate::pose_units::{LengthUnit, RecordMm};
+pub use crate::tool_fields::ToolFields;
 
 /// Output format of pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -33,9 +34,16 @@ pub struct PoseRecord {
     /// The sensor's name, when the tracker names its sensors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor: Option<String>,
+    /// The sensor's status (`OK`, `MISSING`, `OUT_OF_VOLUME`, `DISTORTED`), when the
+    /// tracker classifies its sensors (a tracker configuration).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub status: Option<&'static str>,
     /// The pose fields, absent for an error record.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub pose: Option<PoseFields>,
+    /// A tool's tip and the pose relative to the reference sensor, where they apply.
+    #[serde(flatten, skip_serializing_if = "ToolFields::is_empty")]
+    pub tool: ToolFields,
     /// Why the record has no pose.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -118,7 +126,9 @@ impl PoseRecord {
             frame: None,
             t_s: None,
             sensor: None,
+            status: None,
             pose,
+            tool: ToolFields::default(),
             error,
             clipped: None,
             lock: None,
@@ -303,6 +313,7 @@ impl<W: Write> PoseWriter<W> {
                 row.push(opt(record.quadrature.map(|v| v.to_string())));
                 if self.sensor_column {
                     row.push(record.sensor.clone().unwrap_or_default());
+                    row.extend(crate::tool_fields::csv_cells(record, per_m));
                 }
                 w.write_record(&row).map_err(csv_io)
             }

@@ -6,7 +6,7 @@
 use serde::Serialize;
 
 use crate::PoseWriter;
-use crate::pose_output::{CSV_HEADER, PoseFields, PoseRecord};
+use crate::pose_output::{CSV_HEADER, PoseFields, PoseRecord, ToolFields};
 
 /// The unit of lengths in pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -58,6 +58,30 @@ struct FieldsMm {
     distorted: Option<bool>,
 }
 
+/// [`ToolFields`] with lengths in millimetres.
+#[derive(Serialize)]
+struct ToolFieldsMm {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tip_position_mm: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    to_reference_position_mm: Option<[f64; 3]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    to_reference_quat_wxyz: Option<[f64; 4]>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tip_to_reference_position_mm: Option<[f64; 3]>,
+}
+
+impl From<&ToolFields> for ToolFieldsMm {
+    fn from(t: &ToolFields) -> Self {
+        Self {
+            tip_position_mm: t.tip_position_m.map(mm),
+            to_reference_position_mm: t.to_reference_position_m.map(mm),
+            to_reference_quat_wxyz: t.to_reference_quat_wxyz,
+            tip_to_reference_position_mm: t.tip_to_reference_position_m.map(mm),
+        }
+    }
+}
+
 fn mm(v: [f64; 3]) -> [f64; 3] {
     v.map(|x| x * 1000.0)
 }
@@ -93,8 +117,12 @@ pub(crate) struct RecordMm<'a> {
     t_s: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     sensor: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    status: Option<&'static str>,
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pose: Option<FieldsMm>,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    tool: Option<ToolFieldsMm>,
     #[serde(skip_serializing_if = "Option::is_none")]
     error: Option<&'a str>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -112,7 +140,9 @@ impl<'a> From<&'a PoseRecord> for RecordMm<'a> {
             frame: r.frame,
             t_s: r.t_s,
             sensor: r.sensor.as_deref(),
+            status: r.status,
             pose: r.pose.as_ref().map(FieldsMm::from),
+            tool: (!r.tool.is_empty()).then(|| ToolFieldsMm::from(&r.tool)),
             error: r.error.as_deref(),
             clipped: r.clipped,
             lock: r.lock,
@@ -129,8 +159,10 @@ impl<W: std::io::Write> PoseWriter<W> {
         self
     }
 
-    /// The same writer with a last CSV column `sensor` (records of named sensors;
-    /// JSON lines carry `"sensor"` whenever a record has one).
+    /// The same writer with the CSV columns of named sensors at the end: `sensor`,
+    /// `status`, `tip_position_{x,y,z}_m`, `to_reference_position_{x,y,z}_m`,
+    /// `to_reference_quat_{w,x,y,z}`, `tip_to_reference_position_{x,y,z}_m` (JSON lines
+    /// carry these keys whenever a record has them).
     pub fn with_sensor_column(mut self, on: bool) -> Self {
         self.sensor_column = on;
         self
@@ -139,7 +171,7 @@ impl<W: std::io::Write> PoseWriter<W> {
     pub(crate) fn header(&self) -> Vec<String> {
         let mut h = csv_header(&CSV_HEADER, self.unit);
         if self.sensor_column {
-            h.push("sensor".into());
+            h.extend(crate::tool_fields::csv_header(self.unit.suffix()));
         }
         h
     }

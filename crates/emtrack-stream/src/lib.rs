@@ -69,11 +69,13 @@ pub mod pose_stream;
 pub mod sink;
 pub mod source;
 pub mod stage;
+pub mod tools;
 
 pub use clock::Pace;
 pub use error::StreamError;
 pub use frame_out::FrameOut;
-pub use igtl::{FrameTransform, IgtlServer, PoseSink, ServerConfig, TransformStatus};
+pub use igtl::{FrameTransform, IgtlServer, PoseSink, ServerConfig, StatusChange};
 pub use pose_stream::PoseStream;
 pub use source::capture::{Capture, CaptureConfig, CapturePoses, Frame, SensorFrame};
 pub use stage::{SensorPose, SensorSpec, TrackingStage};
+pub use tools::{StatusWatch, ToolSet};

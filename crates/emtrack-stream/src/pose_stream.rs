@@ -7,11 +7,12 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
-use emtrack_core::Pose;
+use emtrack_core::{Pose, SensorStatus};
 
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
-use crate::igtl::{FrameTransform, IgtlServer, PoseSink, TransformStatus};
+use crate::igtl::{FrameTransform, IgtlServer, PoseSink, StatusChange};
+use crate::tools::StatusWatch;
 use crate::source::capture::Frame;
 
 /// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
@@ -52,6 +53,7 @@ pub struct PoseStream<'a> {
     clock: Clock,
     limit: Option<u64>,
     published: u64,
+    statuses: StatusWatch,
 }
 
 impl<'a> PoseStream<'a> {
@@ -68,6 +70,7 @@ impl<'a> PoseStream<'a> {
             clock: Clock::new(pace),
             limit,
             published: 0,
+            statuses: StatusWatch::default(),
         }
     }
 
@@ -111,8 +114,9 @@ impl<'a> PoseStream<'a> {
     }
 
     /// Publishes a capture frame at stream time `t_s`: a single unnamed sensor's pose
-    /// as [`PoseStream::publish`] (nothing when it has none), named sensors as a frame
-    /// of [`tracker_transforms`]. Returns whether anything was published.
+    /// as [`PoseStream::publish`] (nothing when it has none), named sensors as the frame's
+    /// transforms ([`Frame::transforms`]) with a `STATUS` for every sensor whose status
+    /// changed. Returns whether anything was published.
     pub fn publish_capture_frame(&mut self, frame: &Frame, t_s: f64) -> Result<bool, StreamError> {
         match &frame.sensors[..] {
             [one] if one.sensor.is_none() => match &one.pose {
@@ -123,7 +127,8 @@ impl<'a> PoseStream<'a> {
                 None => Ok(false),
             },
             _ => {
-                self.publish_frame(&tracker_transforms(frame), t_s)?;
+                let changes = self.statuses.frame_changes(frame);
+                self.publish_frame_with_status(&frame.transforms, &changes, t_s)?;
                 Ok(true)
             }
         }
@@ -136,9 +141,28 @@ impl<'a> PoseStream<'a> {
         transforms: &[FrameTransform],
         t_s: f64,
     ) -> Result<(), StreamError> {
-        self.server.publish_frame(transforms, t_s)?;
+        self.publish_frame_with_status(transforms, &[], t_s)
+    }
+
+    /// Publishes a frame of named transforms and the `STATUS` of every sensor whose
+    /// status changed ([`StatusWatch`]) at stream time `t_s` (one item towards the
+    /// limit).
+    pub fn publish_frame_with_status(
+        &mut self,
+        transforms: &[FrameTransform],
+        changes: &[StatusChange],
+        t_s: f64,
+    ) -> Result<(), StreamError> {
+        self.server
+            .publish_frame_with_status(transforms, changes, t_s)?;
         self.published += 1;
         Ok(())
+    }
+
+    /// The statuses last sent (to publish a frame of sensors that is not a capture's,
+    /// as the demo does).
+    pub fn statuses(&mut self) -> &mut StatusWatch {
+        &mut self.statuses
     }
 
     /// The next item of a source read on its own thread, waiting in slices so that a
@@ -164,8 +188,9 @@ pub fn recv_or_stop<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
     }
 }
 
-/// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`,
-/// OK with its pose, or MISSING without one (unnamed sensors are left out).
+/// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`
+/// with its pose and status (an unclassified sensor OK with a pose, MISSING without
+/// one); unnamed sensors are left out.
 pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
     frame
         .sensors
@@ -173,9 +198,15 @@ pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
         .filter_map(|s| {
             let name = s.sensor.as_deref()?;
             let device = format!("{name}ToTracker");
-            Some(match s.pose {
-                Some(pose) => FrameTransform::ok(device, pose),
-                None => FrameTransform::missing(device, TransformStatus::Missing),
+            let status = s.status.unwrap_or(if s.pose.is_some() {
+                SensorStatus::Ok
+            } else {
+                SensorStatus::Missing
+            });
+            Some(FrameTransform {
+                device,
+                pose: s.pose,
+                status,
             })
         })
         .collect()

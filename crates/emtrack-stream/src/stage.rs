@@ -11,10 +11,12 @@
 use std::sync::Arc;
 
 use emtrack_core::nalgebra::Matrix3;
-use emtrack_core::{Pose, SolveError, Solved, Tracker};
+use emtrack_core::{Pose, SensorStatus, SolveError, Solved, StatusRules, Tracker, classify};
 use emtrack_dsp::PhaseCorrection;
 use emtrack_io::PoseRecord;
 
+use crate::source::capture::Frame;
+use crate::tools::ToolSet;
 use crate::{FrameOut, StreamError};
 
 /// One sensor of the tracker: what the stage needs to track it.
@@ -32,6 +34,10 @@ pub struct SensorSpec {
     /// Phase offsets of its receiver channels and of the transmitter slots
     /// (`calibrate phase`).
     pub phase: PhaseCorrection,
+    /// How to classify its frames (OK, MISSING, OUT_OF_VOLUME, DISTORTED,
+    /// [`emtrack_core::status`]); `None`: not classified (records without `"status"`,
+    /// the command line's single sensor).
+    pub rules: Option<StatusRules>,
 }
 
 impl SensorSpec {
@@ -44,7 +50,14 @@ impl SensorSpec {
             tracker,
             frame_out: FrameOut::default(),
             phase: PhaseCorrection::default(),
+            rules: None,
         }
+    }
+
+    /// The same sensor, its frames classified by `rules`.
+    pub fn with_status_rules(mut self, rules: StatusRules) -> Self {
+        self.rules = Some(rules);
+        self
     }
 
     /// The same sensor with a name.
@@ -79,20 +92,52 @@ pub struct SensorPose {
     pub sensor: Option<Arc<str>>,
     /// The solution in the sensor's output frame, or why there is none.
     pub solved: Result<Solved, SolveError>,
+    /// The status, for a classified sensor ([`SensorSpec::rules`]).
+    pub status: Option<SensorStatus>,
+    /// Capture channels found silent (a `MISSING` sensor's dead receivers).
+    pub silent_channels: Vec<usize>,
 }
 
 impl SensorPose {
-    /// The pose, if solved.
+    /// The pose, if solved and not `MISSING` (a pose from silent channels means
+    /// nothing).
     pub fn pose(&self) -> Option<Pose> {
+        if self.status == Some(SensorStatus::Missing) {
+            return None;
+        }
         self.solved.as_ref().ok().map(|s| s.pose)
     }
 
-    /// The output record: the pose fields or `"error"`, and `"sensor"` when named.
+    /// Why a `MISSING` sensor has no pose: the silent channels, or the solve's error.
+    pub fn missing_reason(&self) -> Option<String> {
+        if self.status != Some(SensorStatus::Missing) {
+            return None;
+        }
+        Some(match (&self.solved, &self.silent_channels[..]) {
+            (_, [c]) => format!("no signal on receiver channel {c}"),
+            (_, [cs @ .., last]) if !cs.is_empty() => {
+                let list: Vec<String> = cs.iter().map(usize::to_string).collect();
+                format!(
+                    "no signal on receiver channels {} and {last}",
+                    list.join(", ")
+                )
+            }
+            (Err(e), _) => e.to_string(),
+            (Ok(_), _) => "no usable signal".to_string(),
+        })
+    }
+
+    /// The output record: the pose fields or `"error"`, `"sensor"` when named and
+    /// `"status"` when classified. A `MISSING` sensor's record is an error record
+    /// ([`SensorPose::missing_reason`]); an `OUT_OF_VOLUME` or `DISTORTED` one keeps its
+    /// pose, the status saying why it is not to be trusted.
     pub fn record(&self) -> PoseRecord {
-        let record = match &self.solved {
-            Ok(solved) => PoseRecord::solved(solved),
-            Err(e) => PoseRecord::error(e.to_string()),
+        let mut record = match (&self.solved, self.missing_reason()) {
+            (_, Some(reason)) => PoseRecord::error(reason),
+            (Ok(solved), None) => PoseRecord::solved(solved),
+            (Err(e), None) => PoseRecord::error(e.to_string()),
         };
+        record.status = self.status.map(SensorStatus::name);
         record.for_sensor(self.sensor.as_deref())
     }
 }
@@ -104,10 +149,12 @@ struct Sensor {
     name: Option<Arc<str>>,
 }
 
-/// The tracking stage: one tracker per sensor, in the order of the specs.
+/// The tracking stage: one tracker per sensor, in the order of the specs, and
+/// optionally the sensors as tools ([`ToolSet`]).
 #[derive(Debug, Clone)]
 pub struct TrackingStage {
     sensors: Vec<Sensor>,
+    tools: Option<ToolSet>,
 }
 
 impl TrackingStage {
@@ -157,7 +204,36 @@ impl TrackingStage {
                     spec,
                 })
                 .collect(),
+            tools: None,
         })
+    }
+
+    /// The same stage with its sensors as tools, `tools` having one tool per sensor
+    /// in the same order: records get the tools' keys and frames their transforms.
+    pub fn with_tools(mut self, tools: ToolSet) -> Result<Self, StreamError> {
+        if tools.len() != self.len() {
+            return Err(StreamError::Usage(format!(
+                "{} tools for {} sensors",
+                tools.len(),
+                self.len()
+            )));
+        }
+        self.tools = Some(tools);
+        Ok(self)
+    }
+
+    /// The tools, if the stage has them.
+    pub fn tools(&self) -> Option<&ToolSet> {
+        self.tools.as_ref()
+    }
+
+    /// Completes a capture frame of this stage: with tools, each record's tool keys and
+    /// the frame's transforms; with named sensors only, their `<Name>ToTracker`.
+    pub fn finish_frame(&self, frame: &mut Frame) {
+        match &self.tools {
+            Some(tools) => tools.finish_frame(frame),
+            None => frame.transforms = crate::pose_stream::tracker_transforms(frame),
+        }
     }
 
     /// The stage of one unnamed sensor on channels 0, 1, 2 (`solve`, and `track`
@@ -168,6 +244,7 @@ impl TrackingStage {
                 name: spec.name.as_deref().map(Arc::from),
                 spec,
             }],
+            tools: None,
         }
     }
 
@@ -211,15 +288,43 @@ impl TrackingStage {
 
     /// Tracks sensor `k` on its signal matrix `s`.
     pub fn solve(&mut self, k: usize, s: &Matrix3<f64>) -> SensorPose {
+        self.solve_with_noise(k, s, None)
+    }
+
+    /// Tracks sensor `k` on its signal matrix `s` and, for a classified sensor,
+    /// classifies the frame ([`emtrack_core::classify`], in the transmitter frame,
+    /// before the output frame), `noise_sigma` being the measured noise of one
+    /// element of `s` if known (a capture's, from its detection windows): a receiver
+    /// row below 5σ is silent.
+    pub fn solve_with_noise(
+        &mut self,
+        k: usize,
+        s: &Matrix3<f64>,
+        noise_sigma: Option<f64>,
+    ) -> SensorPose {
         let sensor = &mut self.sensors[k];
-        let solved = sensor
-            .spec
-            .tracker
-            .solve(s)
-            .map(|solved| sensor.spec.frame_out.solved(&solved));
+        let raw = sensor.spec.tracker.solve(s);
+        let (status, silent_channels) = match &sensor.spec.rules {
+            None => (None, Vec::new()),
+            Some(rules) => {
+                let rules = noise_sigma.map_or(*rules, |n| rules.with_noise_sigma(n));
+                let reading = classify(s, sensor.spec.tracker.gains(), &raw, &rules);
+                let silent = sensor
+                    .spec
+                    .receiver_channels
+                    .iter()
+                    .zip(reading.silent_rows)
+                    .filter_map(|(c, silent)| silent.then_some(*c))
+                    .collect();
+                (Some(reading.status), silent)
+            }
+        };
+        let solved = raw.map(|solved| sensor.spec.frame_out.solved(&solved));
         SensorPose {
             sensor: sensor.name.clone(),
             solved,
+            status,
+            silent_channels,
         }
     }
 

@@ -8,7 +8,9 @@ use emtrack_igtl::{
     Message, MetadataEntry, Packet, Position, Status, Timestamp, Transform, status_code, type_names,
 };
 
-use super::{Shared, TransformStatus, lock, timestamp_of};
+use emtrack_core::SensorStatus;
+
+use super::{Shared, lock, timestamp_of};
 
 /// The `TRANSFORM` of a pose: rotation `Pᵀ` (the attitude, sensor to transmitter) and
 /// translation `1000·p` (millimetres).
@@ -54,13 +56,13 @@ impl Shared {
         message: Message,
         stamp: Timestamp,
         version: u16,
-        status: TransformStatus,
+        status: SensorStatus,
     ) -> Packet {
         let mut p = Packet::new(device, message)
             .with_version(version)
             .with_timestamp(stamp);
         if version >= 2 && matches!(p.message, Message::Transform(_)) {
-            p.metadata = vec![MetadataEntry::text("TransformStatus", status.as_str())];
+            p.metadata = vec![MetadataEntry::text("TransformStatus", status.name())];
         }
         p
     }
@@ -113,7 +115,7 @@ impl Shared {
                     Some((
                         Message::Status(status),
                         timestamp_of(ticks),
-                        TransformStatus::Ok,
+                        SensorStatus::Ok,
                     )),
                 )
             }

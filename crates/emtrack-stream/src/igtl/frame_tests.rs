@@ -5,7 +5,7 @@ use std::io::{Read, Write};
 use std::net::TcpStream;
 use std::time::Duration;
 
-use emtrack_core::{EulerAngles, Pose, SphericalPosition};
+use emtrack_core::{EulerAngles, Pose, SensorStatus, SphericalPosition};
 use emtrack_igtl::{Message, Packet, StreamDecoder, Timestamp, encode};
 
 use super::tests::{loopback, pose, read_packet, wait_for};
@@ -40,11 +40,11 @@ fn other_pose() -> Pose {
 fn frame() -> Vec<FrameTransform> {
     vec![
         FrameTransform::ok("StylusToTracker", pose()),
-        FrameTransform::missing("ProbeToTracker", TransformStatus::Missing),
+        FrameTransform::missing("ProbeToTracker", SensorStatus::Missing),
         FrameTransform {
             device: "ReferenceToTracker".into(),
             pose: Some(other_pose()),
-            status: TransformStatus::OutOfVolume,
+            status: SensorStatus::OutOfVolume,
         },
     ]
 }

@@ -42,14 +42,14 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use emtrack_core::Pose;
+use emtrack_core::{Pose, SensorStatus};
 use emtrack_igtl::Timestamp;
 
 pub use answer::{position_of, transform_of};
 use clients::{Client, ClientThreads, accept_loop};
 use config::Counters;
 pub use config::{DEFAULT_MAX_CLIENTS, ServerConfig, ServerStats};
-pub use publish::{FrameTransform, TransformStatus};
+pub use publish::{FrameTransform, StatusChange};
 
 /// Something that takes the tracker's poses as they are produced: the OpenIGTLink
 /// server, and whatever else streams poses later.
@@ -65,7 +65,7 @@ pub trait PoseSink {
 struct Latest {
     device: String,
     pose: Option<Pose>,
-    status: TransformStatus,
+    status: SensorStatus,
     stamp: Timestamp,
 }
 

@@ -5,8 +5,8 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::sync::mpsc::TrySendError;
 
-use emtrack_core::Pose;
-use emtrack_igtl::{Message, Transform, encode};
+use emtrack_core::{Pose, SensorStatus};
+use emtrack_igtl::{Message, Status, Transform, encode};
 
 /// The rotation sent for a transform without a pose.
 const IDENTITY: [[f64; 3]; 3] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
@@ -15,41 +15,6 @@ use super::clients::Leave;
 use super::{IgtlServer, Latest, PoseSink, Shared, lock, ticks_of, timestamp_of, transform_of};
 use crate::StreamError;
 
-/// The state of one transform of a frame, as the OpenIGTLink header-v2 metadata
-/// `TransformStatus` carries it (PLUS's values, which 3D Slicer shows).
-///
-/// # Reference
-/// PLUS toolkit, `vtkPlusIgtlMessageCommon` / `ToolStatus` (`OK`, `MISSING`,
-/// `OUT_OF_VIEW`, `OUT_OF_VOLUME`, `INVALID`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum TransformStatus {
-    /// A valid pose.
-    #[default]
-    Ok,
-    /// No pose: the sensor gives no usable signal (below noise, a dead channel).
-    Missing,
-    /// No pose: the sensor cannot be seen (not used by electromagnetic tracking itself;
-    /// for front ends that map other states onto it).
-    OutOfView,
-    /// A pose outside the calibrated workspace.
-    OutOfVolume,
-    /// A pose that is not to be trusted (a distorted field, a failed fit).
-    Invalid,
-}
-
-impl TransformStatus {
-    /// The metadata value.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Ok => "OK",
-            Self::Missing => "MISSING",
-            Self::OutOfView => "OUT_OF_VIEW",
-            Self::OutOfVolume => "OUT_OF_VOLUME",
-            Self::Invalid => "INVALID",
-        }
-    }
-}
-
 /// One named transform of a frame (`StylusToTracker`, `StylusTipToReference`, …).
 #[derive(Debug, Clone, PartialEq)]
 pub struct FrameTransform {
@@ -57,8 +22,10 @@ pub struct FrameTransform {
     pub device: String,
     /// The pose (`None`: not known in this frame; the identity is sent).
     pub pose: Option<Pose>,
-    /// Its status.
-    pub status: TransformStatus,
+    /// Its status: a sensor's own, or for a transform that involves two sensors the
+    /// worse of theirs ([`SensorStatus::combine`]). Header version 2 sends its
+    /// [`SensorStatus::name`] as the `TransformStatus` metadata.
+    pub status: SensorStatus,
 }
 
 impl FrameTransform {
@@ -67,17 +34,43 @@ impl FrameTransform {
         Self {
             device: device.into(),
             pose: Some(pose),
-            status: TransformStatus::Ok,
+            status: SensorStatus::Ok,
         }
     }
 
     /// A transform without a pose in this frame.
-    pub fn missing(device: impl Into<String>, status: TransformStatus) -> Self {
+    pub fn missing(device: impl Into<String>, status: SensorStatus) -> Self {
         Self {
             device: device.into(),
             pose: None,
             status,
         }
+    }
+}
+
+/// A sensor whose status changed in a frame: sent with the frame as a `STATUS`
+/// message named after the sensor, code [`SensorStatus::igtl_status_code`], error name
+/// [`SensorStatus::name`], and a message saying what happened.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusChange {
+    /// The sensor's name (the STATUS message's device name, 1 to 20 bytes).
+    pub sensor: String,
+    /// Its new status.
+    pub status: SensorStatus,
+    /// Why, in a few words (the record's `"error"`, say); may be empty.
+    pub detail: String,
+}
+
+impl StatusChange {
+    /// The STATUS content: `emtrack: sensor NAME: STATUS` and the detail, if any.
+    pub fn message(&self) -> Status {
+        let mut text = format!("emtrack: sensor {}: {}", self.sensor, self.status.name());
+        if !self.detail.is_empty() {
+            text.push_str(" (");
+            text.push_str(&self.detail);
+            text.push(')');
+        }
+        Status::new(self.status.igtl_status_code(), self.status.name(), &text)
     }
 }
 
@@ -141,22 +134,36 @@ impl IgtlServer {
         transforms: &[FrameTransform],
         t_s: f64,
     ) -> Result<(), StreamError> {
-        if let Some(t) = transforms
+        self.publish_frame_with_status(transforms, &[], t_s)
+    }
+
+    /// [`IgtlServer::publish_frame`], followed by one `STATUS` per sensor whose status
+    /// changed (`changes`), with the frame's timestamp, in every header version.
+    pub fn publish_frame_with_status(
+        &self,
+        transforms: &[FrameTransform],
+        changes: &[StatusChange],
+        t_s: f64,
+    ) -> Result<(), StreamError> {
+        let names = transforms
             .iter()
-            .find(|t| t.device.is_empty() || t.device.len() > emtrack_igtl::DEVICE_NAME_SIZE)
-        {
-            return Err(StreamError::Usage(format!(
-                "OpenIGTLink device name {:?}: 1 to 20 bytes",
-                t.device
-            )));
+            .map(|t| &t.device)
+            .chain(changes.iter().map(|c| &c.sensor));
+        for name in names {
+            if name.is_empty() || name.len() > emtrack_igtl::DEVICE_NAME_SIZE {
+                return Err(StreamError::Usage(format!(
+                    "OpenIGTLink device name {name:?}: 1 to 20 bytes"
+                )));
+            }
         }
         let s = &self.shared;
         let stamp = s.stamp_frame(t_s, transforms);
         let version = s.config.header_version;
-        let mut messages = Vec::with_capacity(transforms.len());
+        let mut messages = Vec::with_capacity(transforms.len() + changes.len());
+        let mut published = 0u64;
         for t in transforms {
             let transform = match (t.pose, t.status) {
-                (Some(p), TransformStatus::Ok) => transform_of(&p),
+                (Some(p), SensorStatus::Ok) => transform_of(&p),
                 _ if version < 2 => continue,
                 (Some(p), _) => transform_of(&p),
                 (None, _) => Transform::from_rotation_translation(IDENTITY, [0.0; 3]),
@@ -169,13 +176,29 @@ impl IgtlServer {
                 t.status,
             );
             match encode(&packet) {
-                Ok(b) => messages.push(Arc::<[u8]>::from(b)),
+                Ok(b) => {
+                    messages.push(Arc::<[u8]>::from(b));
+                    published += 1;
+                }
                 Err(e) => s.log(format_args!("cannot encode {}: {e}", t.device)),
+            }
+        }
+        for c in changes {
+            let packet = s.packet(
+                &c.sensor,
+                Message::Status(c.message()),
+                stamp,
+                version,
+                c.status,
+            );
+            match encode(&packet) {
+                Ok(b) => messages.push(Arc::<[u8]>::from(b)),
+                Err(e) => s.log(format_args!("cannot encode the status of {}: {e}", c.sensor)),
             }
         }
         s.counters
             .published
-            .fetch_add(messages.len() as u64, Ordering::Relaxed);
+            .fetch_add(published, Ordering::Relaxed);
         s.broadcast(&messages);
         Ok(())
     }
@@ -195,7 +218,7 @@ impl PoseSink for IgtlServer {
             Message::Transform(transform_of(pose)),
             stamp,
             s.config.header_version,
-            TransformStatus::Ok,
+            SensorStatus::Ok,
         );
         match encode(&packet) {
             Ok(b) => s.broadcast(&[b.into()]),

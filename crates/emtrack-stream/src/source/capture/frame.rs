@@ -3,7 +3,7 @@
 
 use std::sync::Arc;
 
-use emtrack_core::Pose;
+use emtrack_core::{Pose, SensorStatus};
 use emtrack_core::nalgebra::{Complex, Matrix3};
 use emtrack_dsp::{Corrected, IqFrame, PhaseCorrection, normalized};
 use emtrack_io::PoseRecord;
@@ -17,6 +17,10 @@ pub struct Frame {
     pub t_s: f64,
     /// Per sensor.
     pub sensors: Vec<SensorFrame>,
+    /// The frame's named transforms for OpenIGTLink (empty for the single unnamed
+    /// sensor): the tools' ([`crate::tools::ToolSet`]), or each named sensor's
+    /// `<Name>ToTracker` without a tool set.
+    pub transforms: Vec<crate::FrameTransform>,
 }
 
 impl Frame {
@@ -36,8 +40,12 @@ pub struct SensorFrame {
     pub sensor: Option<Arc<str>>,
     /// The output record.
     pub record: PoseRecord,
-    /// The solved pose in the sensor's output frame (`None` for an error record).
+    /// The solved pose in the sensor's output frame (`None` for an error record, and
+    /// for a `MISSING` sensor).
     pub pose: Option<Pose>,
+    /// The sensor's status, when the stage classifies it ([`crate::SensorSpec::rules`]):
+    /// a frame without matrices (misframed, no lock) is `MISSING` for every sensor.
+    pub status: Option<SensorStatus>,
     /// Start of the frame, seconds.
     pub t_s: f64,
     /// The frame's signal-matrix record.
@@ -92,16 +100,19 @@ pub(super) fn error_part(
     clipped: u32,
     lock: Option<&'static str>,
     message: &str,
+    status: Option<SensorStatus>,
 ) -> SensorFrame {
     let mut record = PoseRecord::error(message)
         .with_clipped(clipped)
         .at_frame(frame, t_s)
         .for_sensor(sensor.map(|s| &**s));
     record.lock = lock;
+    record.status = status.map(SensorStatus::name);
     SensorFrame {
         sensor: sensor.cloned(),
         record,
         pose: None,
+        status,
         t_s,
         matrices: MatrixRecord {
             frame,
@@ -162,13 +173,15 @@ impl super::CapturePoses {
                 sensor,
                 record,
                 pose: None,
+                status: None,
                 t_s,
                 matrices,
                 z,
             };
             return (part, silent, None);
         }
-        let solved = self.stage.solve(k, &c.s);
+        let noise = self.amplitude_noise(k, iq, c);
+        let solved = self.stage.solve_with_noise(k, &c.s, noise);
         let residual = solved.solved.as_ref().ok().map(|s| s.residual);
         let mut record = solved
             .record()
@@ -180,11 +193,31 @@ impl super::CapturePoses {
             sensor,
             record,
             pose: solved.pose(),
+            status: solved.status,
             t_s,
             matrices,
             z,
         };
         (part, silent, residual)
+    }
+
+    /// The measured noise of one element of sensor `k`'s signal matrix, for a
+    /// classified sensor ([`super::noise`]): the amplitude noise of its windows, scaled
+    /// as the phase and reference correction scaled its amplitudes.
+    fn amplitude_noise(&self, k: usize, iq: &IqFrame, c: &Corrected) -> Option<f64> {
+        let spec = self.stage.spec(k);
+        spec.rules?;
+        let len = self.frame_samples() * self.capture.channels();
+        let sigma = super::noise::amplitude_noise(
+            &self.window.buf[..len],
+            self.capture.channels(),
+            spec.receiver_channels,
+            &self.framing,
+        )?;
+        let raw = (iq.i.norm_squared() + iq.q.norm_squared()).sqrt();
+        let out = (c.s.norm_squared() + c.s_quadrature.norm_squared()).sqrt();
+        let scale = if raw > 0.0 && out.is_finite() { out / raw } else { 1.0 };
+        Some(sigma * scale)
     }
 
     /// A frame without matrices: `message` for every sensor (`clipped`: per sensor, or
@@ -200,13 +233,15 @@ impl super::CapturePoses {
         let sensors = (0..self.stage.len())
             .map(|k| {
                 let n = clipped.get(k).copied().unwrap_or(0);
-                error_part(self.stage.name(k), frame, t_s, n, lock, message)
+                let status = self.stage.spec(k).rules.map(|_| SensorStatus::Missing);
+                error_part(self.stage.name(k), frame, t_s, n, lock, message, status)
             })
             .collect();
         Frame {
             frame,
             t_s,
             sensors,
+            transforms: Vec::new(),
         }
     }
 }

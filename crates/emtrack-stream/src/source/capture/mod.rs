@@ -8,6 +8,7 @@ mod check;
 mod config;
 mod frame;
 mod lock;
+mod noise;
 mod poses;
 mod reader;
 mod window;

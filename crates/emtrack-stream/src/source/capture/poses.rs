@@ -217,6 +217,15 @@ impl CapturePoses {
     /// trailing partial frame is reported on stderr). Truncated or unreadable data is
     /// an error naming the capture and sample offset.
     pub fn next_frame(&mut self) -> Result<Option<Frame>, StreamError> {
+        let Some(mut frame) = self.next_frame_of_sensors()? else {
+            return Ok(None);
+        };
+        self.stage.finish_frame(&mut frame);
+        Ok(Some(frame))
+    }
+
+    /// [`CapturePoses::next_frame`] before the tools' keys and transforms.
+    fn next_frame_of_sensors(&mut self) -> Result<Option<Frame>, StreamError> {
         let Some((frame, t_s, lock)) = self.read_frame()? else {
             return Ok(None);
         };
@@ -307,6 +316,7 @@ impl CapturePoses {
             frame,
             t_s,
             sensors: parts.into_iter().map(|p| p.0).collect(),
+            transforms: Vec::new(),
         }))
     }
 }
