@@ -3,14 +3,16 @@
 //! from them with `emtrack-stream`: the capture, its framing, and a tracking stage of
 //! one sensor.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use emtrack_dsp::PhaseCorrection;
+use emtrack_io::TrackerConfig;
 use emtrack_stream::source::capture::{self as lib, CaptureConfig, MAX_CHANNELS};
+use emtrack_stream::tracker_setup::{SensorDefaults, stage_from_config};
 use emtrack_stream::{SensorSpec, TrackingStage};
 
 use crate::capture::{Capture, DetectorArg, FramingArgs, OpenOptions};
-use crate::cli_args::TrackingArgs;
+use crate::cli_args::{ModelKind, OutputFrame, TrackingArgs, UsageError};
 
 /// How to read a capture, shared by every command that tracks one (`track`, and `serve`
 /// with a capture as its pose source); the path itself is each command's own argument.
@@ -125,6 +127,66 @@ pub fn sensor_spec(tracking: &TrackingArgs, source: &CaptureArgs) -> anyhow::Res
         .with_phase(phase))
 }
 
+/// `--tracker-config FILE` (`track`, `serve --capture`).
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct SensorsArgs {
+    /// A tracker configuration (TOML, docs/reference.md §4.12): several sensors on
+    /// their own channels, each with its calibration, hemisphere and workspace, tools
+    /// with a tip, a reference sensor. One record per sensor per frame with "sensor"
+    /// and "status"; OpenIGTLink streams the PLUS-named transforms and a STATUS
+    /// message when a sensor's status changes. --gains and --hemisphere apply to the
+    /// sensors that give none.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["receiver_channels", "coils"])]
+    pub tracker_config: Option<PathBuf>,
+}
+
+/// The tracking stage of a command: the sensors of `tracker_config`, or the tracking
+/// options' single sensor on `--receiver-channels`.
+pub fn stage(
+    tracking: &TrackingArgs,
+    source: &CaptureArgs,
+    tracker_config: Option<&Path>,
+) -> anyhow::Result<TrackingStage> {
+    let Some(path) = tracker_config else {
+        return Ok(TrackingStage::single(sensor_spec(tracking, source)?));
+    };
+    if tracking.output_frame != OutputFrame::Transmitter {
+        return Err(UsageError(
+            "--tracker-config: poses are in the tracker (transmitter) frame; --output-frame stage|lab is not supported with several sensors yet".into(),
+        )
+        .into());
+    }
+    if tracking.model == ModelKind::Characterized {
+        return Err(UsageError(
+            "--tracker-config: a sensor's characterized model is its coils = FILE in the configuration; drop --model characterized".into(),
+        )
+        .into());
+    }
+    crate::cli_args::check_input_file(path).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))?;
+    let config = TrackerConfig::load(path).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))?;
+    let defaults = SensorDefaults {
+        gains: tracking.gains.clone(),
+        hemisphere: tracking.hemisphere,
+        method: tracking.method.into(),
+        noise: tracking.noise_sigma.into(),
+        distortion_threshold: tracking.distortion_threshold,
+    };
+    stage_from_config(&config, &defaults).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))
+}
+
+/// Loads what the sensors need (the gains and coil files, or the tracker
+/// configuration and every file it names) to report a bad one before a server binds.
+pub fn check_sensors(
+    tracking: &TrackingArgs,
+    source: &CaptureArgs,
+    sensors: &SensorsArgs,
+) -> anyhow::Result<()> {
+    match &sensors.tracker_config {
+        None => tracking.tracker().map(drop),
+        Some(path) => stage(tracking, source, Some(path)).map(drop),
+    }
+}
+
 /// One sensor's part of a capture frame (the only one with the command line's single
 /// sensor).
 pub type Frame = lib::SensorFrame;
@@ -133,23 +195,28 @@ pub type Frame = lib::SensorFrame;
 pub struct CapturePoses(lib::CapturePoses);
 
 impl CapturePoses {
-    /// Opens the capture and sets up the demodulator and the tracker.
-    pub fn open(
-        path: &Path,
-        source: &CaptureArgs,
-        tracking: &TrackingArgs,
-    ) -> anyhow::Result<Self> {
-        Self::open_with(path, source, tracking, Emit::Poses)
-    }
-
-    /// [`CapturePoses::open`], for poses or matrices.
+    /// Opens the capture and sets up the demodulator and the tracker, for poses or
+    /// matrices.
     pub fn open_with(
         path: &Path,
         source: &CaptureArgs,
         tracking: &TrackingArgs,
         emit: Emit,
     ) -> anyhow::Result<Self> {
+        Self::open_stage(path, source, tracking, None, emit)
+    }
+
+    /// Opens the capture and tracks the sensors of `tracker_config` (the tracking
+    /// options' single sensor without one).
+    pub fn open_stage(
+        path: &Path,
+        source: &CaptureArgs,
+        tracking: &TrackingArgs,
+        tracker_config: Option<&Path>,
+        emit: Emit,
+    ) -> anyhow::Result<Self> {
         source.config().check()?;
+        let stage = stage(tracking, source, tracker_config)?;
         let capture = Capture::open(&OpenOptions {
             path,
             raw_f32: source.raw_f32,
@@ -157,7 +224,15 @@ impl CapturePoses {
             sample_rate_hz: source.framing.requested_sample_rate(),
             full_scale: source.framing.full_scale,
         })?;
-        Self::from_capture(capture, source, tracking, emit, path.as_os_str() == "-")
+        let solve = emit == Emit::Poses;
+        let live = path.as_os_str() == "-";
+        Ok(Self(lib::CapturePoses::new(
+            capture,
+            &source.config(),
+            stage,
+            solve,
+            live,
+        )?))
     }
 
     /// Tracks an open capture (`live`: flush every record).

@@ -9,7 +9,7 @@ pub use emtrack_stream::Pace;
 pub use emtrack_stream::pose_stream::{PoseStream, install_signal_handlers, shut_down};
 use emtrack_stream::source::capture_thread;
 
-use crate::capture_args::{CaptureArgs, CapturePoses};
+use crate::capture_args::{CaptureArgs, CapturePoses, Emit, SensorsArgs};
 use crate::cli_args::TrackingArgs;
 
 /// A capture tracked on its own thread, errors as the binary reports them.
@@ -45,18 +45,23 @@ pub fn check_wait_clients(
 }
 
 /// Starts reading `path` (`-`: standard input) on its own thread, opened (header,
-/// gains and coil files) there. With `repeat`, the file is played again and again,
+/// gains and coil files, the tracker configuration) there. With `repeat`, the file is played again and again,
 /// frame times going on from the end of the previous pass.
 pub fn spawn_capture(
     path: &Path,
     options: &CaptureArgs,
     tracking: &TrackingArgs,
+    sensors: &SensorsArgs,
     repeat: bool,
 ) -> anyhow::Result<CaptureSource> {
     let path = path.to_path_buf();
     let options = options.clone();
     let tracking = tracking.clone();
+    let config = sensors.tracker_config.clone();
     let name = path.display().to_string();
-    let open = move || CapturePoses::open(&path, &options, &tracking).map(CapturePoses::into_inner);
+    let open = move || {
+        CapturePoses::open_stage(&path, &options, &tracking, config.as_deref(), Emit::Poses)
+            .map(CapturePoses::into_inner)
+    };
     Ok(CaptureSource::spawn(name, open, repeat)?)
 }

@@ -26,8 +26,8 @@ pub mod pose_units;
 pub mod registration;
 pub mod stage;
 pub mod text_file;
-pub mod tool_fields;
 mod toml_shape;
+pub mod tool_fields;
 pub mod tracker_config;
 pub mod wav;
 

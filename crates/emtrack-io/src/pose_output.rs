@@ -312,7 +312,6 @@ impl<W: Write> PoseWriter<W> {
                 row.push(record.lock.unwrap_or_default().to_string());
                 row.push(opt(record.quadrature.map(|v| v.to_string())));
                 if self.sensor_column {
-                    row.push(record.sensor.clone().unwrap_or_default());
                     row.extend(crate::tool_fields::csv_cells(record, per_m));
                 }
                 w.write_record(&row).map_err(csv_io)

@@ -47,8 +47,16 @@ pub(crate) fn csv_cells(record: &PoseRecord, per_m: f64) -> Vec<String> {
         record.status.unwrap_or_default().to_string(),
     ];
     row.extend(cells(t.tip_position_m.as_ref().map(|v| &v[..]), 3, per_m));
-    row.extend(cells(t.to_reference_position_m.as_ref().map(|v| &v[..]), 3, per_m));
-    row.extend(cells(t.to_reference_quat_wxyz.as_ref().map(|v| &v[..]), 4, 1.0));
+    row.extend(cells(
+        t.to_reference_position_m.as_ref().map(|v| &v[..]),
+        3,
+        per_m,
+    ));
+    row.extend(cells(
+        t.to_reference_quat_wxyz.as_ref().map(|v| &v[..]),
+        4,
+        1.0,
+    ));
     row.extend(cells(
         t.tip_to_reference_position_m.as_ref().map(|v| &v[..]),
         3,

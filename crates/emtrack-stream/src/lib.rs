@@ -70,6 +70,7 @@ pub mod sink;
 pub mod source;
 pub mod stage;
 pub mod tools;
+pub mod tracker_setup;
 
 pub use clock::Pace;
 pub use error::StreamError;

@@ -12,8 +12,8 @@ use emtrack_core::{Pose, SensorStatus};
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
 use crate::igtl::{FrameTransform, IgtlServer, PoseSink, StatusChange};
-use crate::tools::StatusWatch;
 use crate::source::capture::Frame;
+use crate::tools::StatusWatch;
 
 /// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
 /// watches (at least every 50 ms): the command stops at once and exits 0. A second

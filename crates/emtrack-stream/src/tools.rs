@@ -237,7 +237,10 @@ mod tests {
         let got = Vector3::from(f.tip_to_reference_position_m.unwrap());
         assert!((got - want).norm() < 1e-12, "{got} {want}");
         assert!((Vector3::from(f.tip_position_m.unwrap()) - tip_tracker).norm() < 1e-12);
-        assert!(set().fields(&samples)[1].is_empty(), "the reference has none");
+        assert!(
+            set().fields(&samples)[1].is_empty(),
+            "the reference has none"
+        );
     }
 
     #[test]
@@ -271,7 +274,10 @@ mod tests {
         let c = w.changes([("A", ok, ""), ("B", ok, "")]);
         assert_eq!(c.len(), 2);
         assert!(w.changes([("A", ok, ""), ("B", ok, "")]).is_empty());
-        let c = w.changes([("A", ok, ""), ("B", missing, "no signal on receiver channel 4")]);
+        let c = w.changes([
+            ("A", ok, ""),
+            ("B", missing, "no signal on receiver channel 4"),
+        ]);
         assert_eq!(c.len(), 1);
         assert_eq!(
             (c[0].sensor.as_str(), c[0].status),

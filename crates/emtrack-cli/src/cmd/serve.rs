@@ -9,10 +9,11 @@ use emtrack_core::{GainMatrix, Tracker};
 use emtrack_io::matrix_input::no_records_note;
 use emtrack_stream::source::demo::DemoSource;
 use emtrack_stream::source::matrices::{MatrixFile, open_matrix_file, spawn_stdin_matrices};
+use emtrack_stream::source::tools_demo::ToolsDemo;
 use emtrack_stream::{IgtlServer, log_line};
 use rand::{SeedableRng, rngs::StdRng};
 
-use crate::capture_args::CaptureArgs;
+use crate::capture_args::{CaptureArgs, SensorsArgs};
 use crate::cli_args::FrameOut;
 use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
 use crate::sim::{Noise, demo_pose, simulate};
@@ -53,6 +54,15 @@ pub struct Args {
     pub capture_options: CaptureArgs,
     #[command(flatten)]
     pub tracking: TrackingArgs,
+    #[command(flatten)]
+    pub sensors: SensorsArgs,
+    /// The built-in source without --input or --capture: figure-eight (one sensor along
+    /// the paper's trajectory, the default) or tools (a stylus pivoting about its tip
+    /// and a static reference sensor, streamed as StylusToTracker, StylusToReference,
+    /// StylusTipToReference and ReferenceToTracker with their TransformStatus and a
+    /// STATUS message per sensor when its status changes).
+    #[arg(long, value_enum, conflicts_with_all = ["input", "capture", "tracker_config"])]
+    pub demo: Option<DemoKind>,
     /// Poses per second (0: as fast as possible). Default: 50 for the demo and --input
     /// files, a capture file's own frame rate; standard input is not paced unless given.
     #[arg(long, value_name = "HZ", value_parser = rate_value)]
@@ -76,6 +86,15 @@ pub struct Args {
     /// Demo source: seed of the noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+}
+
+/// `--demo`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoKind {
+    /// One sensor along the figure-eight.
+    FigureEight,
+    /// A stylus pivoting and a reference.
+    Tools,
 }
 
 /// Default pace of the demo and file sources.
@@ -111,6 +130,7 @@ fn note_no_records(name: &str) {
 /// The pose source, checked before the server binds.
 enum Source {
     Demo(Tracker),
+    Tools(Tracker),
     File(Tracker, Box<MatrixFile>),
     Stdin(Tracker),
     Capture(CaptureSource),
@@ -133,20 +153,36 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         )
         .into());
     }
+    if args.sensors.tracker_config.is_some() && args.capture.is_none() {
+        return Err(UsageError(
+            "--tracker-config needs --capture: the sensors are read from a capture's channels"
+                .to_string(),
+        )
+        .into());
+    }
     let stop = install_signal_handlers()?;
-    // Every input (gains, coils, the matrix file, a capture file's header) is checked
-    // before the server binds and says "listening".
+    // Every input (gains, coils, the tracker configuration, the matrix file, a capture
+    // file's header) is checked before the server binds and says "listening".
     let tracker = args.tracking.tracker()?;
+    if args.sensors.tracker_config.is_some() {
+        crate::capture_args::check_sensors(&args.tracking, &args.capture_options, &args.sensors)?;
+    }
     let source = match (&args.input, &args.capture) {
         (_, Some(path)) => {
-            let capture =
-                streaming::spawn_capture(path, &args.capture_options, &args.tracking, args.repeat)?;
+            let capture = streaming::spawn_capture(
+                path,
+                &args.capture_options,
+                &args.tracking,
+                &args.sensors,
+                args.repeat,
+            )?;
             // Standard input's header may take a while: clients can connect meanwhile.
             if !capture_stdin && !capture.wait_opened(&stop)? {
                 return Ok(());
             }
             Source::Capture(capture)
         }
+        (None, None) if args.demo == Some(DemoKind::Tools) => Source::Tools(tracker),
         (None, None) => Source::Demo(tracker),
         (Some(_), None) if stdin => Source::Stdin(tracker),
         (Some(path), None) => match open_records(path)? {
@@ -176,7 +212,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             return Ok(());
         }
         let default_pace = match &source {
-            Source::Demo(_) | Source::File(..) => Pace::RateHz(DEFAULT_RATE_HZ),
+            Source::Demo(_) | Source::Tools(_) | Source::File(..) => Pace::RateHz(DEFAULT_RATE_HZ),
             Source::Capture(_) if !capture_stdin => Pace::FrameTime,
             Source::Capture(_) | Source::Stdin(_) => Pace::Unpaced,
         };
@@ -191,6 +227,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         }
         match source {
             Source::Demo(tracker) => stream_demo(args, tracker, &out, &mut stream),
+            Source::Tools(tracker) => stream_tools(args, tracker, &mut stream),
             Source::File(tracker, records) => {
                 stream_file(args, *records, tracker, &out, &mut stream)
             }
@@ -236,6 +273,27 @@ fn stream_demo(
             }
         };
         demo.solved(posed)?;
+    }
+    Ok(())
+}
+
+/// The tools demo: a stylus pivoting and a reference, simulated and tracked as the
+/// figure-eight demo is, streamed as PLUS's four transforms per frame.
+fn stream_tools(args: &Args, tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
+    let rate_hz = args.rate_hz.filter(|r| *r > 0.0).unwrap_or(DEFAULT_RATE_HZ);
+    let motion = emtrack_core::pivot_motion::PivotMotion::demo();
+    let mut demo = ToolsDemo::new(
+        motion,
+        GainMatrix::paper_simulation(),
+        tracker,
+        1.0 / rate_hz,
+    );
+    let mut rng = StdRng::seed_from_u64(args.seed);
+    while !stream.done() {
+        let frame = demo.next_frame(|s| (args.noise.apply(s, &mut rng), args.noise.sigma_for(s)));
+        let Some(t_s) = stream.due(None) else { break };
+        let changes = stream.statuses().changes(frame.statuses());
+        stream.publish_frame_with_status(&frame.transforms, &changes, t_s)?;
     }
     Ok(())
 }

@@ -11,6 +11,7 @@ use emtrack_stream::pipeline;
 use emtrack_stream::sink::MatrixWriter;
 use emtrack_stream::{IgtlServer, log_line};
 
+use crate::capture_args::SensorsArgs;
 pub use crate::capture_args::{CaptureArgs, CapturePoses, Emit, Frame, parse_receiver_channels};
 use crate::cli_args::{Format, IgtlArgs, TrackingArgs, Units, listen_value};
 use crate::streaming::{Pace, PoseStream, install_signal_handlers, rate_value};
@@ -47,6 +48,8 @@ pub struct Args {
     pub source: CaptureArgs,
     #[command(flatten)]
     pub tracking: TrackingArgs,
+    #[command(flatten)]
+    pub sensors: SensorsArgs,
     /// Output format.
     #[arg(long, value_enum, default_value_t = Format::Jsonl)]
     pub format: Format,
@@ -108,12 +111,20 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 fn pose_writer(args: &Args) -> PoseWriter<impl std::io::Write> {
     let stdout = std::io::stdout().lock();
     let out = std::io::BufWriter::with_capacity(64 * 1024, stdout);
-    PoseWriter::new(out, args.format.into()).with_units(args.units.into())
+    PoseWriter::new(out, args.format.into())
+        .with_units(args.units.into())
+        .with_sensor_column(args.sensors.tracker_config.is_some())
 }
 
 /// Records only: as fast as the capture is read.
 fn track(args: &Args, capture: &Path) -> anyhow::Result<()> {
-    let poses = CapturePoses::open_with(capture, &args.source, &args.tracking, args.emit)?;
+    let poses = CapturePoses::open_stage(
+        capture,
+        &args.source,
+        &args.tracking,
+        args.sensors.tracker_config.as_deref(),
+        args.emit,
+    )?;
     let mut poses = poses.into_inner();
     if args.emit == Emit::Matrices {
         let stdout = std::io::stdout().lock();
@@ -131,10 +142,11 @@ fn track_and_stream(args: &Args, path: &Path, addr: SocketAddr) -> anyhow::Resul
     crate::streaming::check_wait_clients(args.wait_clients, &args.igtl_options)?;
     let live = path.as_os_str() == "-";
     let stop = install_signal_handlers()?;
-    // The gains and coil files are checked before binding, even when the capture's
-    // header is read later.
-    args.tracking.tracker()?;
-    let capture = crate::streaming::spawn_capture(path, &args.source, &args.tracking, false)?;
+    // The gains, coil files and tracker configuration are checked before binding, even
+    // when the capture's header is read later.
+    crate::capture_args::check_sensors(&args.tracking, &args.source, &args.sensors)?;
+    let capture =
+        crate::streaming::spawn_capture(path, &args.source, &args.tracking, &args.sensors, false)?;
     // A file's header (and the gains) are checked before binding; standard input's
     // header may take a while, and a client should be able to connect meanwhile.
     if !live && !capture.wait_opened(&stop)? {

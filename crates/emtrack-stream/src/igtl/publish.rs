@@ -193,12 +193,13 @@ impl IgtlServer {
             );
             match encode(&packet) {
                 Ok(b) => messages.push(Arc::<[u8]>::from(b)),
-                Err(e) => s.log(format_args!("cannot encode the status of {}: {e}", c.sensor)),
+                Err(e) => s.log(format_args!(
+                    "cannot encode the status of {}: {e}",
+                    c.sensor
+                )),
             }
         }
-        s.counters
-            .published
-            .fetch_add(published, Ordering::Relaxed);
+        s.counters.published.fetch_add(published, Ordering::Relaxed);
         s.broadcast(&messages);
         Ok(())
     }

@@ -6,3 +6,4 @@ pub mod capture;
 pub mod capture_thread;
 pub mod demo;
 pub mod matrices;
+pub mod tools_demo;

@@ -3,8 +3,8 @@
 
 use std::sync::Arc;
 
-use emtrack_core::{Pose, SensorStatus};
 use emtrack_core::nalgebra::{Complex, Matrix3};
+use emtrack_core::{Pose, SensorStatus};
 use emtrack_dsp::{Corrected, IqFrame, PhaseCorrection, normalized};
 use emtrack_io::PoseRecord;
 
@@ -216,7 +216,11 @@ impl super::CapturePoses {
         )?;
         let raw = (iq.i.norm_squared() + iq.q.norm_squared()).sqrt();
         let out = (c.s.norm_squared() + c.s_quadrature.norm_squared()).sqrt();
-        let scale = if raw > 0.0 && out.is_finite() { out / raw } else { 1.0 };
+        let scale = if raw > 0.0 && out.is_finite() {
+            out / raw
+        } else {
+            1.0
+        };
         Some(sigma * scale)
     }
 

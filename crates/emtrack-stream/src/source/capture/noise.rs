@@ -79,7 +79,10 @@ mod tests {
             let (x, f) = frame(sigma, 7);
             let got = amplitude_noise(&x, 3, [0, 1, 2], &f).unwrap();
             let want = sigma * (2.0 / l).sqrt();
-            assert!((got / want - 1.0).abs() < 0.15, "σ {sigma}: {got} vs {want}");
+            assert!(
+                (got / want - 1.0).abs() < 0.15,
+                "σ {sigma}: {got} vs {want}"
+            );
         }
         // Without noise only the f32 rounding of a 1000-amplitude carrier is left.
         let (x, f) = frame(0.0, 7);

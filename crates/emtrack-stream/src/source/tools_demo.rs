@@ -1,0 +1,147 @@
+//! The tools demo (`serve --demo tools`): a stylus pivoting about its tip and a static
+//! reference sensor ([`PivotMotion`]), simulated as the figure-eight demo is — each
+//! sensor's signal matrix of its true pose, plus measurement noise — then tracked,
+//! classified and turned into PLUS's transforms: exactly `StylusToTracker`,
+//! `StylusToReference`, `StylusTipToReference` and `ReferenceToTracker` per frame.
+
+use emtrack_core::nalgebra::{Matrix3, Vector3};
+use emtrack_core::pivot_motion::{PivotMotion, pivot_trajectory};
+use emtrack_core::tool::{SensorSample, Tool, pose_of};
+use emtrack_core::{GainMatrix, SensorStatus, StatusRules, Tracker, classify, signal_matrix};
+
+use crate::igtl::FrameTransform;
+use crate::tools::{ToolSet, sample_of};
+
+/// The demo's sensor names, in order.
+pub const TOOLS_DEMO_SENSORS: [&str; 2] = ["Stylus", "Reference"];
+
+/// One frame of the demo.
+#[derive(Debug, Clone)]
+pub struct ToolsFrame {
+    /// The frame's time on the trajectory, seconds.
+    pub t_s: f64,
+    /// Per sensor ([`TOOLS_DEMO_SENSORS`]): its pose and status.
+    pub samples: Vec<SensorSample>,
+    /// Per sensor: why it has no pose, or what is wrong with it (empty when OK).
+    pub details: Vec<String>,
+    /// The transforms to stream.
+    pub transforms: Vec<FrameTransform>,
+}
+
+impl ToolsFrame {
+    /// Each sensor's name, status and detail, for [`crate::StatusWatch::changes`].
+    pub fn statuses(&self) -> impl Iterator<Item = (&str, Option<SensorStatus>, &str)> {
+        TOOLS_DEMO_SENSORS
+            .iter()
+            .zip(&self.samples)
+            .zip(&self.details)
+            .map(|((n, s), d)| (*n, Some(s.status), d.as_str()))
+    }
+}
+
+/// The demo's source: frame `k` at `t = k·dt`.
+pub struct ToolsDemo {
+    motion: PivotMotion,
+    hardware: GainMatrix,
+    trackers: [Tracker; 2],
+    tools: ToolSet,
+    dt_s: f64,
+    k: u64,
+}
+
+impl ToolsDemo {
+    /// The demo of `motion` on `hardware` (the simulated gains), tracked with
+    /// `tracker`, one frame every `dt_s` seconds of the trajectory.
+    pub fn new(motion: PivotMotion, hardware: GainMatrix, tracker: Tracker, dt_s: f64) -> Self {
+        let [stylus, reference] = TOOLS_DEMO_SENSORS;
+        let tip = Some(motion.tip_from_sensor_m);
+        let tools = ToolSet::new(
+            vec![
+                Tool::new(stylus, Some(reference), tip).expect("a valid name"),
+                Tool::new(reference, Some(reference), None).expect("a valid name"),
+            ],
+            Some(1),
+        )
+        .expect("two tools");
+        Self {
+            motion,
+            hardware,
+            trackers: [tracker.clone(), tracker],
+            tools,
+            dt_s,
+            k: 0,
+        }
+    }
+
+    /// The tip offset of the stylus (what pivot calibration would find).
+    pub fn tip_from_sensor_m(&self) -> Vector3<f64> {
+        self.motion.tip_from_sensor_m
+    }
+
+    /// The next frame: each sensor's signal matrix through `measure` (which returns the
+    /// measured matrix and the σ of its noise per element), tracked and classified.
+    pub fn next_frame(
+        &mut self,
+        mut measure: impl FnMut(&Matrix3<f64>) -> (Matrix3<f64>, f64),
+    ) -> ToolsFrame {
+        let t_s = self.k as f64 * self.dt_s;
+        self.k += 1;
+        let truth = pivot_trajectory(&self.motion, t_s);
+        let poses = [truth.tracker_from_stylus, truth.tracker_from_reference].map(|x| pose_of(&x));
+        let mut samples = Vec::with_capacity(2);
+        let mut details = Vec::with_capacity(2);
+        for (tracker, pose) in self.trackers.iter_mut().zip(&poses) {
+            let (s, sigma) = measure(&signal_matrix(&self.hardware, pose));
+            let result = tracker.solve(&s);
+            let rules = StatusRules::for_tracker(tracker).with_noise_sigma(sigma);
+            let reading = classify(&s, tracker.gains(), &result, &rules);
+            details.push(match (&result, reading.status) {
+                (Err(e), _) => e.to_string(),
+                (Ok(_), SensorStatus::Ok) => String::new(),
+                (Ok(_), status) => status.name().to_string(),
+            });
+            samples.push(sample_of(reading.pose.as_ref(), Some(reading.status)));
+        }
+        let transforms = self.tools.transforms(&samples);
+        ToolsFrame {
+            t_s,
+            samples,
+            details,
+            transforms,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emtrack_core::HemisphereMode;
+
+    #[test]
+    fn the_tip_relative_to_the_reference_stays_on_the_pivot() {
+        let motion = PivotMotion::demo();
+        let gains = GainMatrix::paper_simulation();
+        let tracker = Tracker::new(gains, HemisphereMode::default());
+        let mut demo = ToolsDemo::new(motion, gains, tracker, 0.02);
+        // The pivot in the reference frame, by hand.
+        let pivot = motion
+            .tracker_from_reference
+            .inverse_transform_point(&motion.pivot_m.into());
+        for _ in 0..200 {
+            let f = demo.next_frame(|s| (*s, 0.0));
+            let names: Vec<&str> = f.transforms.iter().map(|t| t.device.as_str()).collect();
+            assert_eq!(
+                names,
+                [
+                    "StylusToTracker",
+                    "StylusToReference",
+                    "StylusTipToReference",
+                    "ReferenceToTracker"
+                ]
+            );
+            assert!(f.transforms.iter().all(|t| t.status == SensorStatus::Ok));
+            let tip = f.transforms[2].pose.unwrap().position_m;
+            assert!((tip - pivot.coords).norm() < 1e-9, "t = {}: {tip}", f.t_s);
+        }
+    }
+}
