@@ -6,13 +6,15 @@ use std::io::Write;
 use std::time::Instant;
 
 use emtrack_core::nalgebra::Matrix3;
-use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
-use emtrack_dsp::{
-    Demodulator, Detector, Excitation, Framing, Gaussian, Impairments, Plant, Synthesizer,
+use emtrack_core::{GainMatrix, signal_matrix};
+use emtrack_dsp::{Detector, Framing};
+use emtrack_sim::demo::{
+    DemoReceiver, LOOP_LATENCY, LOOP_PPM, LOOP_REFERENCE, PHASE_DEG, TRANSIENT_TAU, loop_errors,
+    render_plant,
 };
+use emtrack_sim::{Noise, demo_trajectory};
 
 use crate::capture::{DEFAULT_FULL_SCALE, amplitude};
-use crate::sim::{ErrorStats, Noise, demo_trajectory};
 
 /// Simulate the paper's hardware (Table 1 gains) along a built-in trajectory down to
 /// the receiver's raw samples (100 kHz, 16-bit, 10 kHz carrier with an unknown phase,
@@ -57,88 +59,16 @@ impl Default for Args {
     }
 }
 
-/// Accuracy of one model along the trajectory.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Summary {
-    pub position_m: ErrorStats,
-    pub attitude_rad: ErrorStats,
-    pub failures: usize,
-    pub clipped_frames: usize,
-}
-
-/// Carrier phase of the demo, degrees (the tracker does not know it).
-const PHASE_DEG: f64 = 47.0;
-/// Settle transient time constant of the demo, samples.
-const TRANSIENT_TAU: f64 = 4.0;
-
-/// The demo's capture: 16-bit samples (as f32 signal units), 3 channels.
-pub fn capture(args: &Args, framing: Framing, true_gains: &GainMatrix, truth: &[Pose]) -> Vec<f32> {
-    let fs = DEFAULT_FULL_SCALE;
-    let imp = Impairments {
-        phase_rad: PHASE_DEG.to_radians(),
-        noise_rms: amplitude(args.noise, fs),
-        hum_amplitude: amplitude(args.hum, fs),
-        hum_hz: 50.0,
-        transient_tau_samples: TRANSIENT_TAU,
-        ..Impairments::default()
-    };
-    let mut synth = Synthesizer::new(framing, imp).expect("the default framing is valid");
-    let mut rng = Gaussian::new(args.seed);
-    let mut frame = vec![0.0f64; framing.frame_samples() * 3];
-    let mut out = Vec::with_capacity(truth.len() * frame.len());
-    let step = fs / 32767.0;
-    for (k, pose) in truth.iter().enumerate() {
-        synth.frame(
-            k as u64,
-            &signal_matrix(true_gains, pose),
-            3,
-            &mut rng,
-            &mut frame,
-        );
-        out.extend(
-            frame
-                .iter()
-                .map(|&v| ((v / step).round().clamp(-32768.0, 32767.0) * step) as f32),
-        );
-    }
-    out
-}
-
-/// Demodulates and tracks the capture with `model_gains`.
-pub fn track(
-    samples: &[f32],
-    framing: Framing,
-    detector: Detector,
-    model_gains: &GainMatrix,
-    truth: &[Pose],
-) -> Summary {
-    let demod = Demodulator::new(framing, detector)
-        .expect("the default framing is valid")
-        .with_gains(model_gains)
-        .with_clip_level(DEFAULT_FULL_SCALE * (1.0 - 1e-6));
-    let mut tracker = Tracker::new(*model_gains, HemisphereMode::default());
-    let mut summary = Summary::default();
-    for (frame, truth) in samples.chunks_exact(demod.frame_len(3)).zip(truth) {
-        let Ok(d) = demod.demodulate(frame, 3) else {
-            summary.failures += 1;
-            continue;
-        };
-        if d.clipped_samples > 0 {
-            summary.clipped_frames += 1;
-        }
-        match tracker.solve(&d.s) {
-            Ok(solved) => {
-                summary
-                    .position_m
-                    .push((solved.pose.position_m - truth.position_m).norm());
-                summary
-                    .attitude_rad
-                    .push(solved.pose.attitude_error_rad(truth));
-            }
-            Err(_) => summary.failures += 1,
+impl Args {
+    /// The demo's receiver for these arguments.
+    fn receiver(&self) -> DemoReceiver {
+        DemoReceiver {
+            noise: self.noise,
+            hum: self.hum,
+            seed: self.seed,
+            full_scale: DEFAULT_FULL_SCALE,
         }
     }
-    summary
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
@@ -147,10 +77,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let gains = GainMatrix::paper_simulation();
     let isotropic = GainMatrix::paper_simulation_isotropic();
     let truth = demo_trajectory(args.poses);
-    let samples = capture(args, framing, &gains, &truth);
-    let iso = track(&samples, framing, Detector::default(), &isotropic, &truth);
-    let aniso = track(&samples, framing, Detector::default(), &gains, &truth);
-    let plain = track(&samples, framing, Detector::PlainLockIn, &gains, &truth);
+    let rx = args.receiver();
+    let samples = rx.capture(framing, &gains, &truth)?;
+    let iso = rx.track(&samples, framing, Detector::default(), &isotropic, &truth)?;
+    let aniso = rx.track(&samples, framing, Detector::default(), &gains, &truth)?;
+    let plain = rx.track(&samples, framing, Detector::PlainLockIn, &gains, &truth)?;
     let elapsed = start.elapsed();
     let fs = DEFAULT_FULL_SCALE;
     let mut out = std::io::stdout().lock();
@@ -238,34 +169,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The closed loop's plant: latency (samples), clock offset (ppm).
-const LOOP_LATENCY: f64 = 333.3;
-const LOOP_PPM: f64 = 100.0;
-const LOOP_REFERENCE: f64 = 100_000.0;
-
 #[derive(clap::Parser)]
 struct LoopOptions {
     #[command(flatten)]
     source: crate::cmd::track::CaptureArgs,
     #[command(flatten)]
     tracking: crate::cli_args::TrackingArgs,
-}
-
-/// Renders a plant capture to raw f32 bytes.
-fn render(plant: &Plant, signals: &[Matrix3<f64>], seed: u64) -> Vec<u8> {
-    let mut bytes = Vec::new();
-    let mut rng = Gaussian::new(seed);
-    let _ = plant.render::<std::convert::Infallible>(
-        signals.len(),
-        &mut |k| Ok(signals[k]),
-        None,
-        &mut rng,
-        &mut |piece| {
-            bytes.extend(piece.iter().flat_map(|&v| (v as f32).to_le_bytes()));
-            Ok(())
-        },
-    );
-    bytes
 }
 
 /// Tracks a plant capture as `track` does; for each solved record, the drive frame it
@@ -302,47 +211,11 @@ fn track_plant(
     Ok((frames, poses))
 }
 
-fn loop_errors(frames: &[crate::cmd::track::Frame], truth: &[Pose], plant: &Plant) -> Summary {
-    let fs = Framing::default().sample_rate_hz;
-    let frame_len = plant.drive.frame_samples() as f64;
-    let mut s = Summary::default();
-    for f in frames {
-        let Some(pose) = &f.pose else {
-            s.failures += 1;
-            continue;
-        };
-        let k = (plant.transmitter_position((f.t_s * fs).round() as u64) / frame_len).round();
-        if let Some(t) = truth.get(k.max(0.0) as usize) {
-            s.position_m.push((pose.position_m - t.position_m).norm());
-            s.attitude_rad.push(pose.attitude_error_rad(t));
-        }
-    }
-    s
-}
-
 /// `demo --closed-loop`.
 fn closed_loop(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     use crate::cmd::track::Emit;
     let framing = Framing::default();
-    let drive = Excitation::new(framing, true, 20, 1.0, 3, None)?;
-    let fs = DEFAULT_FULL_SCALE;
-    let deg = |v: [f64; 3]| v.map(f64::to_radians);
-    let ideal = Plant {
-        hum_amplitude: amplitude(args.hum, fs),
-        noise_rms: amplitude(args.noise, fs),
-        reference: Some((3, LOOP_REFERENCE)),
-        channels: 4,
-        bits: Some(24),
-        ..Plant::ideal(drive, fs)
-    };
-    let real = Plant {
-        receiver_phase_rad: deg([0.0, 10.0, 20.0]),
-        slot_phase_rad: deg([0.0, 5.0, -5.0]),
-        latency_samples: LOOP_LATENCY,
-        clock_ppm: LOOP_PPM,
-        current_drift: 0.05,
-        ..ideal.clone()
-    };
+    let (ideal, real) = args.receiver().closed_loop_plants(framing)?;
     let gains = GainMatrix::paper_simulation();
     let truth = demo_trajectory(args.poses.min(1000));
     let signals: Vec<Matrix3<f64>> = truth.iter().map(|p| signal_matrix(&gains, p)).collect();
@@ -358,7 +231,7 @@ fn closed_loop(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     // The phase calibration: 50 frames at one fixed pose.
     let still = vec![signals[0]; 50];
     let (cal, _) = track_plant(
-        render(&real, &still, args.seed + 1),
+        render_plant(&real, &still, args.seed + 1),
         &auto,
         None,
         Emit::Matrices,
@@ -367,12 +240,12 @@ fn closed_loop(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
     let fit = emtrack_dsp::estimate_phases(&z)
         .ok_or_else(|| anyhow::anyhow!("closed loop: the phase fit failed"))?;
     let (ideal_frames, _) = track_plant(
-        render(&ideal, &signals, args.seed),
+        render_plant(&ideal, &signals, args.seed),
         &fixed,
         None,
         Emit::Poses,
     )?;
-    let real_bytes = render(&real, &signals, args.seed);
+    let real_bytes = render_plant(&real, &signals, args.seed);
     let (raw_frames, _) = track_plant(real_bytes.clone(), &auto, None, Emit::Poses)?;
     let (cal_frames, _) = track_plant(real_bytes, &auto, Some(fit.correction), Emit::Poses)?;
     let first_locked = cal_frames
@@ -425,7 +298,12 @@ fn closed_loop(args: &Args, out: &mut impl Write) -> anyhow::Result<()> {
         ("real, phases not calibrated", &raw_frames, &real),
         ("real, phases calibrated", &cal_frames, &real),
     ] {
-        let s = loop_errors(frames, &truth, plant);
+        let s = loop_errors(
+            frames.iter().map(|f| (f.t_s, f.pose)),
+            &truth,
+            plant,
+            framing.sample_rate_hz,
+        );
         writeln!(
             out,
             "  {:<34} {:>12.3} {:>12.3} {:>12.3} {:>12.3}",
