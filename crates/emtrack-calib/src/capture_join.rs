@@ -245,6 +245,9 @@ mod tests {
         assert_eq!(obs[0].1.s[(0, 0)], 2.0);
         let bad = "{\"frames\": [5, 6], \"position_m\": [0.3,0,0], \"quat_wxyz\": [1,0,0,0]}\n";
         let e = join_known_poses(bad.as_bytes(), "p", "p", &by_frame, "m").unwrap_err();
-        assert!(e.to_string().starts_with("p: line 1: no usable matrix"), "{e}");
+        assert!(
+            e.to_string().starts_with("p: line 1: no usable matrix"),
+            "{e}"
+        );
     }
 }

@@ -50,18 +50,9 @@ pub fn coil_file_text(
         "fitted".into(),
         toml::Value::Array(vec![text("gains"), text("centre_m"), text("axis")]),
     );
-    f.insert(
-        "start".into(),
-        text(start),
-    );
-    f.insert(
-        "weights".into(),
-        text(weights_name(weighting)),
-    );
-    f.insert(
-        "iterations".into(),
-        int(fit.iterations),
-    );
+    f.insert("start".into(), text(start));
+    f.insert("weights".into(), text(weights_name(weighting)));
+    f.insert("iterations".into(), int(fit.iterations));
     f.insert("sigma".into(), float(fit.sigma));
     f.insert("gain_std_err".into(), mat3(&fit.gain_std_err));
     f.insert(

@@ -46,9 +46,7 @@ pub enum PointsError {
         point: Option<usize>,
     },
     /// After screening, too few points fit the model.
-    #[error(
-        "only {used} of {total} points fit the model; the {model} fit needs at least {needed}"
-    )]
+    #[error("only {used} of {total} points fit the model; the {model} fit needs at least {needed}")]
     TooFewFit {
         /// The points that fit.
         used: usize,

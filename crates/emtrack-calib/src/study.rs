@@ -2,7 +2,9 @@
 //! the three points vs N known poses, at 0.01 %, 0.1 % and 1 % noise, and how the
 //! three-point determinacy degrades as the offset shrinks; as Markdown.
 
-use emtrack_core::calibration::{Observation, PointsFit, ThreePointSetup, three_point, three_point_signals};
+use emtrack_core::calibration::{
+    Observation, PointsFit, ThreePointSetup, three_point, three_point_signals,
+};
 use emtrack_core::nalgebra::{Matrix3, Vector3};
 use emtrack_core::{GainMatrix, Pose, signal_matrix};
 use emtrack_sim::{Noise, demo_trajectory, random_poses};
@@ -201,7 +203,6 @@ pub fn study(seed: u64, trials: usize) -> String {
     }
     md
 }
-
 
 #[cfg(test)]
 mod tests {

@@ -158,15 +158,9 @@ pub fn table4(
 ) -> Result<(), Table4Error> {
     let fitter = StageFit::default();
     let obs: Vec<_> = cal.iter().map(|r| r.obs).collect();
-    let (fit, how) = fit_with_search(
-        &fitter,
-        &start_model,
-        nominal,
-        &obs,
-        cal,
-        0.01,
-        &mut |_| Ok(()),
-    )?;
+    let (fit, how) = fit_with_search(&fitter, &start_model, nominal, &obs, cal, 0.01, &mut |_| {
+        Ok(())
+    })?;
     let frames = fit.frames;
     let cal_truth: Vec<Pose> = obs
         .iter()
@@ -175,9 +169,7 @@ pub fn table4(
     let cal_s: Vec<Matrix3<f64>> = obs.iter().map(|o| o.s).collect();
     let workspace = Workspace::around(cal_truth.iter().map(|p| p.position_m), 0.02)
         .ok_or(Table4Error::NoVolume)?;
-    let hemisphere = workspace
-        .hemisphere()
-        .ok_or(Table4Error::Centred)?;
+    let hemisphere = workspace.hemisphere().ok_or(Table4Error::Centred)?;
     // The three records of the paper's layout: nearest the stage centre and ±5 cm along
     // stage x, mover unturned.
     let near = |q: Vector3<f64>| {

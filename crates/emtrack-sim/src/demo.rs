@@ -5,8 +5,8 @@
 use emtrack_core::nalgebra::Matrix3;
 use emtrack_core::{GainMatrix, HemisphereMode, Pose, Tracker, signal_matrix};
 use emtrack_dsp::{
-    ConfigError, Demodulator, Detector, Excitation, ExciteError, Framing, Gaussian, Impairments, Plant,
-    Synthesizer,
+    ConfigError, Demodulator, Detector, Excitation, ExciteError, Framing, Gaussian, Impairments,
+    Plant, Synthesizer,
 };
 
 use crate::{ErrorStats, Noise};
@@ -187,8 +187,8 @@ pub fn loop_errors(
             s.failures += 1;
             continue;
         };
-        let k = (plant.transmitter_position((t_s * sample_rate_hz).round() as u64) / frame_len)
-            .round();
+        let k =
+            (plant.transmitter_position((t_s * sample_rate_hz).round() as u64) / frame_len).round();
         if let Some(t) = truth.get(k.max(0.0) as usize) {
             s.position_m.push((pose.position_m - t.position_m).norm());
             s.attitude_rad.push(pose.attitude_error_rad(t));

@@ -217,7 +217,6 @@ pub fn printed_rows() -> Vec<Row> {
         .collect()
 }
 
-
 /// The loop radius (1 mm steps, 1–100 mm) whose anisotropic rows best match the
 /// paper's pointing directions: `(radius mm, (direction, attitude) RMS mismatch °)`.
 pub fn best_fitting_radius_mm(solver: ClosedForm) -> Option<(u32, (f64, f64))> {

@@ -101,7 +101,12 @@ mod tests {
     #[test]
     fn a_pose_on_the_centre_and_a_sphere_on_the_sensor_are_errors() {
         let model = CoilModel::ideal(GainMatrix::paper_simulation());
-        let at = |x: f64| Pose::new(Vector3::new(x, 0.0, 0.0), emtrack_core::nalgebra::Rotation3::identity());
+        let at = |x: f64| {
+            Pose::new(
+                Vector3::new(x, 0.0, 0.0),
+                emtrack_core::nalgebra::Rotation3::identity(),
+            )
+        };
         assert!(model_signals(&model, &[], &at(0.3)).is_ok());
         assert_eq!(
             model_signals(&model, &[], &at(0.0)),

@@ -280,4 +280,3 @@ fn print_markdown(out: &mut impl Write, r: &Report) -> std::io::Result<()> {
     }
     Ok(())
 }
-

@@ -5,8 +5,8 @@ use std::io::Write;
 
 use emtrack_core::{ClosedForm, EulerAngles, Pose, SphericalPosition};
 use emtrack_sim::paper::{
-    Row, best_fitting_radius_mm, deviation_deg, emtrack_rows, finite_rows,
-    mismatch_to_paper_deg, printed_rows, truth,
+    Row, best_fitting_radius_mm, deviation_deg, emtrack_rows, finite_rows, mismatch_to_paper_deg,
+    printed_rows, truth,
 };
 
 /// Reproduce the paper's Table 2: for its two stations, the theoretical pose, and the

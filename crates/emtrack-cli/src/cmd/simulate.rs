@@ -19,8 +19,8 @@ use crate::cli_args::{
 mod parse;
 mod plant;
 
-pub use plant::PlantArgs;
 use parse::{parse_pose, parse_sphere};
+pub use plant::PlantArgs;
 
 /// Signal matrices S (nine numbers row-major per line, the input of `solve`) of one pose,
 /// or, without --pose, of the built-in trajectory (a figure-eight in front of the
@@ -298,4 +298,3 @@ fn write_capture(
     }
     Ok(())
 }
-

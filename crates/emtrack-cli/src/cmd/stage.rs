@@ -1,21 +1,19 @@
 //! `emtrack calibrate stage`: the coils and both frames of a motion stage or robot, from
-//! its records (docs/reference.md §4.11), and `calibrate simulate-stage`, a synthetic stage data set.
+//! its records (docs/reference.md §4.11), and `calibrate simulate-stage`, a synthetic stage
+//! data set: the arguments, the input files and the report; the calibration is
+//! `emtrack_calib::stage`.
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
-use emtrack_core::calibration::{
-    FitError, STAGE_FIT_PARAMS, StageFit, StageFitResult, StageFrames, StageObservation, Weighting,
-    gauge_fixed, stage_param, stage_residual,
-};
-use emtrack_core::nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use emtrack_core::solver::Workspace;
+use emtrack_calib::Provenance;
+use emtrack_calib::simulate::stage_records;
+use emtrack_calib::stage::{SourcedRecord, StageError, calibrate_stage};
+use emtrack_core::calibration::{StageFit, StageFrames, Weighting, gauge_fixed};
+use emtrack_core::nalgebra::Vector3;
 use emtrack_core::{CoilModel, GainMatrix};
-use emtrack_io::stage::{
-    SignalKey, StageRecord, StageSection, insert_stage_section, read_stage_records,
-    stage_from_toml_str,
-};
+use emtrack_io::stage::{SignalKey, StageRecord, read_stage_records, stage_from_toml_str};
 
 use crate::cli_args::UsageError;
 
@@ -80,17 +78,7 @@ pub struct StageArgs {
     pub workspace_margin_m: f64,
 }
 
-/// A record with where it came from.
-pub(crate) struct Rec {
-    source: String,
-    line: u64,
-    file: String,
-    pub(crate) obs: StageObservation,
-    /// `‖s_quadrature‖_F / ‖s‖_F`, where the record has `s_quadrature`.
-    quadrature_ratio: Option<f64>,
-}
-
-pub(crate) fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<Rec>> {
+pub(crate) fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<Vec<SourcedRecord>> {
     let mut out = Vec::new();
     for path in paths {
         crate::cli_args::check_input_file(path)?;
@@ -104,19 +92,7 @@ pub(crate) fn read_all(paths: &[PathBuf], signal: SignalKey) -> anyhow::Result<V
         if records.is_empty() {
             bail!("{name}: no stage records");
         }
-        for r in records {
-            let quadrature_ratio = r
-                .s_quadrature
-                .map(|q| q.norm() / r.observation.s.norm())
-                .filter(|v| v.is_finite());
-            out.push(Rec {
-                file: r.file.clone().unwrap_or_else(|| name.clone()),
-                source: name.clone(),
-                line: r.line,
-                obs: r.observation,
-                quadrature_ratio,
-            });
-        }
+        out.extend(records.into_iter().map(|r| SourcedRecord::new(r, &name)));
     }
     Ok(out)
 }
@@ -141,177 +117,9 @@ pub(crate) fn load_start(path: Option<&Path>) -> anyhow::Result<(CoilModel, Opti
     Ok((model, section.map(|s| s.frames)))
 }
 
-fn iso(p: Vector3<f64>, r: UnitQuaternion<f64>) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(p), r)
-}
-
-/// The 24 rotations that map coordinate axes onto coordinate axes.
-fn axis_rotations() -> Vec<UnitQuaternion<f64>> {
-    let mut out: Vec<UnitQuaternion<f64>> = Vec::new();
-    let h = std::f64::consts::FRAC_PI_2;
-    for a in 0..4 {
-        for b in 0..4 {
-            for c in 0..4 {
-                let q = UnitQuaternion::from_euler_angles(a as f64 * h, b as f64 * h, c as f64 * h);
-                if !out.iter().any(|o| o.angle_to(&q) < 1e-6) {
-                    out.push(q);
-                }
-            }
-        }
-    }
-    out
-}
-
-/// The global search over the transmitter's place and orientation (and the sensor's
-/// orientation on the mover): candidates scored with linear gains, the best refined.
-fn global_search(
-    fitter: &StageFit,
-    model: &CoilModel,
-    nominal: Option<&StageFrames>,
-    obs: &[StageObservation],
-) -> Vec<StageFrames> {
-    let rotations = axis_rotations();
-    let centre = nominal.map_or(Vector3::zeros(), |f| {
-        f.stage_from_transmitter.translation.vector
-    });
-    let base_sensor = nominal.map_or(Isometry3::identity(), |f| f.mover_from_sensor);
-    // Positions: the nominal place ± 10 cm, or without one a shell of 0.15–0.3 m.
-    let mut places = Vec::new();
-    if nominal.is_some() {
-        for i in 0..27 {
-            let d = Vector3::new(
-                (i % 3) as f64 - 1.0,
-                ((i / 3) % 3) as f64 - 1.0,
-                (i / 9) as f64 - 1.0,
-            );
-            places.push(centre + d * 0.1);
-        }
-    } else {
-        for r in [0.15, 0.25] {
-            for i in 0..27 {
-                let d = Vector3::new(
-                    (i % 3) as f64 - 1.0,
-                    ((i / 3) % 3) as f64 - 1.0,
-                    (i / 9) as f64 - 1.0,
-                );
-                if d.norm() > 0.0 {
-                    places.push(d.normalize() * r);
-                }
-            }
-        }
-    }
-    // Subsample the records for scoring.
-    let step = (obs.len() / 60).max(1);
-    let sample: Vec<StageObservation> = obs.iter().step_by(step).copied().collect();
-    let mut scored = Vec::new();
-    for rt in &rotations {
-        for rs in &rotations {
-            for p in &places {
-                let frames = StageFrames {
-                    stage_from_transmitter: iso(*p, *rt),
-                    mover_from_sensor: iso(base_sensor.translation.vector, *rs),
-                };
-                if let Some(score) = fitter.start_score(model, &frames, &sample) {
-                    scored.push((score, frames));
-                }
-            }
-        }
-    }
-    scored.sort_by(|a, b| a.0.total_cmp(&b.0));
-    scored.into_iter().take(12).map(|(_, f)| f).collect()
-}
-
-fn fit_error(e: FitError, recs: &[Rec]) -> anyhow::Error {
-    match e {
-        FitError::NonFinite { point, .. }
-        | FitError::ZeroSignal { point }
-        | FitError::AtCentre { point } => {
-            let r = &recs[point];
-            anyhow::anyhow!("{}: line {}: {e}", r.source, r.line)
-        }
-        e => anyhow::anyhow!("calibrate stage: {e}"),
-    }
-}
-
-/// The fit from the nominal start, or from the global search where that is not enough.
-pub(crate) fn fit_with_search(
-    fitter: &StageFit,
-    start: &CoilModel,
-    nominal: Option<&StageFrames>,
-    obs: &[StageObservation],
-    recs: &[Rec],
-    good: f64,
-    log: &mut impl Write,
-) -> anyhow::Result<(StageFitResult, &'static str)> {
-    let mut best: Option<StageFitResult> = None;
-    if let Some(f) = nominal {
-        match fitter.fit(start, f, obs) {
-            Ok(r) => best = Some(r),
-            Err(
-                e @ (FitError::NonFinite { .. }
-                | FitError::ZeroSignal { .. }
-                | FitError::TooFewPoints { .. }),
-            ) => {
-                return Err(fit_error(e, recs));
-            }
-            Err(e) => writeln!(log, "fit from the nominal start failed: {e}")?,
-        }
-        if let Some(b) = &best {
-            if b.residual_rms <= good {
-                return Ok((best.unwrap(), "nominal start"));
-            }
-            writeln!(
-                log,
-                "fit from the nominal start leaves {:.2} % residual: searching the transmitter's place and orientation",
-                100.0 * b.residual_rms
-            )?;
-        }
-    }
-    if obs.len() < fitter.min_points() {
-        return Err(fit_error(
-            FitError::TooFewPoints {
-                points: obs.len(),
-                needed: fitter.min_points(),
-                unknowns: emtrack_core::calibration::STAGE_FIT_UNKNOWNS,
-                model: "stage calibration (frames, gains, centres, axes)",
-            },
-            recs,
-        ));
-    }
-    for frames in global_search(fitter, start, nominal, obs) {
-        if let Ok(r) = fitter.fit(start, &frames, obs) {
-            let better = best
-                .as_ref()
-                .is_none_or(|b| r.residual_rms < b.residual_rms);
-            if better {
-                best = Some(r);
-            }
-            if best.as_ref().is_some_and(|b| b.residual_rms <= good) {
-                break;
-            }
-        }
-    }
-    best.map(|b| (b, "global search"))
-        .ok_or_else(|| anyhow::anyhow!("calibrate stage: no start converged"))
-}
-
-fn rms(v: &[f64]) -> f64 {
-    (v.iter().map(|x| x * x).sum::<f64>() / v.len().max(1) as f64).sqrt()
-}
-
-fn median(v: &[f64]) -> f64 {
-    let mut s = v.to_vec();
-    s.sort_by(|a, b| a.total_cmp(b));
-    if s.is_empty() {
-        f64::NAN
-    } else {
-        s[s.len() / 2]
-    }
-}
-
 pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
-    let mut recs = read_all(&args.records, args.signal.into())?;
+    let recs = read_all(&args.records, args.signal.into())?;
     let (start, nominal) = load_start(args.coils.as_deref())?;
     if let (Some(path), None) = (&args.coils, &nominal) {
         return Err(UsageError(format!(
@@ -325,27 +133,6 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     } else {
         Box::new(std::io::stdout().lock())
     };
-    // Duplicated records (same pose and signals) count once.
-    let before = recs.len();
-    let mut seen = std::collections::HashSet::new();
-    recs.retain(|r| {
-        let key: Vec<u64> = r
-            .obs
-            .s
-            .iter()
-            .chain(r.obs.stage_from_mover.translation.vector.iter())
-            .chain(r.obs.stage_from_mover.rotation.coords.iter())
-            .map(|v| v.to_bits())
-            .collect();
-        seen.insert(key)
-    });
-    if recs.len() < before {
-        writeln!(
-            out,
-            "screening: {} duplicated record(s) (same pose and signals) counted once",
-            before - recs.len()
-        )?;
-    }
     let fitter = StageFit {
         weighting: match args.weights {
             crate::cmd::calibrate::Weights::Relative => Weighting::Relative,
@@ -353,49 +140,23 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         },
         ..StageFit::default()
     };
-    let obs: Vec<StageObservation> = recs.iter().map(|r| r.obs).collect();
-    let (mut fit, how) = fit_with_search(
-        &fitter,
+    let cal = calibrate_stage(
+        recs,
         &start,
         nominal.as_ref(),
-        &obs,
-        &recs,
+        fitter,
         args.max_residual,
-        &mut out,
-    )?;
-    // Screening: records whose residual is above 5× the median are excluded, refitted.
-    let mut excluded: Vec<(usize, f64)> = Vec::new();
-    let mut used: Vec<usize> = (0..recs.len()).collect();
-    if !args.keep_outliers {
-        for _ in 0..3 {
-            let res: Vec<f64> = used
-                .iter()
-                .map(|&i| {
-                    stage_residual(&fit.model, &fit.frames, &obs[i], fitter.weighting)
-                        .unwrap_or(f64::INFINITY)
-                })
-                .collect();
-            let limit = 5.0 * median(&res);
-            let bad: Vec<(usize, f64)> = used
-                .iter()
-                .zip(&res)
-                .filter(|(_, r)| r.is_nan() || **r > limit)
-                .map(|(&i, &r)| (i, r))
-                .collect();
-            if bad.is_empty() {
-                break;
-            }
-            excluded.extend(&bad);
-            used.retain(|i| !bad.iter().any(|(b, _)| b == i));
-            let sub: Vec<StageObservation> = used.iter().map(|&i| obs[i]).collect();
-            fit = fitter
-                .fit(&fit.model, &fit.frames, &sub)
-                .map_err(|e| fit_error(e, &recs))?;
-        }
-    }
+        args.keep_outliers,
+        &mut |line| writeln!(out, "{line}"),
+    )
+    .map_err(|e| match e {
+        StageError::Log(io) => anyhow::Error::from(io),
+        e => e.into(),
+    })?;
+    let (fit, recs, excluded) = (&cal.fit, &cal.records, &cal.excluded);
+    let how = cal.start;
     let elapsed = t0.elapsed().as_secs_f64();
 
-    // Report.
     let pct = |v: f64| 100.0 * v;
     writeln!(
         out,
@@ -419,7 +180,7 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
             "screening: {} record(s) excluded (residual above 5× the median):",
             excluded.len()
         )?;
-        for (i, r) in &excluded {
+        for (i, r) in excluded {
             writeln!(
                 out,
                 "  {}: line {} ({}): residual {:.3} %",
@@ -430,75 +191,33 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
             )?;
         }
     }
-    let residuals: Vec<(usize, f64)> = used
-        .iter()
-        .map(|&i| {
-            (
-                i,
-                stage_residual(&fit.model, &fit.frames, &obs[i], fitter.weighting)
-                    .unwrap_or(f64::NAN),
-            )
-        })
-        .collect();
-    let mut files: Vec<String> = Vec::new();
-    for r in &recs {
-        if !files.contains(&r.file) {
-            files.push(r.file.clone());
-        }
-    }
+    let report = cal.report();
     writeln!(out, "per-file residual RMS:")?;
-    for f in &files {
-        let v: Vec<f64> = residuals
-            .iter()
-            .filter(|(i, _)| &recs[*i].file == f)
-            .map(|(_, r)| *r)
-            .collect();
-        let q: Vec<f64> = residuals
-            .iter()
-            .filter(|(i, _)| &recs[*i].file == f)
-            .filter_map(|(i, _)| recs[*i].quadrature_ratio)
-            .collect();
-        let quad = if q.is_empty() {
-            String::new()
-        } else {
-            format!(
+    for f in &report.per_file {
+        let quad = match f.quadrature {
+            None => String::new(),
+            Some((median, max)) => format!(
                 "; quadrature ratio ‖s_quadrature‖/‖s‖ median {:.3} %, max {:.3} %",
-                pct(median(&q)),
-                pct(q.iter().fold(0.0, |a: f64, b| a.max(*b)))
-            )
+                pct(median),
+                pct(max)
+            ),
         };
         writeln!(
             out,
-            "  {f}: {:.4} % ({} records){quad}",
-            pct(rms(&v)),
-            v.len()
+            "  {}: {:.4} % ({} records){quad}",
+            f.file,
+            pct(f.residual_rms),
+            f.records
         )?;
     }
-    // Does the quadrature (eddy currents, phase errors) explain the misfit?
-    let pairs: Vec<(f64, f64)> = residuals
-        .iter()
-        .filter_map(|(i, r)| recs[*i].quadrature_ratio.map(|q| (q, *r)))
-        .collect();
-    if pairs.len() > 2 {
-        let n = pairs.len() as f64;
-        let (mq, mr) = (
-            pairs.iter().map(|p| p.0).sum::<f64>() / n,
-            pairs.iter().map(|p| p.1).sum::<f64>() / n,
-        );
-        let cov: f64 = pairs.iter().map(|p| (p.0 - mq) * (p.1 - mr)).sum();
-        let vq: f64 = pairs.iter().map(|p| (p.0 - mq).powi(2)).sum();
-        let vr: f64 = pairs.iter().map(|p| (p.1 - mr).powi(2)).sum();
+    if let Some((correlation, n)) = report.quadrature_correlation {
         writeln!(
             out,
-            "quadrature: correlation of the per-record quadrature ratio with the residual {:.2} ({} records)",
-            cov / (vq * vr).sqrt(),
-            pairs.len()
+            "quadrature: correlation of the per-record quadrature ratio with the residual {correlation:.2} ({n} records)",
         )?;
     }
-    let mut worst = residuals.clone();
-    worst.sort_by(|a, b| b.1.total_cmp(&a.1));
     writeln!(out, "worst records:")?;
-    for (i, r) in worst.iter().take(5) {
+    for (i, r) in &report.worst {
         let q = recs[*i].quadrature_ratio.map_or(String::new(), |q| {
             format!(", quadrature ratio {:.3} %", pct(q))
         });
@@ -604,20 +323,7 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
     )?;
 
     // Verdict.
-    let mut problems = Vec::new();
-    if let Some(p) = fit.undetermined() {
-        problems.push(format!(
-            "the records do not determine {p} (variance inflation {:.1e}): add poses that vary it, or fix it in the start",
-            fit.worst.1
-        ));
-    }
-    if fit.residual_rms.is_nan() || fit.residual_rms > args.max_residual {
-        problems.push(format!(
-            "the residual RMS {:.3} % is above --max-residual {:.3} %: wrong start frames (a local minimum), wrong records, or a field the model does not describe",
-            pct(fit.residual_rms),
-            pct(args.max_residual)
-        ));
-    }
+    let problems = cal.problems(args.max_residual);
     if !problems.is_empty() {
         if !args.force {
             bail!(
@@ -630,89 +336,17 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
         }
     }
 
-    // The file.
-    let positions: Vec<Vector3<f64>> = used
-        .iter()
-        .map(|&i| fit.frames.pose(&obs[i].stage_from_mover).position_m)
-        .collect();
-    let workspace = Workspace::around(positions, args.workspace_margin_m);
-    let mut t = emtrack_io::coils_to_toml_table(&fit.model);
-    t.insert("method".into(), "stage".into());
-    t.insert(
-        "created".into(),
-        emtrack_io::rfc3339_utc(std::time::SystemTime::now()).into(),
-    );
-    t.insert(
-        "created_by".into(),
-        concat!("emtrack ", env!("CARGO_PKG_VERSION")).into(),
-    );
-    let sources: Vec<String> = args
-        .records
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect();
-    t.insert("source".into(), sources.join(", ").into());
-    t.insert("points".into(), (fit.points as i64).into());
-    t.insert(
-        "unknowns".into(),
-        (emtrack_core::calibration::STAGE_FIT_UNKNOWNS as i64).into(),
-    );
-    t.insert("residual_rms".into(), fit.residual_rms.into());
-    t.insert(
-        "residual_unit".into(),
-        "relative to each matrix's largest element".into(),
-    );
-    insert_stage_section(
-        &mut t,
-        &StageSection {
-            frames: fit.frames,
-            workspace,
-        },
-    );
-    let mut f = toml::Table::new();
-    f.insert("signal".into(), SignalKey::from(args.signal).key().into());
-    f.insert("start".into(), how.into());
-    f.insert("iterations".into(), (fit.iterations as i64).into());
-    f.insert("sigma".into(), fit.sigma.into());
-    f.insert("rcond".into(), fit.rcond.into());
-    f.insert("excluded_records".into(), (excluded.len() as i64).into());
-    f.insert(
-        "std_err".into(),
-        toml::Value::Array(se.iter().map(|&v| v.into()).collect()),
-    );
-    f.insert(
-        "std_err_order".into(),
-        toml::Value::Array(
-            (0..STAGE_FIT_PARAMS)
-                .map(|i| stage_param(i).to_string().into())
-                .collect(),
-        ),
-    );
-    f.insert(
-        "gauge".into(),
-        "transmitter frame: origin at the transmitter x coil's centre, x along its axis, y axis in the plane of the x and y coils' axes; sensor frame likewise from the receiver coils".into(),
-    );
-    if workspace.is_some() {
-        f.insert("workspace_margin_m".into(), args.workspace_margin_m.into());
-    }
-    t.insert("fit".into(), toml::Value::Table(f));
-    // The correction beyond the model, from the calibration records solved with it.
-    if let (Some(w), false) = (&workspace, args.no_correction) {
-        let mut tracker = emtrack_core::Tracker::new(*fit.model.gains(), Default::default())
-            .with_model(fit.model)
-            .with_workspace(*w);
-        let mut pairs = Vec::new();
-        for &i in &used {
-            if let Ok(solved) = tracker.solve(&obs[i].s) {
-                pairs.push((fit.frames.pose(&obs[i].stage_from_mover), solved.pose));
-            }
-        }
-        match crate::correction::Correction::fit(w, &pairs) {
+    // The file, with the correction beyond the model from the calibration records
+    // solved with it.
+    let mut correction = None;
+    if let (Some(w), false) = (cal.workspace(args.workspace_margin_m), args.no_correction) {
+        let outcome = cal.fit_correction(&w);
+        match outcome.fitted {
             Some((c, table)) => {
                 writeln!(
                     out,
                     "correction beyond the model (5-fold cross-validation on {} solved calibration records; order 0 = none, 1 = affine):",
-                    pairs.len()
+                    outcome.pairs
                 )?;
                 for (n, p, r) in &table {
                     let show = |v: &Option<f64>, k: f64| {
@@ -730,19 +364,23 @@ pub fn run_stage(args: &StageArgs) -> anyhow::Result<()> {
                     "  chosen: position order {}, orientation order {}",
                     c.position_order, c.rotation_order
                 )?;
-                t.insert("correction".into(), toml::Value::Table(c.to_toml()));
+                correction = Some(c);
             }
             None => writeln!(out, "correction: too few solved records to fit one")?,
         }
     }
-    let text = format!(
-        "# Coil characterization and stage frames: emtrack calibrate stage (docs/design.md).\n{}",
-        toml::to_string(&t).context("serializing the coil file")?
-    );
-    emtrack_io::coils_from_toml_str(&text, "output")
-        .map_err(|e| anyhow::anyhow!("internal: the fitted coil file does not load: {e}"))?;
-    crate::output::write_text(&args.output, &text)?;
-    Ok(())
+    let sources: Vec<String> = args
+        .records
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect();
+    let text = cal.coil_file_text(
+        &Provenance::now(sources.join(", ")),
+        args.signal.into(),
+        args.workspace_margin_m,
+        correction.as_ref(),
+    )?;
+    crate::output::write_text(&args.output, &text)
 }
 
 /// `calibrate simulate-stage`.
@@ -767,31 +405,7 @@ pub struct SimStageArgs {
     pub output: PathBuf,
 }
 
-/// The stage poses of the synthetic set: a grid of x, y, z, three sensor fixtures
-/// (identity, 90° about x, −90° about y) and stage yaw 0, ±45°, ±90°.
-pub fn stage_grid(n: usize) -> Vec<Isometry3<f64>> {
-    let h = std::f64::consts::FRAC_PI_2;
-    let fixtures = [
-        UnitQuaternion::identity(),
-        UnitQuaternion::from_scaled_axis(Vector3::x() * h),
-        UnitQuaternion::from_scaled_axis(Vector3::y() * -h),
-    ];
-    let mut out = Vec::new();
-    for (f, fixture) in fixtures.iter().enumerate() {
-        for i in 0..n * n * n {
-            let c = |k: usize| ((i / n.pow(k as u32)) % n) as f64 / (n - 1) as f64 * 2.0 - 1.0;
-            let yaw = ((i * 7 + f) % 5) as f64 - 2.0;
-            out.push(iso(
-                Vector3::new(0.05 * c(0), 0.05 * c(1), 0.048 * c(2)),
-                UnitQuaternion::from_scaled_axis(Vector3::z() * yaw * h / 2.0) * fixture,
-            ));
-        }
-    }
-    out
-}
-
 pub fn run_simulate_stage(args: &SimStageArgs) -> anyhow::Result<()> {
-    use rand::SeedableRng;
     let model = crate::cli_args::load_coil_model(&args.coils)?;
     let text = std::fs::read_to_string(&args.coils)?;
     let Some(section) = stage_from_toml_str(&text, &args.coils.display().to_string())
@@ -803,29 +417,12 @@ pub fn run_simulate_stage(args: &SimStageArgs) -> anyhow::Result<()> {
         ))
         .into());
     };
-    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
-    let mut text = String::new();
-    for (k, m) in stage_grid(args.grid as usize).iter().enumerate() {
-        let pose = section.frames.pose(m);
-        let Some(s) = model.signals(&pose) else {
-            bail!("the model is undefined at stage pose {k} (a receiver on a transmitter coil)");
-        };
-        let s = args.noise.apply(&s, &mut rng);
-        let q = m.rotation;
-        let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|t| s[(r, t)]));
-        text.push_str(
-            &serde_json::json!({
-                "file": "simulate-stage",
-                "line": k + 1,
-                "stage_from_mover": {
-                    "position_m": [m.translation.x, m.translation.y, m.translation.z],
-                    "quat_wxyz": [q.w, q.i, q.j, q.k],
-                },
-                "s": rows,
-            })
-            .to_string(),
-        );
-        text.push('\n');
-    }
+    let text = stage_records(
+        &model,
+        &section.frames,
+        args.grid as usize,
+        args.noise,
+        args.seed,
+    )?;
     crate::output::write_text(&args.output, &text)
 }
