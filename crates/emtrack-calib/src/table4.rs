@@ -158,7 +158,7 @@ pub fn table4(
 ) -> Result<(), Table4Error> {
     let fitter = StageFit::default();
     let obs: Vec<_> = cal.iter().map(|r| r.obs).collect();
-    let (fit, how) = fit_with_search(&fitter, &start_model, nominal, &obs, cal, 0.01, &mut |_| {
+    let (fit, how) = fit_with_search(&fitter, start_model, nominal, &obs, cal, 0.01, &mut |_| {
         Ok(())
     })?;
     let frames = fit.frames;
