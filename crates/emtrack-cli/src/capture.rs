@@ -12,7 +12,7 @@ pub use emtrack_stream::source::capture::{
     Capture, DEFAULT_SAMPLE_RATE_HZ, MAX_CHANNELS, OpenOptions,
 };
 
-use crate::sim::Noise;
+use emtrack_sim::Noise;
 
 /// Default full scale, in signal-matrix units (docs/reference.md §1 "volts"): the paper's Table 1
 /// hardware peaks at about 2.1e5 on the built-in trajectory (R = 0.16 m), so 2.5e5

@@ -6,7 +6,7 @@ use clap::ValueEnum;
 use emtrack_core::{CoilModel, DEFAULT_DISTORTION_THRESHOLD, GainMatrix, HemisphereMode, Tracker};
 use emtrack_io::{GainSource, OutputFormat, load_coils, parse_hemisphere};
 
-use crate::sim::Noise;
+use emtrack_sim::Noise;
 
 /// A value that parsed but makes no sense for the command (found after clap's parsing):
 /// reported like clap's own usage errors, with exit status 2 (docs/reference.md §3).

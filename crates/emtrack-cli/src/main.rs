@@ -15,7 +15,6 @@ mod cli_args;
 mod cmd;
 mod igtl_args;
 mod output;
-mod sim;
 mod streaming;
 
 /// The coil file's polynomial correction (moved to `emtrack-stream`).

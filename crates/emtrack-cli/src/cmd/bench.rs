@@ -9,7 +9,7 @@ use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, nalgebra::Matrix
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
-use crate::sim::{Noise, demo_trajectory, simulate};
+use emtrack_sim::{Noise, demo_trajectory, simulate};
 
 /// Measure the hot paths in process: the closed-form pose (with the orthonormalized
 /// attitude) per matrix, median over batches of many different noisy matrices, one

@@ -15,7 +15,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::cli_args::{ModelKind, UsageError, gains_value, load_coil_model, load_gains};
-use crate::sim::Noise;
+use emtrack_sim::Noise;
 
 /// Accuracy study: a grid of positions over a workspace (default a 50 mm grid over
 /// x 0.05–0.50 m, y and z −0.30–0.30 m), several orientations at each, noisy signal

@@ -15,10 +15,10 @@ use rand::{SeedableRng, rngs::StdRng};
 use crate::capture_args::CaptureArgs;
 use crate::cli_args::FrameOut;
 use crate::cli_args::{IgtlArgs, TrackingArgs, UsageError, listen_value};
-use crate::sim::{Noise, demo_pose, simulate};
 use crate::streaming::{
     self, CaptureSource, Pace, PoseStream, install_signal_handlers, rate_value,
 };
+use emtrack_sim::{Noise, demo_pose, simulate};
 
 /// Stream poses over OpenIGTLink: every connected client (3D Slicer's OpenIGTLinkIF,
 /// PLUS, pyigtl, …) receives a TRANSFORM per pose, rotation = the sensor's attitude Pᵀ,

@@ -304,8 +304,8 @@ pub struct SimStageArgs {
     pub coils: PathBuf,
     /// Noise added to each signal: SIGMA (signal units) or P% of each matrix's largest
     /// element.
-    #[arg(long, value_parser = crate::sim::Noise::parse, default_value = "0")]
-    pub noise: crate::sim::Noise,
+    #[arg(long, value_parser = emtrack_sim::Noise::parse, default_value = "0")]
+    pub noise: emtrack_sim::Noise,
     /// Random seed of the noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
