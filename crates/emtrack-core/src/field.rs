@@ -22,7 +22,7 @@ pub fn dipole_field(n: &Vector3<f64>, d: &Vector3<f64>) -> Option<Vector3<f64>> 
     if !r2.is_finite() || r2 <= 0.0 {
         return None;
     }
-    let inv_r5 = 1.0 / (r2 * r2 * libm::sqrt(r2));
+    let inv_r5 = 1.0 / (r2 * r2 * crate::math::sqrt(r2));
     Some((d * (3.0 * n.dot(d)) - n * r2) * inv_r5)
 }
 
@@ -61,7 +61,7 @@ pub fn loop_field_cylindrical(a: f64, rho: f64, z: f64) -> Option<(f64, f64)> {
     let m = 2.0 * two_a_rho / beta2;
     let d = ellip_d(m)?;
     let f2 = ellip_cos2_with_d(m, d)?;
-    let beta = libm::sqrt(beta2);
+    let beta = crate::math::sqrt(beta2);
     let pre = 4.0 / (PI * a * alpha2 * beta);
     let fz = pre * (2.0 * a * d * ((a * a + z * z) - rho * rho) / beta2 + (a - rho) * f2);
     let frho = pre * z * (f2 + m * d);

@@ -51,6 +51,7 @@ pub mod forward;
 pub mod gains;
 pub mod hardware;
 pub mod hemisphere;
+pub mod math;
 pub mod model;
 pub mod pose;
 pub mod solver;

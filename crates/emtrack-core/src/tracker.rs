@@ -89,7 +89,7 @@ pub fn distortion(s: &Matrix3<f64>, s_hat: &Matrix3<f64>, sigma: f64) -> Option<
     if !(sigma > 0.0 && sigma.is_finite()) {
         return None;
     }
-    let d = libm::sqrt((s - s_hat).norm_squared() / (sigma * sigma) / 3.0);
+    let d = crate::math::sqrt((s - s_hat).norm_squared() / (sigma * sigma) / 3.0);
     d.is_finite().then_some(d)
 }
 

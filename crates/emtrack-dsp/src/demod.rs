@@ -210,9 +210,9 @@ impl Demodulator {
                 // are dropped).
                 let mut q: Vec<Vec<f64>> = Vec::new();
                 for mut v in nuisance {
-                    let before = libm::sqrt(dot(&v, &v));
+                    let before = emtrack_core::math::sqrt(dot(&v, &v));
                     orthogonalize(&mut v, &q);
-                    let after = libm::sqrt(dot(&v, &v));
+                    let after = emtrack_core::math::sqrt(dot(&v, &v));
                     if after > 1e-9 * before && after > 0.0 {
                         v.iter_mut().for_each(|x| *x /= after);
                         q.push(v);

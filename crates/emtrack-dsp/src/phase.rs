@@ -354,7 +354,7 @@ pub fn estimate_phases(frames: &[[[Complex<f64>; 3]; 3]]) -> Option<PhaseFit> {
             transmitter_rad: b,
         },
         quadrature_rms: if amp > 0.0 {
-            libm::sqrt(quad / amp)
+            emtrack_core::math::sqrt(quad / amp)
         } else {
             f64::NAN
         },

@@ -44,7 +44,7 @@ impl Gaussian {
         if let Some(v) = self.spare.take() {
             return v;
         }
-        let r = libm::sqrt(-2.0 * libm::log(self.uniform()));
+        let r = emtrack_core::math::sqrt(-2.0 * libm::log(self.uniform()));
         let (s, c) = libm::sincos(TAU * self.uniform());
         self.spare = Some(r * s);
         r * c

@@ -123,7 +123,7 @@ impl ClosedForm {
         let y = gram(&f);
         let w = y.trace();
         let r6 = 6.0 / w; // R⁶ in scaled units
-        let r3 = libm::sqrt(r6);
+        let r3 = crate::math::sqrt(r6);
 
         // det F = −det P · det M / R⁹ = 2/R⁹ for a dipole field (det M = −2).
         let normalized_det = f.determinant() * r3 * r3 * r3 / 2.0;
@@ -156,7 +156,7 @@ impl ClosedForm {
         } else {
             2
         };
-        let best_norm = libm::sqrt(norms[best]);
+        let best_norm = crate::math::sqrt(norms[best]);
         if best_norm.is_nan() || best_norm <= POINTING_TOLERANCE * lambda * lambda {
             return Err(SolveError::NotADipoleField);
         }

@@ -128,7 +128,7 @@ impl Default for GlobalStart {
 
 /// `‖S − Ŝ‖/‖S‖` of a refinement.
 pub fn relative(r: &Refined, s: &Matrix3<f64>) -> f64 {
-    libm::sqrt(r.cost.max(0.0)) / s.norm()
+    crate::math::sqrt(r.cost.max(0.0)) / s.norm()
 }
 
 impl GlobalStart {

@@ -54,7 +54,7 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Rotation3<f64>> {
         }
         // X⁻ᵀ = cof/det; ‖X⁻¹‖_F = ‖cof‖_F/det.
         let norm_x = x.norm();
-        let gamma = libm::sqrt(cof.norm() / (det * norm_x));
+        let gamma = crate::math::sqrt(cof.norm() / (det * norm_x));
         let next = (x * gamma + cof / (det * gamma)) * 0.5;
         let step = (next - x).norm();
         x = next;

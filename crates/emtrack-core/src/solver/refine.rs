@@ -17,7 +17,7 @@ pub type Jacobian = SMatrix<f64, 9, 6>;
 #[inline]
 pub fn field_matrix(p: &Vector3<f64>) -> Matrix3<f64> {
     let r2 = p.norm_squared();
-    let r = libm::sqrt(r2);
+    let r = crate::math::sqrt(r2);
     let inv_r5 = 1.0 / (r2 * r2 * r);
     (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5
 }
@@ -39,7 +39,7 @@ pub fn model_and_jacobian(gains: &GainMatrix, pose: &Pose) -> (Matrix3<f64>, Jac
     let p = pose.position_m;
     let pm = pose.sensor_from_transmitter.matrix();
     let r2 = p.norm_squared();
-    let r = libm::sqrt(r2);
+    let r = crate::math::sqrt(r2);
     let inv_r5 = 1.0 / (r2 * r2 * r);
     let b = (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5;
     let c = mul(pm, &b);
@@ -140,11 +140,11 @@ pub struct Refined {
 impl Refined {
     /// Standard deviations of the position along x, y, z (m).
     pub fn position_std_m(&self) -> [f64; 3] {
-        core::array::from_fn(|i| libm::sqrt(self.covariance[(i, i)].max(0.0)))
+        core::array::from_fn(|i| crate::math::sqrt(self.covariance[(i, i)].max(0.0)))
     }
     /// Standard deviations of the attitude about the transmitter x, y, z axes (rad).
     pub fn attitude_std_rad(&self) -> [f64; 3] {
-        core::array::from_fn(|i| libm::sqrt(self.covariance[(3 + i, 3 + i)].max(0.0)))
+        core::array::from_fn(|i| crate::math::sqrt(self.covariance[(3 + i, 3 + i)].max(0.0)))
     }
 }
 
@@ -469,11 +469,11 @@ impl CramerRao {
 
     /// Bound on the RMS 3-D position error, `√tr Σ_pp` (m).
     pub fn position_rms_m(&self) -> f64 {
-        libm::sqrt(self.covariance.fixed_view::<3, 3>(0, 0).trace())
+        crate::math::sqrt(self.covariance.fixed_view::<3, 3>(0, 0).trace())
     }
 
     /// Bound on the RMS attitude error angle, `√tr Σ_εε` (rad).
     pub fn attitude_rms_rad(&self) -> f64 {
-        libm::sqrt(self.covariance.fixed_view::<3, 3>(3, 3).trace())
+        crate::math::sqrt(self.covariance.fixed_view::<3, 3>(3, 3).trace())
     }
 }

@@ -71,7 +71,7 @@ impl Cholesky6 {
             if d.is_nan() || d <= 0.0 {
                 return None;
             }
-            let ljj = libm::sqrt(d);
+            let ljj = crate::math::sqrt(d);
             l[j][j] = ljj;
             let inv = 1.0 / ljj;
             for i in j + 1..6 {
