@@ -4,6 +4,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use emtrack_core::{
     EulerAngles, GainMatrix, Hemisphere, Pose, Refine, SphericalPosition, closed_form,
+    closed_form_batch,
     nalgebra::Matrix3, signal_matrix,
 };
 use std::hint::black_box;
@@ -44,6 +45,15 @@ fn bench(c: &mut Criterion) {
                 &gains,
                 &Hemisphere::PLUS_X,
             ))
+        })
+    });
+    // The 1024 matrices in one batch; the figure is per pose (criterion reports per
+    // batch: divide by 1024).
+    c.bench_function("closed_form_batch_1024", |b| {
+        b.iter(|| {
+            for r in closed_form_batch(black_box(&inputs), &gains, &Hemisphere::PLUS_X) {
+                black_box(r.ok());
+            }
         })
     });
     c.bench_function("refined_pose", |b| {

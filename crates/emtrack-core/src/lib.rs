@@ -67,7 +67,8 @@ pub use hemisphere::Hemisphere;
 pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matrix};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{
-    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
+    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, closed_form_batch,
+    nearest_rotation,
 };
 pub use tracker::{
     DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M, Method,

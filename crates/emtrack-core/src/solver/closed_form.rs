@@ -29,10 +29,10 @@ pub struct ClosedForm {
 }
 
 /// Below this `|det(F)|·R⁹/2` (1 for a dipole field) the matrix counts as rank-deficient.
-const RANK_TOLERANCE: f64 = 1e-6;
+pub(super) const RANK_TOLERANCE: f64 = 1e-6;
 /// Below this largest-cofactor-row norm, relative to `λ²` (`9/(16√3) ≈ 0.32` for a dipole
 /// field), `Y` has no distinct largest eigenvalue.
-const POINTING_TOLERANCE: f64 = 1e-9;
+pub(super) const POINTING_TOLERANCE: f64 = 1e-9;
 
 /// Solve `s` with the default options ([`ClosedForm::default`]).
 pub fn closed_form(
@@ -185,7 +185,7 @@ impl ClosedForm {
 /// `(2^k, 2^−k)` with `2^k ≤ x < 2^(k+1)`, for finite `x > 0`; subnormal `x` gets
 /// `k = −1022` and a larger factor below 1 is not needed (w ≥ 1 is not required then).
 #[inline]
-fn power_of_two_scale(x: f64) -> (f64, f64) {
+pub(super) fn power_of_two_scale(x: f64) -> (f64, f64) {
     let exponent = ((x.to_bits() >> 52) & 0x7ff) as i64; // biased; 0 for subnormals
     let k = exponent.max(1) - 1023; // in [−1022, 1023]
     let pow2 = |e: i64| f64::from_bits(((e + 1023) as u64) << 52);

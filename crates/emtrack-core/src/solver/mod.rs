@@ -1,11 +1,13 @@
 //! Solvers from a signal matrix to a pose.
 
+mod batch;
 mod closed_form;
 pub mod global;
 mod polar;
 mod refine;
 mod small;
 
+pub use batch::{LANES, Unsigned, closed_form_batch};
 pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
 pub use global::{GlobalStart, Workspace};
 pub use polar::nearest_rotation;

@@ -2,6 +2,7 @@
 //! file: a shorter `cargo test` build). Run one file's tests with
 //! `cargo test --test core <module>::`.
 
+mod batch;
 mod calibration;
 mod coil_fit;
 mod coils;
