@@ -6,6 +6,8 @@ use nalgebra::Matrix3;
 use crate::solver::{GlobalStart, Workspace};
 use crate::{ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError};
 
+mod batch;
+
 /// Which solver a tracker runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Method {
@@ -265,10 +267,7 @@ impl Tracker {
     /// Solve the next matrix of the stream. A failed record leaves the continuity state
     /// as it was.
     pub fn solve(&mut self, s: &Matrix3<f64>) -> Result<Solved, SolveError> {
-        let hemisphere = match (self.hemisphere, &self.previous) {
-            (HemisphereMode::Fixed(h), _) | (HemisphereMode::Auto(h), None) => h,
-            (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
-        };
+        let hemisphere = self.current_hemisphere();
         let (pose, uncertainty) = match (self.method, &self.model) {
             (Method::ClosedForm, _) => {
                 (self.refine.start.solve(s, &self.gains, &hemisphere)?, None)
@@ -332,6 +331,26 @@ impl Tracker {
                 (r.pose, Some(u))
             }
         };
+        self.finish(s, pose, uncertainty)
+    }
+
+    /// The hemisphere of the next record: the configured one, or for `auto` the side
+    /// of the previous valid pose.
+    fn current_hemisphere(&self) -> Hemisphere {
+        match (self.hemisphere, &self.previous) {
+            (HemisphereMode::Fixed(h), _) | (HemisphereMode::Auto(h), None) => h,
+            (HemisphereMode::Auto(h), Some(prev)) => Hemisphere::new(prev.position_m).unwrap_or(h),
+        }
+    }
+
+    /// Residual, distortion and the validity checks of a solved pose; a valid record
+    /// moves the continuity state.
+    fn finish(
+        &mut self,
+        s: &Matrix3<f64>,
+        pose: Pose,
+        uncertainty: Option<Uncertainty>,
+    ) -> Result<Solved, SolveError> {
         let (residual, distortion) = match &self.model {
             None => {
                 // relative_residual(s, gains, pose), with Ŝ computed once.

@@ -124,3 +124,58 @@ proptest! {
         assert_batch_matches(ClosedForm::default(), &inputs, &Hemisphere::PLUS_Y);
     }
 }
+
+/// `Tracker::solve_batch` gives the records of `Tracker::solve` called in order: both
+/// methods, the `auto` hemisphere following a path across the x = 0 plane, failed
+/// records (which keep the continuity state) in between.
+#[test]
+fn tracker_batch_equals_the_stream_of_single_solves() {
+    use emtrack_core::{HemisphereMode, Method, Tracker};
+    let gains = GainMatrix::paper_simulation();
+    let mut inputs: Vec<Matrix3<f64>> = (0..41)
+        .map(|k| {
+            let k = k as f64;
+            let truth = Pose::new(
+                emtrack_core::nalgebra::Vector3::new(0.2 - 0.01 * k, 0.1 + 0.002 * k, 0.05),
+                pose(1.0, 0.0, 0.0, 3.0 * k, 20.0, -10.0).sensor_from_transmitter,
+            );
+            let s = signal_matrix(&gains, &truth);
+            s.map_with_location(|r, c, v| v * (1.0 + 1e-3 * (k + 3.0 * r as f64 + c as f64).sin()))
+        })
+        .collect();
+    inputs[7] = Matrix3::zeros();
+    inputs[20][(0, 0)] = f64::NAN;
+    inputs[21] = -inputs[21];
+    for method in [Method::ClosedForm, Method::Refined] {
+        for mode in [
+            HemisphereMode::Auto(Hemisphere::PLUS_X),
+            HemisphereMode::Fixed(Hemisphere::PLUS_X),
+        ] {
+            let tracker = Tracker::new(gains, mode).with_method(method);
+            let mut single = tracker.clone();
+            let mut batched = tracker.clone();
+            let expected: Vec<_> = inputs.iter().map(|s| single.solve(s)).collect();
+            let mut got = Vec::new();
+            // Two calls: the continuity carries over from one batch to the next.
+            batched.solve_batch(&inputs[..18], |i, r| got.push((i, r)));
+            batched.solve_batch(&inputs[18..], |i, r| got.push((18 + i, r)));
+            assert_eq!(got.len(), inputs.len());
+            let mut flips = 0;
+            for ((i, b), a) in got.iter().zip(&expected) {
+                match (a, b) {
+                    (Ok(a), Ok(b)) => {
+                        let dp = (a.pose.position_m - b.pose.position_m).norm();
+                        assert!(dp <= 1e-12, "{method:?} {mode:?} record {i}: {dp:e}");
+                        assert!((a.residual - b.residual).abs() <= 1e-12);
+                        assert_eq!(a.distorted, b.distorted);
+                        flips += usize::from(a.pose.position_m.x < 0.0);
+                    }
+                    (a, b) => assert_eq!(a, b, "{method:?} {mode:?} record {i}"),
+                }
+            }
+            if matches!(mode, HemisphereMode::Auto(_)) {
+                assert!(flips > 10, "the path crosses x = 0: {flips}");
+            }
+        }
+    }
+}

@@ -1,0 +1,51 @@
+//! A tracker over a slice of matrices: the start of every record from the batched
+//! closed form ([`ClosedForm::solve_batch_unsigned`]), the rest record by record, so
+//! that the results are those of [`Tracker::solve`] called in order.
+
+use nalgebra::Matrix3;
+
+use super::{Method, Solved, Tracker, Uncertainty};
+use crate::SolveError;
+
+impl Tracker {
+    /// [`Tracker::solve`] of every matrix of `inputs` in order, `emit(index, result)`
+    /// for each: the same records (poses to rounding, errors, the `auto` hemisphere's
+    /// continuity), with the closed form of four records at a time. A characterized
+    /// model has no batched solve: its records are solved one by one.
+    ///
+    /// # Reference
+    /// The paper, eq. 7–17 (the closed form); [`crate::Refine`] (the refinement).
+    pub fn solve_batch(
+        &mut self,
+        inputs: &[Matrix3<f64>],
+        mut emit: impl FnMut(usize, Result<Solved, SolveError>),
+    ) {
+        if self.model.is_some() {
+            for (i, s) in inputs.iter().enumerate() {
+                emit(i, self.solve(s));
+            }
+            return;
+        }
+        let gains = self.gains;
+        let starts = self.refine.start.solve_batch_unsigned(inputs, &gains);
+        for (i, (s, start)) in inputs.iter().zip(starts).enumerate() {
+            // The hemisphere follows the records solved so far, as in `solve`.
+            let hemisphere = self.current_hemisphere();
+            let result = start.and_then(|start| {
+                let start = start.pose(&hemisphere);
+                match self.method {
+                    Method::ClosedForm => self.finish(s, start, None),
+                    Method::Refined => {
+                        let r = self.refine.refine_from(s, &gains, &hemisphere, start);
+                        let u = Uncertainty {
+                            position_std_m: r.position_std_m(),
+                            attitude_std_rad: r.attitude_std_rad(),
+                        };
+                        self.finish(s, r.pose, Some(u))
+                    }
+                }
+            });
+            emit(i, result);
+        }
+    }
+}
