@@ -167,9 +167,15 @@ pub fn is_header(content: &str) -> bool {
 pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {
     let trimmed = line.trim();
     if trimmed.starts_with('{') {
+        if let Some(v) = crate::matrix_scan::json_record(trimmed) {
+            return Ok(Some(Matrix3::from_row_slice(&v)));
+        }
         let rec: JsonRecord =
             serde_json::from_str(trimmed).map_err(|e| LineError::Json(e.to_string()))?;
         return Ok(Some(Matrix3::from_fn(|r, t| rec.s[r][t])));
+    }
+    if let Some(v) = crate::matrix_scan::text_record(trimmed) {
+        return Ok(Some(Matrix3::from_row_slice(&v)));
     }
     let content = content(trimmed);
     if content.is_empty() {

@@ -1,0 +1,168 @@
+//! Numbers written straight into an output buffer, without a `String` per field.
+//!
+//! Both forms are the *shortest* decimal that parses back to the same `f64`
+//! (round-trip exact); they differ only in notation:
+//! * [`push_json`]: serde_json's own form (its formatter, `zmij`: `0.3`, `1.0`, `1e-16`;
+//!   `null` for NaN and infinities), so the JSON lines are byte for byte what
+//!   `serde_json::to_writer` wrote before;
+//! * [`push_display`]: Rust's `{}` form (`0.3`, `1`, `0.0000000000000001`, `NaN`, `inf`),
+//!   what the CSV output has always had, rebuilt from the same shortest digits.
+
+/// `v` as serde_json writes it.
+#[inline]
+pub fn push_json(out: &mut Vec<u8>, v: f64) {
+    if v.is_finite() {
+        out.extend_from_slice(zmij::Buffer::new().format_finite(v).as_bytes());
+    } else {
+        out.extend_from_slice(b"null");
+    }
+}
+
+/// An unsigned integer in decimal.
+#[inline]
+pub fn push_u64(out: &mut Vec<u8>, v: u64) {
+    out.extend_from_slice(itoa::Buffer::new().format(v).as_bytes());
+}
+
+/// `v` as `format!("{v}")` writes it: the shortest round-trip digits in plain decimal
+/// notation, never an exponent.
+pub fn push_display(out: &mut Vec<u8>, v: f64) {
+    if !v.is_finite() {
+        out.extend_from_slice(if v.is_nan() {
+            b"NaN"
+        } else if v > 0.0 {
+            b"inf"
+        } else {
+            b"-inf"
+        });
+        return;
+    }
+    let mut buffer = zmij::Buffer::new();
+    let text = buffer.format_finite(v).as_bytes();
+    let (negative, text) = match text.split_first() {
+        Some((b'-', rest)) => (true, rest),
+        _ => (false, text),
+    };
+    let (mantissa, exponent) = match text.iter().position(|&b| b == b'e' || b == b'E') {
+        Some(i) => (&text[..i], parse_exponent(&text[i + 1..])),
+        None => (text, 0),
+    };
+    // The significant digits (no point) and the point's place after `digits[0]`-start.
+    let mut digits = [0u8; 32];
+    let mut n = 0;
+    let mut point = None;
+    for &b in mantissa {
+        if b == b'.' {
+            point = Some(n as i32);
+        } else if n < digits.len() {
+            digits[n] = b;
+            n += 1;
+        }
+    }
+    let mut point = point.unwrap_or(n as i32) + exponent;
+    let mut digits = &digits[..n];
+    while let Some((b'0', rest)) = digits.split_first() {
+        digits = rest;
+        point -= 1;
+    }
+    while let Some((b'0', rest)) = digits.split_last() {
+        digits = rest;
+    }
+    if negative {
+        out.push(b'-');
+    }
+    if digits.is_empty() {
+        out.push(b'0');
+        return;
+    }
+    let len = digits.len() as i32;
+    if point <= 0 {
+        out.extend_from_slice(b"0.");
+        out.extend(core::iter::repeat_n(b'0', (-point) as usize));
+        out.extend_from_slice(digits);
+    } else if point >= len {
+        out.extend_from_slice(digits);
+        out.extend(core::iter::repeat_n(b'0', (point - len) as usize));
+    } else {
+        out.extend_from_slice(&digits[..point as usize]);
+        out.push(b'.');
+        out.extend_from_slice(&digits[point as usize..]);
+    }
+}
+
+fn parse_exponent(text: &[u8]) -> i32 {
+    let (sign, digits) = match text.split_first() {
+        Some((b'-', rest)) => (-1, rest),
+        Some((b'+', rest)) => (1, rest),
+        _ => (1, text),
+    };
+    sign * digits
+        .iter()
+        .fold(0i32, |e, &d| e * 10 + i32::from(d.wrapping_sub(b'0')))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn display(v: f64) -> String {
+        let mut out = Vec::new();
+        push_display(&mut out, v);
+        String::from_utf8(out).unwrap()
+    }
+
+    fn json(v: f64) -> String {
+        let mut out = Vec::new();
+        push_json(&mut out, v);
+        String::from_utf8(out).unwrap()
+    }
+
+    #[test]
+    fn display_matches_std_on_the_edges() {
+        for v in [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            0.3,
+            1e-16,
+            1.5e-7,
+            123.0,
+            1e15,
+            1e16,
+            1e17,
+            1.2345e20,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            5e-324,
+            -2.5e-300,
+            0.1 + 0.2,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            179.999_999_999_999_97,
+        ] {
+            assert_eq!(display(v), format!("{v}"), "{v:e}");
+            assert_eq!(json(v), serde_json::to_string(&v).unwrap(), "{v:e}");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn display_and_json_match_std_and_serde_json_on_any_bits(bits in any::<u64>()) {
+            let v = f64::from_bits(bits);
+            prop_assert_eq!(display(v), format!("{v}"));
+            prop_assert_eq!(json(v), serde_json::to_string(&v).unwrap());
+            if v.is_finite() {
+                prop_assert_eq!(display(v).parse::<f64>().unwrap().to_bits(), bits);
+            }
+        }
+
+        #[test]
+        fn display_matches_std_on_ordinary_values(v in -1e6f64..1e6, k in -30i32..30) {
+            let v = v * 10f64.powi(k);
+            prop_assert_eq!(display(v), format!("{v}"));
+        }
+    }
+}
