@@ -22,6 +22,7 @@ pub mod float_text;
 pub mod matrix_input;
 mod matrix_scan;
 pub mod points_input;
+mod pose_encode;
 pub mod pose_output;
 pub mod stage;
 pub mod text_file;

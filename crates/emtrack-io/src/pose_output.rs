@@ -211,105 +211,51 @@ const CSV_HEADER: [&str; 29] = [
     "quadrature",
 ];
 
-/// Writes pose records in one format.
+/// Writes pose records in one format, each encoded byte by byte into one reused
+/// buffer (`pose_encode`) and handed to the writer whole.
 pub struct PoseWriter<W: Write> {
     format: OutputFormat,
-    jsonl: Option<W>,
-    csv: Option<csv::Writer<W>>,
+    out: W,
+    line: Vec<u8>,
     header_done: bool,
 }
 
 impl<W: Write> PoseWriter<W> {
     /// A writer of `format` onto `out`.
     pub fn new(out: W, format: OutputFormat) -> Self {
-        match format {
-            OutputFormat::Jsonl => Self {
-                format,
-                jsonl: Some(out),
-                csv: None,
-                header_done: true,
-            },
-            OutputFormat::Csv => Self {
-                format,
-                jsonl: None,
-                csv: Some(csv::WriterBuilder::new().flexible(false).from_writer(out)),
-                header_done: false,
-            },
+        Self {
+            format,
+            out,
+            line: Vec::with_capacity(512),
+            header_done: format == OutputFormat::Jsonl,
         }
+    }
+
+    fn write_header(&mut self) -> std::io::Result<()> {
+        self.header_done = true;
+        self.out.write_all(CSV_HEADER.join(",").as_bytes())?;
+        self.out.write_all(b"\n")
     }
 
     /// Writes one record (not flushed).
     pub fn write(&mut self, record: &PoseRecord) -> std::io::Result<()> {
-        match self.format {
-            OutputFormat::Jsonl => {
-                let out = self.jsonl.as_mut().expect("jsonl writer");
-                serde_json::to_writer(&mut *out, record)?;
-                out.write_all(b"\n")
-            }
-            OutputFormat::Csv => {
-                let w = self.csv.as_mut().expect("csv writer");
-                if !self.header_done {
-                    w.write_record(CSV_HEADER).map_err(csv_io)?;
-                    self.header_done = true;
-                }
-                let opt = |v: Option<String>| v.unwrap_or_default();
-                let mut row: Vec<String> = vec![
-                    opt(record.line.map(|v| v.to_string())),
-                    opt(record.frame.map(|v| v.to_string())),
-                    opt(record.t_s.map(|v| v.to_string())),
-                ];
-                match &record.pose {
-                    Some(p) => {
-                        for v in [p.r_m, p.alpha_deg, p.beta_deg]
-                            .iter()
-                            .chain(&p.position_m)
-                            .chain(&[p.psi_deg, p.theta_deg, p.phi_deg])
-                            .chain(&p.quat_wxyz)
-                            .chain(&[p.residual])
-                        {
-                            row.push(v.to_string());
-                        }
-                    }
-                    None => row.extend(std::iter::repeat_n(String::new(), 14)),
-                }
-                row.push(record.error.clone().unwrap_or_default());
-                let stds = record
-                    .pose
-                    .as_ref()
-                    .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
-                match stds {
-                    Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
-                    None => row.extend(std::iter::repeat_n(String::new(), 6)),
-                }
-                row.push(opt(record.clipped.map(|v| v.to_string())));
-                let p = record.pose.as_ref();
-                row.push(opt(p.and_then(|p| p.distortion).map(|v| v.to_string())));
-                row.push(opt(p.and_then(|p| p.distorted).map(|v| v.to_string())));
-                row.push(record.lock.unwrap_or_default().to_string());
-                row.push(opt(record.quadrature.map(|v| v.to_string())));
-                w.write_record(&row).map_err(csv_io)
-            }
+        if !self.header_done {
+            self.write_header()?;
         }
+        self.line.clear();
+        match self.format {
+            OutputFormat::Jsonl => crate::pose_encode::jsonl(record, &mut self.line),
+            OutputFormat::Csv => crate::pose_encode::csv_row(record, &mut self.line),
+        }
+        self.out.write_all(&self.line)
     }
 
     /// Flushes the underlying writer (a CSV output gets its header even with no record).
     pub fn flush(&mut self) -> std::io::Result<()> {
-        if let (Some(w), false) = (&mut self.csv, self.header_done) {
-            w.write_record(CSV_HEADER).map_err(csv_io)?;
-            self.header_done = true;
+        if !self.header_done {
+            self.write_header()?;
         }
-        match (&mut self.jsonl, &mut self.csv) {
-            (Some(w), _) => w.flush(),
-            (_, Some(w)) => w.flush(),
-            _ => Ok(()),
-        }
-    }
-}
-
-fn csv_io(e: csv::Error) -> std::io::Error {
-    match e.into_kind() {
-        csv::ErrorKind::Io(e) => e,
-        other => std::io::Error::other(format!("{other:?}")),
+        self.out.flush()
     }
 }
 
@@ -358,6 +304,114 @@ mod tests {
         assert!(lines[0].get("error").is_none());
         assert_eq!(lines[1]["error"], "signal matrix is all zeros");
         assert!(lines[1].get("r_m").is_none());
+    }
+
+    /// The CSV row as the `csv` crate wrote it from one `String` per field (the
+    /// encoding before the byte-level one): the reference the new rows must equal.
+    fn csv_reference(record: &PoseRecord) -> String {
+        let opt = |v: Option<String>| v.unwrap_or_default();
+        let mut row: Vec<String> = vec![
+            opt(record.line.map(|v| v.to_string())),
+            opt(record.frame.map(|v| v.to_string())),
+            opt(record.t_s.map(|v| v.to_string())),
+        ];
+        match &record.pose {
+            Some(p) => {
+                for v in [p.r_m, p.alpha_deg, p.beta_deg]
+                    .iter()
+                    .chain(&p.position_m)
+                    .chain(&[p.psi_deg, p.theta_deg, p.phi_deg])
+                    .chain(&p.quat_wxyz)
+                    .chain(&[p.residual])
+                {
+                    row.push(v.to_string());
+                }
+            }
+            None => row.extend(std::iter::repeat_n(String::new(), 14)),
+        }
+        row.push(record.error.clone().unwrap_or_default());
+        let stds = record
+            .pose
+            .as_ref()
+            .and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?)));
+        match stds {
+            Some((p, a)) => row.extend(p.iter().chain(&a).map(|v| v.to_string())),
+            None => row.extend(std::iter::repeat_n(String::new(), 6)),
+        }
+        row.push(opt(record.clipped.map(|v| v.to_string())));
+        let p = record.pose.as_ref();
+        row.push(opt(p.and_then(|p| p.distortion).map(|v| v.to_string())));
+        row.push(opt(p.and_then(|p| p.distorted).map(|v| v.to_string())));
+        row.push(record.lock.unwrap_or_default().to_string());
+        row.push(opt(record.quadrature.map(|v| v.to_string())));
+        let mut w = csv::WriterBuilder::new().from_writer(Vec::new());
+        w.write_record(CSV_HEADER).unwrap();
+        w.write_record(&row).unwrap();
+        String::from_utf8(w.into_inner().unwrap()).unwrap()
+    }
+
+    fn encoded(record: &PoseRecord, format: OutputFormat) -> String {
+        let mut out = Vec::new();
+        let mut w = PoseWriter::new(&mut out, format);
+        w.write(record).unwrap();
+        w.flush().unwrap();
+        drop(w);
+        String::from_utf8(out).unwrap()
+    }
+
+    proptest::proptest! {
+        /// Byte for byte what serde_json and the csv crate wrote before, whatever the
+        /// fields: every optional field present or absent, any f64 (NaN, infinities,
+        /// subnormals), error strings with quotes, commas, line breaks and non-ASCII.
+        #[test]
+        fn encoding_is_byte_identical_to_serde_json_and_csv(
+            bits in proptest::collection::vec(proptest::prelude::any::<u64>(), 24),
+            mask in proptest::prelude::any::<u16>(),
+            error in "[a-z ,\"\n\r\\\\é\t{}]{0,12}",
+            line in proptest::prelude::any::<u64>(),
+            clipped in proptest::prelude::any::<u32>(),
+        ) {
+            let f = |i: usize| f64::from_bits(bits[i]);
+            let on = |k: u16| mask & (1 << k) != 0;
+            let fields = PoseFields {
+                r_m: f(0), alpha_deg: f(1), beta_deg: f(2),
+                position_m: [f(3), f(4), f(5)],
+                psi_deg: f(6), theta_deg: f(7), phi_deg: f(8),
+                quat_wxyz: [f(9), f(10), f(11), f(12)],
+                residual: f(13),
+                position_std_m: on(0).then(|| [f(14), f(15), f(16)]),
+                attitude_std_rad: on(1).then(|| [f(17), f(18), f(19)]),
+                distortion: on(2).then(|| f(20)),
+                distorted: on(3).then(|| on(4)),
+            };
+            let record = PoseRecord {
+                line: on(5).then_some(line),
+                frame: on(6).then_some(line / 3),
+                t_s: on(7).then(|| f(21)),
+                pose: on(8).then_some(fields),
+                error: on(9).then(|| error.clone()),
+                clipped: on(10).then_some(clipped),
+                lock: on(11).then_some(if on(12) { "locked" } else { "searching" }),
+                quadrature: on(13).then(|| f(22)),
+            };
+            let json = serde_json::to_string(&record).unwrap() + "\n";
+            proptest::prop_assert_eq!(encoded(&record, OutputFormat::Jsonl), json);
+            let (csv, reference) = (encoded(&record, OutputFormat::Csv), csv_reference(&record));
+            let fields = |t: &str| -> Vec<String> {
+                csv::Reader::from_reader(t.as_bytes()).records().next().unwrap().unwrap()
+                    .iter().map(str::to_string).collect()
+            };
+            proptest::prop_assert_eq!(&csv[..CSV_HEADER.join(",").len()], CSV_HEADER.join(","));
+            // Field by field: the same text, or (an exact decimal tie between two
+            // shortest representations, see float_text) the same length and value.
+            for (a, b) in fields(&csv).iter().zip(fields(&reference)) {
+                let same_value = a.len() == b.len()
+                    && a.parse::<f64>().ok().map(f64::to_bits) == b.parse::<f64>().ok().map(f64::to_bits)
+                    && a.parse::<f64>().is_ok();
+                proptest::prop_assert!(*a == b || same_value, "{} vs {}", a, b);
+            }
+            proptest::prop_assert_eq!(fields(&csv).len(), 29);
+        }
     }
 
     #[test]

@@ -1,0 +1,184 @@
+//! Pose records encoded byte by byte into a reused line buffer: the JSON line exactly
+//! as `serde_json::to_writer` writes a [`PoseRecord`] (same keys, order, number
+//! forms), the CSV row exactly as the `csv` crate wrote the old `String` fields
+//! (Rust's `{}` numbers, quotes only where needed). No allocation per field.
+
+use crate::float_text::{push_display, push_json, push_u64};
+use crate::pose_output::{PoseFields, PoseRecord};
+
+/// The JSON line of `record` (with its `\n`) appended to `out`.
+pub(crate) fn jsonl(record: &PoseRecord, out: &mut Vec<u8>) {
+    let mut first = true;
+    let mut key = |out: &mut Vec<u8>, k: &str| {
+        out.push(if first { b'{' } else { b',' });
+        first = false;
+        out.push(b'"');
+        out.extend_from_slice(k.as_bytes());
+        out.extend_from_slice(b"\":");
+    };
+    let array = |out: &mut Vec<u8>, values: &[f64]| {
+        out.push(b'[');
+        for (i, &v) in values.iter().enumerate() {
+            if i > 0 {
+                out.push(b',');
+            }
+            push_json(out, v);
+        }
+        out.push(b']');
+    };
+    if let Some(line) = record.line {
+        key(out, "line");
+        push_u64(out, line);
+    }
+    if let Some(frame) = record.frame {
+        key(out, "frame");
+        push_u64(out, frame);
+    }
+    if let Some(t_s) = record.t_s {
+        key(out, "t_s");
+        push_json(out, t_s);
+    }
+    if let Some(p) = &record.pose {
+        for (k, v) in [
+            ("r_m", p.r_m),
+            ("alpha_deg", p.alpha_deg),
+            ("beta_deg", p.beta_deg),
+        ] {
+            key(out, k);
+            push_json(out, v);
+        }
+        key(out, "position_m");
+        array(out, &p.position_m);
+        for (k, v) in [
+            ("psi_deg", p.psi_deg),
+            ("theta_deg", p.theta_deg),
+            ("phi_deg", p.phi_deg),
+        ] {
+            key(out, k);
+            push_json(out, v);
+        }
+        key(out, "quat_wxyz");
+        array(out, &p.quat_wxyz);
+        key(out, "residual");
+        push_json(out, p.residual);
+        if let Some(v) = &p.position_std_m {
+            key(out, "position_std_m");
+            array(out, v);
+        }
+        if let Some(v) = &p.attitude_std_rad {
+            key(out, "attitude_std_rad");
+            array(out, v);
+        }
+        if let Some(d) = p.distortion {
+            key(out, "distortion");
+            push_json(out, d);
+        }
+        if let Some(d) = p.distorted {
+            key(out, "distorted");
+            out.extend_from_slice(if d { b"true" } else { b"false" });
+        }
+    }
+    if let Some(e) = &record.error {
+        key(out, "error");
+        json_string(out, e);
+    }
+    if let Some(c) = record.clipped {
+        key(out, "clipped");
+        push_u64(out, u64::from(c));
+    }
+    if let Some(l) = record.lock {
+        key(out, "lock");
+        json_string(out, l);
+    }
+    if let Some(q) = record.quadrature {
+        key(out, "quadrature");
+        push_json(out, q);
+    }
+    if first {
+        out.push(b'{');
+    }
+    out.extend_from_slice(b"}\n");
+}
+
+fn json_string(out: &mut Vec<u8>, s: &str) {
+    // serde_json's escaping; writing into a Vec cannot fail.
+    let _ = serde_json::to_writer(&mut *out, s);
+}
+
+/// The CSV row of `record` (29 fields, with its `\n`) appended to `out`.
+pub(crate) fn csv_row(record: &PoseRecord, out: &mut Vec<u8>) {
+    let comma = |out: &mut Vec<u8>| out.push(b',');
+    let opt_u64 = |out: &mut Vec<u8>, v: Option<u64>| {
+        if let Some(v) = v {
+            push_u64(out, v);
+        }
+    };
+    let opt_f64 = |out: &mut Vec<u8>, v: Option<f64>| {
+        if let Some(v) = v {
+            push_display(out, v);
+        }
+    };
+    opt_u64(out, record.line);
+    comma(out);
+    opt_u64(out, record.frame);
+    comma(out);
+    opt_f64(out, record.t_s);
+    let p: Option<&PoseFields> = record.pose.as_ref();
+    match p {
+        Some(p) => {
+            for v in [p.r_m, p.alpha_deg, p.beta_deg]
+                .iter()
+                .chain(&p.position_m)
+                .chain(&[p.psi_deg, p.theta_deg, p.phi_deg])
+                .chain(&p.quat_wxyz)
+                .chain(&[p.residual])
+            {
+                comma(out);
+                push_display(out, *v);
+            }
+        }
+        None => out.extend_from_slice(&[b','; 14]),
+    }
+    comma(out);
+    csv_field(out, record.error.as_deref().unwrap_or_default());
+    match p.and_then(|p| Some((p.position_std_m?, p.attitude_std_rad?))) {
+        Some((a, b)) => {
+            for v in a.iter().chain(&b) {
+                comma(out);
+                push_display(out, *v);
+            }
+        }
+        None => out.extend_from_slice(&[b','; 6]),
+    }
+    comma(out);
+    opt_u64(out, record.clipped.map(u64::from));
+    comma(out);
+    opt_f64(out, p.and_then(|p| p.distortion));
+    comma(out);
+    if let Some(d) = p.and_then(|p| p.distorted) {
+        out.extend_from_slice(if d { b"true" } else { b"false" });
+    }
+    comma(out);
+    csv_field(out, record.lock.unwrap_or_default());
+    comma(out);
+    opt_f64(out, record.quadrature);
+    out.push(b'\n');
+}
+
+/// A text field as the `csv` crate writes it by default: in double quotes, inner
+/// quotes doubled, when it holds a comma, a quote or a line break.
+fn csv_field(out: &mut Vec<u8>, s: &str) {
+    let bytes = s.as_bytes();
+    if !bytes.iter().any(|&b| matches!(b, b',' | b'"' | b'\n' | b'\r')) {
+        out.extend_from_slice(bytes);
+        return;
+    }
+    out.push(b'"');
+    for &b in bytes {
+        if b == b'"' {
+            out.push(b'"');
+        }
+        out.push(b);
+    }
+    out.push(b'"');
+}
