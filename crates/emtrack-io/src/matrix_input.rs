@@ -246,6 +246,53 @@ impl<R: BufRead> MatrixReader<R> {
     }
 }
 
+/// Records read in one go by [`MatrixReader::read_batch`]: their input lines and
+/// matrices, side by side (the matrices as one slice, for a batched solve).
+#[derive(Debug, Clone, Default)]
+pub struct MatrixBatch {
+    /// 1-based input line of each record.
+    pub lines: Vec<u64>,
+    /// The signal matrices.
+    pub matrices: Vec<Matrix3<f64>>,
+}
+
+/// Why [`MatrixReader::read_batch`] stopped.
+#[derive(Debug)]
+pub enum BatchEnd {
+    /// The batch is full; more may follow at once.
+    Full,
+    /// The input has nothing more buffered: a live stream's output should be flushed.
+    Drained,
+    /// The end of the input.
+    End,
+    /// A malformed line or a read error, after the records before it.
+    Error(InputError),
+}
+
+impl<R: BufRead + BufferedInput> MatrixReader<R> {
+    /// Clears `batch` and reads up to `max` records into it, stopping early where
+    /// the record-by-record reader would flush (nothing more buffered), at the end,
+    /// or at an error (returned after the records before it).
+    pub fn read_batch(&mut self, batch: &mut MatrixBatch, max: usize) -> BatchEnd {
+        batch.lines.clear();
+        batch.matrices.clear();
+        while batch.matrices.len() < max.max(1) {
+            match self.next() {
+                None => return BatchEnd::End,
+                Some(Err(e)) => return BatchEnd::Error(e),
+                Some(Ok((line, s))) => {
+                    batch.lines.push(line);
+                    batch.matrices.push(s);
+                    if self.buffer_is_empty() {
+                        return BatchEnd::Drained;
+                    }
+                }
+            }
+        }
+        BatchEnd::Full
+    }
+}
+
 /// A `BufRead` that can tell how much it has buffered.
 pub trait BufferedInput {
     /// Bytes already read from the source and not yet consumed.

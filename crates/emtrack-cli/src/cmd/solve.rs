@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use emtrack_core::Tracker;
-use emtrack_io::matrix_input::{BufferedInput, no_records_note};
+use emtrack_io::matrix_input::{BatchEnd, BufferedInput, MatrixBatch, no_records_note};
 use emtrack_io::{MatrixReader, PoseRecord, PoseWriter};
 
 use crate::cli_args::{Format, TrackingArgs};
@@ -69,21 +69,26 @@ pub fn solve_stream<R: BufRead + BufferedInput, W: Write>(
     format: Format,
 ) -> anyhow::Result<()> {
     let mut writer = PoseWriter::new(out, format.into());
+    // Records in batches for the batched closed form; same records, order and flushes.
+    let mut batch = MatrixBatch::default();
     loop {
-        let item = reader.next();
-        let Some(item) = item else { break };
-        match item {
-            Ok((line, s)) => {
-                let record = match tracker.solve(&s) {
-                    Ok(solved) => PoseRecord::solved(&frame.solved(&solved)),
-                    Err(e) => PoseRecord::error(e.to_string()),
-                };
-                writer.write(&record.at_line(line))?;
-                if reader.buffer_is_empty() {
-                    writer.flush()?;
-                }
+        let end = reader.read_batch(&mut batch, 256);
+        let mut written = Ok(());
+        tracker.solve_batch(&batch.matrices, |i, result| {
+            let record = match result {
+                Ok(solved) => PoseRecord::solved(&frame.solved(&solved)),
+                Err(e) => PoseRecord::error(e.to_string()),
+            };
+            if written.is_ok() {
+                written = writer.write(&record.at_line(batch.lines[i]));
             }
-            Err(e) => {
+        });
+        written?;
+        match end {
+            BatchEnd::Full => {}
+            BatchEnd::Drained => writer.flush()?,
+            BatchEnd::End => break,
+            BatchEnd::Error(e) => {
                 writer.flush()?;
                 return Err(e.into());
             }
