@@ -321,11 +321,7 @@ impl Demodulator {
         for t in 0..3 {
             let start = (t * n + m) * channels;
             let window = &frame[start..start + l * channels];
-            let (ci, cq, peak) = if channels == 3 {
-                slot3(window, &self.w_cos, &self.w_sin)
-            } else {
-                slot_n(window, channels, &self.w_cos, &self.w_sin)
-            };
+            let (ci, cq, peak) = crate::lockin::slot(window, channels, &self.w_cos, &self.w_sin);
             if peak >= self.clip_level {
                 clipped += count_clipped(window, channels, self.clip_level);
             }
@@ -358,51 +354,6 @@ impl Demodulator {
             clipped_samples,
         })
     }
-}
-
-#[inline]
-fn slot3<T: Sample>(window: &[T], wc: &[f64], ws: &[f64]) -> ([f64; 3], [f64; 3], f64) {
-    let (chunks, _) = window.as_chunks::<3>();
-    let (mut i0, mut i1, mut i2, mut q0, mut q1, mut q2) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
-    let mut peak = 0.0f64;
-    for ((x, &c), &s) in chunks.iter().zip(wc).zip(ws) {
-        let (a, b, d) = (x[0].to_f64(), x[1].to_f64(), x[2].to_f64());
-        i0 += a * c;
-        i1 += b * c;
-        i2 += d * c;
-        q0 += a * s;
-        q1 += b * s;
-        q2 += d * s;
-        let p = libm::fabs(a).max(libm::fabs(b)).max(libm::fabs(d));
-        if p > peak {
-            peak = p;
-        }
-    }
-    ([i0, i1, i2], [q0, q1, q2], peak)
-}
-
-#[inline]
-fn slot_n<T: Sample>(
-    window: &[T],
-    channels: usize,
-    wc: &[f64],
-    ws: &[f64],
-) -> ([f64; 3], [f64; 3], f64) {
-    let mut i = [0.0; 3];
-    let mut q = [0.0; 3];
-    let mut peak = 0.0f64;
-    for ((x, &c), &s) in window.chunks_exact(channels).zip(wc).zip(ws) {
-        for r in 0..3 {
-            let v = x[r].to_f64();
-            i[r] += v * c;
-            q[r] += v * s;
-            let a = libm::fabs(v);
-            if a > peak {
-                peak = a;
-            }
-        }
-    }
-    (i, q, peak)
 }
 
 fn count_clipped<T: Sample>(window: &[T], channels: usize, level: f64) -> u32 {

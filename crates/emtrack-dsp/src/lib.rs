@@ -41,6 +41,7 @@ extern crate alloc;
 pub mod demod;
 pub mod excite;
 pub mod framing;
+mod lockin;
 pub mod phase;
 pub mod plant;
 pub mod sync;
