@@ -5,7 +5,7 @@ use std::hint::black_box;
 use std::io::Write;
 use std::time::Instant;
 
-use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, nalgebra::Matrix3};
+use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, closed_form_batch, nalgebra::Matrix3};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
@@ -16,7 +16,9 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// thread. `cargo bench` runs the criterion benchmarks of the same paths.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print {"closed_form_ns": …, "refined_ns": …, "demod_msamples_per_s": …} only.
+    /// Print {"closed_form_ns": …, "refined_ns": …, "demod_msamples_per_s": …,
+    /// "closed_form_batch_ns": …, "solve_closed_form_poses_per_s": …,
+    /// "solve_refined_poses_per_s": …, "solve_closed_form_csv_poses_per_s": …} only.
     #[arg(long)]
     pub json: bool,
     /// Batches to take the median over, 1 to 10000.
@@ -29,6 +31,62 @@ struct Figures {
     closed_form_ns: f64,
     refined_ns: f64,
     demod_msamples_per_s: f64,
+    /// Per pose, the batched closed form (`closed_form_batch`) over the same matrices.
+    closed_form_batch_ns: f64,
+    /// `solve --method closed-form` end to end (reader, solver, JSONL writer) on an
+    /// in-memory file of SOLVE_RECORDS matrices.
+    solve_closed_form_poses_per_s: f64,
+    /// The same with the default refined method.
+    solve_refined_poses_per_s: f64,
+    /// `solve --method closed-form --format csv`, for the CSV/JSONL ratio.
+    solve_closed_form_csv_poses_per_s: f64,
+    // `characterized_ns` (issue 13, the characterized model) and `latency_us` (a
+    // later issue) belong here.
+}
+
+/// Records of the in-memory file of the end-to-end `solve` figures.
+const SOLVE_RECORDS: usize = 100_000;
+
+/// The end-to-end `solve` throughput, poses per second: the median over `reps` runs
+/// of `solve_stream` over `input` (a JSONL matrix file in memory) into memory.
+fn solve_poses_per_s(
+    input: &[u8],
+    method: emtrack_core::Method,
+    format: crate::cli_args::Format,
+    reps: usize,
+) -> anyhow::Result<f64> {
+    let mut out: Vec<u8> = Vec::with_capacity(input.len() * 3);
+    let mut samples = Vec::new();
+    for _ in 0..reps.max(1) {
+        out.clear();
+        let tracker = emtrack_core::Tracker::new(
+            GainMatrix::paper_simulation(),
+            emtrack_core::HemisphereMode::default(),
+        )
+        .with_method(method);
+        let reader = emtrack_io::MatrixReader::new(std::io::Cursor::new(input), "<bench>");
+        let start = Instant::now();
+        crate::cmd::solve::solve_stream(reader, tracker, Default::default(), &mut out, format)?;
+        samples.push(SOLVE_RECORDS as f64 / start.elapsed().as_secs_f64());
+        black_box(&out);
+    }
+    samples.sort_by(f64::total_cmp);
+    Ok(samples[samples.len() / 2])
+}
+
+/// A JSONL matrix file as `simulate --format jsonl` writes it: SOLVE_RECORDS noisy
+/// matrices along the demo trajectory.
+fn solve_input() -> anyhow::Result<Vec<u8>> {
+    let gains = GainMatrix::paper_simulation();
+    let mut rng = StdRng::seed_from_u64(11);
+    let mut text = Vec::new();
+    for pose in demo_trajectory(SOLVE_RECORDS) {
+        let s = simulate(&gains, &pose, Noise::Relative(1e-3), &mut rng);
+        let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|t| s[(r, t)]));
+        serde_json::to_writer(&mut text, &serde_json::json!({ "s": rows }))?;
+        text.push(b'\n');
+    }
+    Ok(text)
 }
 
 /// Median nanoseconds per call of `f` over `batches` batches of `inputs.len() × reps` calls.
@@ -133,11 +191,29 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let refined_ns = median_ns(&inputs, args.batches, |s| {
         black_box(refine.solve(s, &gains, &Hemisphere::PLUS_X).ok());
     });
+    let closed_form_batch_ns = median_ns(&inputs[..1], args.batches, |_| {
+        for r in closed_form_batch(&inputs, &gains, &Hemisphere::PLUS_X) {
+            black_box(r.ok());
+        }
+    }) / inputs.len() as f64;
     let demod_msamples_per_s = demod_msamples_per_s(args.batches);
+    let input = solve_input()?;
+    let reps = args.batches.clamp(1, 5);
+    use crate::cli_args::Format;
+    use emtrack_core::Method;
+    let solve_closed_form_poses_per_s =
+        solve_poses_per_s(&input, Method::ClosedForm, Format::Jsonl, reps)?;
+    let solve_refined_poses_per_s = solve_poses_per_s(&input, Method::Refined, Format::Jsonl, reps)?;
+    let solve_closed_form_csv_poses_per_s =
+        solve_poses_per_s(&input, Method::ClosedForm, Format::Csv, reps)?;
     let figures = Figures {
         closed_form_ns,
         refined_ns,
         demod_msamples_per_s,
+        closed_form_batch_ns,
+        solve_closed_form_poses_per_s,
+        solve_refined_poses_per_s,
+        solve_closed_form_csv_poses_per_s,
     };
     let mut out = std::io::stdout().lock();
     if args.json {
@@ -164,6 +240,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             out,
             "    = {:.0} three-axis sensors sampled at 100 kHz on one core",
             demod_msamples_per_s * 1e6 / 3e5
+        )?;
+        writeln!(
+            out,
+            "  closed form, batched, per pose:             {closed_form_batch_ns:.1} ns  (target ≤ 30 ns)"
+        )?;
+        writeln!(
+            out,
+            "  solve end to end ({SOLVE_RECORDS} in-memory JSONL matrices): closed form {:.0} k poses/s (target ≥ 2000), refined {:.0} k poses/s (target ≥ 700), closed form to CSV {:.0} k poses/s",
+            solve_closed_form_poses_per_s / 1e3,
+            solve_refined_poses_per_s / 1e3,
+            solve_closed_form_csv_poses_per_s / 1e3
         )?;
     }
     Ok(())

@@ -384,9 +384,19 @@ fn bench_json_has_the_closed_form_figure() {
     let o = run(&["bench", "--json", "--batches", "3"], "");
     assert!(o.status.success());
     let v: Value = serde_json::from_str(stdout(&o).trim()).unwrap();
-    for key in ["closed_form_ns", "refined_ns"] {
+    for key in ["closed_form_ns", "refined_ns", "closed_form_batch_ns"] {
         let ns = v[key].as_f64().unwrap();
         assert!(ns > 0.0 && ns < 1e6, "{key}: {ns}");
+    }
+    // End to end through the solve reader and writer: at least 10 k poses/s even in a
+    // debug build.
+    for key in [
+        "solve_closed_form_poses_per_s",
+        "solve_refined_poses_per_s",
+        "solve_closed_form_csv_poses_per_s",
+    ] {
+        let rate = v[key].as_f64().unwrap();
+        assert!(rate > 1e3 && rate < 1e9, "{key}: {rate}");
     }
 }
 
