@@ -388,7 +388,7 @@ fn bench_json_has_the_closed_form_figure() {
         let ns = v[key].as_f64().unwrap();
         assert!(ns > 0.0 && ns < 1e6, "{key}: {ns}");
     }
-    // End to end through the solve reader and writer: at least 10 k poses/s even in a
+    // End to end through the solve reader and writer: at least 1 k poses/s even in a
     // debug build.
     for key in [
         "solve_closed_form_poses_per_s",

@@ -3,9 +3,8 @@
 //! SSE2 registers in the default x86-64 build).
 //!
 //! Every lane runs the scalar algorithm of [`ClosedForm::solve`] operation for
-//! operation (same products in the same order, no fused multiply-add), the cube root
-//! of the distance excepted (a vector one, within an ulp), so a batch gives the
-//! scalar poses to rounding (the tests hold it to 1e-12). Branches become masks: the Halley polish and the
+//! operation (same products in the same order, no fused multiply-add), so a batch
+//! gives the scalar poses bit for bit in practice (the tests hold it to 1e-12). Branches become masks: the Halley polish and the
 //! Newton–Schulz projection iterate until every lane has converged, a converged lane
 //! is frozen; a lane that fails a check keeps its first error (in the scalar order)
 //! and never disturbs the others — its data is replaced by a benign matrix before the
@@ -233,10 +232,6 @@ impl ClosedForm {
         let p_raw: M = mul(&f, &m_inv).map(|v| v * neg_r3);
         let (rotation, settled) = newton_schulz(&p_raw);
 
-        // R = (R_scaled³/scale)^(1/3): the vector cube root (SLEEF's, within 1 ulp of
-        // libm's correctly rounded one, and a fifth of the scalar cost per record).
-        let scale_v = V::new(scale);
-        let distance = (r3 / scale_v).cbrt().to_array();
         let r3 = r3.to_array();
         let u = u.map(|c| c.to_array());
         let p_raw = p_raw.map(|v| v.to_array());
@@ -257,8 +252,11 @@ impl ClosedForm {
             };
             let (r3, scale) = (r3[lane], scale[lane]);
             let ratio = r3 / scale;
+            // libm's correctly rounded cube root, lane by lane: a vector one (wide's,
+            // within an ulp) would be cheaper but change the last digit of a position
+            // now and then, and `solve` output is to stay byte for byte what it was.
             let distance_m = if ratio.is_finite() {
-                distance[lane]
+                libm::cbrt(ratio)
             } else {
                 libm::cbrt(r3) / libm::cbrt(scale)
             };
