@@ -4,8 +4,7 @@
 use criterion::{Criterion, criterion_group, criterion_main};
 use emtrack_core::{
     EulerAngles, GainMatrix, Hemisphere, Pose, Refine, SphericalPosition, closed_form,
-    closed_form_batch,
-    nalgebra::Matrix3, signal_matrix,
+    closed_form_batch, nalgebra::Matrix3, signal_matrix,
 };
 use std::hint::black_box;
 

@@ -49,7 +49,14 @@ mod tests {
             }
             x *= 1.37;
         }
-        for v in [0.0, -0.0, f64::MIN_POSITIVE, 5e-324, f64::MAX, f64::INFINITY] {
+        for v in [
+            0.0,
+            -0.0,
+            f64::MIN_POSITIVE,
+            5e-324,
+            f64::MAX,
+            f64::INFINITY,
+        ] {
             assert_eq!(sqrt(v).to_bits(), libm::sqrt(v).to_bits(), "{v:e}");
         }
         assert!(sqrt(-1.0).is_nan() && sqrt(f64::NAN).is_nan());

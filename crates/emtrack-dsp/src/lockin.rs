@@ -92,7 +92,12 @@ mod tests {
     use proptest::prelude::*;
 
     /// The sequential sums, as the demodulator computed them before.
-    fn reference(window: &[f32], channels: usize, wc: &[f64], ws: &[f64]) -> ([f64; 3], [f64; 3], f64) {
+    fn reference(
+        window: &[f32],
+        channels: usize,
+        wc: &[f64],
+        ws: &[f64],
+    ) -> ([f64; 3], [f64; 3], f64) {
         let mut i = [0.0; 3];
         let mut q = [0.0; 3];
         let mut peak = 0.0f64;

@@ -16,9 +16,9 @@
 pub mod args;
 pub mod calibration;
 pub mod coils;
+pub mod float_text;
 pub mod hardware_file;
 pub mod lines;
-pub mod float_text;
 pub mod matrix_input;
 mod matrix_scan;
 pub mod points_input;

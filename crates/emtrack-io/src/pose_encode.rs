@@ -169,7 +169,10 @@ pub(crate) fn csv_row(record: &PoseRecord, out: &mut Vec<u8>) {
 /// quotes doubled, when it holds a comma, a quote or a line break.
 fn csv_field(out: &mut Vec<u8>, s: &str) {
     let bytes = s.as_bytes();
-    if !bytes.iter().any(|&b| matches!(b, b',' | b'"' | b'\n' | b'\r')) {
+    if !bytes
+        .iter()
+        .any(|&b| matches!(b, b',' | b'"' | b'\n' | b'\r'))
+    {
         out.extend_from_slice(bytes);
         return;
     }

@@ -5,7 +5,9 @@ use std::hint::black_box;
 use std::io::Write;
 use std::time::Instant;
 
-use emtrack_core::{GainMatrix, Hemisphere, Refine, closed_form, closed_form_batch, nalgebra::Matrix3};
+use emtrack_core::{
+    GainMatrix, Hemisphere, Refine, closed_form, closed_form_batch, nalgebra::Matrix3,
+};
 use rand::{SeedableRng, rngs::StdRng};
 use serde::Serialize;
 
@@ -203,7 +205,8 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     use emtrack_core::Method;
     let solve_closed_form_poses_per_s =
         solve_poses_per_s(&input, Method::ClosedForm, Format::Jsonl, reps)?;
-    let solve_refined_poses_per_s = solve_poses_per_s(&input, Method::Refined, Format::Jsonl, reps)?;
+    let solve_refined_poses_per_s =
+        solve_poses_per_s(&input, Method::Refined, Format::Jsonl, reps)?;
     let solve_closed_form_csv_poses_per_s =
         solve_poses_per_s(&input, Method::ClosedForm, Format::Csv, reps)?;
     let figures = Figures {

@@ -16,8 +16,8 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use wide::f64x4;
 
 use super::closed_form::{POINTING_TOLERANCE, RANK_TOLERANCE, power_of_two_scale};
-use crate::{ClosedForm, EigenvalueChoice, GainMatrix, Hemisphere, Pose, SolveError};
 use crate::solver::nearest_rotation;
+use crate::{ClosedForm, EigenvalueChoice, GainMatrix, Hemisphere, Pose, SolveError};
 
 /// Records solved side by side.
 pub const LANES: usize = 4;
@@ -82,7 +82,13 @@ fn determinant(m: &M) -> V {
 #[inline(always)]
 fn off_identity_norm_squared(g: &M) -> V {
     let one = V::splat(1.0);
-    let e = |k: usize| if k % 4 == 0 { g[k] - one } else { g[k] };
+    let e = |k: usize| {
+        if k.is_multiple_of(4) {
+            g[k] - one
+        } else {
+            g[k]
+        }
+    };
     let col = |c: usize| {
         let (a, b, d) = (e(c), e(3 + c), e(6 + c));
         a * a + b * b + d * d
@@ -138,11 +144,9 @@ impl ClosedForm {
         inputs: &'a [Matrix3<f64>],
         gains: &'a GainMatrix,
     ) -> impl Iterator<Item = Result<Unsigned, SolveError>> + 'a {
-        inputs.chunks(LANES).flat_map(move |chunk| {
-            self.solve_chunk(chunk, gains)
-                .into_iter()
-                .take(chunk.len())
-        })
+        inputs
+            .chunks(LANES)
+            .flat_map(move |chunk| self.solve_chunk(chunk, gains).into_iter().take(chunk.len()))
     }
 
     /// Up to [`LANES`] records; the results of the missing lanes are meaningless.
@@ -211,11 +215,19 @@ impl ClosedForm {
         let pick0 = n0.simd_ge(n1) & n0.simd_ge(n2);
         let pick1 = !pick0 & n1.simd_ge(n2);
         let pick = |r0: V, r1: V, r2: V| pick0.select(r0, pick1.select(r1, r2));
-        let best = [pick(c00, c01, c02), pick(c01, c11, c12), pick(c02, c12, c22)];
+        let best = [
+            pick(c00, c01, c02),
+            pick(c01, c11, c12),
+            pick(c02, c12, c22),
+        ];
         let best_norm = pick(n0, n1, n2).sqrt();
-        let no_pointing = best_norm.is_nan()
-            | best_norm.simd_le(V::splat(POINTING_TOLERANCE) * lambda * lambda);
-        let u = [best[0] / best_norm, best[1] / best_norm, best[2] / best_norm];
+        let no_pointing =
+            best_norm.is_nan() | best_norm.simd_le(V::splat(POINTING_TOLERANCE) * lambda * lambda);
+        let u = [
+            best[0] / best_norm,
+            best[1] / best_norm,
+            best[2] / best_norm,
+        ];
         let (not_dipole, no_pointing) = (bits(not_dipole), bits(no_pointing));
         for (lane, slot) in error.iter_mut().enumerate() {
             if slot.is_none() && (not_dipole | no_pointing) & (1 << lane) != 0 {
@@ -225,7 +237,11 @@ impl ClosedForm {
 
         // Eq. 14–16: P = −R³ F (3I − (6/w) Y)/2, then the nearest rotation.
         let m_inv: M = core::array::from_fn(|k| {
-            let diagonal = if k % 4 == 0 { V::splat(3.0) } else { V::splat(0.0) };
+            let diagonal = if k.is_multiple_of(4) {
+                V::splat(3.0)
+            } else {
+                V::splat(0.0)
+            };
             (diagonal - y[k] * r6) * V::splat(0.5)
         });
         let neg_r3 = -r3;
@@ -241,9 +257,7 @@ impl ClosedForm {
                 return Err(e);
             }
             let sensor_from_transmitter = if settled & (1 << lane) != 0 {
-                Rotation3::from_matrix_unchecked(Matrix3::from_fn(|r, c| {
-                    rotation[3 * r + c][lane]
-                }))
+                Rotation3::from_matrix_unchecked(Matrix3::from_fn(|r, c| rotation[3 * r + c][lane]))
             } else {
                 let p = Matrix3::from_fn(|r, c| p_raw[3 * r + c][lane]);
                 nearest_rotation(&p).ok_or(SolveError::ImproperRotation {
@@ -345,7 +359,13 @@ fn newton_schulz(m: &M) -> (M, u32) {
     let half = V::splat(0.5);
     for _ in 0..16 {
         let err2 = off_identity_norm_squared(&g);
-        let e: M = core::array::from_fn(|k| if k % 4 == 0 { g[k] - V::splat(1.0) } else { g[k] });
+        let e: M = core::array::from_fn(|k| {
+            if k.is_multiple_of(4) {
+                g[k] - V::splat(1.0)
+            } else {
+                g[k]
+            }
+        });
         let xe = mul(&x, &e);
         let next: M = core::array::from_fn(|k| x[k] - xe[k] * half);
         x = core::array::from_fn(|k| active.select(next[k], x[k]));

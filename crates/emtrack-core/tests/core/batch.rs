@@ -51,7 +51,10 @@ fn batch_equals_scalar_on_a_dense_grid_with_the_awkward_angles() {
                 (179.0, 0.0, 180.0),
             ] {
                 for r in [0.05, 0.3, 1.5] {
-                    inputs.push(signal_matrix(&gains, &pose(r, alpha, beta, yaw, pitch, roll)));
+                    inputs.push(signal_matrix(
+                        &gains,
+                        &pose(r, alpha, beta, yaw, pitch, roll),
+                    ));
                 }
             }
         }
@@ -100,7 +103,11 @@ fn hostile_lanes_do_not_poison_their_neighbours() {
     assert_eq!(batch[1], Err(SolveError::NonFinite { row: 1, col: 2 }));
     assert_eq!(batch[3], Err(SolveError::ZeroSignal));
     assert!(batch[0].is_ok() && batch[2].is_ok() && batch[5].is_ok() && batch[12].is_ok());
-    assert!(closed_form_batch(&[], &gains, &Hemisphere::PLUS_X).next().is_none());
+    assert!(
+        closed_form_batch(&[], &gains, &Hemisphere::PLUS_X)
+            .next()
+            .is_none()
+    );
 }
 
 proptest! {
