@@ -166,16 +166,23 @@ pub fn is_header(content: &str) -> bool {
 /// empty field between commas is an error.
 pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {
     let trimmed = line.trim();
+    let fast = if trimmed.starts_with('{') {
+        crate::matrix_scan::json_record(trimmed)
+    } else {
+        crate::matrix_scan::text_record(trimmed)
+    };
+    match fast {
+        Some(v) => Ok(Some(Matrix3::from_row_slice(&v))),
+        None => parse_line_general(trimmed),
+    }
+}
+
+/// [`parse_line`] without the byte-level fast paths (which must agree with it).
+fn parse_line_general(trimmed: &str) -> Result<Option<Matrix3<f64>>, LineError> {
     if trimmed.starts_with('{') {
-        if let Some(v) = crate::matrix_scan::json_record(trimmed) {
-            return Ok(Some(Matrix3::from_row_slice(&v)));
-        }
         let rec: JsonRecord =
             serde_json::from_str(trimmed).map_err(|e| LineError::Json(e.to_string()))?;
         return Ok(Some(Matrix3::from_fn(|r, t| rec.s[r][t])));
-    }
-    if let Some(v) = crate::matrix_scan::text_record(trimmed) {
-        return Ok(Some(Matrix3::from_row_slice(&v)));
     }
     let content = content(trimmed);
     if content.is_empty() {
@@ -424,6 +431,52 @@ mod tests {
         assert!(r.next().unwrap().is_ok());
         let err = r.next().unwrap().unwrap_err();
         assert!(err.to_string().starts_with("bin: line 2:"), "{err}");
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Lines made of the pieces records are made of (numbers of every syntax,
+        /// blanks, commas, comments, JSON punctuation, non-ASCII): the fast paths never
+        /// change what a line means, nor the error it gets, and nothing panics.
+        #[test]
+        fn fast_paths_agree_with_the_general_parser(
+            pieces in prop::collection::vec(prop::sample::select(vec![
+                "1", "-2.5", "3e-7", "+4", "0.30000000000000004", "1e400", "nan", "inf",
+                ".5", "5.", "-0", "09", "x", " ", "  ", "\t", ",", ", ", "#", "{", "}",
+                "[", "]", "\"s\"", ":", "\u{a0}", "é", "\r",
+            ]), 0..40),
+            json in any::<bool>(),
+        ) {
+            let mut line: String = pieces.concat();
+            if json {
+                line = format!("{{\"s\": [[{line}]]}}");
+            }
+            let trimmed = line.trim();
+            prop_assert_eq!(parse_line(&line), parse_line_general(trimmed));
+        }
+
+        /// Nine random finite values in both record forms, as emtrack writes them.
+        #[test]
+        fn fast_paths_read_back_the_written_values_exactly(
+            bits in prop::collection::vec(any::<u64>(), 9),
+            commas in any::<bool>(),
+        ) {
+            let v: Vec<f64> = bits.iter().map(|&b| f64::from_bits(b)).filter(|x| x.is_finite()).collect();
+            prop_assume!(v.len() == 9);
+            let sep = if commas { "," } else { " " };
+            let text = v.iter().map(|x| x.to_string()).collect::<Vec<_>>().join(sep);
+            let rows: [[f64; 3]; 3] = std::array::from_fn(|r| std::array::from_fn(|t| v[3 * r + t]));
+            let json = serde_json::json!({ "s": rows }).to_string();
+            let m = Matrix3::from_row_slice(&v);
+            prop_assert_eq!(parse_line(&text).unwrap().unwrap(), m);
+            prop_assert_eq!(parse_line(&json).unwrap().unwrap(), m);
+            prop_assert_eq!(parse_line_general(&json).unwrap().unwrap(), m);
+        }
     }
 }
 
