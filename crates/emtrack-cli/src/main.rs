@@ -17,9 +17,6 @@ mod igtl_args;
 mod output;
 mod streaming;
 
-/// The coil file's polynomial correction (moved to `emtrack-stream`).
-use emtrack_stream::correction;
-
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
 ///
 /// Without a command, runs the built-in demo.

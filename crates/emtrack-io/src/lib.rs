@@ -16,10 +16,13 @@
 pub mod args;
 pub mod calibration;
 pub mod coils;
+pub mod float_text;
 pub mod hardware_file;
 pub mod lines;
 pub mod matrix_input;
+mod matrix_scan;
 pub mod points_input;
+mod pose_encode;
 pub mod pose_input;
 pub mod pose_output;
 pub mod pose_units;

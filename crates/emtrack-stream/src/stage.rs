@@ -223,6 +223,28 @@ impl TrackingStage {
         }
     }
 
+    /// Tracks sensor `k` through a batch of its signal matrices (the batched closed
+    /// form, [`emtrack_core::Tracker::solve_batch`]): the same poses, in the same
+    /// order, as [`Self::solve`] on each in turn.
+    pub fn solve_batch(
+        &mut self,
+        k: usize,
+        s: &[Matrix3<f64>],
+        mut emit: impl FnMut(usize, SensorPose),
+    ) {
+        let sensor = &mut self.sensors[k];
+        let (name, frame_out) = (&sensor.name, &sensor.spec.frame_out);
+        sensor.spec.tracker.solve_batch(s, |i, solved| {
+            emit(
+                i,
+                SensorPose {
+                    sensor: name.clone(),
+                    solved: solved.map(|solved| frame_out.solved(&solved)),
+                },
+            )
+        });
+    }
+
     /// Tracks every sensor, `s[k]` being sensor `k`'s signal matrix (`s` has one
     /// matrix per sensor).
     pub fn solve_all(&mut self, s: &[Matrix3<f64>]) -> Vec<SensorPose> {

@@ -29,10 +29,10 @@ pub struct ClosedForm {
 }
 
 /// Below this `|det(F)|·R⁹/2` (1 for a dipole field) the matrix counts as rank-deficient.
-const RANK_TOLERANCE: f64 = 1e-6;
+pub(super) const RANK_TOLERANCE: f64 = 1e-6;
 /// Below this largest-cofactor-row norm, relative to `λ²` (`9/(16√3) ≈ 0.32` for a dipole
 /// field), `Y` has no distinct largest eigenvalue.
-const POINTING_TOLERANCE: f64 = 1e-9;
+pub(super) const POINTING_TOLERANCE: f64 = 1e-9;
 
 /// Solve `s` with the default options ([`ClosedForm::default`]).
 pub fn closed_form(
@@ -123,7 +123,7 @@ impl ClosedForm {
         let y = gram(&f);
         let w = y.trace();
         let r6 = 6.0 / w; // R⁶ in scaled units
-        let r3 = libm::sqrt(r6);
+        let r3 = crate::math::sqrt(r6);
 
         // det F = −det P · det M / R⁹ = 2/R⁹ for a dipole field (det M = −2).
         let normalized_det = f.determinant() * r3 * r3 * r3 / 2.0;
@@ -156,7 +156,7 @@ impl ClosedForm {
         } else {
             2
         };
-        let best_norm = libm::sqrt(norms[best]);
+        let best_norm = crate::math::sqrt(norms[best]);
         if best_norm.is_nan() || best_norm <= POINTING_TOLERANCE * lambda * lambda {
             return Err(SolveError::NotADipoleField);
         }
@@ -185,7 +185,7 @@ impl ClosedForm {
 /// `(2^k, 2^−k)` with `2^k ≤ x < 2^(k+1)`, for finite `x > 0`; subnormal `x` gets
 /// `k = −1022` and a larger factor below 1 is not needed (w ≥ 1 is not required then).
 #[inline]
-fn power_of_two_scale(x: f64) -> (f64, f64) {
+pub(super) fn power_of_two_scale(x: f64) -> (f64, f64) {
     let exponent = ((x.to_bits() >> 52) & 0x7ff) as i64; // biased; 0 for subnormals
     let k = exponent.max(1) - 1023; // in [−1022, 1023]
     let pow2 = |e: i64| f64::from_bits(((e + 1023) as u64) << 52);
