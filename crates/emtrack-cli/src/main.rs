@@ -15,11 +15,7 @@ mod cli_args;
 mod cmd;
 mod igtl_args;
 mod output;
-mod sim;
 mod streaming;
-
-/// The coil file's polynomial correction (moved to `emtrack-stream`).
-use emtrack_stream::correction;
 
 /// emtrack: an open six-degree-of-freedom electromagnetic tracker.
 ///

@@ -53,6 +53,7 @@ pub mod gains;
 pub mod hardware;
 pub mod hemisphere;
 pub mod lab_frame;
+pub mod math;
 pub mod model;
 pub mod pivot_motion;
 pub mod pose;
@@ -74,7 +75,8 @@ pub use model::{coupling_matrix, location_matrix, relative_residual, signal_matr
 pub use pivot_motion::{PivotMotion, PivotPoses, pivot_trajectory};
 pub use pose::{EulerAngles, Pose, SphericalPosition};
 pub use solver::{
-    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, nearest_rotation,
+    ClosedForm, CramerRao, EigenvalueChoice, Refine, Refined, closed_form, closed_form_batch,
+    nearest_rotation,
 };
 pub use status::{Reading, SensorStatus, StatusRules, classify};
 pub use tool::{SensorSample, Tool, ToolTransform, TransformKind, frame_transforms};

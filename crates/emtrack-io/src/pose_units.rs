@@ -3,10 +3,8 @@
 //! `r_mm`, `position_x_mm`, …, `position_std_x_mm`, …) and its values multiplied by
 //! 1000. Angles, quaternions, the residual and the distortion have no unit to change.
 
-use serde::Serialize;
-
 use crate::PoseWriter;
-use crate::pose_output::{CSV_HEADER, PoseFields, PoseRecord, ToolFields};
+use crate::pose_output::CSV_HEADER;
 
 /// The unit of lengths in pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -32,121 +30,6 @@ impl LengthUnit {
         match self {
             Self::Metres => "m",
             Self::Millimetres => "mm",
-        }
-    }
-}
-
-/// [`PoseFields`] with lengths in millimetres.
-#[derive(Serialize)]
-struct FieldsMm {
-    r_mm: f64,
-    alpha_deg: f64,
-    beta_deg: f64,
-    position_mm: [f64; 3],
-    psi_deg: f64,
-    theta_deg: f64,
-    phi_deg: f64,
-    quat_wxyz: [f64; 4],
-    residual: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    position_std_mm: Option<[f64; 3]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    attitude_std_rad: Option<[f64; 3]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    distortion: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    distorted: Option<bool>,
-}
-
-/// [`ToolFields`] with lengths in millimetres.
-#[derive(Serialize)]
-struct ToolFieldsMm {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    tip_position_mm: Option<[f64; 3]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    to_reference_position_mm: Option<[f64; 3]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    to_reference_quat_wxyz: Option<[f64; 4]>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    tip_to_reference_position_mm: Option<[f64; 3]>,
-}
-
-impl From<&ToolFields> for ToolFieldsMm {
-    fn from(t: &ToolFields) -> Self {
-        Self {
-            tip_position_mm: t.tip_position_m.map(mm),
-            to_reference_position_mm: t.to_reference_position_m.map(mm),
-            to_reference_quat_wxyz: t.to_reference_quat_wxyz,
-            tip_to_reference_position_mm: t.tip_to_reference_position_m.map(mm),
-        }
-    }
-}
-
-fn mm(v: [f64; 3]) -> [f64; 3] {
-    v.map(|x| x * 1000.0)
-}
-
-impl From<&PoseFields> for FieldsMm {
-    fn from(p: &PoseFields) -> Self {
-        Self {
-            r_mm: p.r_m * 1000.0,
-            alpha_deg: p.alpha_deg,
-            beta_deg: p.beta_deg,
-            position_mm: mm(p.position_m),
-            psi_deg: p.psi_deg,
-            theta_deg: p.theta_deg,
-            phi_deg: p.phi_deg,
-            quat_wxyz: p.quat_wxyz,
-            residual: p.residual,
-            position_std_mm: p.position_std_m.map(mm),
-            attitude_std_rad: p.attitude_std_rad,
-            distortion: p.distortion,
-            distorted: p.distorted,
-        }
-    }
-}
-
-/// A [`PoseRecord`] serialized with millimetres, keys in the same order.
-#[derive(Serialize)]
-pub(crate) struct RecordMm<'a> {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    line: Option<u64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    frame: Option<u64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    t_s: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    sensor: Option<&'a str>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    status: Option<&'static str>,
-    #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    pose: Option<FieldsMm>,
-    #[serde(flatten, skip_serializing_if = "Option::is_none")]
-    tool: Option<ToolFieldsMm>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    error: Option<&'a str>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    clipped: Option<u32>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    lock: Option<&'static str>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    quadrature: Option<f64>,
-}
-
-impl<'a> From<&'a PoseRecord> for RecordMm<'a> {
-    fn from(r: &'a PoseRecord) -> Self {
-        Self {
-            line: r.line,
-            frame: r.frame,
-            t_s: r.t_s,
-            sensor: r.sensor.as_deref(),
-            status: r.status,
-            pose: r.pose.as_ref().map(FieldsMm::from),
-            tool: (!r.tool.is_empty()).then(|| ToolFieldsMm::from(&r.tool)),
-            error: r.error.as_deref(),
-            clipped: r.clipped,
-            lock: r.lock,
-            quadrature: r.quadrature,
         }
     }
 }
@@ -196,7 +79,7 @@ fn csv_header(metres: &[&'static str], unit: LengthUnit) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::OutputFormat;
+    use crate::{OutputFormat, PoseRecord};
     use emtrack_core::{EulerAngles, Pose, SphericalPosition};
 
     fn record() -> PoseRecord {

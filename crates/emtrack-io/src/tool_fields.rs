@@ -3,8 +3,6 @@
 
 use serde::Serialize;
 
-use crate::pose_output::PoseRecord;
-
 /// What a tracker configuration adds to a sensor's record (docs/reference.md §4.2):
 /// each present only where it applies and is known.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
@@ -30,39 +28,6 @@ impl ToolFields {
     pub fn is_empty(&self) -> bool {
         *self == Self::default()
     }
-}
-
-/// The CSV cells of the named-sensor columns (see
-/// [`crate::PoseWriter::with_sensor_column`]), lengths times `per_m`.
-pub(crate) fn csv_cells(record: &PoseRecord, per_m: f64) -> Vec<String> {
-    let cells = |v: Option<&[f64]>, n: usize, scale: f64| -> Vec<String> {
-        match v {
-            Some(v) => v.iter().map(|x| (x * scale).to_string()).collect(),
-            None => vec![String::new(); n],
-        }
-    };
-    let t = &record.tool;
-    let mut row = vec![
-        record.sensor.clone().unwrap_or_default(),
-        record.status.unwrap_or_default().to_string(),
-    ];
-    row.extend(cells(t.tip_position_m.as_ref().map(|v| &v[..]), 3, per_m));
-    row.extend(cells(
-        t.to_reference_position_m.as_ref().map(|v| &v[..]),
-        3,
-        per_m,
-    ));
-    row.extend(cells(
-        t.to_reference_quat_wxyz.as_ref().map(|v| &v[..]),
-        4,
-        1.0,
-    ));
-    row.extend(cells(
-        t.tip_to_reference_position_m.as_ref().map(|v| &v[..]),
-        3,
-        per_m,
-    ));
-    row
 }
 
 /// The header of those columns, lengths in `unit` (`m` or `mm`).

@@ -6,13 +6,18 @@
 
 use std::io::{BufRead, Write};
 
-use emtrack_io::matrix_input::{BufferedInput, no_records_note};
+use emtrack_io::matrix_input::{BatchEnd, BufferedInput, MatrixBatch, no_records_note};
 use emtrack_io::{MatrixReader, PoseWriter};
 
 use crate::log_line;
 use crate::sink::MatrixWriter;
 use crate::source::capture::CapturePoses;
 use crate::{StreamError, TrackingStage};
+
+/// Records solved per batch: enough for the 4-lane closed form to amortize, few
+/// enough that a live pipe's pose is not held back (a batch ends when the input has
+/// nothing more buffered).
+const BATCH_RECORDS: usize = 256;
 
 /// Tracks every record of `reader` with the stage's first sensor onto `writer`,
 /// flushing whenever the input has nothing more buffered (so a live pipe sees each
@@ -29,15 +34,23 @@ where
     W: Write,
     E: From<StreamError> + From<std::io::Error>,
 {
-    while let Some(item) = reader.next() {
-        match item {
-            Ok((line, s)) => {
-                writer.write(&stage.solve(0, &s).record().at_line(line))?;
-                if reader.buffer_is_empty() {
-                    writer.flush()?;
-                }
+    // Records in batches for the batched closed form; same records, order and flushes
+    // (a flush whenever the input has nothing more buffered).
+    let mut batch = MatrixBatch::default();
+    loop {
+        let end = reader.read_batch(&mut batch, BATCH_RECORDS);
+        let mut written = Ok(());
+        stage.solve_batch(0, &batch.matrices, |i, pose| {
+            if written.is_ok() {
+                written = writer.write(&pose.record().at_line(batch.lines[i]));
             }
-            Err(e) => {
+        });
+        written?;
+        match end {
+            BatchEnd::Full => {}
+            BatchEnd::Drained => writer.flush()?,
+            BatchEnd::End => break,
+            BatchEnd::Error(e) => {
                 writer.flush()?;
                 return Err(StreamError::from(e).into());
             }
