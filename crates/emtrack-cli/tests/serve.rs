@@ -1160,3 +1160,220 @@ fn issue10_streaming_usage_errors_exit_2() {
         assert!(!err.contains("listening"), "{args:?}: {err}");
     }
 }
+
+/// Every packet a client receives until the server closes the connection.
+fn read_packets_to_end(stream: &mut TcpStream) -> Vec<emtrack_igtl::Packet> {
+    let mut d = emtrack_igtl::StreamDecoder::new(1 << 20);
+    let mut buf = vec![0u8; 1 << 16];
+    let mut out = Vec::new();
+    loop {
+        while let Some(p) = d.next_packet().unwrap() {
+            out.push(p);
+        }
+        match stream.read(&mut buf) {
+            Ok(0) | Err(_) => return out,
+            Ok(k) => d.push(&buf[..k]),
+        }
+    }
+}
+
+#[test]
+fn issue14_demo_tools_streams_exactly_the_four_plus_transforms() {
+    let (mut child, addr, _log) = spawn_with_address(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--demo",
+        "tools",
+        "--count",
+        "40",
+        "--rate-hz",
+        "200",
+        "--igtl-version",
+        "2",
+        "--wait-clients",
+        "1",
+    ]);
+    let mut c = connect(addr);
+    let got = read_packets_to_end(&mut c);
+    assert_eq!(wait_exit(&mut child, Duration::from_secs(20)), Some(0));
+    let names = [
+        "StylusToTracker",
+        "StylusToReference",
+        "StylusTipToReference",
+        "ReferenceToTracker",
+    ];
+    let transforms: Vec<_> = got
+        .iter()
+        .filter(|p| p.message.type_name() == "TRANSFORM")
+        .collect();
+    assert_eq!(transforms.len(), 40 * 4);
+    for frame in transforms.chunks(4) {
+        let n: Vec<&str> = frame.iter().map(|p| p.device_name.as_str()).collect();
+        assert_eq!(n, names);
+        assert!(frame.iter().all(|p| p.timestamp == frame[0].timestamp));
+        assert!(
+            frame
+                .iter()
+                .all(|p| p.metadata_value("TransformStatus") == Some("OK"))
+        );
+    }
+    // The first frame tells the state of both sensors.
+    let status: Vec<&str> = got
+        .iter()
+        .filter(|p| p.message.type_name() == "STATUS")
+        .map(|p| p.device_name.as_str())
+        .collect();
+    assert_eq!(status, ["Stylus", "Reference"]);
+}
+
+#[test]
+fn issue14_four_sensors_at_166_hz_every_frame_with_its_stamp_and_statuses() {
+    use emtrack_core::{EulerAngles, GainMatrix, Pose, SphericalPosition, signal_matrix};
+    use emtrack_dsp::{Framing, Gaussian, Impairments, SensorSignal, Synthesizer};
+    const FRAMES: u64 = 300;
+    let dir = std::env::temp_dir().join(format!("emtrack-serve-four-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (cap, cfg) = (dir.join("four.f32"), dir.join("tracker.toml"));
+    let poses = [
+        (0.25, 20.0, 80.0),
+        (0.30, -25.0, 100.0),
+        (0.35, 5.0, 95.0),
+        (0.28, 40.0, 70.0),
+    ]
+    .map(|(r, a, b)| {
+        Pose::from_spherical_euler(
+            SphericalPosition::from_degrees(r, a, b),
+            EulerAngles::from_degrees(30.0, -20.0, 60.0),
+        )
+    });
+    let framing = Framing::default();
+    let imp = Impairments {
+        noise_rms: 5.0,
+        ..Impairments::default()
+    };
+    let mut synth = Synthesizer::new(framing, imp).unwrap();
+    let (mut rng, mut buf) = (Gaussian::new(3), vec![0.0; framing.frame_samples() * 12]);
+    let mut bytes = Vec::new();
+    for f in 0..FRAMES {
+        // The Probe (sensor 3) is unplugged for frames 100–199.
+        let sensors: Vec<SensorSignal> = (0..4)
+            .map(|k| {
+                let silent = k == 3 && (100..200).contains(&f);
+                let s = if silent {
+                    emtrack_core::nalgebra::Matrix3::zeros()
+                } else {
+                    signal_matrix(&GainMatrix::paper_simulation(), &poses[k])
+                };
+                SensorSignal::consecutive(k, s)
+            })
+            .collect();
+        synth
+            .frame_sensors(f, &sensors, 12, &mut rng, &mut buf)
+            .unwrap();
+        bytes.extend(buf.iter().flat_map(|v| (*v as f32).to_le_bytes()));
+    }
+    std::fs::write(&cap, bytes).unwrap();
+    let mut text = String::from("reference = \"Ref\"\n");
+    for (k, name) in ["Stylus", "Needle", "Ref", "Probe"].iter().enumerate() {
+        let c = 3 * k;
+        text += &format!(
+            "[[sensor]]\nname = \"{name}\"\nchannels = [{c}, {}, {}]\n",
+            c + 1,
+            c + 2
+        );
+        if *name != "Ref" {
+            text += "tip_from_sensor_m = [0.0, 0.0, 0.12]\n";
+        }
+    }
+    std::fs::write(&cfg, text).unwrap();
+    let (mut child, addr, _log) = spawn_with_address(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--capture",
+        cap.to_str().unwrap(),
+        "--raw-f32",
+        "--channels",
+        "12",
+        "--tracker-config",
+        cfg.to_str().unwrap(),
+        "--igtl-version",
+        "2",
+        "--wait-clients",
+        "1",
+    ]);
+    let mut c = connect(addr);
+    let t0 = Instant::now();
+    let got = read_packets_to_end(&mut c);
+    let elapsed = t0.elapsed().as_secs_f64();
+    assert_eq!(wait_exit(&mut child, Duration::from_secs(20)), Some(0));
+    let transforms: Vec<_> = got
+        .iter()
+        .filter(|p| p.message.type_name() == "TRANSFORM")
+        .collect();
+    // Three tools: ToTracker, ToRef, TipToRef each; the reference: RefToTracker.
+    assert_eq!(transforms.len(), FRAMES as usize * 10);
+    let period_s = framing.frame_samples() as f64 / framing.sample_rate_hz;
+    assert!(
+        elapsed > 0.9 * (FRAMES - 1) as f64 * period_s,
+        "paced: {elapsed} s"
+    );
+    let mut stamps = Vec::new();
+    for (f, frame) in transforms.chunks(10).enumerate() {
+        let stamp = frame[0].timestamp;
+        assert!(
+            frame.iter().all(|p| p.timestamp == stamp),
+            "frame {f}: one stamp"
+        );
+        stamps.push(stamp.to_unix_s());
+        let probe_missing = (100..200).contains(&f);
+        for p in frame {
+            let want = if probe_missing && p.device_name.starts_with("Probe") {
+                "MISSING"
+            } else {
+                "OK"
+            };
+            assert_eq!(
+                p.metadata_value("TransformStatus"),
+                Some(want),
+                "frame {f}: {}",
+                p.device_name
+            );
+        }
+    }
+    assert!(
+        stamps.windows(2).all(|w| w[1] > w[0]),
+        "strictly increasing"
+    );
+    let span = stamps[stamps.len() - 1] - stamps[0];
+    let nominal = (FRAMES - 1) as f64 * period_s;
+    assert!(
+        span > 0.95 * nominal && span < 1.25 * nominal,
+        "{span} s for {nominal} s"
+    );
+    // STATUS: each sensor at the first frame, then the Probe's two changes, each with
+    // the stamp of the frame it happened in.
+    let status: Vec<(usize, &str, u16)> = got
+        .iter()
+        .filter_map(|p| match &p.message {
+            emtrack_igtl::Message::Status(s) => {
+                let f = stamps.iter().position(|t| *t == p.timestamp.to_unix_s())?;
+                Some((f, p.device_name.as_str(), s.code))
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        status,
+        [
+            (0, "Stylus", 1),
+            (0, "Needle", 1),
+            (0, "Ref", 1),
+            (0, "Probe", 1),
+            (100, "Probe", 16),
+            (200, "Probe", 1)
+        ]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -66,6 +66,7 @@ pub mod igtl;
 pub mod log;
 pub mod pipeline;
 pub mod pose_stream;
+mod sensor_pose;
 pub mod sink;
 pub mod source;
 pub mod stage;

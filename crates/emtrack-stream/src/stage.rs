@@ -11,10 +11,10 @@
 use std::sync::Arc;
 
 use emtrack_core::nalgebra::Matrix3;
-use emtrack_core::{Pose, SensorStatus, SolveError, Solved, StatusRules, Tracker, classify};
+use emtrack_core::{StatusRules, Tracker, classify};
 use emtrack_dsp::PhaseCorrection;
-use emtrack_io::PoseRecord;
 
+pub use crate::sensor_pose::SensorPose;
 use crate::source::capture::Frame;
 use crate::tools::ToolSet;
 use crate::{FrameOut, StreamError};
@@ -82,63 +82,6 @@ impl SensorSpec {
     pub fn with_phase(mut self, phase: PhaseCorrection) -> Self {
         self.phase = phase;
         self
-    }
-}
-
-/// One sensor's result for one signal matrix.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SensorPose {
-    /// The sensor's name (`None`: the unnamed sensor).
-    pub sensor: Option<Arc<str>>,
-    /// The solution in the sensor's output frame, or why there is none.
-    pub solved: Result<Solved, SolveError>,
-    /// The status, for a classified sensor ([`SensorSpec::rules`]).
-    pub status: Option<SensorStatus>,
-    /// Capture channels found silent (a `MISSING` sensor's dead receivers).
-    pub silent_channels: Vec<usize>,
-}
-
-impl SensorPose {
-    /// The pose, if solved and not `MISSING` (a pose from silent channels means
-    /// nothing).
-    pub fn pose(&self) -> Option<Pose> {
-        if self.status == Some(SensorStatus::Missing) {
-            return None;
-        }
-        self.solved.as_ref().ok().map(|s| s.pose)
-    }
-
-    /// Why a `MISSING` sensor has no pose: the silent channels, or the solve's error.
-    pub fn missing_reason(&self) -> Option<String> {
-        if self.status != Some(SensorStatus::Missing) {
-            return None;
-        }
-        Some(match (&self.solved, &self.silent_channels[..]) {
-            (_, [c]) => format!("no signal on receiver channel {c}"),
-            (_, [cs @ .., last]) if !cs.is_empty() => {
-                let list: Vec<String> = cs.iter().map(usize::to_string).collect();
-                format!(
-                    "no signal on receiver channels {} and {last}",
-                    list.join(", ")
-                )
-            }
-            (Err(e), _) => e.to_string(),
-            (Ok(_), _) => "no usable signal".to_string(),
-        })
-    }
-
-    /// The output record: the pose fields or `"error"`, `"sensor"` when named and
-    /// `"status"` when classified. A `MISSING` sensor's record is an error record
-    /// ([`SensorPose::missing_reason`]); an `OUT_OF_VOLUME` or `DISTORTED` one keeps its
-    /// pose, the status saying why it is not to be trusted.
-    pub fn record(&self) -> PoseRecord {
-        let mut record = match (&self.solved, self.missing_reason()) {
-            (_, Some(reason)) => PoseRecord::error(reason),
-            (Ok(solved), None) => PoseRecord::solved(solved),
-            (Err(e), None) => PoseRecord::error(e.to_string()),
-        };
-        record.status = self.status.map(SensorStatus::name);
-        record.for_sensor(self.sensor.as_deref())
     }
 }
 
@@ -382,7 +325,7 @@ pub(crate) fn sensor_label(name: Option<&str>, k: usize) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use emtrack_core::{EulerAngles, GainMatrix, HemisphereMode, SphericalPosition};
+    use emtrack_core::{EulerAngles, GainMatrix, HemisphereMode, Pose, SphericalPosition};
 
     fn tracker() -> Tracker {
         Tracker::new(GainMatrix::paper_simulation(), HemisphereMode::default())

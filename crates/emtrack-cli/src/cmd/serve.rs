@@ -56,11 +56,9 @@ pub struct Args {
     pub tracking: TrackingArgs,
     #[command(flatten)]
     pub sensors: SensorsArgs,
-    /// The built-in source without --input or --capture: figure-eight (one sensor along
-    /// the paper's trajectory, the default) or tools (a stylus pivoting about its tip
-    /// and a static reference sensor, streamed as StylusToTracker, StylusToReference,
-    /// StylusTipToReference and ReferenceToTracker with their TransformStatus and a
-    /// STATUS message per sensor when its status changes).
+    /// The built-in source: figure-eight (one sensor, the default) or tools (a stylus
+    /// pivoting about its tip and a reference: StylusToTracker, StylusToReference,
+    /// StylusTipToReference, ReferenceToTracker, and STATUS on a status change).
     #[arg(long, value_enum, conflicts_with_all = ["input", "capture", "tracker_config"])]
     pub demo: Option<DemoKind>,
     /// Poses per second (0: as fast as possible). Default: 50 for the demo and --input
@@ -277,8 +275,7 @@ fn stream_demo(
     Ok(())
 }
 
-/// The tools demo: a stylus pivoting and a reference, simulated and tracked as the
-/// figure-eight demo is, streamed as PLUS's four transforms per frame.
+/// The tools demo (`emtrack_stream::source::tools_demo`), one frame per period.
 fn stream_tools(args: &Args, tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
     let rate_hz = args.rate_hz.filter(|r| *r > 0.0).unwrap_or(DEFAULT_RATE_HZ);
     let motion = emtrack_core::pivot_motion::PivotMotion::demo();
@@ -289,13 +286,8 @@ fn stream_tools(args: &Args, tracker: Tracker, stream: &mut PoseStream) -> anyho
         1.0 / rate_hz,
     );
     let mut rng = StdRng::seed_from_u64(args.seed);
-    while !stream.done() {
-        let frame = demo.next_frame(|s| (args.noise.apply(s, &mut rng), args.noise.sigma_for(s)));
-        let Some(t_s) = stream.due(None) else { break };
-        let changes = stream.statuses().changes(frame.statuses());
-        stream.publish_frame_with_status(&frame.transforms, &changes, t_s)?;
-    }
-    Ok(())
+    let noise = args.noise;
+    Ok(demo.stream(stream, |s| (noise.apply(s, &mut rng), noise.sigma_for(s)))?)
 }
 
 fn stream_file(

@@ -112,6 +112,24 @@ impl ToolsDemo {
     }
 }
 
+impl ToolsDemo {
+    /// Streams the demo until `stream` is done: each frame's transforms, and a
+    /// `STATUS` for every sensor whose status changed, at the frame's due time.
+    pub fn stream(
+        &mut self,
+        stream: &mut crate::PoseStream,
+        mut measure: impl FnMut(&Matrix3<f64>) -> (Matrix3<f64>, f64),
+    ) -> Result<(), crate::StreamError> {
+        while !stream.done() {
+            let frame = self.next_frame(&mut measure);
+            let Some(t_s) = stream.due(None) else { break };
+            let changes = stream.statuses().changes(frame.statuses());
+            stream.publish_frame_with_status(&frame.transforms, &changes, t_s)?;
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
