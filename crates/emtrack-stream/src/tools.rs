@@ -81,6 +81,15 @@ impl ToolSet {
         out
     }
 
+    /// The device names [`Self::transforms`] streams per frame, in order.
+    pub fn device_names(&self) -> Vec<String> {
+        let missing = vec![sample_of(None, None); self.tools.len()];
+        self.transforms(&missing)
+            .into_iter()
+            .map(|t| t.device)
+            .collect()
+    }
+
     /// Each sensor's tool keys of this frame: `fields[k]` for sensor `k`.
     pub fn fields(&self, samples: &[SensorSample]) -> Vec<ToolFields> {
         let mut fields = vec![ToolFields::default(); samples.len().min(self.tools.len())];

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::Context;
+use emtrack_core::pivot_motion::PivotMotion;
 use emtrack_core::{GainMatrix, Tracker};
 use emtrack_io::matrix_input::no_records_note;
 use emtrack_stream::source::demo::DemoSource;
@@ -200,6 +201,20 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     {
         config.device_name = "MoverToStage".into();
     }
+    config.frame_devices = match (&source, &args.sensors.tracker_config) {
+        (Source::Tools(t), _) => ToolsDemo::new(
+            PivotMotion::demo(),
+            GainMatrix::paper_simulation(),
+            t.clone(),
+            1.0,
+        )
+        .device_names(),
+        (_, Some(path)) => {
+            emtrack_stream::ToolSet::from_config(&emtrack_io::TrackerConfig::load(path)?)
+                .device_names()
+        }
+        _ => Vec::new(),
+    };
     let server =
         IgtlServer::bind(config).with_context(|| format!("cannot listen on {}", args.listen))?;
     let result = (|| {
@@ -278,9 +293,8 @@ fn stream_demo(
 /// The tools demo (`emtrack_stream::source::tools_demo`), one frame per period.
 fn stream_tools(args: &Args, tracker: Tracker, stream: &mut PoseStream) -> anyhow::Result<()> {
     let rate_hz = args.rate_hz.filter(|r| *r > 0.0).unwrap_or(DEFAULT_RATE_HZ);
-    let motion = emtrack_core::pivot_motion::PivotMotion::demo();
     let mut demo = ToolsDemo::new(
-        motion,
+        PivotMotion::demo(),
         GainMatrix::paper_simulation(),
         tracker,
         1.0 / rate_hz,

@@ -14,6 +14,9 @@ pub struct ServerConfig {
     pub listen: SocketAddr,
     /// Device name of the pose messages (at most 20 bytes).
     pub device_name: String,
+    /// The device names of a frame of several transforms (tools and a reference), for
+    /// the log line that says what the server streams; empty: `device_name` alone.
+    pub frame_devices: Vec<String>,
     /// Header version of the stream: 1 (default) or 2 (extended header, metadata
     /// `TransformStatus`: `OK` for every pose of [`PoseSink::publish`](super::PoseSink),
     /// each transform's own status in a frame).
@@ -43,6 +46,7 @@ impl ServerConfig {
         Self {
             listen,
             device_name: "SensorToTracker".to_string(),
+            frame_devices: Vec::new(),
             header_version: 1,
             queue_messages: 1024,
             max_incoming_body_bytes: 1 << 20,

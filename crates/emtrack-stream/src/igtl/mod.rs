@@ -155,9 +155,14 @@ impl IgtlServer {
         } else {
             " (not loopback: reachable from the network)"
         };
+        let devices = if shared.config.frame_devices.is_empty() {
+            format!("device {}", shared.config.device_name)
+        } else {
+            format!("devices {}", shared.config.frame_devices.join(", "))
+        };
         shared.log(format_args!(
-            "listening on {local_addr}{scope}, device {}, header version {}",
-            shared.config.device_name, shared.config.header_version
+            "listening on {local_addr}{scope}, {devices}, header version {}",
+            shared.config.header_version
         ));
         let s = Arc::clone(&shared);
         let accept = std::thread::Builder::new()

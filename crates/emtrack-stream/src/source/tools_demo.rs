@@ -73,6 +73,11 @@ impl ToolsDemo {
         }
     }
 
+    /// The device names of every frame (`StylusToTracker`, …).
+    pub fn device_names(&self) -> Vec<String> {
+        self.tools.device_names()
+    }
+
     /// The tip offset of the stylus (what pivot calibration would find).
     pub fn tip_from_sensor_m(&self) -> Vector3<f64> {
         self.motion.tip_from_sensor_m
