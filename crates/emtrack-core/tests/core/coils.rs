@@ -159,7 +159,7 @@ fn square_loop_approaches_the_dipole_and_the_circle() {
     }
 }
 
-fn trio_coils(radius_m: f64) -> ([Coil; 3], [Coil; 3], GainMatrix) {
+pub(crate) fn trio_coils(radius_m: f64) -> ([Coil; 3], [Coil; 3], GainMatrix) {
     let deg = std::f64::consts::PI / 180.0;
     // 0.5° axis errors in assorted directions, 0.1 mm centre offsets.
     let tilt = |i: usize, dir: Vector3<f64>| {

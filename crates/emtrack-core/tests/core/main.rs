@@ -3,6 +3,7 @@
 //! `cargo test --test core <module>::`.
 
 mod calibration;
+mod characterized_speed;
 mod coil_fit;
 mod coils;
 mod degenerate;
