@@ -1,7 +1,7 @@
 //! Maximum-likelihood refinement of a pose: Levenberg–Marquardt on the six pose
 //! parameters, the rotation updated on the manifold, with an analytic Jacobian.
 
-use nalgebra::{Matrix3, Matrix6, Rotation3, SMatrix, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, SMatrix, SVector, Vector3, Vector6};
 
 use super::small::{Cholesky6, mul};
 use crate::{FieldModel, GainMatrix, Hemisphere, Pose, SolveError, solver::ClosedForm};
@@ -302,6 +302,14 @@ impl Refine {
 
     /// Levenberg–Marquardt under `model` from `start` (no hemisphere rule). `None` if the
     /// model is undefined at the start.
+    ///
+    /// Every model evaluation is used once: phase 1 (the model's cheap approximate
+    /// Jacobian, if it has one) evaluates the signals of each candidate once and ends at
+    /// its first rejected candidate (near the approximate fixed point a rejection means
+    /// the approximate Jacobian has done what it can); phase 2 evaluates the exact
+    /// Jacobian once where phase 1 stopped and, if its Gauss–Newton step is not small
+    /// enough to take as is, continues the exact LM from that evaluation (each candidate
+    /// then evaluated once with its Jacobian).
     pub fn refine_model_from<M: FieldModel + ?Sized>(
         &self,
         s: &Matrix3<f64>,
@@ -310,46 +318,20 @@ impl Refine {
     ) -> Option<Refined> {
         let floor = (1e-15 * s.norm()) * (1e-15 * s.norm());
         let max_iterations = self.max_iterations.max(16);
-        let exact = |p: &Pose| model.signals_and_jacobian(p);
         // Phase 1: with the model's cheap approximate Jacobian, if it has one (quasi-
         // Newton: each step costs one model evaluation; converges linearly at the rate of
         // the Jacobian's relative error, a few per cent for nearly ideal coils).
-        let mut state = if model.approximate_jacobian(&start).is_some() {
-            let approx = |p: &Pose| Some((model.signals(p)?, model.approximate_jacobian(p)?));
-            lm(s, model, start, &approx, max_iterations, floor, 1e-9)?
-        } else {
-            lm(s, model, start, &exact, max_iterations, floor, 1e-9)?
-        };
-        if model.approximate_jacobian(&state.pose).is_some() {
-            // Phase 2: the exact Jacobian at the approximate fixed point. A small
-            // Gauss–Newton step (predicted decrease ≤ 1 % of the cost: within ~0.1σ)
-            // is taken as is; otherwise the exact LM continues from here.
-            let (s_hat, j) = exact(&state.pose)?;
-            let residual = s - s_hat;
-            let cost = residual.norm_squared();
-            let (jtj, jtr) = normal_equations(&j, &residual);
-            let step = Cholesky6::new(&jtj).map(|c| c.solve(&jtr));
-            let predicted = step.map(|st| 2.0 * jtr.dot(&st) - (jtj * st).dot(&st));
-            match (step, predicted) {
-                // At the rounding floor (noise-free data) there is nothing left to do.
-                _ if cost <= 100.0 * floor => {
-                    state.cost = cost;
-                    state.jtj = jtj;
-                }
-                (Some(st), Some(pr)) if pr.is_finite() && pr >= 0.0 && pr <= 1e-2 * cost => {
-                    state.pose = apply(&state.pose, &st);
-                    state.cost = cost - pr;
-                    state.jtj = jtj;
-                }
-                _ => {
-                    let cost_start = state.cost_start;
-                    let iterations = state.iterations;
-                    state = lm(s, model, state.pose, &exact, max_iterations, floor, 1e-9)?;
-                    state.cost_start = cost_start;
-                    state.iterations += iterations;
-                }
+        let mut state = match model.approximate_jacobian(&start) {
+            Some(j) => {
+                let at_start = (model.signals(&start)?, j);
+                lm(s, model, start, at_start, Phase::Approximate, 0.0, max_iterations, floor)
             }
-        }
+            None => {
+                let at_start = model.signals_and_jacobian(&start)?;
+                lm(s, model, start, at_start, Phase::Exact, 0.0, max_iterations, floor)
+            }
+        };
+        state = polish(s, model, state, max_iterations, floor, true)?;
         let sigma2 = state.cost.max(0.0) / 3.0;
         let covariance = Cholesky6::new(&state.jtj)
             .map(|c| c.inverse() * sigma2)
@@ -364,6 +346,122 @@ impl Refine {
     }
 }
 
+/// Phase 2 of [`Refine::refine_model_from`]: Gauss–Newton with the exact Jacobian `J`,
+/// held fixed over several steps (the chord method: one signal evaluation per step).
+///
+/// With a nonzero residual `r` Gauss–Newton converges linearly (~1e-2 per step at 0.1 %
+/// noise), and the chord iteration converges to where `J₀ᵀr = 0` for the `J₀` in hand,
+/// which is off the optimum by about `(d/R)·‖(JᵀJ)⁻¹Jᵀ‖‖r‖` if `J₀` was evaluated at a
+/// distance `d` from it. So: `J` at the end of phase 1, chord steps until a step is below
+/// [`converged`] (then taken without another evaluation); if they moved the pose by more
+/// than 1e-7·R, `J` again where they ended and chord steps again (at most 4 rounds;
+/// typically 2). A step predicted to gain more than 1 % of the cost (phase 1 stopped far
+/// from the optimum) or that does not lower the cost hands over to the exact
+/// Levenberg–Marquardt from the last evaluation, whose end is polished once more.
+fn polish<M: FieldModel + ?Sized>(
+    s: &Matrix3<f64>,
+    model: &M,
+    mut state: LmState,
+    max_iterations: usize,
+    floor: f64,
+    fallback: bool,
+) -> Option<LmState> {
+    let mut eval = match state.exact.take() {
+        Some(e) => e,
+        None => model.signals_and_jacobian(&state.pose)?,
+    };
+    let mut cost = state.cost;
+    for _round in 0..4 {
+        let (s_hat, j) = eval;
+        let at_j = state.pose;
+        let jtj = j.tr_mul(&j);
+        let chol = Cholesky6::new(&jtj);
+        let mut residual = s - s_hat;
+        // Whether `j` is the Jacobian at `state.pose`.
+        let mut fresh = true;
+        cost = residual.norm_squared();
+        state.jtj = jtj;
+        for _ in 0..max_iterations {
+            // At the rounding floor (noise-free data) there is nothing left to do.
+            if cost <= 100.0 * floor {
+                break;
+            }
+            let jtr = j.tr_mul(&SVector::<f64, 9>::from_column_slice(residual.as_slice()));
+            let Some(step) = chol.as_ref().map(|c| c.solve(&jtr)) else {
+                break;
+            };
+            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+            if converged(&state.pose, &step) {
+                if predicted.is_finite() && predicted >= 0.0 {
+                    state.pose = apply(&state.pose, &step);
+                    cost -= predicted;
+                }
+                break;
+            }
+            let candidate = apply(&state.pose, &step);
+            let accepted = (predicted.is_finite() && predicted <= 1e-2 * cost)
+                .then(|| model.signals(&candidate))
+                .flatten()
+                .map(|m| s - m)
+                .filter(|r| r.norm_squared() <= cost);
+            match accepted {
+                Some(r) => {
+                    state.pose = candidate;
+                    residual = r;
+                    cost = r.norm_squared();
+                    state.iterations += 1;
+                    fresh = false;
+                }
+                // A step whose predicted gain is at the level of the cost's rounding (or
+                // with no further hand-over allowed): stop here.
+                None if !fallback || predicted <= 1e-6 * cost => break,
+                None => {
+                    // Hand over to the exact LM from the last accepted pose, with its
+                    // exact Jacobian (the one in hand if no chord step was taken), then
+                    // polish its end once more (without a further hand-over). With the
+                    // Jacobian in hand its undamped step is the one just rejected: the
+                    // LM then starts damped.
+                    let (at, mu) = if fresh {
+                        ((s - residual, j), 1e-6)
+                    } else {
+                        (model.signals_and_jacobian(&state.pose)?, 0.0)
+                    };
+                    let (cost_start, iterations) = (state.cost_start, state.iterations);
+                    let mut exact =
+                        lm(s, model, state.pose, at, Phase::Exact, mu, max_iterations, floor);
+                    exact.cost_start = cost_start;
+                    exact.iterations += iterations;
+                    return polish(s, model, exact, max_iterations, floor, false);
+                }
+            }
+        }
+        // ‖ΔP‖_F = √2·(the angle) for small angles, and never NaN.
+        let moved = (state.pose.position_m - at_j.position_m).norm()
+            + state.pose.position_m.norm()
+                * (state.pose.sensor_from_transmitter.matrix()
+                    - at_j.sensor_from_transmitter.matrix())
+                .norm();
+        if moved <= 1e-7 * state.pose.position_m.norm() || cost <= 100.0 * floor {
+            break;
+        }
+        eval = match model.signals_and_jacobian(&state.pose) {
+            Some(e) => e,
+            None => break,
+        };
+    }
+    state.cost = cost;
+    Some(state)
+}
+
+/// Whether a Gauss–Newton step is small enough to be taken without evaluating the model
+/// again: below 1e-10·|p| in position and 1e-10 rad in attitude (the step after it,
+/// ~1e-2 of it at 0.1 % noise, is then ~1e-12·|p|).
+fn converged(pose: &Pose, step: &Vector6<f64>) -> bool {
+    let dp = Vector3::new(step[0], step[1], step[2]).norm();
+    let de = Vector3::new(step[3], step[4], step[5]).norm();
+    dp <= 1e-10 * pose.position_m.norm() && de <= 1e-10
+}
+
 /// The state at the end of a Levenberg–Marquardt run.
 struct LmState {
     pose: Pose,
@@ -371,28 +469,44 @@ struct LmState {
     cost_start: f64,
     jtj: Matrix6<f64>,
     iterations: usize,
+    /// The exact signals and Jacobian at `pose`, if this run evaluated them.
+    exact: Option<(Matrix3<f64>, Jacobian)>,
 }
 
-/// Levenberg–Marquardt on `‖s − Ŝ‖²` with residuals from `model` and Jacobians from
-/// `jac` (which also returns `Ŝ`), until the predicted decrease is below `rel_stop` of
-/// the cost. `None` if `jac` fails at the start.
-#[allow(clippy::type_complexity)]
+/// Which Jacobian a Levenberg–Marquardt run uses.
+#[derive(Clone, Copy, PartialEq)]
+enum Phase {
+    /// [`FieldModel::approximate_jacobian`]: a candidate's signals are evaluated once
+    /// ([`FieldModel::signals`]), its approximate Jacobian only if it is accepted; the
+    /// run ends at the first rejection.
+    Approximate,
+    /// [`FieldModel::signals_and_jacobian`], once per candidate; up to 8 rejections in a
+    /// row.
+    Exact,
+}
+
+/// Levenberg–Marquardt on `‖s − Ŝ‖²` from `start`, whose signals and Jacobian are
+/// `at_start`, with initial damping `mu`, until the predicted decrease is below 1e-9 of the cost (or the cost
+/// reaches `floor`, or `max_iterations` steps were accepted).
 fn lm<M: FieldModel + ?Sized>(
     s: &Matrix3<f64>,
     model: &M,
     start: Pose,
-    jac: &dyn Fn(&Pose) -> Option<(Matrix3<f64>, Jacobian)>,
+    at_start: (Matrix3<f64>, Jacobian),
+    phase: Phase,
+    mu: f64,
     max_iterations: usize,
     floor: f64,
-    rel_stop: f64,
-) -> Option<LmState> {
+) -> LmState {
+    const REL_STOP: f64 = 1e-9;
     let mut pose = start;
-    let (s_hat, j) = jac(&pose)?;
+    let (s_hat, j) = at_start;
     let mut residual = s - s_hat;
+    let mut exact = (phase == Phase::Exact).then_some((s_hat, j));
     let cost_start = residual.norm_squared();
     let mut cost = cost_start;
     let (mut jtj, mut jtr) = normal_equations(&j, &residual);
-    let mut mu = 0.0;
+    let mut mu = mu;
     let mut iterations = 0;
     let mut rejections = 0;
     while iterations < max_iterations && rejections < 8 && cost > floor {
@@ -407,36 +521,49 @@ fn lm<M: FieldModel + ?Sized>(
         };
         let step = chol.solve(&jtr);
         let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
-        if predicted.is_nan() || predicted <= rel_stop * cost {
+        if predicted.is_nan() || predicted <= REL_STOP * cost {
             break;
         }
         let candidate = apply(&pose, &step);
-        let cand = model.signals(&candidate).map(|m| s - m);
-        match cand {
-            Some(cand_residual) if cand_residual.norm_squared() <= cost => {
-                let Some((cand_s_hat, cand_j)) = jac(&candidate) else {
-                    break;
-                };
+        let accepted = match phase {
+            Phase::Approximate => model.signals(&candidate).and_then(|m| {
+                let r = s - m;
+                (r.norm_squared() <= cost)
+                    .then(|| model.approximate_jacobian(&candidate).map(|j| (r, j)))
+                    .flatten()
+            }),
+            Phase::Exact => model.signals_and_jacobian(&candidate).and_then(|(m, j)| {
+                let r = s - m;
+                (r.norm_squared() <= cost).then_some((r, j))
+            }),
+        };
+        match accepted {
+            Some((cand_residual, cand_j)) => {
+                if phase == Phase::Exact {
+                    exact = Some((s - cand_residual, cand_j));
+                }
                 pose = candidate;
-                residual = s - cand_s_hat;
+                residual = cand_residual;
                 cost = residual.norm_squared();
                 (jtj, jtr) = normal_equations(&cand_j, &residual);
                 mu *= 0.1;
                 iterations += 1;
             }
-            _ => {
+            None if phase == Phase::Approximate => break,
+            None => {
                 mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
                 rejections += 1;
             }
         }
     }
-    Some(LmState {
+    LmState {
         pose,
         cost,
         cost_start,
         jtj,
         iterations,
-    })
+        exact,
+    }
 }
 
 /// The Cramér–Rao bound of a pose: the covariance no unbiased estimator can beat under

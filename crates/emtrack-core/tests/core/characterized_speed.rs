@@ -8,9 +8,12 @@
 //! characterized_speed::generate -- --ignored`). The test requires the same status per
 //! record and the same positions to 1e-9 m.
 
+use std::cell::RefCell;
+
 use emtrack_core::{
-    CoilModel, EulerAngles, Hemisphere, Pose, Refine, SphericalPosition,
+    CoilModel, EulerAngles, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SphericalPosition,
     nalgebra::{Matrix3, Vector3},
+    solver::Jacobian,
 };
 use rand::{Rng, SeedableRng, rngs::StdRng};
 
@@ -148,4 +151,63 @@ fn issue13_characterized_poses_are_todays_to_1e9_m() {
         "characterized poses: worst {worst_opt:.2e} m from the reference optimum, \
          {worst_old:.2e} m from today's poses (today's from the optimum: {worst_today:.2e} m)"
     );
+}
+
+
+/// A model that counts its evaluations and remembers where.
+struct Counting<'a> {
+    model: &'a CoilModel,
+    signals: RefCell<Vec<Pose>>,
+    jacobians: RefCell<Vec<Pose>>,
+}
+
+impl FieldModel for Counting<'_> {
+    fn signals(&self, pose: &Pose) -> Option<Matrix3<f64>> {
+        self.signals.borrow_mut().push(*pose);
+        FieldModel::signals(self.model, pose)
+    }
+    fn signals_and_jacobian(&self, pose: &Pose) -> Option<(Matrix3<f64>, Jacobian)> {
+        self.jacobians.borrow_mut().push(*pose);
+        self.model.signals_and_jacobian(pose)
+    }
+    fn dipole_gains(&self) -> &GainMatrix {
+        self.model.gains()
+    }
+    fn approximate_jacobian(&self, pose: &Pose) -> Option<Jacobian> {
+        self.model.approximate_jacobian(pose)
+    }
+}
+
+fn repeated(poses: &[Pose]) -> usize {
+    (0..poses.len())
+        .filter(|&i| poses[..i].iter().any(|q| q == &poses[i]))
+        .count()
+}
+
+#[test]
+fn issue13_characterized_solve_evaluates_no_pose_twice_and_few_poses() {
+    let model = example_model();
+    let refine = Refine::default();
+    let (mut signals, mut jacobians) = (0, 0);
+    let inputs = reference_inputs();
+    for (k, (_, s)) in inputs.iter().enumerate() {
+        let counting = Counting {
+            model: &model,
+            signals: RefCell::new(Vec::new()),
+            jacobians: RefCell::new(Vec::new()),
+        };
+        refine
+            .solve_model(s, &counting, model.gains(), &Hemisphere::PLUS_X)
+            .unwrap();
+        let (sig, jac) = (counting.signals.into_inner(), counting.jacobians.into_inner());
+        assert_eq!(repeated(&sig), 0, "record {k}: signals evaluated twice at a pose");
+        assert_eq!(repeated(&jac), 0, "record {k}: Jacobian evaluated twice at a pose");
+        signals += sig.len();
+        jacobians += jac.len();
+    }
+    let n = inputs.len() as f64;
+    let (per_s, per_j) = (signals as f64 / n, jacobians as f64 / n);
+    println!("per pose: {per_s:.2} signal evaluations, {per_j:.2} Jacobian evaluations");
+    // Before issue 13: 25.5 evaluations per pose, 13 of them for each Jacobian.
+    assert!(per_s <= 9.0 && per_j <= 3.0, "{per_s} {per_j}");
 }
