@@ -29,8 +29,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::field::{circular_loop_field, dipole_field, rectangular_loop_field};
-use crate::winding::{MAX_COUNT, Rules, order_needed};
+use crate::field::dipole_field;
+use crate::winding::{MAX_COUNT, Rules};
 use crate::{GainMatrix, Pose, signal_matrix};
 
 /// Why a coil description was refused.
@@ -140,17 +140,17 @@ pub enum CoilShape {
 /// One coil: axis, centre, shape. Its gain lives in the model's gain matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Coil {
-    axis: Vector3<f64>,
-    centre_m: Vector3<f64>,
-    shape: CoilShape,
+    pub(crate) axis: Vector3<f64>,
+    pub(crate) centre_m: Vector3<f64>,
+    pub(crate) shape: CoilShape,
     /// Quadrature over the layers of a winding (one member otherwise).
-    layer_rules: Rules,
+    pub(crate) layer_rules: Rules,
     /// Quadrature over the turns of a layer.
-    turn_rules: Rules,
+    pub(crate) turn_rules: Rules,
 }
 
 /// A unit vector perpendicular to `n` (unit), deterministic.
-fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
+pub(crate) fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
     let i = n.iamin();
     let mut e = Vector3::zeros();
     e[i] = 1.0;
@@ -353,37 +353,6 @@ impl Coil {
         }
     }
 
-    /// `Σ ω_i ω_j A_i f_ij / Σ ω_i ω_j A_i` over the layer rule of order `q_layers` and
-    /// the turn rule of order `q_turns`, `turn(t_layer, t_turn) = (A, f)`.
-    fn winding_mean(
-        &self,
-        q_layers: usize,
-        q_turns: usize,
-        mut turn: impl FnMut(f64, f64) -> Option<(f64, Vector3<f64>)>,
-    ) -> Option<Vector3<f64>> {
-        let mut b = Vector3::zeros();
-        let mut area = 0.0;
-        let mut ok = true;
-        let turns = &self.turn_rules;
-        self.layer_rules.for_each(q_layers, |tl, wl| {
-            turns.for_each(q_turns, |tt, wt| {
-                if !ok {
-                    return;
-                }
-                match turn(tl, tt) {
-                    Some((a, f)) => {
-                        let w = wl * wt * a;
-                        b += f * w;
-                        area += w;
-                    }
-                    None => ok = false,
-                }
-            })
-        });
-        let b = b / area;
-        (ok && area > 0.0 && b.iter().all(|v| v.is_finite())).then_some(b)
-    }
-
     /// Unit axis.
     pub fn axis(&self) -> &Vector3<f64> {
         &self.axis
@@ -395,73 +364,6 @@ impl Coil {
     /// Shape.
     pub fn shape(&self) -> &CoilShape {
         &self.shape
-    }
-
-    /// This coil's field per unit moment at `x` (same frame as the coil). `None` on the
-    /// coil itself.
-    pub fn field(&self, x: &Vector3<f64>) -> Option<Vector3<f64>> {
-        let d = x - self.centre_m;
-        match self.shape {
-            CoilShape::Point => dipole_field(&self.axis, &d),
-            CoilShape::Circle { radius_m } => circular_loop_field(radius_m, &self.axis, &d),
-            CoilShape::Rectangle {
-                width_m,
-                height_m,
-                width_axis,
-            } => rectangular_loop_field(width_m, height_m, &self.axis, &width_axis, &d),
-            CoilShape::CircularWinding {
-                inner_radius_m,
-                outer_radius_m,
-                length_m,
-                ..
-            } => {
-                let depth = outer_radius_m - inner_radius_m;
-                let mid = 0.5 * (inner_radius_m + outer_radius_m);
-                let h_layers = self.layer_rules.half_span() * depth;
-                let h_turns = self.turn_rules.half_span() * length_m;
-                let r_max = mid + h_layers;
-                let clearance = d.norm() - libm::sqrt(r_max * r_max + h_turns * h_turns);
-                let n = self.axis;
-                self.winding_mean(
-                    order_needed(clearance, h_layers),
-                    order_needed(clearance, h_turns),
-                    |tl, tt| {
-                        let a = mid + tl * depth;
-                        Some((
-                            a * a,
-                            circular_loop_field(a, &n, &(d - n * (tt * length_m)))?,
-                        ))
-                    },
-                )
-            }
-            CoilShape::RectangularWinding {
-                inner_width_m,
-                inner_height_m,
-                depth_m,
-                length_m,
-                width_axis,
-                ..
-            } => {
-                let (w0, h0) = (inner_width_m + depth_m, inner_height_m + depth_m);
-                let spread = 2.0 * self.layer_rules.half_span() * depth_m;
-                let h_turns = self.turn_rules.half_span() * length_m;
-                let (w_max, h_max) = (w0 + spread, h0 + spread);
-                let clearance = d.norm()
-                    - 0.5 * libm::sqrt(w_max * w_max + h_max * h_max + 4.0 * h_turns * h_turns);
-                // A corner moves √2 times as far as a side when the layer changes.
-                let h_layers = core::f64::consts::SQRT_2 * 0.5 * spread;
-                let n = self.axis;
-                self.winding_mean(
-                    order_needed(clearance, h_layers),
-                    order_needed(clearance, h_turns),
-                    |tl, tt| {
-                        let (w, h) = (w0 + 2.0 * depth_m * tl, h0 + 2.0 * depth_m * tl);
-                        let x = d - n * (tt * length_m);
-                        Some((w * h, rectangular_loop_field(w, h, &n, &width_axis, &x)?))
-                    },
-                )
-            }
-        }
     }
 
     /// The gain-free coupling `F[r][t]` of this transmitter coil to receiver coil `rx`
@@ -495,7 +397,7 @@ impl Coil {
     /// turn's area weighted by that area (the flux linked by the winding over its
     /// area-turns), with at most [`RECEIVER_ORDER`] nodes across the layers and along
     /// the turns.
-    fn quadrature(&self, mut f: impl FnMut(Vector3<f64>, f64)) {
+    pub(crate) fn quadrature(&self, mut f: impl FnMut(Vector3<f64>, f64)) {
         // 4-point Gauss–Legendre on [0, 1].
         const X: [f64; 4] = [
             0.069_431_844_202_973_71,
@@ -615,9 +517,9 @@ pub const RECEIVER_ORDER: usize = 4;
 /// The characterized forward model of the six coils with their gain matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CoilModel {
-    gains: GainMatrix,
-    transmitter: [Coil; 3],
-    receiver: [Coil; 3],
+    pub(crate) gains: GainMatrix,
+    pub(crate) transmitter: [Coil; 3],
+    pub(crate) receiver: [Coil; 3],
     ideal: bool,
 }
 

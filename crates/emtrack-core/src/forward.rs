@@ -86,12 +86,13 @@ impl FieldModel for CoilModel {
     fn signals(&self, pose: &Pose) -> Option<Matrix3<f64>> {
         CoilModel::signals(self, pose)
     }
-    /// Analytic for the ideal model, central differences otherwise.
+    /// Analytic: the dipole model's for the ideal model,
+    /// [`CoilModel::signals_and_analytic_jacobian`] otherwise.
     fn signals_and_jacobian(&self, pose: &Pose) -> Option<(Matrix3<f64>, Jacobian)> {
         if self.is_ideal() {
             DipoleModel(*self.gains()).signals_and_jacobian(pose)
         } else {
-            central_difference_jacobian(self, pose)
+            self.signals_and_analytic_jacobian(pose)
         }
     }
     fn dipole_gains(&self) -> &GainMatrix {

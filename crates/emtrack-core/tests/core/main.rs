@@ -8,6 +8,7 @@ mod coil_fit;
 mod coils;
 mod degenerate;
 mod eigen;
+mod field_gradient;
 mod reference;
 mod refine;
 mod round_trip;
