@@ -73,41 +73,40 @@ pub fn loop_multipole<const GRADIENT: bool>(
     let (mut s_dh, mut s_n) = (0.0, 0.0);
     let (mut g_cross, mut g_dd, mut g_nn) = (0.0, 0.0, 0.0);
     let mut c = 1.0; // q_n xⁿ
-    let mut l = 1usize;
-    for k in 0..MAX_TERMS {
-        // Advance to P'_{l+1}, P''_{l+1}.
-        let lf = (l + 1) as f64;
-        let dp_next = ((2.0 * lf - 1.0) * u * dp - lf * dp_prev) / (lf - 1.0);
-        let ddp_next = if l + 1 == 2 {
-            3.0
-        } else {
-            ((2.0 * lf - 1.0) * u * ddp - (lf + 1.0) * ddp_prev) / (lf - 2.0)
-        };
-        s_dh += c * dp_next;
+    for (k, t) in TERMS.iter().enumerate() {
+        // l = 2k + 1: advance to P'_{l+1}, P''_{l+1} (P''_2 = 3).
+        let dp1 = (t.a1 * u * dp - t.b1 * dp_prev) * t.inv1;
+        s_dh += c * dp1;
         s_n += c * dp;
-        if GRADIENT {
-            g_cross += c * ddp_next;
-            g_dd += c * (u * ddp_next + (l as f64 + 3.0) * dp_next);
+        let ddp1 = if GRADIENT {
+            let ddp1 = if k == 0 {
+                3.0
+            } else {
+                (t.a1 * u * ddp - t.c1 * ddp_prev) * t.inv2
+            };
+            g_cross += c * ddp1;
+            g_dd += c * (u * ddp1 + t.l3 * dp1);
             g_nn += c * ddp;
-        }
-        // Tail bound from term k + 1 on: b_{k+1} = |q_{k+1}|x^{k+1}(2k+5)⁴.
-        let kf = k as f64;
-        let c_ratio = (2.0 * kf + 3.0) / (2.0 * (kf + 2.0)) * x;
-        let b_next = libm::fabs(c) * c_ratio * pow4(2.0 * kf + 5.0);
-        let rho = x * pow4((2.0 * kf + 7.0) / (2.0 * kf + 5.0));
-        if rho < 1.0 && b_next <= TAIL * (1.0 - rho) {
+            ddp1
+        } else {
+            0.0
+        };
+        // Tail bound from term k + 1 on.
+        let cx = c * x;
+        let rho = x * t.rho;
+        if rho < 1.0 && libm::fabs(cx) * t.bound <= TAIL * (1.0 - rho) {
             break;
         }
-        // q_{k+1} = −q_k (2k+3)/(2(k+2)); then two Legendre steps to l + 2.
-        c = -c * c_ratio;
-        let lf2 = (l + 2) as f64;
-        let dp_next2 = ((2.0 * lf2 - 1.0) * u * dp_next - lf2 * dp) / (lf2 - 1.0);
-        let ddp_next2 = ((2.0 * lf2 - 1.0) * u * ddp_next - (lf2 + 1.0) * ddp) / (lf2 - 2.0);
-        dp_prev = dp_next;
-        dp = dp_next2;
-        ddp_prev = ddp_next;
-        ddp = ddp_next2;
-        l += 2;
+        // q_{k+1} = −q_k (2k+3)/(2(k+2)); two Legendre steps, to l + 2.
+        c = -cx * t.q_ratio;
+        let dp2 = (t.a2 * u * dp1 - t.b2 * dp) * t.inv3;
+        dp_prev = dp1;
+        dp = dp2;
+        if GRADIENT {
+            let ddp2 = (t.a2 * u * ddp1 - t.c2 * ddp) * t.inv4;
+            ddp_prev = ddp1;
+            ddp = ddp2;
+        }
     }
     let inv_r3 = inv_r * inv_r * inv_r;
     let f = (dh * s_dh - n * s_n) * inv_r3;
@@ -122,8 +121,77 @@ pub fn loop_multipole<const GRADIENT: bool>(
     (f.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((f, j))
 }
 
-#[inline]
-fn pow4(v: f64) -> f64 {
+/// The constants of term `k` (`l = 2k + 1`), precomputed: the recurrences'
+/// coefficients for `P'_{l+1}` (`a1 = 2l + 1`, `b1 = l + 1`, `inv1 = 1/l`), `P''_{l+1}`
+/// (`c1 = l + 2`, `inv2 = 1/(l − 1)`), `P'_{l+2}` (`a2 = 2l + 3`, `b2 = l + 2`,
+/// `inv3 = 1/(l + 1)`), `P''_{l+2}` (`c2 = l + 3`, `inv4 = 1/l`); `l3 = l + 3`;
+/// `q_ratio = (2k+3)/(2(k+2))`; the tail bound `b_{k+1}/(q_k x^{k+1}) = q_ratio·(2k+5)⁴`
+/// and `ρ_{k+1}/x = ((2k+7)/(2k+5))⁴`.
+#[derive(Clone, Copy)]
+struct Term {
+    a1: f64,
+    b1: f64,
+    inv1: f64,
+    c1: f64,
+    inv2: f64,
+    a2: f64,
+    b2: f64,
+    inv3: f64,
+    c2: f64,
+    inv4: f64,
+    l3: f64,
+    q_ratio: f64,
+    bound: f64,
+    rho: f64,
+}
+
+const fn pow4(v: f64) -> f64 {
     let v2 = v * v;
     v2 * v2
 }
+
+const fn terms() -> [Term; MAX_TERMS] {
+    let zero = Term {
+        a1: 0.0,
+        b1: 0.0,
+        inv1: 0.0,
+        c1: 0.0,
+        inv2: 0.0,
+        a2: 0.0,
+        b2: 0.0,
+        inv3: 0.0,
+        c2: 0.0,
+        inv4: 0.0,
+        l3: 0.0,
+        q_ratio: 0.0,
+        bound: 0.0,
+        rho: 0.0,
+    };
+    let mut t = [zero; MAX_TERMS];
+    let mut k = 0;
+    while k < MAX_TERMS {
+        let kf = k as f64;
+        let l = 2.0 * kf + 1.0;
+        let q_ratio = (2.0 * kf + 3.0) / (2.0 * (kf + 2.0));
+        t[k] = Term {
+            a1: 2.0 * l + 1.0,
+            b1: l + 1.0,
+            inv1: 1.0 / l,
+            c1: l + 2.0,
+            inv2: if k == 0 { 0.0 } else { 1.0 / (l - 1.0) },
+            a2: 2.0 * l + 3.0,
+            b2: l + 2.0,
+            inv3: 1.0 / (l + 1.0),
+            c2: l + 3.0,
+            inv4: 1.0 / l,
+            l3: l + 3.0,
+            q_ratio,
+            bound: q_ratio * pow4(2.0 * kf + 5.0),
+            rho: pow4((2.0 * kf + 7.0) / (2.0 * kf + 5.0)),
+        };
+        k += 1;
+    }
+    t
+}
+
+const TERMS: [Term; MAX_TERMS] = terms();

@@ -211,3 +211,41 @@ fn issue13_characterized_solve_evaluates_no_pose_twice_and_few_poses() {
     // Before issue 13: 25.5 evaluations per pose, 13 of them for each Jacobian.
     assert!(per_s <= 9.0 && per_j <= 3.0, "{per_s} {per_j}");
 }
+
+#[test]
+#[ignore = "timing (run with --release)"]
+fn timing_of_one_evaluation() {
+    let model = example_model();
+    let inputs = reference_inputs();
+    let n = 200;
+    let t = cpu_ns();
+    for _ in 0..n {
+        for (p, _) in &inputs {
+            std::hint::black_box(FieldModel::signals(&model, std::hint::black_box(p)));
+        }
+    }
+    let s_ns = (cpu_ns() - t) / (n * inputs.len()) as f64;
+    let t = cpu_ns();
+    for _ in 0..n {
+        for (p, _) in &inputs {
+            std::hint::black_box(model.signals_and_jacobian(std::hint::black_box(p)));
+        }
+    }
+    let j_ns = (cpu_ns() - t) / (n * inputs.len()) as f64;
+    let cpu0 = cpu_ns();
+    for _ in 0..20 {
+        for (_, s) in &inputs {
+            std::hint::black_box(Refine::default().solve_model(s, &model, model.gains(), &Hemisphere::PLUS_X).ok());
+        }
+    }
+    let solve_cpu = (cpu_ns() - cpu0) / (20 * inputs.len()) as f64;
+    println!("on-CPU: signals {s_ns:.0} ns, signals+Jacobian {j_ns:.0} ns, solve {solve_cpu:.0} ns");
+}
+
+/// This thread's on-CPU time (ns), from /proc (the machine is shared).
+fn cpu_ns() -> f64 {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()
+        .and_then(|t| t.split_whitespace().next()?.parse().ok())
+        .unwrap_or(f64::NAN)
+}
