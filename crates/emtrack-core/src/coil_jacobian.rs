@@ -30,20 +30,19 @@ impl CoilModel {
         let mut j = Jacobian::zeros();
         for (r, rx) in self.receiver.iter().enumerate() {
             let axis_tx = pt * rx.axis;
-            let mut ok = true;
-            rx.quadrature(|offset, w| {
-                if !ok {
-                    return;
-                }
-                let o = pt * offset;
-                let x = pose.position_m + o;
-                for (t, tx) in self.transmitter.iter().enumerate() {
-                    match tx.field_and_gradient(&x) {
+            for (t, tx) in self.transmitter.iter().enumerate() {
+                let mut ok = true;
+                let row = 3 * t + r;
+                rx.quadrature(tx.clearance_m(rx, pose), |offset, w| {
+                    if !ok {
+                        return;
+                    }
+                    let o = pt * offset;
+                    match tx.field_and_gradient(&(pose.position_m + o)) {
                         Some((b, g)) => {
                             f[(r, t)] += w * axis_tx.dot(&b);
                             let ga = g * axis_tx;
                             let de = axis_tx.cross(&b) + o.cross(&ga);
-                            let row = 3 * t + r;
                             for k in 0..3 {
                                 j[(row, k)] += w * ga[k];
                                 j[(row, 3 + k)] += w * de[k];
@@ -51,10 +50,10 @@ impl CoilModel {
                         }
                         None => ok = false,
                     }
+                });
+                if !ok {
+                    return None;
                 }
-            });
-            if !ok {
-                return None;
             }
         }
         let g = self.gains.matrix();

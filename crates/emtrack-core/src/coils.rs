@@ -30,6 +30,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use crate::field::dipole_field;
+use crate::receiver_rule::axial_rule;
 use crate::winding::{MAX_COUNT, Rules};
 use crate::{GainMatrix, Pose, signal_matrix};
 
@@ -374,7 +375,7 @@ impl Coil {
         let axis_tx = pt * rx.axis;
         let mut f = 0.0;
         let mut ok = true;
-        rx.quadrature(|offset, w| {
+        rx.quadrature(self.clearance_m(rx, pose), |offset, w| {
             if !ok {
                 return;
             }
@@ -384,6 +385,45 @@ impl Coil {
             }
         });
         (ok && f.is_finite()).then_some(f)
+    }
+
+    /// The radius of the sphere about the centre that holds the coil's wires, metres.
+    pub fn extent_m(&self) -> f64 {
+        match self.shape {
+            CoilShape::Point => 0.0,
+            CoilShape::Circle { radius_m } => radius_m,
+            CoilShape::Rectangle {
+                width_m, height_m, ..
+            } => 0.5 * libm::sqrt(width_m * width_m + height_m * height_m),
+            CoilShape::CircularWinding {
+                inner_radius_m: _,
+                outer_radius_m,
+                length_m,
+                ..
+            } => {
+                let h = self.turn_rules.half_span() * length_m;
+                libm::sqrt(outer_radius_m * outer_radius_m + h * h)
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m,
+                ..
+            } => {
+                let (w, h) = (inner_width_m + 2.0 * depth_m, inner_height_m + 2.0 * depth_m);
+                let l = self.turn_rules.half_span() * length_m;
+                0.5 * libm::sqrt(w * w + h * h + 4.0 * l * l)
+            }
+        }
+    }
+
+    /// The clearance of receiver `rx`'s centre from this (transmitter) coil's wires at
+    /// `pose`: distance between the centres less this coil's [`Coil::extent_m`]
+    /// (it selects the receiver's quadrature, [`crate::receiver_rule`]).
+    pub(crate) fn clearance_m(&self, rx: &Coil, pose: &Pose) -> f64 {
+        let pt = pose.sensor_from_transmitter.matrix().transpose();
+        (pose.position_m + pt * rx.centre_m - self.centre_m).norm() - self.extent_m()
     }
 
     fn is_ideal(&self, index: usize) -> bool {
@@ -396,8 +436,10 @@ impl Coil {
     /// (summing to 1) of the mean over the coil's area — for a winding, over every
     /// turn's area weighted by that area (the flux linked by the winding over its
     /// area-turns), with at most [`RECEIVER_ORDER`] nodes across the layers and along
-    /// the turns.
-    pub(crate) fn quadrature(&self, mut f: impl FnMut(Vector3<f64>, f64)) {
+    /// the turns. A circle, or a circular winding's turn, at `clearance_m` from the
+    /// nearest source may use the axial rule of [`crate::receiver_rule`] instead of its
+    /// area rule (fewer points, its error bound below 1e-12).
+    pub(crate) fn quadrature(&self, clearance_m: f64, mut f: impl FnMut(Vector3<f64>, f64)) {
         // 4-point Gauss–Legendre on [0, 1].
         const X: [f64; 4] = [
             0.069_431_844_202_973_71,
@@ -414,6 +456,10 @@ impl Coil {
         match self.shape {
             CoilShape::Point => f(self.centre_m, 1.0),
             CoilShape::Circle { radius_m } => {
+                let (c, n) = (self.centre_m, self.axis);
+                if axial_rule(radius_m, clearance_m, |t, w| f(c + n * t, w)) {
+                    return;
+                }
                 let u = perpendicular(&self.axis);
                 let v = self.axis.cross(&u);
                 const N: usize = 8;
@@ -462,6 +508,11 @@ impl Coil {
                     let wa = wl * a * a / total;
                     turns.for_each(RECEIVER_ORDER, |tt, wt| {
                         let c = self.centre_m + self.axis * (tt * length_m);
+                        let turn_clearance = clearance_m - libm::fabs(tt * length_m);
+                        let n = self.axis;
+                        if axial_rule(a, turn_clearance, |t, w| f(c + n * t, wa * wt * w)) {
+                            return;
+                        }
                         for (s, w) in X.iter().zip(W) {
                             let rho = a * libm::sqrt(*s);
                             for j in 0..N {
@@ -571,28 +622,13 @@ impl CoilModel {
     /// The gain-free coupling `F[r][t]` (so that `S = G ∘ F`). `None` where a receiver
     /// point lies on a transmitter coil or the input is not finite.
     pub fn coupling(&self, pose: &Pose) -> Option<Matrix3<f64>> {
-        let pt = pose.sensor_from_transmitter.matrix().transpose();
         let mut f = Matrix3::<f64>::zeros();
         for (r, rx) in self.receiver.iter().enumerate() {
-            let axis_tx = pt * rx.axis;
-            let mut ok = true;
-            rx.quadrature(|offset, w| {
-                if !ok {
-                    return;
-                }
-                let x = pose.position_m + pt * offset;
-                for (t, tx) in self.transmitter.iter().enumerate() {
-                    match tx.field(&x) {
-                        Some(b) => f[(r, t)] += w * axis_tx.dot(&b),
-                        None => ok = false,
-                    }
-                }
-            });
-            if !ok {
-                return None;
+            for (t, tx) in self.transmitter.iter().enumerate() {
+                f[(r, t)] = tx.coupling_to(rx, pose)?;
             }
         }
-        f.iter().all(|v: &f64| v.is_finite()).then_some(f)
+        Some(f)
     }
 
     /// The model signals `S = G ∘ F`.

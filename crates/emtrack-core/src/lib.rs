@@ -57,6 +57,7 @@ pub mod hemisphere;
 pub mod model;
 pub mod multipole;
 pub mod pose;
+pub mod receiver_rule;
 pub mod solver;
 pub mod tracker;
 pub mod winding;

@@ -9,6 +9,7 @@ mod coils;
 mod degenerate;
 mod eigen;
 mod field_gradient;
+mod receiver_rule;
 mod reference;
 mod refine;
 mod round_trip;
