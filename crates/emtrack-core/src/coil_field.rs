@@ -9,12 +9,13 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::coils::{Coil, CoilShape};
+use crate::coils::{Coil, CoilModel, CoilShape};
 use crate::field::{dipole_field, rectangular_loop_field};
 use crate::field_gradient::{
     circular_loop_field_and_gradient, circular_loop_field_fast, dipole_field_gradient,
     rectangular_loop_field_and_gradient,
 };
+use crate::multipole::{MIN_RADII, loop_multipole_lanes};
 use crate::winding::order_needed;
 
 /// A field and (if computed) its gradient.
@@ -33,7 +34,7 @@ impl Coil {
         self.field_impl::<true>(x)
     }
 
-    fn field_impl<const G: bool>(&self, x: &Vector3<f64>) -> Option<FieldGrad> {
+    pub(crate) fn field_impl<const G: bool>(&self, x: &Vector3<f64>) -> Option<FieldGrad> {
         let d = x - self.centre_m;
         let n = self.axis;
         let circle = |a: f64, d: &Vector3<f64>| -> Option<FieldGrad> {
@@ -150,5 +151,36 @@ impl Coil {
         });
         let (b, j) = (b / area, j / area);
         (ok && area > 0.0 && b.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((b, j))
+    }
+}
+
+impl CoilModel {
+    /// The three transmitter coils' fields (and gradients if `G`) at `x`: for three
+    /// circles far enough for their expansions, in one interleaved pass
+    /// ([`loop_multipole_lanes`], bit for bit [`Coil::field_impl`]'s); otherwise coil by
+    /// coil. `None` if any is undefined there.
+    pub(crate) fn transmitter_fields<const G: bool>(
+        &self,
+        x: &Vector3<f64>,
+    ) -> Option<[FieldGrad; 3]> {
+        let tx = &self.transmitter;
+        let radius = |c: &Coil| match c.shape {
+            CoilShape::Circle { radius_m } => Some(radius_m),
+            _ => None,
+        };
+        if let (Some(a0), Some(a1), Some(a2)) = (radius(&tx[0]), radius(&tx[1]), radius(&tx[2])) {
+            let a = [a0, a1, a2];
+            let d: [Vector3<f64>; 3] = core::array::from_fn(|t| x - tx[t].centre_m);
+            if (0..3).all(|t| d[t].norm_squared() >= MIN_RADII * MIN_RADII * a[t] * a[t]) {
+                let [f0, f1, f2] =
+                    loop_multipole_lanes::<G, 3>(a, [&tx[0].axis, &tx[1].axis, &tx[2].axis], d);
+                return Some([f0?, f1?, f2?]);
+            }
+        }
+        Some([
+            tx[0].field_impl::<G>(x)?,
+            tx[1].field_impl::<G>(x)?,
+            tx[2].field_impl::<G>(x)?,
+        ])
     }
 }

@@ -30,30 +30,29 @@ impl CoilModel {
         let mut j = Jacobian::zeros();
         for (r, rx) in self.receiver.iter().enumerate() {
             let axis_tx = pt * rx.axis;
-            for (t, tx) in self.transmitter.iter().enumerate() {
-                let mut ok = true;
-                let row = 3 * t + r;
-                rx.quadrature(tx.clearance_m(rx, pose), |offset, w| {
-                    if !ok {
-                        return;
-                    }
-                    let o = pt * offset;
-                    match tx.field_and_gradient(&(pose.position_m + o)) {
-                        Some((b, g)) => {
-                            f[(r, t)] += w * axis_tx.dot(&b);
-                            let ga = g * axis_tx;
-                            let de = axis_tx.cross(&b) + o.cross(&ga);
-                            for k in 0..3 {
-                                j[(row, k)] += w * ga[k];
-                                j[(row, 3 + k)] += w * de[k];
-                            }
-                        }
-                        None => ok = false,
-                    }
-                });
+            let mut ok = true;
+            rx.quadrature(self.receiver_clearance_m(r, pose), |offset, w| {
                 if !ok {
-                    return None;
+                    return;
                 }
+                let o = pt * offset;
+                let Some(fields) = self.transmitter_fields::<true>(&(pose.position_m + o)) else {
+                    ok = false;
+                    return;
+                };
+                for (t, (b, g)) in fields.iter().enumerate() {
+                    f[(r, t)] += w * axis_tx.dot(b);
+                    let ga = g * axis_tx;
+                    let de = axis_tx.cross(b) + o.cross(&ga);
+                    let row = 3 * t + r;
+                    for k in 0..3 {
+                        j[(row, k)] += w * ga[k];
+                        j[(row, 3 + k)] += w * de[k];
+                    }
+                }
+            });
+            if !ok {
+                return None;
             }
         }
         let g = self.gains.matrix();

@@ -370,12 +370,16 @@ impl Coil {
     /// The gain-free coupling `F[r][t]` of this transmitter coil to receiver coil `rx`
     /// at `pose` (one element of [`CoilModel::coupling`], bit for bit). `None` where a
     /// receiver point lies on this coil or the result is not finite.
-    pub(crate) fn coupling_to(&self, rx: &Coil, pose: &Pose) -> Option<f64> {
+    ///
+    /// `clearance_m` selects the receiver's quadrature: the model's
+    /// [`CoilModel::receiver_clearance_m`] (so that a coil perturbed for a finite
+    /// difference keeps its rule).
+    pub(crate) fn coupling_to(&self, rx: &Coil, pose: &Pose, clearance_m: f64) -> Option<f64> {
         let pt = pose.sensor_from_transmitter.matrix().transpose();
         let axis_tx = pt * rx.axis;
         let mut f = 0.0;
         let mut ok = true;
-        rx.quadrature(self.clearance_m(rx, pose), |offset, w| {
+        rx.quadrature(clearance_m, |offset, w| {
             if !ok {
                 return;
             }
@@ -622,13 +626,40 @@ impl CoilModel {
     /// The gain-free coupling `F[r][t]` (so that `S = G ∘ F`). `None` where a receiver
     /// point lies on a transmitter coil or the input is not finite.
     pub fn coupling(&self, pose: &Pose) -> Option<Matrix3<f64>> {
+        let pt = pose.sensor_from_transmitter.matrix().transpose();
         let mut f = Matrix3::<f64>::zeros();
         for (r, rx) in self.receiver.iter().enumerate() {
-            for (t, tx) in self.transmitter.iter().enumerate() {
-                f[(r, t)] = tx.coupling_to(rx, pose)?;
+            let axis_tx = pt * rx.axis;
+            let mut ok = true;
+            rx.quadrature(self.receiver_clearance_m(r, pose), |offset, w| {
+                if !ok {
+                    return;
+                }
+                match self.transmitter_fields::<false>(&(pose.position_m + pt * offset)) {
+                    Some(b) => {
+                        for (t, (b, _)) in b.iter().enumerate() {
+                            f[(r, t)] += w * axis_tx.dot(b);
+                        }
+                    }
+                    None => ok = false,
+                }
+            });
+            if !ok {
+                return None;
             }
         }
-        Some(f)
+        f.iter().all(|v: &f64| v.is_finite()).then_some(f)
+    }
+
+    /// The clearance of receiver `r`'s centre from the nearest transmitter coil's wires
+    /// at `pose` (the least [`Coil::clearance_m`]), metres: it selects the receiver's
+    /// quadrature ([`crate::receiver_rule`]).
+    pub fn receiver_clearance_m(&self, r: usize, pose: &Pose) -> f64 {
+        let rx = &self.receiver[r.min(2)];
+        self.transmitter
+            .iter()
+            .map(|tx| tx.clearance_m(rx, pose))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// The model signals `S = G ∘ F`.

@@ -55,70 +55,105 @@ pub fn loop_multipole<const GRADIENT: bool>(
     n: &Vector3<f64>,
     d: &Vector3<f64>,
 ) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-    let r2 = d.norm_squared();
-    if !(a > 0.0 && r2.is_finite() && r2 >= MIN_RADII * MIN_RADII * a * a) {
-        return None;
+    let [out] = loop_multipole_lanes::<GRADIENT, 1>([a], [n], [*d]);
+    out
+}
+
+/// [`loop_multipole`] of `L` loops at once (e.g. a transmitter's three coils at one
+/// receiver point): the lanes' recurrences are independent, so the processor overlaps
+/// them; each lane's arithmetic is exactly [`loop_multipole`]'s (same operations, same
+/// order, its own number of terms), so the results are bit for bit the same.
+pub fn loop_multipole_lanes<const GRADIENT: bool, const L: usize>(
+    a: [f64; L],
+    n: [&Vector3<f64>; L],
+    d: [Vector3<f64>; L],
+) -> [Option<(Vector3<f64>, Matrix3<f64>)>; L] {
+    let mut active = [false; L];
+    let mut u = [0.0; L];
+    let mut x = [0.0; L];
+    let mut inv_r = [0.0; L];
+    let mut dh = [Vector3::zeros(); L];
+    for i in 0..L {
+        let r2 = d[i].norm_squared();
+        if a[i] > 0.0 && r2.is_finite() && r2 >= MIN_RADII * MIN_RADII * a[i] * a[i] {
+            active[i] = true;
+            let r = libm::sqrt(r2);
+            inv_r[i] = 1.0 / r;
+            dh[i] = d[i] * inv_r[i];
+            u[i] = n[i].dot(&dh[i]).clamp(-1.0, 1.0);
+            x[i] = a[i] * a[i] / r2;
+        }
     }
-    let r = libm::sqrt(r2);
-    let inv_r = 1.0 / r;
-    let dh = d * inv_r;
-    let u = n.dot(&dh).clamp(-1.0, 1.0);
-    let x = a * a / r2;
+    let valid = active;
     // P'_{l−1}, P'_l and P''_{l−1}, P''_l, starting at l = 1: P'_0 = 0, P'_1 = 1,
     // P''_0 = P''_1 = 0.
-    let (mut dp_prev, mut dp) = (0.0, 1.0);
-    let (mut ddp_prev, mut ddp) = (0.0, 0.0);
+    let (mut dp_prev, mut dp) = ([0.0; L], [1.0; L]);
+    let (mut ddp_prev, mut ddp) = ([0.0; L], [0.0; L]);
     // Σ q_n xⁿ P'_{l+1}, Σ q_n xⁿ P'_l (the field), and for the gradient
     // Σ q_n xⁿ P''_{l+1}, Σ q_n xⁿ (uP''_{l+1} + (l+3)P'_{l+1}), Σ q_n xⁿ P''_l.
-    let (mut s_dh, mut s_n) = (0.0, 0.0);
-    let (mut g_cross, mut g_dd, mut g_nn) = (0.0, 0.0, 0.0);
-    let mut c = 1.0; // q_n xⁿ
+    let (mut s_dh, mut s_n) = ([0.0; L], [0.0; L]);
+    let (mut g_cross, mut g_dd, mut g_nn) = ([0.0; L], [0.0; L], [0.0; L]);
+    let mut c = [1.0; L]; // q_n xⁿ
     for (k, t) in TERMS.iter().enumerate() {
-        // l = 2k + 1: advance to P'_{l+1}, P''_{l+1} (P''_2 = 3).
-        let dp1 = (t.a1 * u * dp - t.b1 * dp_prev) * t.inv1;
-        s_dh += c * dp1;
-        s_n += c * dp;
-        let ddp1 = if GRADIENT {
-            let ddp1 = if k == 0 {
-                3.0
-            } else {
-                (t.a1 * u * ddp - t.c1 * ddp_prev) * t.inv2
-            };
-            g_cross += c * ddp1;
-            g_dd += c * (u * ddp1 + t.l3 * dp1);
-            g_nn += c * ddp;
-            ddp1
-        } else {
-            0.0
-        };
-        // Tail bound from term k + 1 on.
-        let cx = c * x;
-        let rho = x * t.rho;
-        if rho < 1.0 && libm::fabs(cx) * t.bound <= TAIL * (1.0 - rho) {
+        if !active.iter().any(|&v| v) {
             break;
         }
-        // q_{k+1} = −q_k (2k+3)/(2(k+2)); two Legendre steps, to l + 2.
-        c = -cx * t.q_ratio;
-        let dp2 = (t.a2 * u * dp1 - t.b2 * dp) * t.inv3;
-        dp_prev = dp1;
-        dp = dp2;
-        if GRADIENT {
-            let ddp2 = (t.a2 * u * ddp1 - t.c2 * ddp) * t.inv4;
-            ddp_prev = ddp1;
-            ddp = ddp2;
+        for i in 0..L {
+            if !active[i] {
+                continue;
+            }
+            // l = 2k + 1: advance to P'_{l+1}, P''_{l+1} (P''_2 = 3).
+            let dp1 = (t.a1 * u[i] * dp[i] - t.b1 * dp_prev[i]) * t.inv1;
+            s_dh[i] += c[i] * dp1;
+            s_n[i] += c[i] * dp[i];
+            let ddp1 = if GRADIENT {
+                let ddp1 = if k == 0 {
+                    3.0
+                } else {
+                    (t.a1 * u[i] * ddp[i] - t.c1 * ddp_prev[i]) * t.inv2
+                };
+                g_cross[i] += c[i] * ddp1;
+                g_dd[i] += c[i] * (u[i] * ddp1 + t.l3 * dp1);
+                g_nn[i] += c[i] * ddp[i];
+                ddp1
+            } else {
+                0.0
+            };
+            // Tail bound from term k + 1 on.
+            let cx = c[i] * x[i];
+            let rho = x[i] * t.rho;
+            if rho < 1.0 && libm::fabs(cx) * t.bound <= TAIL * (1.0 - rho) {
+                active[i] = false;
+                continue;
+            }
+            // q_{k+1} = −q_k (2k+3)/(2(k+2)); two Legendre steps, to l + 2.
+            c[i] = -cx * t.q_ratio;
+            let dp2 = (t.a2 * u[i] * dp1 - t.b2 * dp[i]) * t.inv3;
+            dp_prev[i] = dp1;
+            dp[i] = dp2;
+            if GRADIENT {
+                let ddp2 = (t.a2 * u[i] * ddp1 - t.c2 * ddp[i]) * t.inv4;
+                ddp_prev[i] = ddp1;
+                ddp[i] = ddp2;
+            }
         }
     }
-    let inv_r3 = inv_r * inv_r * inv_r;
-    let f = (dh * s_dh - n * s_n) * inv_r3;
-    if !GRADIENT {
-        return f.iter().all(|v| v.is_finite()).then_some((f, Matrix3::zeros()));
-    }
-    let cross = dh * n.transpose();
-    let j = (Matrix3::identity() * s_dh + (cross + cross.transpose()) * g_cross
-        - dh * dh.transpose() * g_dd
-        - n * n.transpose() * g_nn)
-        * (inv_r3 * inv_r);
-    (f.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((f, j))
+    core::array::from_fn(|i| {
+        if !valid[i] {
+            return None;
+        }
+        let inv_r3 = inv_r[i] * inv_r[i] * inv_r[i];
+        let f = (dh[i] * s_dh[i] - n[i] * s_n[i]) * inv_r3;
+        if !GRADIENT {
+            return f.iter().all(|v| v.is_finite()).then_some((f, Matrix3::zeros()));
+        }
+        let cross = dh[i] * n[i].transpose();
+        let j = (Matrix3::identity() * s_dh[i] + (cross + cross.transpose()) * g_cross[i]
+            - dh[i] * dh[i].transpose() * g_dd[i]
+            - n[i] * n[i].transpose() * g_nn[i])
+            * (inv_r3 * inv_r[i]);
+        (f.iter().chain(j.iter()).all(|v| v.is_finite())).then_some((f, j))
+    })
 }
 
 /// The constants of term `k` (`l = 2k + 1`), precomputed: the recurrences'

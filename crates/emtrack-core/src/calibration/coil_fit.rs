@@ -204,14 +204,22 @@ fn evaluate(
                 let mut j = VecN::zeros();
                 j[3 * r + t] = -w * f[(r, t)];
                 let (tx, rx) = (&model.transmitter()[t], &model.receiver()[r]);
+                // The unperturbed model's receiver rule for both differences.
+                let clearance = model.receiver_clearance_m(r, &pose);
                 for k in [t, 3 + r] {
                     for p in 0..5 {
                         let step = if p < 3 { CENTRE_STEP_M } else { ANGLE_STEP_RAD };
                         let [plus, minus] = &perturbed[k][p];
                         let (fp, fm) = if k < 3 {
-                            (plus.coupling_to(rx, &pose)?, minus.coupling_to(rx, &pose)?)
+                            (
+                                plus.coupling_to(rx, &pose, clearance)?,
+                                minus.coupling_to(rx, &pose, clearance)?,
+                            )
                         } else {
-                            (tx.coupling_to(plus, &pose)?, tx.coupling_to(minus, &pose)?)
+                            (
+                                tx.coupling_to(plus, &pose, clearance)?,
+                                tx.coupling_to(minus, &pose, clearance)?,
+                            )
                         };
                         j[9 + 5 * k + p] = -w * g[(r, t)] * (fp - fm) / (2.0 * step);
                     }

@@ -249,3 +249,55 @@ fn cpu_ns() -> f64 {
         .and_then(|t| t.split_whitespace().next()?.parse().ok())
         .unwrap_or(f64::NAN)
 }
+
+#[test]
+#[ignore = "timing (run with --release)"]
+fn timing_of_one_loop_field() {
+    use emtrack_core::{field::circular_loop_field, multipole::loop_multipole};
+    let n = Vector3::new(0.01, 0.02, 1.0).normalize();
+    let pts: Vec<Vector3<f64>> = (0..1000)
+        .map(|k| {
+            let k = k as f64;
+            Vector3::new((1.3 * k).sin(), (0.7 * k).cos(), (2.1 * k).sin()).normalize() * (0.05 + 0.00045 * k)
+        })
+        .collect();
+    let reps = 200;
+    let t = cpu_ns();
+    for _ in 0..reps {
+        for p in &pts {
+            std::hint::black_box(loop_multipole::<false>(0.005, &n, std::hint::black_box(p)));
+        }
+    }
+    let mp = (cpu_ns() - t) / (reps * pts.len()) as f64;
+    let t = cpu_ns();
+    for _ in 0..reps {
+        for p in &pts {
+            std::hint::black_box(loop_multipole::<true>(0.005, &n, std::hint::black_box(p)));
+        }
+    }
+    let mpg = (cpu_ns() - t) / (reps * pts.len()) as f64;
+    let t = cpu_ns();
+    for _ in 0..reps {
+        for p in &pts {
+            std::hint::black_box(circular_loop_field(0.005, &n, std::hint::black_box(p)));
+        }
+    }
+    let el = (cpu_ns() - t) / (reps * pts.len()) as f64;
+    println!("on-CPU per loop field, 5 cm to 0.5 m: multipole {mp:.1} ns, with gradient {mpg:.1} ns, elliptic {el:.1} ns");
+}
+
+#[test]
+#[ignore = "diagnostic"]
+fn diag_nodes() {
+    let inputs = reference_inputs();
+    let mut total = 0usize;
+    for (p, _) in &inputs {
+        let r = p.position_m.norm();
+        let mut n = 0;
+        if !emtrack_core::receiver_rule::axial_rule(0.005, r - 0.005, |_, _| n += 1) {
+            n = 32;
+        }
+        total += n;
+    }
+    println!("mean nodes per pair {:.2}", total as f64 / inputs.len() as f64);
+}
