@@ -351,11 +351,12 @@ impl Refine {
 ///
 /// With a nonzero residual `r` Gauss–Newton converges linearly (~1e-2 per step at 0.1 %
 /// noise), and the chord iteration converges to where `J₀ᵀr = 0` for the `J₀` in hand,
-/// which is off the optimum by about `(d/R)·‖(JᵀJ)⁻¹Jᵀ‖‖r‖` if `J₀` was evaluated at a
-/// distance `d` from it. So: `J` at the end of phase 1, chord steps until a step is below
-/// [`converged`] (then taken without another evaluation); if they moved the pose by more
-/// than 1e-7·R, `J` again where they ended and chord steps again (at most 4 rounds;
-/// typically 2). A step predicted to gain more than 1 % of the cost (phase 1 stopped far
+/// which is off the optimum by about `4(d/R)·s_p` if `J₀` was evaluated at a distance
+/// `d` from it (`J ∝ R⁻⁴`; `s_p = √(cost·tr (JᵀJ)⁻¹_pp)`, the residual's scale in
+/// position). So: `J` at the end of phase 1, chord steps until a step is below
+/// [`converged`] (then taken without another evaluation); if that estimate for the
+/// distance they moved exceeds 1e-9·R, `J` again where they ended and chord steps again
+/// (at most 4 rounds; typically 2 at 0.1 % noise, 1 without noise). A step predicted to gain more than 1 % of the cost (phase 1 stopped far
 /// from the optimum) or that does not lower the cost hands over to the exact
 /// Levenberg–Marquardt from the last evaluation, whose end is polished once more.
 fn polish<M: FieldModel + ?Sized>(
@@ -441,7 +442,18 @@ fn polish<M: FieldModel + ?Sized>(
                 * (state.pose.sensor_from_transmitter.matrix()
                     - at_j.sensor_from_transmitter.matrix())
                 .norm();
-        if moved <= 1e-7 * state.pose.position_m.norm() || cost <= 100.0 * floor {
+        // The chord's fixed point is off the optimum by about 4(moved/R)·s_p, s_p =
+        // √(cost·tr (JᵀJ)⁻¹_pp) the residual's position scale (J ∝ R⁻⁴ changes by
+        // ~4·moved/R): small enough below 1e-9·R.
+        let r_m = state.pose.position_m.norm();
+        let s_p = chol
+            .as_ref()
+            .map(|c| {
+                let inv = c.inverse();
+                libm::sqrt(cost.max(0.0) * (inv[(0, 0)] + inv[(1, 1)] + inv[(2, 2)]))
+            })
+            .unwrap_or(f64::INFINITY);
+        if cost <= 100.0 * floor || 4.0 * moved / r_m * s_p <= 1e-9 * r_m {
             break;
         }
         eval = match model.signals_and_jacobian(&state.pose) {
@@ -521,7 +533,13 @@ fn lm<M: FieldModel + ?Sized>(
         };
         let step = chol.solve(&jtr);
         let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
-        if predicted.is_nan() || predicted <= REL_STOP * cost {
+        // The approximate phase only has to come within ~0.1σ (its own fixed point is
+        // off the optimum by a few per cent of σ anyway); phase 2 does the rest.
+        let stop = match phase {
+            Phase::Approximate => 1e-2,
+            Phase::Exact => REL_STOP,
+        };
+        if predicted.is_nan() || predicted <= stop * cost {
             break;
         }
         let candidate = apply(&pose, &step);

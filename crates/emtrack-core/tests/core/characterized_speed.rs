@@ -209,7 +209,7 @@ fn issue13_characterized_solve_evaluates_no_pose_twice_and_few_poses() {
     let (per_s, per_j) = (signals as f64 / n, jacobians as f64 / n);
     println!("per pose: {per_s:.2} signal evaluations, {per_j:.2} Jacobian evaluations");
     // Before issue 13: 25.5 evaluations per pose, 13 of them for each Jacobian.
-    assert!(per_s <= 9.0 && per_j <= 3.0, "{per_s} {per_j}");
+    assert!(per_s <= 7.5 && per_j <= 3.0, "{per_s} {per_j}");
 }
 
 #[test]
