@@ -16,7 +16,8 @@ use crate::sim::{Noise, demo_trajectory, simulate};
 /// thread. `cargo bench` runs the criterion benchmarks of the same paths.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Print {"closed_form_ns": …, "refined_ns": …, "demod_msamples_per_s": …} only.
+    /// Print {"closed_form_ns": …, "refined_ns": …, "characterized_ns": …,
+    /// "demod_msamples_per_s": …} only.
     #[arg(long)]
     pub json: bool,
     /// Batches to take the median over, 1 to 10000.
@@ -28,6 +29,7 @@ pub struct Args {
 struct Figures {
     closed_form_ns: f64,
     refined_ns: f64,
+    characterized_ns: f64,
     demod_msamples_per_s: f64,
 }
 
@@ -119,6 +121,42 @@ fn median_frames_ns(inputs: &[&[f32]], batches: usize, mut f: impl FnMut(&[f32])
     samples[samples.len() / 2]
 }
 
+/// The coil file of `docs/reference.md` §4.4's complete example (1 cm circular coils,
+/// 0.5° axis errors, 0.1 mm offsets, ±5 % gains).
+const EXAMPLE_COILS: &str = include_str!("../../../../docs/coils-example.toml");
+
+/// Median nanoseconds per characterized-coil solve (`Refine::solve_model` under
+/// `docs/coils-example.toml`, as `solve --model characterized`): 256 poses from 5 cm to
+/// 0.5 m (log-uniform distance), assorted directions and attitudes, 0.1 % noise.
+fn characterized_ns(batches: usize) -> anyhow::Result<f64> {
+    use emtrack_core::{EulerAngles, Pose, SphericalPosition};
+    let model = emtrack_io::coils_from_toml_str(EXAMPLE_COILS, "docs/coils-example.toml")?;
+    let mut rng = StdRng::seed_from_u64(13);
+    let noise = Noise::Relative(1e-3);
+    let inputs: Vec<Matrix3<f64>> = (0..256)
+        .filter_map(|k| {
+            let k = k as f64;
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(
+                    0.05 * 10f64.powf(k / 255.0),
+                    -80.0 + 0.61 * k,
+                    10.0 + 0.63 * k,
+                ),
+                EulerAngles::from_degrees(1.37 * k - 180.0, 0.7 * k - 89.0, 179.0 - 1.3 * k),
+            );
+            Some(noise.apply(&model.signals(&truth)?, &mut rng))
+        })
+        .collect();
+    let refine = Refine::default();
+    Ok(median_ns(&inputs, batches, |s| {
+        black_box(
+            refine
+                .solve_model(s, &model, model.gains(), &Hemisphere::PLUS_X)
+                .ok(),
+        );
+    }))
+}
+
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let gains = GainMatrix::paper_simulation();
     let mut rng = StdRng::seed_from_u64(7);
@@ -133,10 +171,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     let refined_ns = median_ns(&inputs, args.batches, |s| {
         black_box(refine.solve(s, &gains, &Hemisphere::PLUS_X).ok());
     });
+    let characterized_ns = characterized_ns(args.batches)?;
     let demod_msamples_per_s = demod_msamples_per_s(args.batches);
     let figures = Figures {
         closed_form_ns,
         refined_ns,
+        characterized_ns,
         demod_msamples_per_s,
     };
     let mut out = std::io::stdout().lock();
@@ -155,6 +195,11 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         writeln!(
             out,
             "  refined (maximum-likelihood) pose:          {refined_ns:.1} ns  (target ≤ 1500 ns)"
+        )?;
+        writeln!(
+            out,
+            "  characterized coils (docs/coils-example.toml, 5 cm–0.5 m): {:.1} µs  (target ≤ 60 µs)",
+            characterized_ns / 1e3
         )?;
         writeln!(
             out,
