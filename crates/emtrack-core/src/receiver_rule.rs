@@ -11,7 +11,7 @@
 //! solving `Σ_j w_j t_j^{2k} = M_k b^{2k}` for `k = 0 … K`, is then exact for every
 //! harmonic field polynomial of degree ≤ 2K + 1 — `2K + 1` field evaluations instead of
 //! the 32 of the 4 × 8 area rule (exact to degree 7 for any polynomial). Weights exact
-//! (rational, computed in exact arithmetic), `Σ|w| ≤ 56`.
+//! (rational, computed in exact arithmetic), `Σ|w| ≤ 83`.
 //!
 //! **Error bound.** The error is `Σ_{k>K} e_k b^{2k} g^{(2k)}(0)/(2k)!` with
 //! `e_k = M_k − Σ_j w_j (j/3)^{2k}`. `g` along the axis is singular only where the line
@@ -20,7 +20,8 @@
 //! distance `δ`, `|g^{(m)}(0)|/m! ≲ C(m+2, 2)|g|/δ^m` (a third-order pole; the dipole's
 //! 1/r³). So the relative error is estimated by `E_K(t) = Σ_{k=K+1}^{K+3} |e_k|
 //! C(2k+2, 2) t^{2k}`, `t = b/δ` (the coefficients `c_k` below), and the smallest `K`
-//! (3 to 6) with `E_K(t) ≤` [`AXIAL_TOL`] is used; none (t > 0.082) → the area rule.
+//! (3 to 9) with `E_K(t) ≤` [`AXIAL_TOL`] is used; none (t > 0.122: a 5 mm receiver
+//! closer than 4.6 cm to a 5 mm transmitter) → the area rule.
 //! The estimate is checked against a 16 × 48 area rule in
 //! `tests/core/receiver_rule.rs`.
 //!
@@ -36,11 +37,16 @@ pub const AXIAL_TOL: f64 = 1e-12;
 const SPACING: f64 = 1.0 / 3.0;
 
 /// `(w_0, w_1, …, w_K)` (node 0 and each node pair ±j) and the error coefficients
-/// `|e_k| C(2k+2, 2)` for `k = K+1 … K+3`, `K = 3 … 6`.
-const RULES: [(&[f64], [f64; 3]); 4] = [
+/// `|e_k| C(2k+2, 2)` for `k = K+1 … K+3`, `K = 3 … 9`.
+const RULES: [(&[f64], [f64; 3]); 7] = [
     (
-        &[9.58203125, -5.6162109375, 1.487109375, -0.1619140625],
-        [1.188802e1, 1.527406e1, 3.031688e1],
+        &[
+            9.58203125,
+            -5.6162109375,
+            1.487109375,
+            -0.1619140625,
+        ],
+        [1.188802e+01, 1.527406e+01, 3.031688e+01],
     ),
     (
         &[
@@ -50,7 +56,7 @@ const RULES: [(&[f64], [f64; 3]); 4] = [
             -0.5058175223214286,
             0.04298793247767857,
         ],
-        [4.284515e1, 1.557722e2, 4.629863e2],
+        [4.284515e+01, 1.557722e+02, 4.629863e+02],
     ),
     (
         &[
@@ -61,7 +67,7 @@ const RULES: [(&[f64], [f64; 3]); 4] = [
             0.14862278529575892,
             -0.010563485281808036,
         ],
-        [2.052378e2, 1.462401e3, 7.222125e3],
+        [2.052378e+02, 1.462401e+03, 7.222125e+03],
     ),
     (
         &[
@@ -73,7 +79,49 @@ const RULES: [(&[f64], [f64; 3]); 4] = [
             -0.04059071924779322,
             0.002502269497165432,
         ],
-        [1.274104e3, 1.526282e4, 1.179595e5],
+        [1.274104e+03, 1.526282e+04, 1.179595e+05],
+    ),
+    (
+        &[
+            19.564499098524756,
+            -13.972979617289134,
+            6.363223192691803,
+            -2.11477868608066,
+            0.5258107672728501,
+            -0.09360026803883639,
+            0.010657584695787458,
+            -0.0005825225141872876,
+        ],
+        [1.000690e+04, 1.843413e+05, 2.102866e+06],
+    ),
+    (
+        &[
+            21.2963373858877,
+            -15.512391428278416,
+            7.4408114603843005,
+            -2.7025541048220227,
+            0.7707171917484178,
+            -0.16895609095439568,
+            0.026805261034835878,
+            -0.00273554602606041,
+            0.00013456396949207015,
+        ],
+        [9.733453e+04, 2.596426e+06, 4.173068e+07],
+    ),
+    (
+        &[
+            22.803533754253934,
+            -16.868868159808027,
+            8.427339992405836,
+            -3.278029081834585,
+            1.0363210272926775,
+            -0.2638146036487741,
+            0.05210086442000345,
+            -0.007478471660779331,
+            0.0006925552206354726,
+            -3.099951395241125e-05,
+        ],
+        [1.150954e+06, 4.254372e+07, 9.286761e+08],
     ),
 ];
 
@@ -87,7 +135,7 @@ pub fn axial_rule(radius_m: f64, clearance_m: f64, mut f: impl FnMut(f64, f64)) 
     }
     let t = radius_m / clearance_m;
     let t2 = t * t;
-    if !(t2 < 0.01) {
+    if !(t2 < 0.0225) {
         return false;
     }
     // t^{2(K+1)}, from K = 3.

@@ -57,14 +57,14 @@ fn issue13_axial_receiver_rule_meets_its_error_bound() {
         let kf = k as f64;
         let dir = Vector3::new((1.3 * kf).sin(), (0.7 * kf + 1.0).cos(), (2.1 * kf).sin() + 0.2).normalize();
         let axis = Vector3::new((0.4 * kf).cos(), (1.1 * kf).sin(), 0.5).normalize();
-        for r in [0.04, 0.05, 0.06, 0.07, 0.09, 0.12, 0.2, 0.5] {
+        for r in [0.04, 0.045, 0.048, 0.05, 0.055, 0.06, 0.07, 0.09, 0.12, 0.2, 0.5] {
             let c = dir * r;
             let g = |x: &Vector3<f64>| axis.dot(&tx.field(x).unwrap());
             let scale = tx.field(&c).unwrap().norm();
             let clearance = r - tx.extent_m();
             let mut axial = 0.0;
             if !axial_rule(b, clearance, |t, w| axial += w * g(&(c + axis * t))) {
-                assert!(b / clearance > 0.0819, "refused at t = {}", b / clearance);
+                assert!(b / clearance > 0.1216, "refused at t = {}", b / clearance);
                 continue;
             }
             used += 1;
