@@ -415,7 +415,10 @@ impl Coil {
                 length_m,
                 ..
             } => {
-                let (w, h) = (inner_width_m + 2.0 * depth_m, inner_height_m + 2.0 * depth_m);
+                let (w, h) = (
+                    inner_width_m + 2.0 * depth_m,
+                    inner_height_m + 2.0 * depth_m,
+                );
                 let l = self.turn_rules.half_span() * length_m;
                 0.5 * libm::sqrt(w * w + h * h + 4.0 * l * l)
             }

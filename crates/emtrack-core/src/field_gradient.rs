@@ -56,7 +56,11 @@ struct Dual {
 
 impl Dual {
     fn c(v: f64) -> Self {
-        Self { v, dr: 0.0, dz: 0.0 }
+        Self {
+            v,
+            dr: 0.0,
+            dz: 0.0,
+        }
     }
     fn sqrt(self) -> Self {
         let s = libm::sqrt(self.v);
@@ -244,7 +248,11 @@ pub fn circular_loop_field_and_gradient(
 /// A circular loop's field: the multipole expansion from [`MIN_RADII`] radii on (within
 /// 1e-16/r³ of the elliptic form's exact value), [`circular_loop_field`] closer.
 #[inline]
-pub fn circular_loop_field_fast(a: f64, n: &Vector3<f64>, d: &Vector3<f64>) -> Option<Vector3<f64>> {
+pub fn circular_loop_field_fast(
+    a: f64,
+    n: &Vector3<f64>,
+    d: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
     if d.norm_squared() >= MIN_RADII * MIN_RADII * a * a {
         return loop_multipole::<false>(a, n, d).map(|(f, _)| f);
     }

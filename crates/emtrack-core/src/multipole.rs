@@ -145,7 +145,10 @@ pub fn loop_multipole_lanes<const GRADIENT: bool, const L: usize>(
         let inv_r3 = inv_r[i] * inv_r[i] * inv_r[i];
         let f = (dh[i] * s_dh[i] - n[i] * s_n[i]) * inv_r3;
         if !GRADIENT {
-            return f.iter().all(|v| v.is_finite()).then_some((f, Matrix3::zeros()));
+            return f
+                .iter()
+                .all(|v| v.is_finite())
+                .then_some((f, Matrix3::zeros()));
         }
         let cross = dh[i] * n[i].transpose();
         let j = (Matrix3::identity() * s_dh[i] + (cross + cross.transpose()) * g_cross[i]

@@ -40,12 +40,7 @@ const SPACING: f64 = 1.0 / 3.0;
 /// `|e_k| C(2k+2, 2)` for `k = K+1 … K+3`, `K = 3 … 9`.
 const RULES: [(&[f64], [f64; 3]); 7] = [
     (
-        &[
-            9.58203125,
-            -5.6162109375,
-            1.487109375,
-            -0.1619140625,
-        ],
+        &[9.58203125, -5.6162109375, 1.487109375, -0.1619140625],
         [1.188802e+01, 1.527406e+01, 3.031688e+01],
     ),
     (
@@ -135,7 +130,7 @@ pub fn axial_rule(radius_m: f64, clearance_m: f64, mut f: impl FnMut(f64, f64)) 
     }
     let t = radius_m / clearance_m;
     let t2 = t * t;
-    if !(t2 < 0.0225) {
+    if t2.is_nan() || t2 >= 0.0225 {
         return false;
     }
     // t^{2(K+1)}, from K = 3.

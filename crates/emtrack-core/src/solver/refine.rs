@@ -324,11 +324,29 @@ impl Refine {
         let mut state = match model.approximate_jacobian(&start) {
             Some(j) => {
                 let at_start = (model.signals(&start)?, j);
-                lm(s, model, start, at_start, Phase::Approximate, 0.0, max_iterations, floor)
+                lm(
+                    s,
+                    model,
+                    start,
+                    at_start,
+                    Phase::Approximate,
+                    0.0,
+                    max_iterations,
+                    floor,
+                )
             }
             None => {
                 let at_start = model.signals_and_jacobian(&start)?;
-                lm(s, model, start, at_start, Phase::Exact, 0.0, max_iterations, floor)
+                lm(
+                    s,
+                    model,
+                    start,
+                    at_start,
+                    Phase::Exact,
+                    0.0,
+                    max_iterations,
+                    floor,
+                )
             }
         };
         state = polish(s, model, state, max_iterations, floor, true)?;
@@ -428,8 +446,16 @@ fn polish<M: FieldModel + ?Sized>(
                         (model.signals_and_jacobian(&state.pose)?, 0.0)
                     };
                     let (cost_start, iterations) = (state.cost_start, state.iterations);
-                    let mut exact =
-                        lm(s, model, state.pose, at, Phase::Exact, mu, max_iterations, floor);
+                    let mut exact = lm(
+                        s,
+                        model,
+                        state.pose,
+                        at,
+                        Phase::Exact,
+                        mu,
+                        max_iterations,
+                        floor,
+                    );
                     exact.cost_start = cost_start;
                     exact.iterations += iterations;
                     return polish(s, model, exact, max_iterations, floor, false);
@@ -500,6 +526,7 @@ enum Phase {
 /// Levenberg–Marquardt on `‖s − Ŝ‖²` from `start`, whose signals and Jacobian are
 /// `at_start`, with initial damping `mu`, until the predicted decrease is below 1e-9 of the cost (or the cost
 /// reaches `floor`, or `max_iterations` steps were accepted).
+#[allow(clippy::too_many_arguments)] // the run's start, phase, damping and limits
 fn lm<M: FieldModel + ?Sized>(
     s: &Matrix3<f64>,
     model: &M,

@@ -136,9 +136,13 @@ fn issue13_characterized_poses_are_todays_to_1e9_m() {
                 let old = Vector3::new(v[0], v[1], v[2]);
                 let opt = Vector3::new(v[3], v[4], v[5]);
                 let p = r.pose.position_m;
-                let (d_opt, d_old, today) = ((p - opt).norm(), (p - old).norm(), (old - opt).norm());
+                let (d_opt, d_old, today) =
+                    ((p - opt).norm(), (p - old).norm(), (old - opt).norm());
                 assert!(d_opt <= 1e-9, "record {k}: {d_opt:.3e} m from the optimum");
-                assert!(d_old <= today + 1e-9, "record {k}: {d_old:.3e} m from today's");
+                assert!(
+                    d_old <= today + 1e-9,
+                    "record {k}: {d_old:.3e} m from today's"
+                );
                 worst_opt = worst_opt.max(d_opt);
                 worst_old = worst_old.max(d_old);
                 worst_today = worst_today.max(today);
@@ -152,7 +156,6 @@ fn issue13_characterized_poses_are_todays_to_1e9_m() {
          {worst_old:.2e} m from today's poses (today's from the optimum: {worst_today:.2e} m)"
     );
 }
-
 
 /// A model that counts its evaluations and remembers where.
 struct Counting<'a> {
@@ -199,9 +202,20 @@ fn issue13_characterized_solve_evaluates_no_pose_twice_and_few_poses() {
         refine
             .solve_model(s, &counting, model.gains(), &Hemisphere::PLUS_X)
             .unwrap();
-        let (sig, jac) = (counting.signals.into_inner(), counting.jacobians.into_inner());
-        assert_eq!(repeated(&sig), 0, "record {k}: signals evaluated twice at a pose");
-        assert_eq!(repeated(&jac), 0, "record {k}: Jacobian evaluated twice at a pose");
+        let (sig, jac) = (
+            counting.signals.into_inner(),
+            counting.jacobians.into_inner(),
+        );
+        assert_eq!(
+            repeated(&sig),
+            0,
+            "record {k}: signals evaluated twice at a pose"
+        );
+        assert_eq!(
+            repeated(&jac),
+            0,
+            "record {k}: Jacobian evaluated twice at a pose"
+        );
         signals += sig.len();
         jacobians += jac.len();
     }
@@ -235,11 +249,17 @@ fn timing_of_one_evaluation() {
     let cpu0 = cpu_ns();
     for _ in 0..20 {
         for (_, s) in &inputs {
-            std::hint::black_box(Refine::default().solve_model(s, &model, model.gains(), &Hemisphere::PLUS_X).ok());
+            std::hint::black_box(
+                Refine::default()
+                    .solve_model(s, &model, model.gains(), &Hemisphere::PLUS_X)
+                    .ok(),
+            );
         }
     }
     let solve_cpu = (cpu_ns() - cpu0) / (20 * inputs.len()) as f64;
-    println!("on-CPU: signals {s_ns:.0} ns, signals+Jacobian {j_ns:.0} ns, solve {solve_cpu:.0} ns");
+    println!(
+        "on-CPU: signals {s_ns:.0} ns, signals+Jacobian {j_ns:.0} ns, solve {solve_cpu:.0} ns"
+    );
 }
 
 /// This thread's on-CPU time (ns), from /proc (the machine is shared).
@@ -258,7 +278,8 @@ fn timing_of_one_loop_field() {
     let pts: Vec<Vector3<f64>> = (0..1000)
         .map(|k| {
             let k = k as f64;
-            Vector3::new((1.3 * k).sin(), (0.7 * k).cos(), (2.1 * k).sin()).normalize() * (0.05 + 0.00045 * k)
+            Vector3::new((1.3 * k).sin(), (0.7 * k).cos(), (2.1 * k).sin()).normalize()
+                * (0.05 + 0.00045 * k)
         })
         .collect();
     let reps = 200;
@@ -283,7 +304,9 @@ fn timing_of_one_loop_field() {
         }
     }
     let el = (cpu_ns() - t) / (reps * pts.len()) as f64;
-    println!("on-CPU per loop field, 5 cm to 0.5 m: multipole {mp:.1} ns, with gradient {mpg:.1} ns, elliptic {el:.1} ns");
+    println!(
+        "on-CPU per loop field, 5 cm to 0.5 m: multipole {mp:.1} ns, with gradient {mpg:.1} ns, elliptic {el:.1} ns"
+    );
 }
 
 #[test]
@@ -299,5 +322,8 @@ fn diag_nodes() {
         }
         total += n;
     }
-    println!("mean nodes per pair {:.2}", total as f64 / inputs.len() as f64);
+    println!(
+        "mean nodes per pair {:.2}",
+        total as f64 / inputs.len() as f64
+    );
 }

@@ -19,7 +19,14 @@ fn directions(n: &Vector3<f64>) -> Vec<Vector3<f64>> {
     let mut v = vec![*n, -*n, n.cross(&Vector3::new(0.3, 0.1, -0.2)).normalize()];
     for k in 0..40 {
         let k = k as f64;
-        v.push(Vector3::new((1.3 * k).sin(), (0.7 * k + 1.0).cos(), (2.1 * k).sin() + 0.2).normalize());
+        v.push(
+            Vector3::new(
+                (1.3 * k).sin(),
+                (0.7 * k + 1.0).cos(),
+                (2.1 * k).sin() + 0.2,
+            )
+            .normalize(),
+        );
     }
     // Within 1e-9 … 1e-3 rad of the axis.
     for e in [1e-9, 1e-6, 1e-3] {
@@ -36,7 +43,9 @@ fn issue13_multipole_matches_the_elliptic_loop_field_beyond_six_radii() {
         for d in directions(&n) {
             for k in 0..=60 {
                 // 6 to 1e4 radii, logarithmically.
-                let radii = MIN_RADII * (1.0 + 1e-12) * 10f64.powf(k as f64 * (1e4f64 / MIN_RADII).log10() / 60.0);
+                let radii = MIN_RADII
+                    * (1.0 + 1e-12)
+                    * 10f64.powf(k as f64 * (1e4f64 / MIN_RADII).log10() / 60.0);
                 let r = radii * a;
                 let x = d * r;
                 let (f, _) = loop_multipole::<false>(a, &n, &x).unwrap();
@@ -94,7 +103,10 @@ fn issue13_loop_gradient_matches_central_differences_on_near_and_off_axis() {
             let jf = fd(|y| circular_loop_field(a, &n, y).unwrap(), &x, h);
             let err = (j - jf).norm() / j.norm();
             assert!(err < 1e-7, "{radii} radii, direction {d:?}: {err:.2e}");
-            assert!((j - j.transpose()).norm() <= 1e-12 * j.norm(), "not symmetric");
+            assert!(
+                (j - j.transpose()).norm() <= 1e-12 * j.norm(),
+                "not symmetric"
+            );
             assert!(j.trace().abs() <= 1e-12 * j.norm(), "not traceless");
             if radii > 6.0 {
                 worst_mp = worst_mp.max(err);
@@ -112,7 +124,9 @@ fn issue13_loop_gradient_matches_central_differences_on_near_and_off_axis() {
         let scale = j.norm().max(f.norm() / a);
         assert!((j - jf).norm() < 1e-7 * scale, "on the axis at z = {z}");
     }
-    println!("loop gradient vs central differences: elliptic worst {worst:.2e}, multipole {worst_mp:.2e}");
+    println!(
+        "loop gradient vs central differences: elliptic worst {worst:.2e}, multipole {worst_mp:.2e}"
+    );
 }
 
 #[test]
@@ -123,7 +137,8 @@ fn issue13_multipole_gradient_meets_the_elliptic_gradient_at_the_switch() {
         let x = d * (MIN_RADII * a * 1.000001);
         let (_, j) = loop_multipole::<true>(a, &n, &x).unwrap();
         // The elliptic gradient just inside the switch.
-        let (_, je) = circular_loop_field_and_gradient(a, &n, &(d * (MIN_RADII * a * 0.999999))).unwrap();
+        let (_, je) =
+            circular_loop_field_and_gradient(a, &n, &(d * (MIN_RADII * a * 0.999999))).unwrap();
         assert!((j - je).norm() < 1e-5 * j.norm(), "{d:?}"); // the points differ by 2e-6 r
     }
 }
@@ -141,8 +156,16 @@ fn issue13_dipole_and_rectangle_gradients_match_central_differences() {
             let (f, j) = rectangular_loop_field_and_gradient(0.02, 0.01, &n, &u, &x).unwrap();
             let e = rectangular_loop_field(0.02, 0.01, &n, &u, &x).unwrap();
             assert!((f - e).norm() <= 1e-14 * e.norm());
-            let jf = fd(|y| rectangular_loop_field(0.02, 0.01, &n, &u, y).unwrap(), &x, 1e-6 * r);
-            assert!((j - jf).norm() < 1e-7 * j.norm(), "rectangle {r} {d:?}: {:.2e}", (j - jf).norm() / j.norm());
+            let jf = fd(
+                |y| rectangular_loop_field(0.02, 0.01, &n, &u, y).unwrap(),
+                &x,
+                1e-6 * r,
+            );
+            assert!(
+                (j - jf).norm() < 1e-7 * j.norm(),
+                "rectangle {r} {d:?}: {:.2e}",
+                (j - jf).norm() / j.norm()
+            );
         }
     }
 }
@@ -161,9 +184,19 @@ fn models() -> Vec<(&'static str, CoilModel)> {
     let with = |t: CoilShape, r: CoilShape| {
         let c = |i: usize, s: CoilShape| {
             let e = *Coil::ideal(i).axis();
-            Coil::new(i, e + Vector3::new(0.004, -0.003, 0.002), Vector3::new(1e-4, 0.0, -5e-5) * (i as f64 + 1.0), s).unwrap()
+            Coil::new(
+                i,
+                e + Vector3::new(0.004, -0.003, 0.002),
+                Vector3::new(1e-4, 0.0, -5e-5) * (i as f64 + 1.0),
+                s,
+            )
+            .unwrap()
         };
-        CoilModel::new(gains, [0, 1, 2].map(|i| c(i, t)), [0, 1, 2].map(|i| c(i, r)))
+        CoilModel::new(
+            gains,
+            [0, 1, 2].map(|i| c(i, t)),
+            [0, 1, 2].map(|i| c(i, r)),
+        )
     };
     let rect = CoilShape::Rectangle {
         width_m: 0.02,
@@ -196,7 +229,10 @@ fn models() -> Vec<(&'static str, CoilModel)> {
     vec![
         ("docs/coils-example.toml trio", example),
         ("points", with(CoilShape::Point, CoilShape::Point)),
-        ("rectangles", with(rect, CoilShape::Circle { radius_m: 0.004 })),
+        (
+            "rectangles",
+            with(rect, CoilShape::Circle { radius_m: 0.004 }),
+        ),
         ("docs/coils-windings.toml", with(stack, solenoid)),
         ("solenoid transmitter", with(tx_solenoid, CoilShape::Point)),
     ]

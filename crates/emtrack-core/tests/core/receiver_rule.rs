@@ -50,14 +50,27 @@ fn disc_mean(g: &impl Fn(&Vector3<f64>) -> f64, c: &Vector3<f64>, a: &Vector3<f6
 
 #[test]
 fn issue13_axial_receiver_rule_meets_its_error_bound() {
-    let tx = Coil::new(0, Vector3::new(1.0, 0.1, -0.05), Vector3::zeros(), CoilShape::Circle { radius_m: 0.005 }).unwrap();
+    let tx = Coil::new(
+        0,
+        Vector3::new(1.0, 0.1, -0.05),
+        Vector3::zeros(),
+        CoilShape::Circle { radius_m: 0.005 },
+    )
+    .unwrap();
     let b = 0.005;
     let (mut worst_ratio, mut worst_used, mut used) = (0.0f64, 0.0f64, 0);
     for k in 0..30 {
         let kf = k as f64;
-        let dir = Vector3::new((1.3 * kf).sin(), (0.7 * kf + 1.0).cos(), (2.1 * kf).sin() + 0.2).normalize();
+        let dir = Vector3::new(
+            (1.3 * kf).sin(),
+            (0.7 * kf + 1.0).cos(),
+            (2.1 * kf).sin() + 0.2,
+        )
+        .normalize();
         let axis = Vector3::new((0.4 * kf).cos(), (1.1 * kf).sin(), 0.5).normalize();
-        for r in [0.04, 0.045, 0.048, 0.05, 0.055, 0.06, 0.07, 0.09, 0.12, 0.2, 0.5] {
+        for r in [
+            0.04, 0.045, 0.048, 0.05, 0.055, 0.06, 0.07, 0.09, 0.12, 0.2, 0.5,
+        ] {
             let c = dir * r;
             let g = |x: &Vector3<f64>| axis.dot(&tx.field(x).unwrap());
             let scale = tx.field(&c).unwrap().norm();
