@@ -422,7 +422,10 @@ fn polish<M: FieldModel + ?Sized>(
                 .then(|| model.signals(&candidate))
                 .flatten()
                 .map(|m| s - m)
-                .filter(|r| r.norm_squared() <= cost);
+                // Near the optimum a step's true gain is below the cost's rounding (the
+                // signals carry ~1e-14 relative rounding, the cost ~1e-11 of itself at
+                // 0.1 % residuals): a rise within 1e-9 of the cost is not a failure.
+                .filter(|r| r.norm_squared() <= cost * (1.0 + 1e-9));
             match accepted {
                 Some(r) => {
                     state.pose = candidate;

@@ -50,15 +50,24 @@ fn disc_mean(g: &impl Fn(&Vector3<f64>) -> f64, c: &Vector3<f64>, a: &Vector3<f6
 
 #[test]
 fn issue13_axial_receiver_rule_meets_its_error_bound() {
-    let tx = Coil::new(
-        0,
-        Vector3::new(1.0, 0.1, -0.05),
-        Vector3::zeros(),
-        CoilShape::Circle { radius_m: 0.005 },
-    )
-    .unwrap();
+    let axis = Vector3::new(1.0, 0.1, -0.05);
+    let circle = CoilShape::Circle { radius_m: 0.005 };
+    // The ILEMT start's transmitter: 4 cm squares.
+    let square = CoilShape::Rectangle {
+        width_m: 0.04,
+        height_m: 0.04,
+        width_axis: Vector3::new(0.0, 1.0, 0.0),
+    };
+    for shape in [circle, square] {
+        check(&Coil::new(0, axis, Vector3::zeros(), shape).unwrap());
+    }
+}
+
+/// The axial rule at a receiver of radius 5 mm over distances and directions from `tx`.
+fn check(tx: &Coil) {
     let b = 0.005;
     let (mut worst_ratio, mut worst_used, mut used) = (0.0f64, 0.0f64, 0);
+    let mut worst_area = 0.0f64;
     for k in 0..30 {
         let kf = k as f64;
         let dir = Vector3::new(
@@ -75,6 +84,17 @@ fn issue13_axial_receiver_rule_meets_its_error_bound() {
             let g = |x: &Vector3<f64>| axis.dot(&tx.field(x).unwrap());
             let scale = tx.field(&c).unwrap().norm();
             let clearance = r - tx.extent_m();
+            // Today's 4 × 8 area rule (receiver frame: the rule of a Circle coil).
+            let mut area = 0.0;
+            let u = axis.cross(&Vector3::new(0.3, 0.7, -0.1)).normalize();
+            let v = axis.cross(&u);
+            let gl = [(0.069_431_844_202_973_71, 0.173_927_422_568_726_93), (0.330_009_478_207_571_87, 0.326_072_577_431_273_07), (0.669_990_521_792_428_1, 0.326_072_577_431_273_07), (0.930_568_155_797_026_3, 0.173_927_422_568_726_93)];
+            for (s4, w4) in gl {
+                for j in 0..8 {
+                    let phi = std::f64::consts::TAU * (j as f64 + 0.5) / 8.0;
+                    area += w4 / 8.0 * g(&(c + (u * phi.cos() + v * phi.sin()) * (b * f64::sqrt(s4))));
+                }
+            }
             let mut axial = 0.0;
             if !axial_rule(b, clearance, |t, w| axial += w * g(&(c + axis * t))) {
                 assert!(b / clearance > 0.1216, "refused at t = {}", b / clearance);
@@ -83,12 +103,14 @@ fn issue13_axial_receiver_rule_meets_its_error_bound() {
             used += 1;
             let exact = disc_mean(&g, &c, &axis, b);
             let err = (axial - exact).abs() / scale;
+            worst_area = worst_area.max((area - exact).abs() / scale);
             worst_used = worst_used.max(err);
             worst_ratio = worst_ratio.max(err / AXIAL_TOL);
         }
     }
     println!(
-        "axial receiver rule: {used} cases, worst relative error {worst_used:.2e} (bound {AXIAL_TOL:.0e})"
+        "axial receiver rule, {:?}: {used} cases, worst relative error {worst_used:.2e} (bound {AXIAL_TOL:.0e}); the 4 × 8 area rule there {worst_area:.2e}",
+        tx.shape()
     );
     assert!(worst_used <= AXIAL_TOL, "{worst_used}");
     let _ = worst_ratio;
