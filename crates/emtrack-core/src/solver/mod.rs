@@ -4,6 +4,7 @@ mod closed_form;
 pub mod global;
 mod polar;
 mod refine;
+mod refine_model;
 mod small;
 
 pub use closed_form::{ClosedForm, EigenvalueChoice, closed_form};
