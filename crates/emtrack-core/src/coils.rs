@@ -29,8 +29,9 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use crate::field::{circular_loop_field, dipole_field, rectangular_loop_field};
-use crate::winding::{MAX_COUNT, Rules, order_needed};
+use crate::field::dipole_field;
+use crate::receiver_rule::axial_rule;
+use crate::winding::{MAX_COUNT, Rules};
 use crate::{GainMatrix, Pose, signal_matrix};
 
 /// Why a coil description was refused.
@@ -140,17 +141,17 @@ pub enum CoilShape {
 /// One coil: axis, centre, shape. Its gain lives in the model's gain matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Coil {
-    axis: Vector3<f64>,
-    centre_m: Vector3<f64>,
-    shape: CoilShape,
+    pub(crate) axis: Vector3<f64>,
+    pub(crate) centre_m: Vector3<f64>,
+    pub(crate) shape: CoilShape,
     /// Quadrature over the layers of a winding (one member otherwise).
-    layer_rules: Rules,
+    pub(crate) layer_rules: Rules,
     /// Quadrature over the turns of a layer.
-    turn_rules: Rules,
+    pub(crate) turn_rules: Rules,
 }
 
 /// A unit vector perpendicular to `n` (unit), deterministic.
-fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
+pub(crate) fn perpendicular(n: &Vector3<f64>) -> Vector3<f64> {
     let i = n.iamin();
     let mut e = Vector3::zeros();
     e[i] = 1.0;
@@ -353,37 +354,6 @@ impl Coil {
         }
     }
 
-    /// `Σ ω_i ω_j A_i f_ij / Σ ω_i ω_j A_i` over the layer rule of order `q_layers` and
-    /// the turn rule of order `q_turns`, `turn(t_layer, t_turn) = (A, f)`.
-    fn winding_mean(
-        &self,
-        q_layers: usize,
-        q_turns: usize,
-        mut turn: impl FnMut(f64, f64) -> Option<(f64, Vector3<f64>)>,
-    ) -> Option<Vector3<f64>> {
-        let mut b = Vector3::zeros();
-        let mut area = 0.0;
-        let mut ok = true;
-        let turns = &self.turn_rules;
-        self.layer_rules.for_each(q_layers, |tl, wl| {
-            turns.for_each(q_turns, |tt, wt| {
-                if !ok {
-                    return;
-                }
-                match turn(tl, tt) {
-                    Some((a, f)) => {
-                        let w = wl * wt * a;
-                        b += f * w;
-                        area += w;
-                    }
-                    None => ok = false,
-                }
-            })
-        });
-        let b = b / area;
-        (ok && area > 0.0 && b.iter().all(|v| v.is_finite())).then_some(b)
-    }
-
     /// Unit axis.
     pub fn axis(&self) -> &Vector3<f64> {
         &self.axis
@@ -397,82 +367,19 @@ impl Coil {
         &self.shape
     }
 
-    /// This coil's field per unit moment at `x` (same frame as the coil). `None` on the
-    /// coil itself.
-    pub fn field(&self, x: &Vector3<f64>) -> Option<Vector3<f64>> {
-        let d = x - self.centre_m;
-        match self.shape {
-            CoilShape::Point => dipole_field(&self.axis, &d),
-            CoilShape::Circle { radius_m } => circular_loop_field(radius_m, &self.axis, &d),
-            CoilShape::Rectangle {
-                width_m,
-                height_m,
-                width_axis,
-            } => rectangular_loop_field(width_m, height_m, &self.axis, &width_axis, &d),
-            CoilShape::CircularWinding {
-                inner_radius_m,
-                outer_radius_m,
-                length_m,
-                ..
-            } => {
-                let depth = outer_radius_m - inner_radius_m;
-                let mid = 0.5 * (inner_radius_m + outer_radius_m);
-                let h_layers = self.layer_rules.half_span() * depth;
-                let h_turns = self.turn_rules.half_span() * length_m;
-                let r_max = mid + h_layers;
-                let clearance = d.norm() - libm::sqrt(r_max * r_max + h_turns * h_turns);
-                let n = self.axis;
-                self.winding_mean(
-                    order_needed(clearance, h_layers),
-                    order_needed(clearance, h_turns),
-                    |tl, tt| {
-                        let a = mid + tl * depth;
-                        Some((
-                            a * a,
-                            circular_loop_field(a, &n, &(d - n * (tt * length_m)))?,
-                        ))
-                    },
-                )
-            }
-            CoilShape::RectangularWinding {
-                inner_width_m,
-                inner_height_m,
-                depth_m,
-                length_m,
-                width_axis,
-                ..
-            } => {
-                let (w0, h0) = (inner_width_m + depth_m, inner_height_m + depth_m);
-                let spread = 2.0 * self.layer_rules.half_span() * depth_m;
-                let h_turns = self.turn_rules.half_span() * length_m;
-                let (w_max, h_max) = (w0 + spread, h0 + spread);
-                let clearance = d.norm()
-                    - 0.5 * libm::sqrt(w_max * w_max + h_max * h_max + 4.0 * h_turns * h_turns);
-                // A corner moves √2 times as far as a side when the layer changes.
-                let h_layers = core::f64::consts::SQRT_2 * 0.5 * spread;
-                let n = self.axis;
-                self.winding_mean(
-                    order_needed(clearance, h_layers),
-                    order_needed(clearance, h_turns),
-                    |tl, tt| {
-                        let (w, h) = (w0 + 2.0 * depth_m * tl, h0 + 2.0 * depth_m * tl);
-                        let x = d - n * (tt * length_m);
-                        Some((w * h, rectangular_loop_field(w, h, &n, &width_axis, &x)?))
-                    },
-                )
-            }
-        }
-    }
-
     /// The gain-free coupling `F[r][t]` of this transmitter coil to receiver coil `rx`
     /// at `pose` (one element of [`CoilModel::coupling`], bit for bit). `None` where a
     /// receiver point lies on this coil or the result is not finite.
-    pub(crate) fn coupling_to(&self, rx: &Coil, pose: &Pose) -> Option<f64> {
+    ///
+    /// `clearance_m` selects the receiver's quadrature: the model's
+    /// [`CoilModel::receiver_clearance_m`] (so that a coil perturbed for a finite
+    /// difference keeps its rule).
+    pub(crate) fn coupling_to(&self, rx: &Coil, pose: &Pose, clearance_m: f64) -> Option<f64> {
         let pt = pose.sensor_from_transmitter.matrix().transpose();
         let axis_tx = pt * rx.axis;
         let mut f = 0.0;
         let mut ok = true;
-        rx.quadrature(|offset, w| {
+        rx.quadrature(clearance_m, |offset, w| {
             if !ok {
                 return;
             }
@@ -482,6 +389,48 @@ impl Coil {
             }
         });
         (ok && f.is_finite()).then_some(f)
+    }
+
+    /// The radius of the sphere about the centre that holds the coil's wires, metres.
+    pub fn extent_m(&self) -> f64 {
+        match self.shape {
+            CoilShape::Point => 0.0,
+            CoilShape::Circle { radius_m } => radius_m,
+            CoilShape::Rectangle {
+                width_m, height_m, ..
+            } => 0.5 * libm::sqrt(width_m * width_m + height_m * height_m),
+            CoilShape::CircularWinding {
+                inner_radius_m: _,
+                outer_radius_m,
+                length_m,
+                ..
+            } => {
+                let h = self.turn_rules.half_span() * length_m;
+                libm::sqrt(outer_radius_m * outer_radius_m + h * h)
+            }
+            CoilShape::RectangularWinding {
+                inner_width_m,
+                inner_height_m,
+                depth_m,
+                length_m,
+                ..
+            } => {
+                let (w, h) = (
+                    inner_width_m + 2.0 * depth_m,
+                    inner_height_m + 2.0 * depth_m,
+                );
+                let l = self.turn_rules.half_span() * length_m;
+                0.5 * libm::sqrt(w * w + h * h + 4.0 * l * l)
+            }
+        }
+    }
+
+    /// The clearance of receiver `rx`'s centre from this (transmitter) coil's wires at
+    /// `pose`: distance between the centres less this coil's [`Coil::extent_m`]
+    /// (it selects the receiver's quadrature, [`crate::receiver_rule`]).
+    pub(crate) fn clearance_m(&self, rx: &Coil, pose: &Pose) -> f64 {
+        let pt = pose.sensor_from_transmitter.matrix().transpose();
+        (pose.position_m + pt * rx.centre_m - self.centre_m).norm() - self.extent_m()
     }
 
     fn is_ideal(&self, index: usize) -> bool {
@@ -494,8 +443,10 @@ impl Coil {
     /// (summing to 1) of the mean over the coil's area — for a winding, over every
     /// turn's area weighted by that area (the flux linked by the winding over its
     /// area-turns), with at most [`RECEIVER_ORDER`] nodes across the layers and along
-    /// the turns.
-    fn quadrature(&self, mut f: impl FnMut(Vector3<f64>, f64)) {
+    /// the turns. A circle, or a circular winding's turn, at `clearance_m` from the
+    /// nearest source may use the axial rule of [`crate::receiver_rule`] instead of its
+    /// area rule (fewer points, its error bound below 1e-12).
+    pub(crate) fn quadrature(&self, clearance_m: f64, mut f: impl FnMut(Vector3<f64>, f64)) {
         // 4-point Gauss–Legendre on [0, 1].
         const X: [f64; 4] = [
             0.069_431_844_202_973_71,
@@ -512,6 +463,10 @@ impl Coil {
         match self.shape {
             CoilShape::Point => f(self.centre_m, 1.0),
             CoilShape::Circle { radius_m } => {
+                let (c, n) = (self.centre_m, self.axis);
+                if axial_rule(radius_m, clearance_m, |t, w| f(c + n * t, w)) {
+                    return;
+                }
                 let u = perpendicular(&self.axis);
                 let v = self.axis.cross(&u);
                 const N: usize = 8;
@@ -560,6 +515,11 @@ impl Coil {
                     let wa = wl * a * a / total;
                     turns.for_each(RECEIVER_ORDER, |tt, wt| {
                         let c = self.centre_m + self.axis * (tt * length_m);
+                        let turn_clearance = clearance_m - libm::fabs(tt * length_m);
+                        let n = self.axis;
+                        if axial_rule(a, turn_clearance, |t, w| f(c + n * t, wa * wt * w)) {
+                            return;
+                        }
                         for (s, w) in X.iter().zip(W) {
                             let rho = a * libm::sqrt(*s);
                             for j in 0..N {
@@ -615,9 +575,9 @@ pub const RECEIVER_ORDER: usize = 4;
 /// The characterized forward model of the six coils with their gain matrix.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CoilModel {
-    gains: GainMatrix,
-    transmitter: [Coil; 3],
-    receiver: [Coil; 3],
+    pub(crate) gains: GainMatrix,
+    pub(crate) transmitter: [Coil; 3],
+    pub(crate) receiver: [Coil; 3],
     ideal: bool,
 }
 
@@ -674,16 +634,17 @@ impl CoilModel {
         for (r, rx) in self.receiver.iter().enumerate() {
             let axis_tx = pt * rx.axis;
             let mut ok = true;
-            rx.quadrature(|offset, w| {
+            rx.quadrature(self.receiver_clearance_m(r, pose), |offset, w| {
                 if !ok {
                     return;
                 }
-                let x = pose.position_m + pt * offset;
-                for (t, tx) in self.transmitter.iter().enumerate() {
-                    match tx.field(&x) {
-                        Some(b) => f[(r, t)] += w * axis_tx.dot(&b),
-                        None => ok = false,
+                match self.transmitter_fields::<false>(&(pose.position_m + pt * offset)) {
+                    Some(b) => {
+                        for (t, (b, _)) in b.iter().enumerate() {
+                            f[(r, t)] += w * axis_tx.dot(b);
+                        }
                     }
+                    None => ok = false,
                 }
             });
             if !ok {
@@ -691,6 +652,17 @@ impl CoilModel {
             }
         }
         f.iter().all(|v: &f64| v.is_finite()).then_some(f)
+    }
+
+    /// The clearance of receiver `r`'s centre from the nearest transmitter coil's wires
+    /// at `pose` (the least [`Coil::clearance_m`]), metres: it selects the receiver's
+    /// quadrature ([`crate::receiver_rule`]).
+    pub fn receiver_clearance_m(&self, r: usize, pose: &Pose) -> f64 {
+        let rx = &self.receiver[r.min(2)];
+        self.transmitter
+            .iter()
+            .map(|tx| tx.clearance_m(rx, pose))
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// The model signals `S = G ∘ F`.

@@ -5,6 +5,7 @@ mod closed_form;
 pub mod global;
 mod polar;
 mod refine;
+mod refine_model;
 mod small;
 
 pub use batch::{LANES, Unsigned, closed_form_batch};

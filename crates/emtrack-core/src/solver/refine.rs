@@ -74,7 +74,7 @@ pub fn model_and_jacobian(gains: &GainMatrix, pose: &Pose) -> (Matrix3<f64>, Jac
 
 /// `JᵀJ` and `Jᵀr` (21 + 6 dot products of length 9).
 #[inline]
-fn normal_equations(j: &Jacobian, r: &Matrix3<f64>) -> (Matrix6<f64>, Vector6<f64>) {
+pub(super) fn normal_equations(j: &Jacobian, r: &Matrix3<f64>) -> (Matrix6<f64>, Vector6<f64>) {
     let js = j.as_slice();
     let rs = r.as_slice();
     let col = |k: usize| &js[9 * k..9 * k + 9];
@@ -94,7 +94,7 @@ fn normal_equations(j: &Jacobian, r: &Matrix3<f64>) -> (Matrix6<f64>, Vector6<f6
 
 /// Applies a step `(Δp, Δε)` to a pose.
 #[inline]
-fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
+pub(super) fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
     let dp = Vector3::new(step[0], step[1], step[2]);
     let de = Vector3::new(step[3], step[4], step[5]);
     Pose::new(
@@ -240,203 +240,6 @@ impl Refine {
             cost,
         }
     }
-}
-
-impl Refine {
-    /// The pose minimizing `‖S − Ŝ(pose)‖²_F` under any forward model (e.g. the
-    /// characterized coils, [`crate::CoilModel`]), by Levenberg–Marquardt from the
-    /// closed form under the dipole model with `start_gains` (for a characterized model,
-    /// its [`FieldModel::dipole_gains`]). [`Refine::solve`] is the special case of the
-    /// dipole model, kept separate for speed.
-    ///
-    /// A model that is not even in `p` (non-concentric coils) has no exact mirror
-    /// solution: if the refined pose is outside the hemisphere or within 0.1·R of its
-    /// plane, it is refined again from its mirror image and the better fit is kept —
-    /// unless that one is outside the hemisphere and the one inside fits within a factor
-    /// four of it (far from the plane the hemisphere rule decides, as for the dipole). At most `max(max_iterations, 16)`
-    /// accepted steps. `SolveError::ModelUndefined` if the model cannot be evaluated at
-    /// the start.
-    ///
-    /// # Reference
-    /// Nocedal & Wright, *Numerical Optimization*, 2nd ed., §10.3 (Levenberg–Marquardt);
-    /// the paper, eq. 7–17 (the start).
-    pub fn solve_model<M: FieldModel + ?Sized>(
-        &self,
-        s: &Matrix3<f64>,
-        model: &M,
-        start_gains: &GainMatrix,
-        hemisphere: &Hemisphere,
-    ) -> Result<Refined, SolveError> {
-        let start = self.start.solve(s, start_gains, hemisphere)?;
-        let first = self
-            .refine_model_from(s, model, start)
-            .ok_or(SolveError::ModelUndefined)?;
-        let h = hemisphere.direction();
-        let side = |r: &Refined| r.pose.position_m.dot(h);
-        if side(&first) >= 0.1 * first.pose.position_m.norm() {
-            return Ok(first);
-        }
-        // Outside the hemisphere or near its plane: also refine from the mirror image.
-        let mirrored = Pose::new(-first.pose.position_m, first.pose.sensor_from_transmitter);
-        let Some(second) = self.refine_model_from(s, model, mirrored) else {
-            return Ok(first);
-        };
-        let (best, other) = if second.cost < first.cost {
-            (second, first)
-        } else {
-            (first, second)
-        };
-        // The better fit, unless it is outside the hemisphere and the other, inside, fits
-        // within a factor 4 of it.
-        Ok(
-            if side(&best) < 0.0
-                && side(&other) >= 0.0
-                && (best.cost.is_nan() || best.cost >= 0.25 * other.cost)
-            {
-                other
-            } else {
-                best
-            },
-        )
-    }
-
-    /// Levenberg–Marquardt under `model` from `start` (no hemisphere rule). `None` if the
-    /// model is undefined at the start.
-    pub fn refine_model_from<M: FieldModel + ?Sized>(
-        &self,
-        s: &Matrix3<f64>,
-        model: &M,
-        start: Pose,
-    ) -> Option<Refined> {
-        let floor = (1e-15 * s.norm()) * (1e-15 * s.norm());
-        let max_iterations = self.max_iterations.max(16);
-        let exact = |p: &Pose| model.signals_and_jacobian(p);
-        // Phase 1: with the model's cheap approximate Jacobian, if it has one (quasi-
-        // Newton: each step costs one model evaluation; converges linearly at the rate of
-        // the Jacobian's relative error, a few per cent for nearly ideal coils).
-        let mut state = if model.approximate_jacobian(&start).is_some() {
-            let approx = |p: &Pose| Some((model.signals(p)?, model.approximate_jacobian(p)?));
-            lm(s, model, start, &approx, max_iterations, floor, 1e-9)?
-        } else {
-            lm(s, model, start, &exact, max_iterations, floor, 1e-9)?
-        };
-        if model.approximate_jacobian(&state.pose).is_some() {
-            // Phase 2: the exact Jacobian at the approximate fixed point. A small
-            // Gauss–Newton step (predicted decrease ≤ 1 % of the cost: within ~0.1σ)
-            // is taken as is; otherwise the exact LM continues from here.
-            let (s_hat, j) = exact(&state.pose)?;
-            let residual = s - s_hat;
-            let cost = residual.norm_squared();
-            let (jtj, jtr) = normal_equations(&j, &residual);
-            let step = Cholesky6::new(&jtj).map(|c| c.solve(&jtr));
-            let predicted = step.map(|st| 2.0 * jtr.dot(&st) - (jtj * st).dot(&st));
-            match (step, predicted) {
-                // At the rounding floor (noise-free data) there is nothing left to do.
-                _ if cost <= 100.0 * floor => {
-                    state.cost = cost;
-                    state.jtj = jtj;
-                }
-                (Some(st), Some(pr)) if pr.is_finite() && pr >= 0.0 && pr <= 1e-2 * cost => {
-                    state.pose = apply(&state.pose, &st);
-                    state.cost = cost - pr;
-                    state.jtj = jtj;
-                }
-                _ => {
-                    let cost_start = state.cost_start;
-                    let iterations = state.iterations;
-                    state = lm(s, model, state.pose, &exact, max_iterations, floor, 1e-9)?;
-                    state.cost_start = cost_start;
-                    state.iterations += iterations;
-                }
-            }
-        }
-        let sigma2 = state.cost.max(0.0) / 3.0;
-        let covariance = Cholesky6::new(&state.jtj)
-            .map(|c| c.inverse() * sigma2)
-            .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
-        Some(Refined {
-            pose: state.pose,
-            covariance,
-            iterations: state.iterations,
-            cost_start: state.cost_start,
-            cost: state.cost,
-        })
-    }
-}
-
-/// The state at the end of a Levenberg–Marquardt run.
-struct LmState {
-    pose: Pose,
-    cost: f64,
-    cost_start: f64,
-    jtj: Matrix6<f64>,
-    iterations: usize,
-}
-
-/// Levenberg–Marquardt on `‖s − Ŝ‖²` with residuals from `model` and Jacobians from
-/// `jac` (which also returns `Ŝ`), until the predicted decrease is below `rel_stop` of
-/// the cost. `None` if `jac` fails at the start.
-#[allow(clippy::type_complexity)]
-fn lm<M: FieldModel + ?Sized>(
-    s: &Matrix3<f64>,
-    model: &M,
-    start: Pose,
-    jac: &dyn Fn(&Pose) -> Option<(Matrix3<f64>, Jacobian)>,
-    max_iterations: usize,
-    floor: f64,
-    rel_stop: f64,
-) -> Option<LmState> {
-    let mut pose = start;
-    let (s_hat, j) = jac(&pose)?;
-    let mut residual = s - s_hat;
-    let cost_start = residual.norm_squared();
-    let mut cost = cost_start;
-    let (mut jtj, mut jtr) = normal_equations(&j, &residual);
-    let mut mu = 0.0;
-    let mut iterations = 0;
-    let mut rejections = 0;
-    while iterations < max_iterations && rejections < 8 && cost > floor {
-        let mut a = jtj;
-        for i in 0..6 {
-            a[(i, i)] *= 1.0 + mu;
-        }
-        let Some(chol) = Cholesky6::new(&a) else {
-            mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
-            rejections += 1;
-            continue;
-        };
-        let step = chol.solve(&jtr);
-        let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
-        if predicted.is_nan() || predicted <= rel_stop * cost {
-            break;
-        }
-        let candidate = apply(&pose, &step);
-        let cand = model.signals(&candidate).map(|m| s - m);
-        match cand {
-            Some(cand_residual) if cand_residual.norm_squared() <= cost => {
-                let Some((cand_s_hat, cand_j)) = jac(&candidate) else {
-                    break;
-                };
-                pose = candidate;
-                residual = s - cand_s_hat;
-                cost = residual.norm_squared();
-                (jtj, jtr) = normal_equations(&cand_j, &residual);
-                mu *= 0.1;
-                iterations += 1;
-            }
-            _ => {
-                mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
-                rejections += 1;
-            }
-        }
-    }
-    Some(LmState {
-        pose,
-        cost,
-        cost_start,
-        jtj,
-        iterations,
-    })
 }
 
 /// The Cramér–Rao bound of a pose: the covariance no unbiased estimator can beat under

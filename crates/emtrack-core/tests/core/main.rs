@@ -4,11 +4,14 @@
 
 mod batch;
 mod calibration;
+mod characterized_speed;
 mod coil_fit;
 mod coils;
 mod degenerate;
 mod eigen;
+mod field_gradient;
 mod pivot;
+mod receiver_rule;
 mod reference;
 mod refine;
 mod registration;
