@@ -1,0 +1,248 @@
+//! A batch of signal matrices solved into [`SolveColumns`], in parallel where the
+//! records are independent.
+//!
+//! The records are those of `emtrack solve` (the same [`TrackingStage`]: tracker, output
+//! frame, correction), solved with the batched closed form
+//! ([`emtrack_core::Tracker::solve_batch`]). With a fixed hemisphere and no calibrated
+//! workspace a record does not depend on the ones before it, so the batch is cut into
+//! blocks solved on a rayon pool, each block by its own copy of the stage: the same
+//! numbers as one pass in order. The `auto` hemisphere (continuity) and a workspace's
+//! warm start (the previous pose) follow the stream in order, so those run on one thread.
+
+use std::sync::{Arc, Mutex};
+
+use emtrack_core::HemisphereMode;
+use emtrack_core::nalgebra::Matrix3;
+use emtrack_stream::TrackingStage;
+use rayon::prelude::*;
+
+use crate::columns::{ColumnsMut, SolveColumns};
+
+/// Records per parallel block: large enough to amortize a stage clone and the task,
+/// small enough to balance two to dozens of threads.
+const BLOCK_RECORDS: usize = 8192;
+
+/// Threads of a solve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Threads {
+    /// rayon's global pool (one thread per core, or `RAYON_NUM_THREADS`).
+    #[default]
+    All,
+    /// Exactly this many (1: the calling thread, no pool).
+    Count(usize),
+}
+
+/// Whether the records of a stage whose trackers use `hemisphere` are independent of
+/// each other (no continuity state: a fixed hemisphere, no workspace warm start).
+pub fn is_stateless(stage: &TrackingStage, hemisphere: &HemisphereMode) -> bool {
+    matches!(hemisphere, HemisphereMode::Fixed(_))
+        && stage.specs().all(|spec| spec.tracker.workspace().is_none())
+}
+
+/// Why a batch cannot be solved at all (a record that cannot be solved is an error
+/// record instead).
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum BatchError {
+    /// The input is not a whole number of 3×3 matrices.
+    #[error("signal matrices: {len} numbers are not a whole number of 3×3 matrices")]
+    Shape {
+        /// Numbers given.
+        len: usize,
+    },
+    /// A thread count of 0.
+    #[error("threads must be at least 1")]
+    NoThreads,
+    /// The thread pool could not be started.
+    #[error("cannot start {threads} threads: {reason}")]
+    Pool {
+        /// Threads asked for.
+        threads: usize,
+        /// Why not.
+        reason: String,
+    },
+}
+
+/// The matrix of 9 numbers `S[0][0] S[0][1] … S[2][2]` (row-major).
+pub fn matrix_row_major(nine: &[f64]) -> Matrix3<f64> {
+    Matrix3::from_row_slice(nine)
+}
+
+/// Solves the record-major, row-major matrices `s` (9 numbers per record) with the
+/// stage's first sensor, continuing its stream state (the `auto` hemisphere);
+/// `hemisphere` is the mode its tracker was built with.
+pub fn solve_rows(
+    stage: &mut TrackingStage,
+    hemisphere: &HemisphereMode,
+    s: &[f64],
+    threads: Threads,
+) -> Result<SolveColumns, BatchError> {
+    if s.len() % 9 != 0 {
+        return Err(BatchError::Shape { len: s.len() });
+    }
+    let n = s.len() / 9;
+    let mut columns = SolveColumns::new(n);
+    let errors;
+    {
+        let view = columns.view();
+        let parallel = is_stateless(stage, hemisphere) && n > BLOCK_RECORDS && threads != Threads::Count(1);
+        if !parallel {
+            if let Threads::Count(0) = threads {
+                return Err(BatchError::NoThreads);
+            }
+            errors = solve_block(stage, s, view);
+        } else {
+            let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK_RECORDS));
+            let mut rest = view;
+            let mut input = s;
+            while !rest.is_empty() {
+                let k = rest.len().min(BLOCK_RECORDS);
+                let (head, tail) = rest.split_at(k);
+                let (sh, st) = input.split_at(9 * k);
+                blocks.push((head, sh));
+                rest = tail;
+                input = st;
+            }
+            let template: &TrackingStage = stage;
+            let run = || {
+                blocks
+                    .into_par_iter()
+                    .map(|(view, input)| solve_block(&mut template.clone(), input, view))
+                    .collect::<Vec<_>>()
+            };
+            let per_block = match threads {
+                Threads::All => run(),
+                Threads::Count(k) => pool(k)?.install(run),
+            };
+            errors = per_block.into_iter().flatten().collect();
+        }
+    }
+    columns.errors = errors;
+    Ok(columns)
+}
+
+/// One block in order: the batched solve of its matrices into its window.
+fn solve_block(
+    stage: &mut TrackingStage,
+    s: &[f64],
+    mut view: ColumnsMut<'_>,
+) -> Vec<(usize, String)> {
+    let matrices: Vec<Matrix3<f64>> = s.chunks_exact(9).map(matrix_row_major).collect();
+    stage.solve_batch(0, &matrices, |i, pose| view.set(i, &pose.solved));
+    view.errors
+}
+
+/// A pool of `threads` threads, kept for the next call with the same count.
+fn pool(threads: usize) -> Result<Arc<rayon::ThreadPool>, BatchError> {
+    static POOL: Mutex<Option<(usize, Arc<rayon::ThreadPool>)>> = Mutex::new(None);
+    if threads == 0 {
+        return Err(BatchError::NoThreads);
+    }
+    let mut cached = POOL.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some((k, p)) = cached.as_ref()
+        && *k == threads
+    {
+        return Ok(p.clone());
+    }
+    let p = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| BatchError::Pool {
+            threads,
+            reason: e.to_string(),
+        })?;
+    let p = Arc::new(p);
+    *cached = Some((threads, p.clone()));
+    Ok(p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use emtrack_core::{
+        EulerAngles, GainMatrix, Hemisphere, Method, Pose, SphericalPosition, Tracker,
+    };
+    use emtrack_stream::SensorSpec;
+
+    fn inputs(n: usize) -> Vec<f64> {
+        let gains = GainMatrix::paper_simulation();
+        let mut out = Vec::with_capacity(9 * n);
+        for k in 0..n {
+            let pose = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(
+                    0.2 + 0.001 * (k % 200) as f64,
+                    (k % 360) as f64 - 179.0,
+                    (k % 170) as f64 + 5.0,
+                ),
+                EulerAngles::from_degrees((k % 50) as f64, -((k % 80) as f64), (k % 33) as f64),
+            );
+            let s = emtrack_core::signal_matrix(&gains, &pose);
+            if k % 997 == 3 {
+                out.extend([0.0; 9]); // an all-zero record: an error
+            } else {
+                for r in 0..3 {
+                    for t in 0..3 {
+                        out.push(s[(r, t)]);
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn stage(method: Method, hemisphere: HemisphereMode) -> TrackingStage {
+        let tracker =
+            Tracker::new(GainMatrix::paper_simulation(), hemisphere).with_method(method);
+        TrackingStage::single(SensorSpec::new(tracker))
+    }
+
+    /// The parallel blocks give the records of one pass of `Tracker::solve` in order.
+    #[test]
+    fn parallel_blocks_equal_the_records_solved_one_by_one() {
+        let s = inputs(3 * BLOCK_RECORDS + 17);
+        for method in [Method::ClosedForm, Method::Refined] {
+            let fixed = HemisphereMode::Fixed(Hemisphere::PLUS_X);
+            let par = solve_rows(&mut stage(method, fixed), &fixed, &s, Threads::Count(2)).unwrap();
+            let mut one = stage(method, fixed);
+            let mut expected = SolveColumns::new(s.len() / 9);
+            let mut view = expected.view();
+            for (i, nine) in s.chunks_exact(9).enumerate() {
+                view.set(i, &one.solve(0, &matrix_row_major(nine)).solved);
+            }
+            let errors = std::mem::take(&mut view.errors);
+            expected.errors = errors;
+            assert_eq!(par.errors.len(), s.len() / 9 / 997 + 1);
+            // NaN != NaN: compare the bits.
+            let bits = |c: &SolveColumns| -> Vec<u64> {
+                c.position_m
+                    .iter()
+                    .chain(&c.quat_wxyz)
+                    .chain(&c.residual)
+                    .chain(&c.position_std_m)
+                    .chain(&c.euler_rad)
+                    .map(|v| v.to_bits())
+                    .collect()
+            };
+            assert_eq!(bits(&par), bits(&expected), "{method:?}");
+            assert_eq!(par.error_mask, expected.error_mask);
+            assert_eq!(par.errors, expected.errors);
+        }
+    }
+
+    #[test]
+    fn auto_hemisphere_runs_in_order_and_bad_shapes_are_errors() {
+        let s = inputs(2 * BLOCK_RECORDS);
+        let auto = HemisphereMode::Auto(Hemisphere::PLUS_X);
+        assert!(!is_stateless(&stage(Method::ClosedForm, auto), &auto));
+        let a = solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s, Threads::All).unwrap();
+        let b = solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s, Threads::Count(1)).unwrap();
+        assert_eq!(a.error_mask, b.error_mask);
+        assert_eq!(
+            solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s[..10], Threads::All),
+            Err(BatchError::Shape { len: 10 })
+        );
+        assert_eq!(
+            solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s[..9], Threads::Count(0)),
+            Err(BatchError::NoThreads)
+        );
+    }
+}
