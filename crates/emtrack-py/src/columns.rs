@@ -188,14 +188,20 @@ impl<'a> ColumnsMut<'a> {
     /// Record `i` of the window: the pose fields of `solved` (as the CLI's pose records
     /// compute them, `emtrack_io::pose_output::PoseFields`), or its error.
     pub fn set(&mut self, i: usize, solved: &Result<Solved, SolveError>) {
-        let s = match solved {
-            Ok(s) => s,
-            Err(e) => {
-                self.error_mask[i] = true;
-                self.errors.push((self.offset + i, e.to_string()));
-                return;
-            }
-        };
+        match solved {
+            Ok(s) => self.set_solved(i, s),
+            Err(e) => self.set_error(i, e.to_string()),
+        }
+    }
+
+    /// Record `i` is an error with this message.
+    pub fn set_error(&mut self, i: usize, message: String) {
+        self.error_mask[i] = true;
+        self.errors.push((self.offset + i, message));
+    }
+
+    /// Record `i` is this solution.
+    pub fn set_solved(&mut self, i: usize, s: &Solved) {
         let pose = &s.pose;
         let put = |column: &mut [f64], width: usize, values: &[f64]| {
             column[width * i..width * (i + 1)].copy_from_slice(values);
