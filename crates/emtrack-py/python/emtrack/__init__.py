@@ -1,0 +1,528 @@
+"""emtrack: six-degree-of-freedom electromagnetic tracking on numpy arrays.
+
+The Python face of emtrack (https: the repository's docs/reference.md §7): the same
+solver, models, signal chain, calibrations and files as the ``emtrack`` command line,
+on numpy arrays, in-process. Conventions (docs/reference.md §1): ``S[r][t]`` is the
+amplitude on receiver axis ``r`` while transmitter axis ``t`` is driven; positions are
+metres in the transmitter frame; angles are radians; quaternions are ``[w, x, y, z]``
+of the attitude ``Pᵀ`` (sensor frame to transmitter frame), ``w ≥ 0``.
+
+>>> import numpy as np, emtrack
+>>> s = emtrack.signal_matrix([0.2, 0.1, 0.15], [1.0, 0.0, 0.0, 0.0], gains="paper")
+>>> sol = emtrack.solve(s, gains="paper")
+>>> bool(np.allclose(sol.position_m, [0.2, 0.1, 0.15]))
+True
+
+Errors: a runtime failure (a file that cannot be read, a fit that fails) raises
+:class:`EmtrackError` with the command line's message; a bad value, shape or option
+raises ``ValueError``; a wrong type or dtype raises ``TypeError``. A record that cannot
+be solved is not an exception: it is flagged in the result's ``error_mask`` with its
+message in ``error``, as the command line's ``"error"`` records.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, fields
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+from . import _emtrack
+from ._emtrack import Calibration, CoilModel, EmtrackError
+
+__version__: str = _emtrack.__version__
+
+__all__ = [
+    "__version__",
+    "EmtrackError",
+    "Calibration",
+    "CoilModel",
+    "Solution",
+    "Tracker",
+    "solve",
+    "signal_matrix",
+    "cramer_rao",
+    "demodulate",
+    "calibrate_three_point",
+    "calibrate_points",
+    "calibrate_stage",
+    "load_coils",
+    "load_calibration",
+    "read_stage_records",
+    "DEFAULT_DISTORTION_THRESHOLD",
+]
+
+#: The default distortion threshold √(q/3), q the 99.9 % quantile of χ² with 3 degrees
+#: of freedom (as ``--distortion-threshold``).
+DEFAULT_DISTORTION_THRESHOLD = 2.32853
+
+PathLike = Union[str, "os.PathLike[str]"]
+Gains = Union[str, "os.PathLike[str]", Calibration, CoilModel, Any]
+
+
+def _float_array(x: Any, what: str) -> np.ndarray:
+    """``x`` as a C-contiguous float64 array: real numbers only (TypeError otherwise)."""
+    try:
+        a = np.asarray(x)
+    except Exception as e:  # ragged lists and the like
+        raise ValueError(f"{what}: not an array of numbers ({e})") from None
+    if a.dtype == np.bool_ or not (
+        np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)
+    ):
+        raise TypeError(f"{what}: expected real numbers, got an array of dtype {a.dtype}")
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _batch(x: Any, dims: Tuple[int, ...], what: str) -> Tuple[np.ndarray, bool]:
+    """``(N, *dims)`` float64 data and whether a single record ``dims`` was given."""
+    a = _float_array(x, what)
+    if a.shape == dims:
+        return a.reshape((1,) + dims), True
+    if a.ndim != len(dims) + 1 or a.shape[1:] != dims:
+        shape = ", ".join(str(d) for d in dims)
+        raise ValueError(f"{what}: expected an array of shape (N, {shape}) or ({shape}), got {a.shape}")
+    return a, False
+
+
+def _gains(g: Gains) -> Any:
+    if isinstance(g, (Calibration, CoilModel, str)):
+        return g
+    if isinstance(g, os.PathLike):
+        return os.fspath(g)
+    a = _float_array(g, "gains")
+    if a.shape != (3, 3):
+        raise ValueError(f"gains: expected a (3, 3) array, got shape {a.shape}")
+    return a
+
+
+def _model(m: Union[None, CoilModel, PathLike]) -> Optional[CoilModel]:
+    if m is None or isinstance(m, CoilModel):
+        return m
+    if isinstance(m, (str, os.PathLike)):
+        return load_coils(m)
+    raise TypeError(f"model: expected a CoilModel or a coil file path, got {type(m).__name__}")
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Poses of ``N`` signal matrices, one row per record, in input order.
+
+    Records that could not be solved have ``error_mask[i] == True``, their message in
+    ``error[i]`` (the command line's ``"error"``) and NaN in every numeric field.
+    """
+
+    #: (N, 3) sensor position, metres (in the output frame).
+    position_m: np.ndarray
+    #: (N, 4) attitude ``Pᵀ`` as ``[w, x, y, z]``, ``w ≥ 0``.
+    quat_wxyz: np.ndarray
+    #: (N, 3, 3) attitude ``Pᵀ`` as a rotation matrix (sensor → transmitter frame).
+    attitude: np.ndarray
+    #: (N,) distance ``R``, metres.
+    r_m: np.ndarray
+    #: (N,) azimuth ``α ∈ (−π, π]``, radians.
+    alpha_rad: np.ndarray
+    #: (N,) elevation ``β ∈ [0, π]``, radians.
+    beta_rad: np.ndarray
+    #: (N, 3) yaw, pitch, roll ``(ψ, θ, φ)`` of ``P`` (the paper's eq. 17), radians.
+    euler_rad: np.ndarray
+    #: (N,) relative model misfit ``‖S − Ŝ‖/‖S‖``.
+    residual: np.ndarray
+    #: (N, 3) one-sigma position uncertainty (refined method; NaN for the closed form).
+    position_std_m: np.ndarray
+    #: (N, 3) one-sigma attitude uncertainty about the transmitter axes, radians.
+    attitude_std_rad: np.ndarray
+    #: (N,) distortion indicator ``√(χ²/3)`` (about 1 on clean data).
+    distortion: np.ndarray
+    #: (N,) whether ``distortion`` exceeds the threshold.
+    distorted: np.ndarray
+    #: (N,) True where the record has an error instead of a pose.
+    error_mask: np.ndarray
+    #: N messages: the error of each record, None where solved.
+    error: List[Optional[str]]
+    #: (N,) capture frame numbers (``Tracker.push_samples`` only).
+    frame: Optional[np.ndarray] = None
+    #: (N,) start of each frame, seconds (``Tracker.push_samples`` only).
+    t_s: Optional[np.ndarray] = None
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(N,) True where the record was solved."""
+        return ~self.error_mask
+
+    @property
+    def euler_deg(self) -> np.ndarray:
+        """(N, 3) ``(ψ, θ, φ)`` in degrees (the command line's ``psi_deg`` …)."""
+        return np.degrees(self.euler_rad)
+
+    def __len__(self) -> int:
+        return len(self.error_mask)
+
+    def __repr__(self) -> str:
+        n = len(self)
+        bad = int(self.error_mask.sum())
+        return f"Solution({n} records, {n - bad} solved, {bad} errors)"
+
+    def _single(self) -> "Solution":
+        """The same record with the leading axis dropped (a (3, 3) input)."""
+        values = {}
+        for f in fields(self):
+            v = getattr(self, f.name)
+            values[f.name] = v[0] if v is not None and len(v) == 1 else v
+        return Solution(**values)
+
+    @classmethod
+    def _of(cls, d: Dict[str, Any]) -> "Solution":
+        return cls(**d)
+
+
+def solve(
+    s: Any,
+    gains: Gains = "paper",
+    method: str = "refined",
+    hemisphere: str = "+x",
+    model: Union[None, CoilModel, PathLike] = None,
+    *,
+    noise_sigma: Union[str, float] = "0.1%",
+    distortion_threshold: float = DEFAULT_DISTORTION_THRESHOLD,
+    output_frame: str = "transmitter",
+    correction: bool = True,
+    threads: Optional[int] = None,
+) -> Solution:
+    """Poses from signal matrices, as ``emtrack solve`` computes them.
+
+    Args:
+        s: signal matrices, shape (N, 3, 3) (or one (3, 3)), ``s[n][r][t]``.
+        gains: a named set (``"paper"``, ``"paper-isotropic"``, ``"paper-experiment"``,
+            ``"paper-experiment-isotropic"``), a calibration file path, a
+            :class:`Calibration`, a :class:`CoilModel` (its gain matrix only) or a
+            (3, 3) array ``G[r][t]``.
+        method: ``"refined"`` (closed form + maximum likelihood, with uncertainties) or
+            ``"closed-form"`` (the paper's eq. 7–17).
+        hemisphere: ``+x -x +y -y +z -z``, ``auto``, ``auto:H`` or ``"x,y,z"``.
+        model: a characterized :class:`CoilModel` (or its file): ``--model
+            characterized --coils FILE``; with a ``[workspace]`` the workspace search
+            is used and ``hemisphere`` is not.
+        noise_sigma: assumed noise for the distortion indicator: ``SIGMA`` or ``"P%"``.
+        distortion_threshold: ``distorted`` above this.
+        output_frame: ``"transmitter"``, ``"stage"`` (``stage_from_mover``, needs a
+            model with ``[stage]`` frames) or ``"lab"`` (gains a Calibration with
+            ``transmitter_offset_m``).
+        correction: apply the model's ``[correction]`` (``--no-correction`` = False).
+        threads: threads of the batch (None: every core; 1: the calling thread). The
+            ``auto`` hemisphere and a workspace's warm start follow the records in
+            order and run on one thread.
+
+    Returns:
+        A :class:`Solution` (fields without the leading axis for a (3, 3) input).
+
+    The GIL is released while solving; the batch uses the batched closed form.
+    """
+    a, single = _batch(s, (3, 3), "s")
+    if isinstance(noise_sigma, (int, float)) and not isinstance(noise_sigma, bool):
+        noise_sigma = repr(float(noise_sigma))
+    if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool)):
+        raise TypeError(f"threads: expected an int or None, got {type(threads).__name__}")
+    if threads is not None and threads < 1:
+        raise ValueError("threads must be at least 1")
+    d = _emtrack.solve(
+        a,
+        _gains(gains),
+        method,
+        hemisphere,
+        _model(model),
+        str(noise_sigma),
+        float(distortion_threshold),
+        output_frame,
+        bool(correction),
+        threads,
+    )
+    sol = Solution._of(d)
+    return sol._single() if single else sol
+
+
+def _poses(position_m: Any, quat_wxyz: Any) -> Tuple[np.ndarray, np.ndarray, bool]:
+    p, single = _batch(position_m, (3,), "position_m")
+    q, _ = _batch(quat_wxyz, (4,), "quat_wxyz")
+    return p, q, single
+
+
+def signal_matrix(
+    position_m: Any,
+    quat_wxyz: Any,
+    gains: Gains = "paper",
+    model: Union[None, CoilModel, PathLike] = None,
+) -> np.ndarray:
+    """Signal matrices of poses: ``S = −G ∘ (P·M)/R³`` (the paper, eq. 6) or, with a
+    coil ``model``, its exact field.
+
+    Args:
+        position_m: (N, 3) or (3,) positions, metres, transmitter frame.
+        quat_wxyz: (N, 4) or (4,) attitudes ``Pᵀ`` (unit quaternions within 1e-3).
+        gains: as :func:`solve`.
+        model: a :class:`CoilModel` instead of the dipole model with ``gains``.
+
+    Returns:
+        (N, 3, 3) (or (3, 3)) ``S[r][t]``; NaN where a coil model is undefined.
+    """
+    p, q, single = _poses(position_m, quat_wxyz)
+    s = _emtrack.signal_matrix(p, q, _gains(gains), _model(model))
+    return s[0] if single else s
+
+
+def cramer_rao(
+    position_m: Any,
+    quat_wxyz: Any,
+    sigma: float,
+    gains: Gains = "paper",
+    model: Union[None, CoilModel, PathLike] = None,
+) -> Dict[str, np.ndarray]:
+    """The Cramér–Rao bound of poses under iid Gaussian noise ``sigma`` (signal units)
+    on each of the nine signals: the covariance no unbiased estimator beats.
+
+    Returns:
+        ``position_std_m`` (N, 3), ``attitude_std_rad`` (N, 3), ``position_rms_m``
+        (N,), ``attitude_rms_rad`` (N,), ``covariance`` (N, 6, 6) over
+        (position, small attitude rotation); NaN where the information is singular.
+    """
+    p, q, single = _poses(position_m, quat_wxyz)
+    d = _emtrack.cramer_rao(p, q, float(sigma), _gains(gains), _model(model))
+    return {k: v[0] for k, v in d.items()} if single else d
+
+
+def demodulate(
+    samples: Any,
+    sample_rate: float,
+    *,
+    carrier_hz: float = 10_000.0,
+    slot_samples: int = 200,
+    settle_samples: int = 40,
+    frame_offset: int = 0,
+    full_scale: float = 250_000.0,
+    idle_slot: bool = False,
+    sync: str = "none",
+    receiver_channels: Sequence[int] = (0, 1, 2),
+    reference_channel: Optional[int] = None,
+    reference_amplitude: float = 1.0,
+    detector: str = "least-squares",
+    phase: Union[None, Calibration, Tuple[Sequence[float], Sequence[float]]] = None,
+    gains: Gains = "paper",
+) -> Dict[str, Any]:
+    """Signal matrices from raw receiver samples: ``emtrack track --emit matrices``.
+
+    Args:
+        samples: (n_samples, channels) receiver samples (signal units; read as f32 as
+            a raw capture is).
+        sample_rate: Hz.
+        carrier_hz, slot_samples, settle_samples, frame_offset, full_scale, idle_slot:
+            the framing flags (docs/reference.md §4.7).
+        sync: ``"none"`` (fixed framing) or ``"auto"`` (frame lock; needs idle_slot).
+        receiver_channels: input channels of receiver x, y, z.
+        reference_channel, reference_amplitude: the transmitter-current channel.
+        detector: ``"least-squares"`` or ``"plain-lock-in"``.
+        phase: a :class:`Calibration` from ``calibrate phase`` or
+            ``(receiver_phase_deg, transmitter_phase_deg)``.
+        gains: as :func:`solve` (the sign convention of the signed amplitudes).
+
+    Returns:
+        ``frame`` (F,), ``t_s`` (F,), ``s`` (F, 3, 3), ``s_quadrature`` (F, 3, 3),
+        ``clipped`` (F,), ``phase_deg`` (F,), ``lock`` (F values or None),
+        ``error_mask`` (F,), ``error`` (F messages or None).
+    """
+    a = _float_array(samples, "samples")
+    if a.ndim != 2:
+        raise ValueError(f"samples: expected an array of shape (n_samples, channels), got {a.shape}")
+    return _emtrack.demodulate(
+        a,
+        float(sample_rate),
+        float(carrier_hz),
+        int(slot_samples),
+        int(settle_samples),
+        int(frame_offset),
+        float(full_scale),
+        bool(idle_slot),
+        sync,
+        tuple(int(c) for c in receiver_channels),
+        None if reference_channel is None else int(reference_channel),
+        float(reference_amplitude),
+        detector,
+        phase,
+        _gains(gains),
+    )
+
+
+def calibrate_three_point(
+    s: Any,
+    a_m: float,
+    b_m: float,
+    *,
+    offset_z_sign: str = "auto",
+    allow_zero_dx: bool = False,
+    source: str = "<python>",
+) -> Calibration:
+    """The paper's three-point calibration (eq. 18–20): ``emtrack calibrate
+    three-point``. ``s`` is (3, 3, 3): the matrices at P0, P1, P2; ``a_m``, ``b_m`` the
+    set-up's distances. Returns the :class:`Calibration` (``to_toml()`` is the file the
+    command line writes; ``solve(..., gains=cal)`` uses it)."""
+    a = _float_array(s, "s")
+    return _emtrack.calibrate_three_point(
+        a, float(a_m), float(b_m), offset_z_sign, bool(allow_zero_dx), source
+    )
+
+
+def calibrate_points(
+    position_m: Any,
+    quat_wxyz: Any,
+    s: Any,
+    *,
+    rank_one: bool = False,
+    fit_offset: bool = False,
+    weights: str = "relative",
+    keep_outliers: bool = False,
+    source: str = "<python>",
+) -> Calibration:
+    """Least-squares gains from known poses: ``emtrack calibrate points`` (outliers
+    screened and the fit repeated unless ``keep_outliers``)."""
+    p, _ = _batch(position_m, (3,), "position_m")
+    q, _ = _batch(quat_wxyz, (4,), "quat_wxyz")
+    m, _ = _batch(s, (3, 3), "s")
+    return _emtrack.calibrate_points(
+        p, q, m, bool(rank_one), bool(fit_offset), weights, bool(keep_outliers), source
+    )
+
+
+def calibrate_stage(
+    records: Union[PathLike, Sequence[PathLike]],
+    start: Optional[PathLike] = None,
+    *,
+    signal: str = "s",
+    force: bool = False,
+    max_residual: float = 0.01,
+    keep_outliers: bool = False,
+    weights: str = "relative",
+    correction: bool = True,
+    workspace_margin_m: float = 0.02,
+) -> CoilModel:
+    """The coils and both frames from motion-stage records: ``emtrack calibrate stage
+    RECORDS… [--coils START]``. Returns the :class:`CoilModel` (``to_toml()`` is the
+    coil file the command line writes; ``solve(..., model=m, output_frame="stage")``).
+    A poor fit or an undetermined parameter raises :class:`EmtrackError` unless
+    ``force``. The GIL is released during the fit."""
+    if isinstance(records, (str, os.PathLike)):
+        records = [records]
+    paths = [os.fspath(r) for r in records]
+    return _emtrack.calibrate_stage(
+        paths,
+        None if start is None else os.fspath(start),
+        signal,
+        bool(force),
+        float(max_residual),
+        bool(keep_outliers),
+        weights,
+        bool(correction),
+        float(workspace_margin_m),
+    )
+
+
+def load_coils(path: PathLike) -> CoilModel:
+    """Loads a coil file (docs/reference.md §4.4, §4.11)."""
+    return _emtrack.load_coils(os.fspath(path))
+
+
+def load_calibration(path: PathLike) -> Calibration:
+    """Loads a calibration file (docs/reference.md §4.3)."""
+    return _emtrack.load_calibration(os.fspath(path))
+
+
+def read_stage_records(path: PathLike, signal: str = "s") -> Dict[str, np.ndarray]:
+    """Stage records (docs/reference.md §4.11): ``position_m`` (N, 3) and
+    ``quat_wxyz`` (N, 4) of ``stage_from_mover``, ``s`` (N, 3, 3), ``line`` (N,)."""
+    return _emtrack.read_stage_records(os.fspath(path), signal)
+
+
+class Tracker:
+    """A live tracker: push signal matrices or raw samples, get poses.
+
+    The stream's state is kept between pushes: the ``auto`` hemisphere's continuity, a
+    workspace's warm start, and (for samples) the partial frame and the frame count.
+    Takes the options of :func:`solve`; pass ``sample_rate`` (and the framing options
+    of :func:`demodulate`, fixed framing) to push samples.
+    """
+
+    def __init__(
+        self,
+        gains: Gains = "paper",
+        method: str = "refined",
+        hemisphere: str = "+x",
+        model: Union[None, CoilModel, PathLike] = None,
+        *,
+        noise_sigma: Union[str, float] = "0.1%",
+        distortion_threshold: float = DEFAULT_DISTORTION_THRESHOLD,
+        output_frame: str = "transmitter",
+        correction: bool = True,
+        sample_rate: Optional[float] = None,
+        carrier_hz: float = 10_000.0,
+        slot_samples: int = 200,
+        settle_samples: int = 40,
+        frame_offset: int = 0,
+        full_scale: float = 250_000.0,
+        idle_slot: bool = False,
+        receiver_channels: Sequence[int] = (0, 1, 2),
+        reference_channel: Optional[int] = None,
+        reference_amplitude: float = 1.0,
+        detector: str = "least-squares",
+        phase: Union[None, Calibration, Tuple[Sequence[float], Sequence[float]]] = None,
+    ) -> None:
+        if isinstance(noise_sigma, (int, float)) and not isinstance(noise_sigma, bool):
+            noise_sigma = repr(float(noise_sigma))
+        capture = None
+        if sample_rate is not None:
+            capture = dict(
+                sample_rate=float(sample_rate),
+                carrier_hz=float(carrier_hz),
+                slot_samples=int(slot_samples),
+                settle_samples=int(settle_samples),
+                frame_offset=int(frame_offset),
+                full_scale=float(full_scale),
+                idle_slot=bool(idle_slot),
+                receiver_channels=tuple(int(c) for c in receiver_channels),
+                reference_channel=None if reference_channel is None else int(reference_channel),
+                reference_amplitude=float(reference_amplitude),
+                detector=detector,
+                phase=phase,
+            )
+        self._t = _emtrack._Tracker(
+            _gains(gains),
+            method,
+            hemisphere,
+            _model(model),
+            str(noise_sigma),
+            float(distortion_threshold),
+            output_frame,
+            bool(correction),
+            capture,
+        )
+
+    def push_matrices(self, s: Any) -> Solution:
+        """Solves the next signal matrices ((N, 3, 3) or (3, 3)) of the stream."""
+        a, single = _batch(s, (3, 3), "s")
+        sol = Solution._of(self._t.push_matrices(a))
+        return sol._single() if single else sol
+
+    def push_samples(self, samples: Any) -> Solution:
+        """Tracks the next raw samples (n_samples, channels): one record per frame
+        completed by them (with ``frame`` and ``t_s``); the rest waits for the next
+        push."""
+        a = _float_array(samples, "samples")
+        if a.ndim != 2:
+            raise ValueError(f"samples: expected an array of shape (n_samples, channels), got {a.shape}")
+        return Solution._of(self._t.push_samples(a))
+
+    def reset(self) -> None:
+        """Forgets the stream: the next record starts from the configured hemisphere."""
+        self._t.reset()
+
+    @property
+    def frames(self) -> int:
+        """Frames tracked so far by :meth:`push_samples`."""
+        return self._t.frames
