@@ -51,7 +51,9 @@ def test_points_calibration_equals_the_cli(cli, tmp_path):
     cal = emtrack.calibrate_points(p, q, s, source=str(tmp_path / "pts.jsonl"))
     assert without_created(cal.to_toml()) == without_created((tmp_path / "cli.toml").read_text())
     sol = emtrack.solve(s, gains=cal)
-    assert np.abs(sol.position_m - p).max() < 2e-3
+    # Up to the hemisphere (the points lie on both sides of x = 0).
+    d = np.minimum(np.linalg.norm(sol.position_m - p, axis=1), np.linalg.norm(sol.position_m + p, axis=1))
+    assert d.max() < 2e-3
 
 
 def test_ilemt_stage_records_round_trip_through_python(cli, tmp_path):
@@ -93,7 +95,7 @@ def test_a_bad_coil_file_is_named(tmp_path):
         emtrack.load_coils(tmp_path / "bad.toml")
     with pytest.raises(emtrack.EmtrackError):
         emtrack.load_coils(tmp_path / "missing.toml")
-    with pytest.raises(emtrack.EmtrackError, match="stage records"):
+    with pytest.raises(emtrack.EmtrackError, match="bad.toml: line 1"):
         emtrack.calibrate_stage(tmp_path / "bad.toml")
 
 

@@ -17,6 +17,7 @@ def random_poses(n, seed=7):
     q = rng.normal(size=(n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1
+    p[:, 0] = np.abs(p[:, 0])  # the default +x hemisphere
     return p, q
 
 
