@@ -76,7 +76,7 @@ pub fn solve_rows(
     s: &[f64],
     threads: Threads,
 ) -> Result<SolveColumns, BatchError> {
-    if s.len() % 9 != 0 {
+    if !s.len().is_multiple_of(9) {
         return Err(BatchError::Shape { len: s.len() });
     }
     let n = s.len() / 9;
@@ -84,7 +84,8 @@ pub fn solve_rows(
     let errors;
     {
         let view = columns.view();
-        let parallel = is_stateless(stage, hemisphere) && n > BLOCK_RECORDS && threads != Threads::Count(1);
+        let parallel =
+            is_stateless(stage, hemisphere) && n > BLOCK_RECORDS && threads != Threads::Count(1);
         if !parallel {
             if let Threads::Count(0) = threads {
                 return Err(BatchError::NoThreads);
@@ -190,8 +191,7 @@ mod tests {
     }
 
     fn stage(method: Method, hemisphere: HemisphereMode) -> TrackingStage {
-        let tracker =
-            Tracker::new(GainMatrix::paper_simulation(), hemisphere).with_method(method);
+        let tracker = Tracker::new(GainMatrix::paper_simulation(), hemisphere).with_method(method);
         TrackingStage::single(SensorSpec::new(tracker))
     }
 
@@ -233,15 +233,37 @@ mod tests {
         let s = inputs(2 * BLOCK_RECORDS);
         let auto = HemisphereMode::Auto(Hemisphere::PLUS_X);
         assert!(!is_stateless(&stage(Method::ClosedForm, auto), &auto));
-        let a = solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s, Threads::All).unwrap();
-        let b = solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s, Threads::Count(1)).unwrap();
+        let a = solve_rows(
+            &mut stage(Method::ClosedForm, auto),
+            &auto,
+            &s,
+            Threads::All,
+        )
+        .unwrap();
+        let b = solve_rows(
+            &mut stage(Method::ClosedForm, auto),
+            &auto,
+            &s,
+            Threads::Count(1),
+        )
+        .unwrap();
         assert_eq!(a.error_mask, b.error_mask);
         assert_eq!(
-            solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s[..10], Threads::All),
+            solve_rows(
+                &mut stage(Method::ClosedForm, auto),
+                &auto,
+                &s[..10],
+                Threads::All
+            ),
             Err(BatchError::Shape { len: 10 })
         );
         assert_eq!(
-            solve_rows(&mut stage(Method::ClosedForm, auto), &auto, &s[..9], Threads::Count(0)),
+            solve_rows(
+                &mut stage(Method::ClosedForm, auto),
+                &auto,
+                &s[..9],
+                Threads::Count(0)
+            ),
             Err(BatchError::NoThreads)
         );
     }

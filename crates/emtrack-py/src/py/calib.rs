@@ -53,7 +53,9 @@ pub fn calibrate_three_point(
     }
     for (what, v) in [("a_m", a_m), ("b_m", b_m)] {
         if !(v.is_finite() && v > 0.0) {
-            return Err(usage(format!("{what} {v}: must be a finite positive number")));
+            return Err(usage(format!(
+                "{what} {v}: must be a finite positive number"
+            )));
         }
     }
     let z_sign = match offset_z_sign {
@@ -67,11 +69,7 @@ pub fn calibrate_three_point(
         }
     };
     let m: [Matrix3<f64>; 3] = std::array::from_fn(|k| matrix_row_major(&data[9 * k..9 * k + 9]));
-    let setup = ThreePointSetup {
-        a_m,
-        b_m,
-        z_sign,
-    };
+    let setup = ThreePointSetup { a_m, b_m, z_sign };
     let cal = fit_three(&m, &setup, allow_zero_dx).map_err(|e| match e {
         ThreePointCalError::Fit(ThreePointError::ZSignAmbiguous) => {
             failure(format!("{source}: {e} (offset_z_sign \"+\" or \"-\")"))
@@ -158,7 +156,9 @@ pub fn calibrate_points(
 }
 
 /// The start of a stage calibration (`--coils START.toml`), as the command line reads it.
-fn load_start(path: Option<&PathBuf>) -> PyResult<(Coils, Option<emtrack_core::calibration::StageFrames>)> {
+fn load_start(
+    path: Option<&PathBuf>,
+) -> PyResult<(Coils, Option<emtrack_core::calibration::StageFrames>)> {
     let ideal = Coils::ideal(GainMatrix::isotropic(1.0).map_err(failure)?);
     let Some(path) = path else {
         return Ok((ideal, None));
@@ -202,7 +202,9 @@ pub fn calibrate_stage(
         return Err(usage("records: at least one file of stage records"));
     }
     if !(max_residual.is_finite() && max_residual > 0.0) {
-        return Err(usage(format!("max_residual {max_residual}: must be a finite positive number")));
+        return Err(usage(format!(
+            "max_residual {max_residual}: must be a finite positive number"
+        )));
     }
     if !(workspace_margin_m.is_finite() && workspace_margin_m >= 0.0) {
         return Err(usage(format!(

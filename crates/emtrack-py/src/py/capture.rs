@@ -45,12 +45,18 @@ fn capture_options(
     phase: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<CaptureOptions> {
     if !(sample_rate.is_finite() && sample_rate > 0.0) {
-        return Err(usage(format!("sample_rate {sample_rate}: must be a finite positive number")));
+        return Err(usage(format!(
+            "sample_rate {sample_rate}: must be a finite positive number"
+        )));
     }
     let sync_auto = match sync {
         "none" => false,
         "auto" => true,
-        _ => return Err(usage(format!("sync {sync:?}: expected \"none\" or \"auto\""))),
+        _ => {
+            return Err(usage(format!(
+                "sync {sync:?}: expected \"none\" or \"auto\""
+            )));
+        }
     };
     let detector = match detector {
         "least-squares" => Detector::default(),
@@ -120,7 +126,10 @@ fn capture_bytes(samples: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<(Vec<u8>, us
     let data = samples
         .as_slice()
         .map_err(|_| usage("samples: the array must be C-contiguous"))?;
-    let bytes: Vec<u8> = data.iter().flat_map(|&v| (v as f32).to_le_bytes()).collect();
+    let bytes: Vec<u8> = data
+        .iter()
+        .flat_map(|&v| (v as f32).to_le_bytes())
+        .collect();
     Ok((bytes, shape[1]))
 }
 
@@ -208,23 +217,62 @@ pub fn demodulate<'py>(
     let nan9 = [[f64::NAN; 3]; 3];
     let flat = |m: Option<[[f64; 3]; 3]>| m.unwrap_or(nan9).concat();
     let d = PyDict::new(py);
-    set(&d, "frame", numpy::PyArray::from_vec(py, records.iter().map(|r| r.frame).collect()))?;
-    set(&d, "t_s", array(py, records.iter().map(|r| r.t_s).collect(), &[n])?)?;
-    set(&d, "s", array(py, records.iter().flat_map(|r| flat(r.s)).collect(), &[n, 3, 3])?)?;
+    set(
+        &d,
+        "frame",
+        numpy::PyArray::from_vec(py, records.iter().map(|r| r.frame).collect()),
+    )?;
+    set(
+        &d,
+        "t_s",
+        array(py, records.iter().map(|r| r.t_s).collect(), &[n])?,
+    )?;
+    set(
+        &d,
+        "s",
+        array(
+            py,
+            records.iter().flat_map(|r| flat(r.s)).collect(),
+            &[n, 3, 3],
+        )?,
+    )?;
     set(
         &d,
         "s_quadrature",
-        array(py, records.iter().flat_map(|r| flat(r.s_quadrature)).collect(), &[n, 3, 3])?,
+        array(
+            py,
+            records.iter().flat_map(|r| flat(r.s_quadrature)).collect(),
+            &[n, 3, 3],
+        )?,
     )?;
-    set(&d, "clipped", numpy::PyArray::from_vec(py, records.iter().map(|r| r.clipped).collect()))?;
+    set(
+        &d,
+        "clipped",
+        numpy::PyArray::from_vec(py, records.iter().map(|r| r.clipped).collect()),
+    )?;
     set(
         &d,
         "phase_deg",
-        array(py, records.iter().map(|r| r.phase_deg.unwrap_or(f64::NAN)).collect(), &[n])?,
+        array(
+            py,
+            records
+                .iter()
+                .map(|r| r.phase_deg.unwrap_or(f64::NAN))
+                .collect(),
+            &[n],
+        )?,
     )?;
     set(&d, "lock", PyList::new(py, records.iter().map(|r| r.lock))?)?;
-    set(&d, "error_mask", super::bool_array(py, records.iter().map(|r| r.s.is_none()).collect()))?;
-    set(&d, "error", PyList::new(py, records.iter().map(|r| r.error.clone()))?)?;
+    set(
+        &d,
+        "error_mask",
+        super::bool_array(py, records.iter().map(|r| r.s.is_none()).collect()),
+    )?;
+    set(
+        &d,
+        "error",
+        PyList::new(py, records.iter().map(|r| r.error.clone()))?,
+    )?;
     Ok(d)
 }
 
@@ -234,10 +282,13 @@ fn solved_of(pose: Option<emtrack_core::Pose>, record: &PoseRecord) -> Result<So
         (Some(pose), Some(f), None) => Ok(Solved {
             pose,
             residual: f.residual,
-            uncertainty: f.position_std_m.zip(f.attitude_std_rad).map(|(p, a)| Uncertainty {
-                position_std_m: p,
-                attitude_std_rad: a,
-            }),
+            uncertainty: f
+                .position_std_m
+                .zip(f.attitude_std_rad)
+                .map(|(p, a)| Uncertainty {
+                    position_std_m: p,
+                    attitude_std_rad: a,
+                }),
             distortion: f.distortion,
             distorted: f.distorted.unwrap_or(false),
         }),
@@ -316,10 +367,16 @@ impl StreamTracker {
         };
         let mut stage = stage;
         if let Some(o) = &capture {
-            let spec = stage.spec(0).clone().on_channels(o.receiver_channels).with_phase(o.phase);
+            let spec = stage
+                .spec(0)
+                .clone()
+                .on_channels(o.receiver_channels)
+                .with_phase(o.phase);
             stage = TrackingStage::single(spec);
         }
-        let skip = capture.as_ref().map_or(0, |o| o.config.framing.frame_offset_samples);
+        let skip = capture
+            .as_ref()
+            .map_or(0, |o| o.config.framing.frame_offset_samples);
         Ok(Self {
             stage,
             hemisphere: mode,
@@ -340,7 +397,9 @@ impl StreamTracker {
         let (_, data) = super::records(&s, &[3, 3], "s")?;
         let (stage, mode) = (&mut self.stage, &self.hemisphere);
         let threads = threads_of(Some(1))?;
-        let c = py.detach(|| solve_rows(stage, mode, data, threads)).map_err(usage)?;
+        let c = py
+            .detach(|| solve_rows(stage, mode, data, threads))
+            .map_err(usage)?;
         columns_dict(py, c)
     }
 
@@ -406,7 +465,10 @@ impl StreamTracker {
                         Ok(s) => view.set_solved(i, &s),
                         Err(e) => view.set_error(i, e),
                     }
-                    frames.push((k, (offset + (k as f64) * frame_samples as f64) / o.sample_rate_hz));
+                    frames.push((
+                        k,
+                        (offset + (k as f64) * frame_samples as f64) / o.sample_rate_hz,
+                    ));
                     i += 1;
                 }
                 Ok::<_, StreamError>((view.errors, poses.stage_mut().clone()))
@@ -418,8 +480,16 @@ impl StreamTracker {
         }
         let n = frames.len();
         let d = columns_dict(py, columns)?;
-        set(&d, "frame", numpy::PyArray::from_vec(py, frames.iter().map(|f| f.0).collect()))?;
-        set(&d, "t_s", array(py, frames.iter().map(|f| f.1).collect(), &[n])?)?;
+        set(
+            &d,
+            "frame",
+            numpy::PyArray::from_vec(py, frames.iter().map(|f| f.0).collect()),
+        )?;
+        set(
+            &d,
+            "t_s",
+            array(py, frames.iter().map(|f| f.1).collect(), &[n])?,
+        )?;
         Ok(d)
     }
 
@@ -431,7 +501,10 @@ impl StreamTracker {
         self.stage = TrackingStage::single(spec);
         self.pending.clear();
         self.frames = 0;
-        self.skip = self.capture.as_ref().map_or(0, |o| o.config.framing.frame_offset_samples);
+        self.skip = self
+            .capture
+            .as_ref()
+            .map_or(0, |o| o.config.framing.frame_offset_samples);
     }
 
     /// Frames tracked so far (push_samples).

@@ -8,8 +8,8 @@ use emtrack_io::{GainSource, parse_hemisphere};
 use emtrack_sim::Noise;
 use emtrack_stream::{FrameOut, SensorSpec, TrackingStage};
 use numpy::PyReadonlyArrayDyn;
-use pyo3::exceptions::PyTypeError;
 use numpy::PyUntypedArrayMethods;
+use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 
 use super::files::{Calibration, CoilModel};
@@ -79,7 +79,8 @@ impl TrackingOptions<'_, '_> {
     pub fn stage(&self) -> PyResult<(TrackingStage, HemisphereMode)> {
         let hemisphere = hemisphere_of(self.hemisphere)?;
         let method = method_of(self.method)?;
-        let noise = Noise::parse(self.noise_sigma).map_err(|e| usage(format!("noise_sigma: {e}")))?;
+        let noise =
+            Noise::parse(self.noise_sigma).map_err(|e| usage(format!("noise_sigma: {e}")))?;
         let t = self.distortion_threshold;
         if !(t.is_finite() && t > 0.0) {
             return Err(usage(format!(

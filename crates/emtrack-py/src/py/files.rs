@@ -80,7 +80,10 @@ impl CoilModel {
 
     /// The calibrated workspace `(min_m, max_m)` (transmitter frame), or None.
     #[getter]
-    fn workspace<'py>(&self, py: Python<'py>) -> PyResult<Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
+    fn workspace<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
         match self.section.and_then(|s| s.workspace) {
             None => Ok(None),
             Some(w) => Ok(Some((
@@ -158,7 +161,10 @@ impl Calibration {
     ) -> PyResult<Option<(Bound<'py, PyAny>, Bound<'py, PyAny>)>> {
         match self.file.phases_deg("calibration").map_err(failure)? {
             None => Ok(None),
-            Some([r, t]) => Ok(Some((array(py, r.to_vec(), &[3])?, array(py, t.to_vec(), &[3])?))),
+            Some([r, t]) => Ok(Some((
+                array(py, r.to_vec(), &[3])?,
+                array(py, t.to_vec(), &[3])?,
+            ))),
         }
     }
 
@@ -169,7 +175,10 @@ impl Calibration {
             .get("method")
             .and_then(|v| v.as_str())
             .unwrap_or("?");
-        format!("Calibration(method={method:?}, gains={:?})", self.file.gains.rows())
+        format!(
+            "Calibration(method={method:?}, gains={:?})",
+            self.file.gains.rows()
+        )
     }
 }
 
@@ -199,7 +208,9 @@ pub(crate) fn signal_of(text: &str) -> PyResult<SignalKey> {
     match text {
         "s" => Ok(SignalKey::S),
         "s_lr" => Ok(SignalKey::SLr),
-        _ => Err(usage(format!("signal {text:?}: expected \"s\" or \"s_lr\""))),
+        _ => Err(usage(format!(
+            "signal {text:?}: expected \"s\" or \"s_lr\""
+        ))),
     }
 }
 

@@ -3,10 +3,10 @@
 //! arrays, checks dtypes (TypeError) and builds the result classes; this module checks
 //! shapes again (ValueError) so that no input can crash the interpreter.
 
+use numpy::PyUntypedArrayMethods;
 use numpy::{PyArray, ndarray};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyValueError};
-use numpy::PyUntypedArrayMethods;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 

@@ -98,7 +98,9 @@ pub fn cramer_rao<'py>(
     model: Option<PyRef<'py, CoilModel>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     if !(sigma.is_finite() && sigma > 0.0) {
-        return Err(usage(format!("sigma {sigma}: must be a finite positive number")));
+        return Err(usage(format!(
+            "sigma {sigma}: must be a finite positive number"
+        )));
     }
     let poses = poses(&position_m, &quat_wxyz)?;
     let f = forward(gains, model.as_deref())?;

@@ -39,7 +39,11 @@ pub(crate) fn columns_dict<'py>(py: Python<'py>, c: SolveColumns) -> PyResult<Bo
     set(&d, "euler_rad", array(py, c.euler_rad, &[n, 3])?)?;
     set(&d, "residual", array(py, c.residual, &[n])?)?;
     set(&d, "position_std_m", array(py, c.position_std_m, &[n, 3])?)?;
-    set(&d, "attitude_std_rad", array(py, c.attitude_std_rad, &[n, 3])?)?;
+    set(
+        &d,
+        "attitude_std_rad",
+        array(py, c.attitude_std_rad, &[n, 3])?,
+    )?;
     set(&d, "distortion", array(py, c.distortion, &[n])?)?;
     set(&d, "distorted", bool_array(py, c.distorted))?;
     set(&d, "error_mask", bool_array(py, c.error_mask))?;
