@@ -55,13 +55,13 @@ print(f"reported one-sigma (median, x): {1e3 * np.median(refined.position_std_m[
 # %%
 sigma = 1e-3 * np.abs(s[ok]).max(axis=(1, 2))
 crb = emtrack.cramer_rao(position_m[:1000], quat_wxyz[:1000], sigma=float(np.median(sigma)))
-print(f"bound on the RMS position error: {1e3 * np.median(crb['position_rms_m']):.3f} mm")
+print(f"Cramér–Rao bound at the median noise level: {1e3 * np.median(crb['position_rms_m']):.3f} mm RMS")
 
 # %% [markdown]
 # ## 2. Calibrate, save, load
-# Three known points (the paper, eq. 18–20): here simulated with `signal_matrix` at the
-# points of the set-up is left to the command line (`emtrack calibrate
-# simulate-three-point`); known poses by least squares work on any arrays:
+# Known poses by least squares (`emtrack calibrate points`) work on any arrays; the
+# paper's three-point method is `emtrack.calibrate_three_point(s, a_m, b_m)` with the
+# matrices at P0, P1, P2 (eq. 18–20), and a motion stage `emtrack.calibrate_stage`.
 
 # %%
 g_true = np.array([[293, 299, 308], [313, 319, 329], [333, 340, 351]], float)
