@@ -27,6 +27,7 @@ pub mod pose_input;
 pub mod pose_output;
 pub mod pose_units;
 pub mod registration;
+pub mod sequence;
 pub mod stage;
 pub mod text_file;
 mod toml_shape;

@@ -5,4 +5,5 @@
 mod fuzz_coils;
 mod fuzz_parsers;
 mod fuzz_wav;
+mod sequence;
 mod tracker_config;
