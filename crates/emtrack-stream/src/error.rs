@@ -43,6 +43,9 @@ pub enum StreamError {
     /// A malformed record of a matrix file or stream.
     #[error(transparent)]
     Matrix(#[from] emtrack_io::matrix_input::InputError),
+    /// A sequence file (`--record`, `--replay`) could not be read or written.
+    #[error(transparent)]
+    Sequence(#[from] emtrack_io::sequence::SequenceError),
 }
 
 impl StreamError {

@@ -9,8 +9,11 @@ use std::io::{BufRead, Write};
 use emtrack_io::matrix_input::{BatchEnd, BufferedInput, MatrixBatch, no_records_note};
 use emtrack_io::{MatrixReader, PoseWriter};
 
+use std::sync::atomic::{AtomicBool, Ordering};
+
 use crate::log_line;
-use crate::sink::MatrixWriter;
+use crate::pose_stream::frame_transforms;
+use crate::sink::{MatrixWriter, Recorder};
 use crate::source::capture::CapturePoses;
 use crate::{StreamError, TrackingStage};
 
@@ -87,6 +90,45 @@ where
         log_line!("emtrack: {}", no_records_note(poses.name()));
     }
     result
+}
+
+/// [`track_capture`] that also records every frame's transforms
+/// ([`crate::pose_stream::frame_transforms`], a single unnamed sensor as `device`) at
+/// the frame's time, and stops between two frames when `stop` is set (SIGINT): the
+/// recording is then closed as a valid file. Returns the frames recorded.
+pub fn track_capture_recorded<W, E>(
+    poses: &mut CapturePoses,
+    writer: &mut PoseWriter<W>,
+    recorder: Recorder,
+    device: &str,
+    stop: &AtomicBool,
+) -> Result<u64, E>
+where
+    W: Write,
+    E: From<StreamError> + From<std::io::Error>,
+{
+    let mut recorder = recorder;
+    let result = (|| -> Result<(), E> {
+        while !stop.load(Ordering::Relaxed)
+            && let Some(frame) = poses.next_frame()?
+        {
+            for sensor in &frame.sensors {
+                writer.write(&sensor.record)?;
+            }
+            recorder.record(frame.frame, frame.t_s, &frame_transforms(&frame, device))?;
+            if poses.is_live() {
+                writer.flush()?;
+            }
+        }
+        Ok(())
+    })();
+    writer.flush()?;
+    let frames = recorder.finish()?;
+    result?;
+    if poses.frames() == 0 {
+        log_line!("emtrack: {}", no_records_note(poses.name()));
+    }
+    Ok(frames)
 }
 
 /// [`track_capture`] for signal-matrix records (`--emit matrices`).

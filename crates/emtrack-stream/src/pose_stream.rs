@@ -12,6 +12,7 @@ use emtrack_core::Pose;
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
 use crate::igtl::{FrameTransform, IgtlServer, PoseSink, TransformStatus};
+use crate::sink::Recorder;
 use crate::source::capture::Frame;
 
 /// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
@@ -52,6 +53,9 @@ pub struct PoseStream<'a> {
     clock: Clock,
     limit: Option<u64>,
     published: u64,
+    /// `--record`: every item published, and the first error recording it.
+    recorder: Option<Recorder>,
+    record_error: Option<StreamError>,
 }
 
 impl<'a> PoseStream<'a> {
@@ -68,6 +72,39 @@ impl<'a> PoseStream<'a> {
             clock: Clock::new(pace),
             limit,
             published: 0,
+            recorder: None,
+            record_error: None,
+        }
+    }
+
+    /// Records every item published into `recorder` (`--record`), with its stream time
+    /// and its number; a recording error ends the stream ([`PoseStream::done`]) and is
+    /// returned by [`PoseStream::finish_recording`].
+    pub fn with_recorder(mut self, recorder: Option<Recorder>) -> Self {
+        self.recorder = recorder;
+        self
+    }
+
+    /// Closes the recording, if any: `Some(frames)` recorded, or the first error.
+    pub fn finish_recording(&mut self) -> Result<Option<(String, u64)>, StreamError> {
+        if let Some(e) = self.record_error.take() {
+            return Err(e);
+        }
+        match self.recorder.take() {
+            Some(r) => {
+                let path = r.path().to_string();
+                Ok(Some((path, r.finish()?)))
+            }
+            None => Ok(None),
+        }
+    }
+
+    fn record(&mut self, transforms: &[FrameTransform], t_s: f64) {
+        if let Some(r) = &mut self.recorder
+            && self.record_error.is_none()
+            && let Err(e) = r.record(self.published, t_s, transforms)
+        {
+            self.record_error = Some(e);
         }
     }
 
@@ -78,7 +115,9 @@ impl<'a> PoseStream<'a> {
 
     /// Whether the stream is over: stopped, or the limit (`--count`) published.
     pub fn done(&self) -> bool {
-        self.stopped() || self.limit.is_some_and(|l| self.published >= l)
+        self.stopped()
+            || self.record_error.is_some()
+            || self.limit.is_some_and(|l| self.published >= l)
     }
 
     /// Holds until `n` clients are connected (`--wait-clients`); false if stopped.
@@ -107,6 +146,10 @@ impl<'a> PoseStream<'a> {
     /// Publishes a pose at stream time `t_s` (from [`PoseStream::due`]).
     pub fn publish(&mut self, pose: &Pose, t_s: f64) {
         self.server.publish(pose, t_s);
+        if self.recorder.is_some() {
+            let device = self.server.device_name().to_string();
+            self.record(&[FrameTransform::ok(device, *pose)], t_s);
+        }
         self.published += 1;
     }
 
@@ -120,7 +163,11 @@ impl<'a> PoseStream<'a> {
                     self.publish(pose, t_s);
                     Ok(true)
                 }
-                None => Ok(false),
+                None => {
+                    let device = self.server.device_name().to_string();
+                    self.record(&frame_transforms(frame, &device), t_s);
+                    Ok(false)
+                }
             },
             _ => {
                 self.publish_frame(&tracker_transforms(frame), t_s)?;
@@ -137,6 +184,7 @@ impl<'a> PoseStream<'a> {
         t_s: f64,
     ) -> Result<(), StreamError> {
         self.server.publish_frame(transforms, t_s)?;
+        self.record(transforms, t_s);
         self.published += 1;
         Ok(())
     }
@@ -179,4 +227,17 @@ pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
             })
         })
         .collect()
+}
+
+/// The transforms of a capture frame as recorded (`--record`): a single unnamed
+/// sensor as `device` (OK with its pose, INVALID without one), named sensors as
+/// [`tracker_transforms`].
+pub fn frame_transforms(frame: &Frame, device: &str) -> Vec<FrameTransform> {
+    match &frame.sensors[..] {
+        [one] if one.sensor.is_none() => vec![match one.pose {
+            Some(pose) => FrameTransform::ok(device, pose),
+            None => FrameTransform::missing(device, TransformStatus::Invalid),
+        }],
+        _ => tracker_transforms(frame),
+    }
 }

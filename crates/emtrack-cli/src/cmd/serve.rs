@@ -7,8 +7,10 @@ use std::time::Duration;
 use anyhow::Context;
 use emtrack_core::{GainMatrix, Tracker};
 use emtrack_io::matrix_input::no_records_note;
+use emtrack_stream::sink::Recorder;
 use emtrack_stream::source::demo::DemoSource;
 use emtrack_stream::source::matrices::{MatrixFile, open_matrix_file, spawn_stdin_matrices};
+use emtrack_stream::source::replay::Replay;
 use emtrack_stream::{IgtlServer, log_line};
 use rand::{SeedableRng, rngs::StdRng};
 
@@ -49,6 +51,16 @@ pub struct Args {
     /// rate unless --rate-hz is given.
     #[arg(long, value_name = "FILE|-")]
     pub capture: Option<PathBuf>,
+    /// A recording to stream again: a PLUS sequence file (.igs.mha/.seq.mha MetaIO or
+    /// .igs.nrrd/.seq.nrrd NRRD, ours or PLUS's), every frame's transforms under their
+    /// names with their statuses, at the recorded timing (unless --rate-hz).
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["input", "capture"])]
+    pub replay: Option<PathBuf>,
+    /// Record every frame streamed into a PLUS sequence file (FILE.igs.mha: MetaIO;
+    /// FILE.seq.nrrd: NRRD), written as it goes: stopping at any moment (Ctrl-C
+    /// included) leaves a valid file.
+    #[arg(long, value_name = "FILE.igs.mha|FILE.seq.nrrd")]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub capture_options: CaptureArgs,
     #[command(flatten)]
@@ -57,7 +69,8 @@ pub struct Args {
     /// files, a capture file's own frame rate; standard input is not paced unless given.
     #[arg(long, value_name = "HZ", value_parser = rate_value)]
     pub rate_hz: Option<f64>,
-    /// Play the --input file again and again (the demo source always loops).
+    /// Play the --input or --replay file again and again (the demo source always
+    /// loops).
     #[arg(long = "loop")]
     pub repeat: bool,
     /// Stop after this many poses (at least 1).
@@ -114,6 +127,7 @@ enum Source {
     File(Tracker, Box<MatrixFile>),
     Stdin(Tracker),
     Capture(CaptureSource),
+    Replay(Replay),
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
@@ -147,6 +161,16 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             }
             Source::Capture(capture)
         }
+        (None, None) if args.replay.is_some() => {
+            let path = args.replay.as_ref().expect("checked");
+            crate::cli_args::check_input_file(path)?;
+            let replay = Replay::open(path, args.repeat)?;
+            if replay.is_empty() {
+                note_no_records(&path.display().to_string());
+                return Ok(());
+            }
+            Source::Replay(replay)
+        }
         (None, None) => Source::Demo(tracker),
         (Some(_), None) if stdin => Source::Stdin(tracker),
         (Some(path), None) => match open_records(path)? {
@@ -166,6 +190,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     {
         config.device_name = "MoverToStage".into();
     }
+    let recorder = recorder(args)?;
     let server =
         IgtlServer::bind(config).with_context(|| format!("cannot listen on {}", args.listen))?;
     let result = (|| {
@@ -178,6 +203,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         let default_pace = match &source {
             Source::Demo(_) | Source::File(..) => Pace::RateHz(DEFAULT_RATE_HZ),
             Source::Capture(_) if !capture_stdin => Pace::FrameTime,
+            Source::Replay(_) => Pace::FrameTime,
             Source::Capture(_) | Source::Stdin(_) => Pace::Unpaced,
         };
         let mut stream = PoseStream::new(
@@ -185,21 +211,71 @@ fn serve(args: &Args) -> anyhow::Result<()> {
             &stop,
             Pace::from_rate(args.rate_hz, default_pace),
             args.count,
-        );
+        )
+        .with_recorder(recorder);
         if !stream.wait_for_clients(args.wait_clients) {
             return Ok(());
         }
-        match source {
+        let streamed = match source {
             Source::Demo(tracker) => stream_demo(args, tracker, &out, &mut stream),
             Source::File(tracker, records) => {
                 stream_file(args, *records, tracker, &out, &mut stream)
             }
             Source::Stdin(tracker) => stream_stdin(tracker, &out, &mut stream),
             Source::Capture(capture) => stream_capture(args, &capture, &mut stream),
+            Source::Replay(replay) => stream_replay(replay, &mut stream),
+        };
+        let recorded = stream.finish_recording();
+        streamed?;
+        if let Some((path, frames)) = recorded? {
+            log_line!("emtrack: recorded {frames} frames to {path}");
         }
+        Ok(())
     })();
     streaming::shut_down(server, &stop);
     result
+}
+
+/// `--record FILE`: created before the server binds (a bad name is a usage error), and
+/// never one of the inputs.
+fn recorder(args: &Args) -> anyhow::Result<Option<Recorder>> {
+    let Some(path) = &args.record else {
+        return Ok(None);
+    };
+    let inputs = [&args.replay, &args.input, &args.capture];
+    if inputs
+        .iter()
+        .any(|i| i.as_ref().is_some_and(|i| same_file(i, path)))
+    {
+        return Err(UsageError(format!(
+            "--record {}: the recording would overwrite the input",
+            path.display()
+        ))
+        .into());
+    }
+    Ok(Some(Recorder::create(path)?))
+}
+
+/// Whether two paths name the same file (both existing), or are equal.
+pub(crate) fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => a == b,
+    }
+}
+
+/// A recording's frames, each at its recorded time (relative to the first frame).
+fn stream_replay(replay: Replay, stream: &mut PoseStream) -> anyhow::Result<()> {
+    for frame in replay {
+        if stream.done() {
+            break;
+        }
+        let Some(t_s) = stream.due(Some(frame.t_s)) else {
+            break;
+        };
+        stream.publish_frame(&frame.transforms, t_s)?;
+    }
+    Ok(())
 }
 
 /// The built-in trajectory, generated pose by pose (bounded memory for any

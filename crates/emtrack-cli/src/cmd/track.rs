@@ -8,7 +8,7 @@ use anyhow::Context;
 use emtrack_io::PoseWriter;
 use emtrack_io::matrix_input::no_records_note;
 use emtrack_stream::pipeline;
-use emtrack_stream::sink::MatrixWriter;
+use emtrack_stream::sink::{MatrixWriter, Recorder};
 use emtrack_stream::{IgtlServer, log_line};
 
 pub use crate::capture_args::{CaptureArgs, CapturePoses, Emit, Frame, parse_receiver_channels};
@@ -74,6 +74,12 @@ pub struct Args {
     /// file's own frame rate; standard input is not paced unless given.
     #[arg(long, value_name = "HZ", value_parser = rate_value, requires = "igtl")]
     pub rate_hz: Option<f64>,
+    /// Also record every frame's transforms (a single sensor as --device, named sensors
+    /// as NAMEToTracker) at the frame times into a PLUS sequence file: FILE.igs.mha
+    /// (MetaIO) or FILE.seq.nrrd (NRRD), written as it goes; Ctrl-C stops between two
+    /// frames and leaves a valid file.
+    #[arg(long, value_name = "FILE.igs.mha|FILE.seq.nrrd")]
+    pub record: Option<PathBuf>,
 }
 
 pub fn run(args: &Args) -> anyhow::Result<()> {
@@ -86,6 +92,21 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     if args.emit == Emit::Matrices && args.format == Format::Csv {
         return Err(crate::cli_args::UsageError(
             "--emit matrices writes JSON lines: drop --format csv".into(),
+        )
+        .into());
+    }
+    if let Some(record) = &args.record
+        && crate::cmd::serve::same_file(record, capture)
+    {
+        return Err(crate::cli_args::UsageError(format!(
+            "--record {}: the recording would overwrite the capture",
+            record.display()
+        ))
+        .into());
+    }
+    if args.record.is_some() && args.emit == Emit::Matrices {
+        return Err(crate::cli_args::UsageError(
+            "--record records poses: drop --emit matrices".into(),
         )
         .into());
     }
@@ -123,7 +144,21 @@ fn track(args: &Args, capture: &Path) -> anyhow::Result<()> {
             &mut MatrixWriter::new(out),
         );
     }
-    pipeline::track_capture::<_, anyhow::Error>(&mut poses, &mut pose_writer(args))
+    let Some(path) = &args.record else {
+        return pipeline::track_capture::<_, anyhow::Error>(&mut poses, &mut pose_writer(args));
+    };
+    let recorder = Recorder::create(path)?;
+    let stop = install_signal_handlers()?;
+    let frames = pipeline::track_capture_recorded::<_, anyhow::Error>(
+        &mut poses,
+        &mut pose_writer(args),
+        recorder,
+        &args.igtl_options.device,
+        &stop,
+    )?;
+    log_line!("emtrack: recorded {frames} frames to {}", path.display());
+    emtrack_stream::log::flush(Duration::from_secs(1));
+    Ok(())
 }
 
 /// Records and an OpenIGTLink stream, paced and stopped as `serve` streams a capture.
@@ -140,6 +175,7 @@ fn track_and_stream(args: &Args, path: &Path, addr: SocketAddr) -> anyhow::Resul
     if !live && !capture.wait_opened(&stop)? {
         return Ok(());
     }
+    let recorder = args.record.as_deref().map(Recorder::create).transpose()?;
     let server = IgtlServer::bind(args.igtl_options.config(addr))
         .with_context(|| format!("--igtl: cannot listen on {addr}"))?;
     let mut writer = pose_writer(args);
@@ -149,7 +185,7 @@ fn track_and_stream(args: &Args, path: &Path, addr: SocketAddr) -> anyhow::Resul
         }
         let default_pace = if live { Pace::Unpaced } else { Pace::FrameTime };
         let pace = Pace::from_rate(args.rate_hz, default_pace);
-        let mut stream = PoseStream::new(&server, &stop, pace, None);
+        let mut stream = PoseStream::new(&server, &stop, pace, None).with_recorder(recorder);
         if !stream.wait_for_clients(args.wait_clients) {
             return Ok(());
         }
@@ -173,6 +209,9 @@ fn track_and_stream(args: &Args, path: &Path, addr: SocketAddr) -> anyhow::Resul
                 path.display().to_string()
             };
             log_line!("emtrack: {}", no_records_note(&name));
+        }
+        if let Some((path, frames)) = stream.finish_recording()? {
+            log_line!("emtrack: recorded {frames} frames to {path}");
         }
         Ok(())
     })();

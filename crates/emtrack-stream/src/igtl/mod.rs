@@ -183,6 +183,11 @@ impl IgtlServer {
             .store(ticks_of(epoch_unix_s), Ordering::Relaxed);
     }
 
+    /// The device name of single poses ([`ServerConfig::device_name`]).
+    pub fn device_name(&self) -> &str {
+        &self.shared.config.device_name
+    }
+
     /// Clients connected now.
     pub fn client_count(&self) -> usize {
         lock(&self.shared.clients).len()
