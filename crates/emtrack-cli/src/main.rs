@@ -48,6 +48,9 @@ enum Command {
     /// Stream poses over OpenIGTLink (3D Slicer, PLUS, pyigtl): the demo trajectory, a
     /// file of signal matrices, or a raw capture (live from stdin too).
     Serve(cmd::serve::Args),
+    /// A PLUS sequence file (.igs.mha, .seq.nrrd) as pose records (JSON lines or CSV),
+    /// one per frame and transform.
+    Convert(cmd::convert::Args),
     /// In-process throughput figures (median, one thread).
     Bench(cmd::bench::Args),
     /// Accuracy study over a workspace grid: isotropic, closed form, refined, and the
@@ -75,6 +78,7 @@ fn main() -> ExitCode {
         Some(Command::Track(a)) => cmd::track::run(&a),
         Some(Command::Serve(a)) => cmd::serve::run(&a),
         Some(Command::Excite(a)) => cmd::excite::run(&a),
+        Some(Command::Convert(a)) => cmd::convert::run(&a),
         Some(Command::Bench(a)) => cmd::bench::run(&a),
         Some(Command::Evaluate(a)) => cmd::evaluate::run(&a),
         Some(Command::Calibrate(a)) => cmd::calibrate::run(&a),

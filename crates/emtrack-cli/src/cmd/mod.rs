@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod calibrate;
+pub mod convert;
 pub mod demo;
 pub mod evaluate;
 pub mod excite;

@@ -21,9 +21,14 @@ pub struct PivotArgs {
     #[arg(default_value = "-")]
     pub input: PathBuf,
     /// Use only the records of this sensor ("sensor" key); needed when the records name
-    /// several sensors.
+    /// several sensors. In a sequence file: the transform NAMEToTracker.
     #[arg(long, value_name = "NAME")]
     pub sensor: Option<String>,
+    /// A sequence file (FILE.igs.mha, FILE.seq.nrrd, ours or PLUS's): use this transform
+    /// (its name without "Transform", e.g. StylusToReference); frames whose status is not
+    /// OK are skipped and counted.
+    #[arg(long, value_name = "NAME", conflicts_with = "sensor")]
+    pub transform: Option<String>,
     /// Smallest rms swing, degrees, that counts as determining the tip (docs/design.md,
     /// "Pivot calibration"); a recording that turned less in some direction is refused.
     #[arg(long, value_name = "DEG", default_value_t = 5.0, value_parser = positive_f64)]
@@ -215,9 +220,26 @@ fn report_text(
 }
 
 pub fn run_pivot(args: &PivotArgs) -> anyhow::Result<()> {
-    let (reader, name) = open_input(&args.input)?;
-    let records = read_pose_records(reader, &name)?;
-    let (poses, lines, skipped) = select(records, args.sensor.as_deref(), &name)?;
+    let (poses, lines, skipped, name) = if crate::cmd::convert::is_sequence_file(&args.input) {
+        let (records, name, chosen) = crate::cmd::convert::pose_records(
+            &args.input,
+            args.transform.as_deref(),
+            args.sensor.as_deref(),
+        )?;
+        let (poses, lines, skipped) = select(records, Some(&chosen), &name)?;
+        (poses, lines, skipped, format!("{name} ({chosen})"))
+    } else {
+        if args.transform.is_some() {
+            return Err(UsageError(
+                "--transform NAME is for sequence files (FILE.igs.mha, FILE.seq.nrrd)".into(),
+            )
+            .into());
+        }
+        let (reader, name) = open_input(&args.input)?;
+        let records = read_pose_records(reader, &name)?;
+        let (poses, lines, skipped) = select(records, args.sensor.as_deref(), &name)?;
+        (poses, lines, skipped, name)
+    };
     let result = pivot_calibration(&poses, args.min_swing_deg.to_radians()).map_err(|e| {
         let skipped = if skipped > 0 {
             format!(" ({skipped} record(s) with an error skipped)")

@@ -11,6 +11,7 @@ mod excite;
 mod inputs;
 mod pivot;
 mod register;
+mod sequence;
 mod stage;
 mod sweep;
 mod track;
