@@ -47,6 +47,10 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
         key(out, "sensor");
         json_string(out, sensor);
     }
+    if let Some(status) = record.status {
+        key(out, "status");
+        json_string(out, status);
+    }
     if let Some(p) = &record.pose {
         for (k, v) in [
             (if mm { "r_mm" } else { "r_m" }, p.r_m * per_m),
@@ -94,6 +98,35 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
             out.extend_from_slice(if d { b"true" } else { b"false" });
         }
     }
+    let t = &record.tool;
+    let lengths = [
+        (["tip_position_m", "tip_position_mm"], t.tip_position_m),
+        (
+            ["to_reference_position_m", "to_reference_position_mm"],
+            t.to_reference_position_m,
+        ),
+    ];
+    for (names, v) in lengths {
+        if let Some(v) = v {
+            key(out, names[usize::from(mm)]);
+            array(out, &scaled(v));
+        }
+    }
+    if let Some(q) = &t.to_reference_quat_wxyz {
+        key(out, "to_reference_quat_wxyz");
+        array(out, q);
+    }
+    if let Some(v) = t.tip_to_reference_position_m {
+        key(
+            out,
+            if mm {
+                "tip_to_reference_position_mm"
+            } else {
+                "tip_to_reference_position_m"
+            },
+        );
+        array(out, &scaled(v));
+    }
     if let Some(e) = &record.error {
         key(out, "error");
         json_string(out, e);
@@ -121,8 +154,8 @@ fn json_string(out: &mut Vec<u8>, s: &str) {
     let _ = serde_json::to_writer(&mut *out, s);
 }
 
-/// The CSV row of `record` (29 fields, a 30th `sensor` with `sensor_column`, and its
-/// `\n`) appended to `out`, lengths in `unit`.
+/// The CSV row of `record` (29 fields, 15 more with `sensor_column`: `sensor`,
+/// `status` and the tool fields, and its `\n`) appended to `out`, lengths in `unit`.
 pub(crate) fn csv_row(
     record: &PoseRecord,
     unit: LengthUnit,
@@ -189,6 +222,32 @@ pub(crate) fn csv_row(
     if sensor_column {
         comma(out);
         csv_field(out, record.sensor.as_deref().unwrap_or_default());
+        comma(out);
+        csv_field(out, record.status.unwrap_or_default());
+        let t = &record.tool;
+        let scaled = |v: Option<[f64; 3]>| v.map(|v| v.map(|x| x * per_m));
+        let (tip, rel, tip_rel) = (
+            scaled(t.tip_position_m),
+            scaled(t.to_reference_position_m),
+            scaled(t.tip_to_reference_position_m),
+        );
+        let cells: [(Option<&[f64]>, usize); 4] = [
+            (tip.as_ref().map(|v| &v[..]), 3),
+            (rel.as_ref().map(|v| &v[..]), 3),
+            (t.to_reference_quat_wxyz.as_ref().map(|v| &v[..]), 4),
+            (tip_rel.as_ref().map(|v| &v[..]), 3),
+        ];
+        for (v, n) in cells {
+            match v {
+                Some(v) => {
+                    for x in v {
+                        comma(out);
+                        push_display(out, *x);
+                    }
+                }
+                None => out.extend(std::iter::repeat_n(b',', n)),
+            }
+        }
     }
     out.push(b'\n');
 }

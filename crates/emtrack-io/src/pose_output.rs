@@ -7,6 +7,7 @@ use emtrack_core::{Pose, Solved, angle::to_deg};
 use serde::Serialize;
 
 use crate::pose_units::LengthUnit;
+pub use crate::tool_fields::ToolFields;
 
 /// Output format of pose records.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -33,9 +34,16 @@ pub struct PoseRecord {
     /// The sensor's name, when the tracker names its sensors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub sensor: Option<String>,
+    /// The sensor's status (`OK`, `MISSING`, `OUT_OF_VOLUME`, `DISTORTED`), when the
+    /// tracker classifies its sensors (a tracker configuration).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub status: Option<&'static str>,
     /// The pose fields, absent for an error record.
     #[serde(flatten, skip_serializing_if = "Option::is_none")]
     pub pose: Option<PoseFields>,
+    /// A tool's tip and the pose relative to the reference sensor, where they apply.
+    #[serde(flatten, skip_serializing_if = "ToolFields::is_empty")]
+    pub tool: ToolFields,
     /// Why the record has no pose.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
@@ -118,7 +126,9 @@ impl PoseRecord {
             frame: None,
             t_s: None,
             sensor: None,
+            status: None,
             pose,
+            tool: ToolFields::default(),
             error,
             clipped: None,
             lock: None,
@@ -369,14 +379,14 @@ mod tests {
         /// subnormals), error strings with quotes, commas, line breaks and non-ASCII.
         #[test]
         fn encoding_is_byte_identical_to_serde_json_and_csv(
-            bits in proptest::collection::vec(proptest::prelude::any::<u64>(), 24),
-            mask in proptest::prelude::any::<u16>(),
+            bits in proptest::collection::vec(proptest::prelude::any::<u64>(), 37),
+            mask in proptest::prelude::any::<u32>(),
             error in "[a-z ,\"\n\r\\\\é\t{}]{0,12}",
             line in proptest::prelude::any::<u64>(),
             clipped in proptest::prelude::any::<u32>(),
         ) {
             let f = |i: usize| f64::from_bits(bits[i]);
-            let on = |k: u16| mask & (1 << k) != 0;
+            let on = |k: u32| mask & (1 << k) != 0;
             let fields = PoseFields {
                 r_m: f(0), alpha_deg: f(1), beta_deg: f(2),
                 position_m: [f(3), f(4), f(5)],
@@ -392,6 +402,13 @@ mod tests {
                 line: on(5).then_some(line),
                 frame: on(6).then_some(line / 3),
                 sensor: on(14).then(|| "Stylus\"2".to_string()),
+                status: on(15).then_some(if on(16) { "OK" } else { "OUT_OF_VOLUME" }),
+                tool: ToolFields {
+                    tip_position_m: on(17).then(|| [f(24), f(25), f(26)]),
+                    to_reference_position_m: on(18).then(|| [f(27), f(28), f(29)]),
+                    to_reference_quat_wxyz: on(19).then(|| [f(30), f(31), f(32), f(33)]),
+                    tip_to_reference_position_m: on(20).then(|| [f(34), f(35), f(36)]),
+                },
                 t_s: on(7).then(|| f(21)),
                 pose: on(8).then_some(fields),
                 error: on(9).then(|| error.clone()),

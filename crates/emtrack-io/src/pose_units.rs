@@ -42,8 +42,10 @@ impl<W: std::io::Write> PoseWriter<W> {
         self
     }
 
-    /// The same writer with a last CSV column `sensor` (records of named sensors;
-    /// JSON lines carry `"sensor"` whenever a record has one).
+    /// The same writer with the CSV columns of named sensors at the end: `sensor`,
+    /// `status`, `tip_position_{x,y,z}_m`, `to_reference_position_{x,y,z}_m`,
+    /// `to_reference_quat_{w,x,y,z}`, `tip_to_reference_position_{x,y,z}_m` (JSON lines
+    /// carry these keys whenever a record has them).
     pub fn with_sensor_column(mut self, on: bool) -> Self {
         self.sensor_column = on;
         self
@@ -52,7 +54,7 @@ impl<W: std::io::Write> PoseWriter<W> {
     pub(crate) fn header(&self) -> Vec<String> {
         let mut h = csv_header(&CSV_HEADER, self.unit);
         if self.sensor_column {
-            h.push("sensor".into());
+            h.extend(crate::tool_fields::csv_header(self.unit.suffix()));
         }
         h
     }

@@ -7,13 +7,14 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::Duration;
 
-use emtrack_core::Pose;
+use emtrack_core::{Pose, SensorStatus};
 
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
-use crate::igtl::{FrameTransform, IgtlServer, PoseSink, TransformStatus};
+use crate::igtl::{FrameTransform, IgtlServer, PoseSink, StatusChange};
 use crate::sink::Recorder;
 use crate::source::capture::Frame;
+use crate::tools::StatusWatch;
 
 /// SIGINT and SIGTERM set the returned flag, which every wait of a [`PoseStream`]
 /// watches (at least every 50 ms): the command stops at once and exits 0. A second
@@ -53,6 +54,7 @@ pub struct PoseStream<'a> {
     clock: Clock,
     limit: Option<u64>,
     published: u64,
+    statuses: StatusWatch,
     /// `--record`: every item published, and the first error recording it.
     recorder: Option<Recorder>,
     record_error: Option<StreamError>,
@@ -72,6 +74,7 @@ impl<'a> PoseStream<'a> {
             clock: Clock::new(pace),
             limit,
             published: 0,
+            statuses: StatusWatch::default(),
             recorder: None,
             record_error: None,
         }
@@ -85,7 +88,7 @@ impl<'a> PoseStream<'a> {
         self
     }
 
-    /// Closes the recording, if any: `Some(frames)` recorded, or the first error.
+    /// Closes the recording, if any: `Some((file, frames))`, or the first error.
     pub fn finish_recording(&mut self) -> Result<Option<(String, u64)>, StreamError> {
         if let Some(e) = self.record_error.take() {
             return Err(e);
@@ -154,8 +157,9 @@ impl<'a> PoseStream<'a> {
     }
 
     /// Publishes a capture frame at stream time `t_s`: a single unnamed sensor's pose
-    /// as [`PoseStream::publish`] (nothing when it has none), named sensors as a frame
-    /// of [`tracker_transforms`]. Returns whether anything was published.
+    /// as [`PoseStream::publish`] (nothing when it has none), named sensors as the frame's
+    /// transforms ([`Frame::transforms`]) with a `STATUS` for every sensor whose status
+    /// changed. Returns whether anything was published.
     pub fn publish_capture_frame(&mut self, frame: &Frame, t_s: f64) -> Result<bool, StreamError> {
         match &frame.sensors[..] {
             [one] if one.sensor.is_none() => match &one.pose {
@@ -170,7 +174,8 @@ impl<'a> PoseStream<'a> {
                 }
             },
             _ => {
-                self.publish_frame(&tracker_transforms(frame), t_s)?;
+                let changes = self.statuses.frame_changes(frame);
+                self.publish_frame_with_status(&frame.transforms, &changes, t_s)?;
                 Ok(true)
             }
         }
@@ -183,10 +188,29 @@ impl<'a> PoseStream<'a> {
         transforms: &[FrameTransform],
         t_s: f64,
     ) -> Result<(), StreamError> {
-        self.server.publish_frame(transforms, t_s)?;
+        self.publish_frame_with_status(transforms, &[], t_s)
+    }
+
+    /// Publishes a frame of named transforms and the `STATUS` of every sensor whose
+    /// status changed ([`StatusWatch`]) at stream time `t_s` (one item towards the
+    /// limit).
+    pub fn publish_frame_with_status(
+        &mut self,
+        transforms: &[FrameTransform],
+        changes: &[StatusChange],
+        t_s: f64,
+    ) -> Result<(), StreamError> {
+        self.server
+            .publish_frame_with_status(transforms, changes, t_s)?;
         self.record(transforms, t_s);
         self.published += 1;
         Ok(())
+    }
+
+    /// The statuses last sent (to publish a frame of sensors that is not a capture's,
+    /// as the demo does).
+    pub fn statuses(&mut self) -> &mut StatusWatch {
+        &mut self.statuses
     }
 
     /// The next item of a source read on its own thread, waiting in slices so that a
@@ -212,8 +236,9 @@ pub fn recv_or_stop<T>(rx: &Receiver<T>, stop: &AtomicBool) -> Option<T> {
     }
 }
 
-/// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`,
-/// OK with its pose, or MISSING without one (unnamed sensors are left out).
+/// Every named sensor of a frame in the tracker frame, PLUS-style: `<Name>ToTracker`
+/// with its pose and status (an unclassified sensor OK with a pose, MISSING without
+/// one); unnamed sensors are left out.
 pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
     frame
         .sensors
@@ -221,23 +246,30 @@ pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
         .filter_map(|s| {
             let name = s.sensor.as_deref()?;
             let device = format!("{name}ToTracker");
-            Some(match s.pose {
-                Some(pose) => FrameTransform::ok(device, pose),
-                None => FrameTransform::missing(device, TransformStatus::Missing),
+            let status = s.status.unwrap_or(if s.pose.is_some() {
+                SensorStatus::Ok
+            } else {
+                SensorStatus::Missing
+            });
+            Some(FrameTransform {
+                device,
+                pose: s.pose,
+                status,
             })
         })
         .collect()
 }
 
 /// The transforms of a capture frame as recorded (`--record`): a single unnamed
-/// sensor as `device` (OK with its pose, INVALID without one), named sensors as
-/// [`tracker_transforms`].
+/// sensor as `device` (OK with its pose, its status or MISSING without one, written as
+/// `INVALID`), otherwise the frame's
+/// transforms ([`Frame::transforms`]: sensors, tools, tips, with their statuses).
 pub fn frame_transforms(frame: &Frame, device: &str) -> Vec<FrameTransform> {
     match &frame.sensors[..] {
         [one] if one.sensor.is_none() => vec![match one.pose {
             Some(pose) => FrameTransform::ok(device, pose),
-            None => FrameTransform::missing(device, TransformStatus::Invalid),
+            None => FrameTransform::missing(device, one.status.unwrap_or(SensorStatus::Missing)),
         }],
-        _ => tracker_transforms(frame),
+        _ => frame.transforms.clone(),
     }
 }

@@ -339,3 +339,58 @@ fn calibrate_pivot_reads_a_sequence_file() {
             .contains("no transform ReferenceToTracker in the file (found: StylusToTracker)")
     );
 }
+
+#[test]
+fn a_recording_of_the_tools_demo_gives_back_its_tip_by_pivot_calibration() {
+    let rec = tmp("tools.igs.mha");
+    let rec_s = rec.to_str().unwrap();
+    ok(&[
+        "serve",
+        "--listen",
+        "127.0.0.1:0",
+        "--demo",
+        "tools",
+        "--count",
+        "300",
+        "--rate-hz",
+        "0",
+        "--record",
+        rec_s,
+    ]);
+    let records = json_lines(&ok(&["convert", rec_s]));
+    assert_eq!(records.len(), 4 * 300);
+    let mut names: Vec<&str> = records[..4]
+        .iter()
+        .map(|r| r["sensor"].as_str().unwrap())
+        .collect();
+    names.sort_unstable();
+    assert_eq!(
+        names,
+        [
+            "ReferenceToTracker",
+            "StylusTipToReference",
+            "StylusToReference",
+            "StylusToTracker"
+        ]
+    );
+    // The demo's stylus (emtrack_core::pivot_motion): tip (0, 0, 0.12) m of the sensor,
+    // pivot (0.30, 0.05, −0.06) m; the recording is noisy (signal noise), so within 1 mm.
+    let got: serde_json::Value = serde_json::from_str(&ok(&[
+        "calibrate",
+        "pivot",
+        rec_s,
+        "--sensor",
+        "Stylus",
+        "--json",
+    ]))
+    .unwrap();
+    let close = |key: &str, want: [f64; 3]| {
+        for (k, w) in want.iter().enumerate() {
+            let v = got[key][k].as_f64().unwrap();
+            assert!((v - w).abs() < 1e-3, "{key}[{k}] = {v}, want {w}");
+        }
+    };
+    close("tip_from_sensor_m", [0.0, 0.0, 0.12]);
+    close("pivot_m", [0.30, 0.05, -0.06]);
+    assert_eq!(got["poses"], 300);
+}

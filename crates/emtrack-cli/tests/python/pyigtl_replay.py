@@ -7,7 +7,7 @@ A PLUS-style sequence file (.igs.mha, written here, not by emtrack) of three too
 with irregular frame times and some INVALID frames is replayed; every TRANSFORM is
 decoded by pyigtl's own message classes. The transforms must be the recorded ones
 (float32), each frame's status its recorded status (header version 2
-TransformStatus), and the relative timing the recorded one: header timestamps within
+TransformStatus: OK, or MISSING for PLUS's INVALID), and the relative timing the recorded one: header timestamps within
 1 ms, arrival times within 25 ms (a loaded machine's scheduling).
 
 Prints "N passed, M failed" and exits 0 only if every test passed.
@@ -147,7 +147,9 @@ def test_replay_reproduces_transforms_statuses_and_timing(emtrack, directory):
         for (arrived, m), tool in zip(frame, TOOLS):
             assert m.message_type == "TRANSFORM", m.message_type
             assert m.device_name == tool, (k, m.device_name)
-            assert m.metadata.get("TransformStatus") == statuses[tool][k], (k, tool, m.metadata)
+            # PLUS's INVALID goes out as emtrack's MISSING (docs/reference.md §4.14).
+            expected = "OK" if statuses[tool][k] == "OK" else "MISSING"
+            assert m.metadata.get("TransformStatus") == expected, (k, tool, m.metadata)
             # float32 on the wire.
             diff = np.abs(np.asarray(m.matrix) - matrices[tool][k]).max()
             assert diff < 1e-4 * max(1.0, np.abs(matrices[tool][k]).max()), (k, tool, diff)

@@ -7,7 +7,9 @@ use std::path::Path;
 use emtrack_io::sequence::{SeqFrame, SeqTransform, SequenceFormat, SequenceWriter};
 
 use crate::StreamError;
-use crate::igtl::{FrameTransform, TransformStatus};
+use emtrack_core::SensorStatus;
+
+use crate::igtl::FrameTransform;
 
 /// A recording in progress.
 pub struct Recorder {
@@ -51,7 +53,7 @@ impl Recorder {
                     SeqTransform::from_pose(
                         t.device.clone(),
                         t.pose.as_ref(),
-                        t.status == TransformStatus::Ok,
+                        t.status == SensorStatus::Ok,
                     )
                 })
                 .collect(),

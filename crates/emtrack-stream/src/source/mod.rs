@@ -7,3 +7,4 @@ pub mod capture_thread;
 pub mod demo;
 pub mod matrices;
 pub mod replay;
+pub mod tools_demo;

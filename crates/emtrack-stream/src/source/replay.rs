@@ -5,16 +5,18 @@
 //! The file is read and checked whole before anything streams: every transform must be
 //! rigid (a scaled image-to-probe matrix cannot go out as a pose: an error naming the
 //! frame and the transform), timestamps must not go back, and device names must fit
-//! OpenIGTLink's 20 bytes. Statuses: `OK` streams as OK, `MISSING`, `OUT_OF_VIEW`,
-//! `OUT_OF_VOLUME` as themselves, anything else (PLUS's `INVALID`, `REQ_TIMEOUT`, …) as
-//! INVALID.
+//! OpenIGTLink's 20 bytes. Statuses: emtrack's names (`OK`, `MISSING`,
+//! `OUT_OF_VOLUME`, `DISTORTED`) stream as themselves, every other (PLUS's `INVALID`,
+//! `OUT_OF_VIEW`, `REQ_TIMEOUT`, …: no valid pose) as `MISSING`.
 
 use std::path::Path;
 
 use emtrack_io::sequence::{SeqTransform, read_sequence};
 
+use emtrack_core::SensorStatus;
+
 use crate::StreamError;
-use crate::igtl::{FrameTransform, TransformStatus};
+use crate::igtl::FrameTransform;
 
 /// One frame to replay.
 #[derive(Debug, Clone, PartialEq)]
@@ -38,13 +40,10 @@ pub struct Replay {
     pass_s: f64,
 }
 
-fn status_of(t: &SeqTransform) -> TransformStatus {
+fn status_of(t: &SeqTransform) -> SensorStatus {
     match t.status.as_deref() {
-        None | Some("OK") => TransformStatus::Ok,
-        Some("MISSING") => TransformStatus::Missing,
-        Some("OUT_OF_VIEW") => TransformStatus::OutOfView,
-        Some("OUT_OF_VOLUME") => TransformStatus::OutOfVolume,
-        Some(_) => TransformStatus::Invalid,
+        None => SensorStatus::Ok,
+        Some(name) => SensorStatus::from_name(name).unwrap_or(SensorStatus::Missing),
     }
 }
 
@@ -81,7 +80,7 @@ impl Replay {
                 let pose = match t.pose() {
                     Ok(p) => Some(p),
                     // A pose that is not valid anyway: sent without one.
-                    Err(_) if status != TransformStatus::Ok => None,
+                    Err(_) if status != SensorStatus::Ok => None,
                     Err(e) => return Err(bad(f.index, format!("{e}: cannot stream it as a pose"))),
                 };
                 transforms.push(FrameTransform {
