@@ -394,3 +394,42 @@ fn a_recording_of_the_tools_demo_gives_back_its_tip_by_pivot_calibration() {
     close("pivot_m", [0.30, 0.05, -0.06]);
     assert_eq!(got["poses"], 300);
 }
+
+#[test]
+fn a_recording_stopped_by_ctrl_c_is_a_valid_file() {
+    use std::process::Stdio;
+    for name in ["sigint.igs.mha", "sigint.seq.nrrd"] {
+        let rec = tmp(name);
+        let rec_s = rec.to_str().unwrap();
+        let mut child = crate::common::emtrack()
+            .args([
+                "serve",
+                "--listen",
+                "127.0.0.1:0",
+                "--rate-hz",
+                "200",
+                "--record",
+                rec_s,
+            ])
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(700));
+        let killed = std::process::Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{stderr}");
+        let records = json_lines(&ok(&["convert", rec_s]));
+        assert!(records.len() > 10, "{} frames; {stderr}", records.len());
+        assert!(
+            stderr.contains(&format!("recorded {} frames to", records.len())),
+            "{stderr}"
+        );
+    }
+}
