@@ -401,7 +401,7 @@ fn a_recording_stopped_by_ctrl_c_is_a_valid_file() {
     for name in ["sigint.igs.mha", "sigint.seq.nrrd"] {
         let rec = tmp(name);
         let rec_s = rec.to_str().unwrap();
-        let mut child = crate::common::emtrack()
+        let child = crate::common::emtrack()
             .args([
                 "serve",
                 "--listen",
