@@ -12,6 +12,7 @@ use emtrack_core::{Pose, SensorStatus};
 use crate::StreamError;
 use crate::clock::{Clock, Pace, STOP_POLL};
 use crate::igtl::{FrameTransform, IgtlServer, PoseSink, StatusChange};
+use crate::sink::Recorder;
 use crate::source::capture::Frame;
 use crate::tools::StatusWatch;
 
@@ -54,6 +55,9 @@ pub struct PoseStream<'a> {
     limit: Option<u64>,
     published: u64,
     statuses: StatusWatch,
+    /// `--record`: every item published, and the first error recording it.
+    recorder: Option<Recorder>,
+    record_error: Option<StreamError>,
 }
 
 impl<'a> PoseStream<'a> {
@@ -71,6 +75,39 @@ impl<'a> PoseStream<'a> {
             limit,
             published: 0,
             statuses: StatusWatch::default(),
+            recorder: None,
+            record_error: None,
+        }
+    }
+
+    /// Records every item published into `recorder` (`--record`), with its stream time
+    /// and its number; a recording error ends the stream ([`PoseStream::done`]) and is
+    /// returned by [`PoseStream::finish_recording`].
+    pub fn with_recorder(mut self, recorder: Option<Recorder>) -> Self {
+        self.recorder = recorder;
+        self
+    }
+
+    /// Closes the recording, if any: `Some((file, frames))`, or the first error.
+    pub fn finish_recording(&mut self) -> Result<Option<(String, u64)>, StreamError> {
+        if let Some(e) = self.record_error.take() {
+            return Err(e);
+        }
+        match self.recorder.take() {
+            Some(r) => {
+                let path = r.path().to_string();
+                Ok(Some((path, r.finish()?)))
+            }
+            None => Ok(None),
+        }
+    }
+
+    fn record(&mut self, transforms: &[FrameTransform], t_s: f64) {
+        if let Some(r) = &mut self.recorder
+            && self.record_error.is_none()
+            && let Err(e) = r.record(self.published, t_s, transforms)
+        {
+            self.record_error = Some(e);
         }
     }
 
@@ -81,7 +118,9 @@ impl<'a> PoseStream<'a> {
 
     /// Whether the stream is over: stopped, or the limit (`--count`) published.
     pub fn done(&self) -> bool {
-        self.stopped() || self.limit.is_some_and(|l| self.published >= l)
+        self.stopped()
+            || self.record_error.is_some()
+            || self.limit.is_some_and(|l| self.published >= l)
     }
 
     /// Holds until `n` clients are connected (`--wait-clients`); false if stopped.
@@ -110,6 +149,10 @@ impl<'a> PoseStream<'a> {
     /// Publishes a pose at stream time `t_s` (from [`PoseStream::due`]).
     pub fn publish(&mut self, pose: &Pose, t_s: f64) {
         self.server.publish(pose, t_s);
+        if self.recorder.is_some() {
+            let device = self.server.device_name().to_string();
+            self.record(&[FrameTransform::ok(device, *pose)], t_s);
+        }
         self.published += 1;
     }
 
@@ -124,7 +167,11 @@ impl<'a> PoseStream<'a> {
                     self.publish(pose, t_s);
                     Ok(true)
                 }
-                None => Ok(false),
+                None => {
+                    let device = self.server.device_name().to_string();
+                    self.record(&frame_transforms(frame, &device), t_s);
+                    Ok(false)
+                }
             },
             _ => {
                 let changes = self.statuses.frame_changes(frame);
@@ -155,6 +202,7 @@ impl<'a> PoseStream<'a> {
     ) -> Result<(), StreamError> {
         self.server
             .publish_frame_with_status(transforms, changes, t_s)?;
+        self.record(transforms, t_s);
         self.published += 1;
         Ok(())
     }
@@ -210,4 +258,18 @@ pub fn tracker_transforms(frame: &Frame) -> Vec<FrameTransform> {
             })
         })
         .collect()
+}
+
+/// The transforms of a capture frame as recorded (`--record`): a single unnamed
+/// sensor as `device` (OK with its pose, its status or MISSING without one, written as
+/// `INVALID`), otherwise the frame's
+/// transforms ([`Frame::transforms`]: sensors, tools, tips, with their statuses).
+pub fn frame_transforms(frame: &Frame, device: &str) -> Vec<FrameTransform> {
+    match &frame.sensors[..] {
+        [one] if one.sensor.is_none() => vec![match one.pose {
+            Some(pose) => FrameTransform::ok(device, pose),
+            None => FrameTransform::missing(device, one.status.unwrap_or(SensorStatus::Missing)),
+        }],
+        _ => frame.transforms.clone(),
+    }
 }
