@@ -99,7 +99,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         .into());
     }
     if let Some(record) = &args.record
-        && crate::cmd::serve::same_file(record, capture)
+        && crate::cmd::serve::sources::same_file(record, capture)
     {
         return Err(crate::cli_args::UsageError(format!(
             "--record {}: the recording would overwrite the capture",
