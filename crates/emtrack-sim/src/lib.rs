@@ -30,11 +30,13 @@ pub mod demo;
 pub mod evaluate;
 pub mod noise;
 pub mod paper;
+pub mod sensors;
 pub mod signals;
 pub mod stats;
 pub mod trajectory;
 
 pub use noise::{Noise, ParseNoiseError};
+pub use sensors::{SensorMotion, SensorsCaptureError, SimSensor, render_sensors_capture};
 pub use signals::{SignalError, model_signals, render_capture, simulate};
 pub use stats::ErrorStats;
 pub use trajectory::{demo_pose, demo_trajectory, random_poses};
