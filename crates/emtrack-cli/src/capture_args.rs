@@ -5,6 +5,7 @@
 
 use std::path::{Path, PathBuf};
 
+use emtrack_core::LabFrame;
 use emtrack_dsp::PhaseCorrection;
 use emtrack_io::TrackerConfig;
 use emtrack_stream::source::capture::{self as lib, CaptureConfig, MAX_CHANNELS};
@@ -150,11 +151,14 @@ pub fn stage(
     let Some(path) = tracker_config else {
         return Ok(TrackingStage::single(sensor_spec(tracking, source)?));
     };
-    if tracking.output_frame != OutputFrame::Transmitter {
+    if tracking.output_frame == OutputFrame::Stage {
         return Err(UsageError(
-            "--tracker-config: poses are in the tracker (transmitter) frame; --output-frame stage|lab is not supported with several sensors yet".into(),
+            "--tracker-config: --output-frame stage is the frame of one sensor on a motion stage; use transmitter or lab".into(),
         )
         .into());
+    }
+    if tracking.registration.is_some() && tracking.output_frame != OutputFrame::Lab {
+        return Err(UsageError("--registration applies with --output-frame lab".into()).into());
     }
     if tracking.model == ModelKind::Characterized {
         return Err(UsageError(
@@ -164,7 +168,16 @@ pub fn stage(
     }
     crate::cli_args::check_input_file(path).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))?;
     let config = TrackerConfig::load(path).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))?;
+    let lab = match tracking.output_frame {
+        OutputFrame::Lab => Some(config_lab_frame(
+            &config,
+            path,
+            tracking.registration.as_deref(),
+        )?),
+        _ => None,
+    };
     let defaults = SensorDefaults {
+        lab,
         gains: tracking.gains.clone(),
         hemisphere: tracking.hemisphere,
         method: tracking.method.into(),
@@ -172,6 +185,46 @@ pub fn stage(
         distortion_threshold: tracking.distortion_threshold,
     };
     stage_from_config(&config, &defaults).map_err(|e| anyhow::anyhow!("--tracker-config {e}"))
+}
+
+/// The lab frame of `--output-frame lab` with `--tracker-config`: the configuration's
+/// `lab_from_tracker`, or `--registration`'s; both, or neither, is a usage error (two
+/// frames would be ambiguous; the transmitter offset of a calibration file is one
+/// sensor's, not the tracker's).
+fn config_lab_frame(
+    config: &TrackerConfig,
+    path: &Path,
+    registration: Option<&Path>,
+) -> anyhow::Result<LabFrame> {
+    match (config.lab_from_tracker, registration) {
+        (Some(_), Some(reg)) => Err(UsageError(format!(
+            "--output-frame lab: {} has a [lab_from_tracker] and --registration {} gives another; drop one",
+            path.display(),
+            reg.display()
+        ))
+        .into()),
+        (Some(f), None) => Ok(LabFrame::new(f)),
+        (None, Some(reg)) => emtrack_io::registration::load_lab_from_tracker(reg)
+            .map(LabFrame::new)
+            .map_err(|e| anyhow::anyhow!("--registration {e}")),
+        (None, None) => Err(UsageError(format!(
+            "--output-frame lab with --tracker-config needs a [lab_from_tracker] in {} or --registration FILE (from `emtrack calibrate register`)",
+            path.display()
+        ))
+        .into()),
+    }
+}
+
+/// With several sensors, OpenIGTLink streams `<Name>ToTracker`: a lab pose under that
+/// name would be a lie, so streaming stays in the tracker frame.
+pub fn check_stream_frame(tracking: &TrackingArgs, sensors: &SensorsArgs) -> anyhow::Result<()> {
+    if sensors.tracker_config.is_some() && tracking.output_frame != OutputFrame::Transmitter {
+        return Err(UsageError(
+            "--tracker-config: OpenIGTLink streams <Name>ToTracker in the tracker frame; --output-frame lab applies to `track` records without --igtl".into(),
+        )
+        .into());
+    }
+    Ok(())
 }
 
 /// Loads what the sensors need (the gains and coil files, or the tracker

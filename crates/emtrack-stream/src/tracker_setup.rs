@@ -3,11 +3,11 @@
 //! and workspace, every sensor classified (OK, MISSING, OUT_OF_VOLUME, DISTORTED), and
 //! the sensors as tools relative to the reference ([`ToolSet`]).
 
-use emtrack_core::{HemisphereMode, Method, NoiseLevel};
+use emtrack_core::{HemisphereMode, LabFrame, Method, NoiseLevel};
 use emtrack_dsp::PhaseCorrection;
 use emtrack_io::{GainSource, TrackerConfig};
 
-use crate::{SensorSpec, StreamError, ToolSet, TrackingStage};
+use crate::{FrameOut, SensorSpec, StreamError, ToolSet, TrackingStage};
 
 /// What the command line gives every sensor, where its configuration gives nothing
 /// (`gains`, `hemisphere`) or has no key (the solver's settings).
@@ -23,6 +23,10 @@ pub struct SensorDefaults {
     pub noise: NoiseLevel,
     /// `--distortion-threshold`.
     pub distortion_threshold: f64,
+    /// The output frame of every sensor's pose (`--output-frame lab`: the
+    /// configuration's `lab_from_tracker` or a registration's), `None`: the tracker
+    /// frame. The tool keys follow: they are computed from the output poses.
+    pub lab: Option<LabFrame>,
 }
 
 /// The stage of a configuration: every sensor named, on its channels, with its
@@ -55,6 +59,10 @@ pub fn stage_from_config(
                 .named(s.name.clone())
                 .on_channels(s.channels)
                 .with_phase(phase)
+                .with_frame_out(FrameOut {
+                    lab: defaults.lab,
+                    ..FrameOut::default()
+                })
                 .with_status_rules(cal.status_rules()),
         );
     }
@@ -73,6 +81,7 @@ mod tests {
             method: Method::Refined,
             noise: NoiseLevel::Relative(0.001),
             distortion_threshold: emtrack_core::DEFAULT_DISTORTION_THRESHOLD,
+            lab: None,
         }
     }
 

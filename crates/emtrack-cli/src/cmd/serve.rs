@@ -163,6 +163,7 @@ fn serve(args: &Args) -> anyhow::Result<()> {
     // file's header) is checked before the server binds and says "listening".
     let tracker = args.tracking.tracker()?;
     if args.sensors.tracker_config.is_some() {
+        crate::capture_args::check_stream_frame(&args.tracking, &args.sensors)?;
         crate::capture_args::check_sensors(&args.tracking, &args.capture_options, &args.sensors)?;
     }
     let source = match (&args.input, &args.capture) {

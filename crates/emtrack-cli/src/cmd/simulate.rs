@@ -18,6 +18,7 @@ use crate::cli_args::{
 
 mod parse;
 mod plant;
+mod sensors;
 
 use parse::{parse_pose, parse_sphere};
 pub use plant::PlantArgs;
@@ -116,6 +117,21 @@ pub struct Args {
     pub transient_tau: f64,
     #[command(flatten)]
     pub plant: PlantArgs,
+    /// With --capture: every sensor of a tracker configuration (TOML, docs/reference.md
+    /// §4.12) on its channels, with its gains or coils (--gains for those that give
+    /// none), each at its --sensor-pose or moved by --motion; the input of `track
+    /// --tracker-config`. Poses in the tracker (transmitter) frame.
+    #[arg(long, value_name = "FILE", requires = "capture", conflicts_with_all = ["pose", "poses", "coils", "plant"])]
+    pub tracker_config: Option<PathBuf>,
+    /// With --tracker-config: the fixed pose of sensor NAME, R,ALPHA,BETA,PSI,THETA,PHI
+    /// (metres, degrees; transmitter frame). Repeatable.
+    #[arg(long, value_name = "NAME=R,A,B,PSI,THETA,PHI", allow_hyphen_values = true, value_parser = sensors::parse_sensor_pose, requires = "tracker_config")]
+    pub sensor_pose: Vec<(String, Pose)>,
+    /// With --tracker-config: how the sensors without --sensor-pose move. tools: the
+    /// tools demo (`serve --demo tools`): the reference sensor static, one other sensor
+    /// pivoting about its tip (its tip_from_sensor_m) at (0.30, 0.05, −0.06) m.
+    #[arg(long, value_enum, requires = "tracker_config")]
+    pub motion: Option<sensors::Motion>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -148,6 +164,9 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
                 "--capture -: a WAV capture needs a file (it is finished by seeking); add --raw-f32 to write raw f32 samples to stdout".into(),
             )
             .into());
+        }
+        if let Some(config) = &args.tracker_config {
+            return sensors::write_sensors_capture(args, config, count, path);
         }
         if args.plant.plant {
             return plant::write_plant_capture(args, &model, count, &pose_at, path);
@@ -250,6 +269,85 @@ pub(crate) fn model_signals(
     })
 }
 
+/// An open capture output: the synthesizer of the framing and impairments of the
+/// command line, and the sink.
+pub(super) struct CaptureOut {
+    pub synth: Synthesizer,
+    pub sink: CaptureSink,
+    pub fs: f64,
+    pub framing: emtrack_dsp::Framing,
+    pub channels: usize,
+}
+
+impl CaptureOut {
+    pub fn open(args: &Args, channels: usize, path: &Path) -> anyhow::Result<Self> {
+        let fs = args
+            .framing
+            .requested_sample_rate()
+            .unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
+        let framing = args.framing.framing(fs)?;
+        args.framing.check_buffers(channels)?;
+        let full_scale = args.framing.full_scale;
+        let imp = impairments(
+            args.sample_noise
+                .or(args.noise)
+                .unwrap_or(Noise::Absolute(0.0)),
+            args.hum,
+            args.hum_hz,
+            args.drift,
+            args.phase_deg,
+            args.transient_tau,
+            full_scale,
+        )?;
+        let synth = Synthesizer::new(framing, imp)?;
+        let sink = CaptureSink::create(
+            &path.to_path_buf(),
+            args.raw_f32,
+            args.pcm16,
+            channels,
+            fs,
+            full_scale,
+        )?;
+        Ok(Self {
+            synth,
+            sink,
+            fs,
+            framing,
+            channels,
+        })
+    }
+
+    /// Finishes the file and says what was written.
+    pub fn finish(self, args: &Args, count: usize, peak: f64, path: &Path) -> anyhow::Result<()> {
+        let Self {
+            sink,
+            fs,
+            framing,
+            channels,
+            ..
+        } = self;
+        sink.finish()?;
+        let full_scale = args.framing.full_scale;
+        let offset = framing.frame_offset_samples;
+        let samples = offset as f64 + (count as f64) * framing.frame_samples() as f64;
+        eprintln!(
+            "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
+            count,
+            samples / fs,
+            crate::output::display_name(path),
+            peak,
+            peak / full_scale * 100.0,
+            full_scale
+        );
+        if peak > full_scale {
+            eprintln!(
+                "emtrack: warning: amplitudes exceed --full-scale: samples saturate (clipped)"
+            );
+        }
+        Ok(())
+    }
+}
+
 fn write_capture(
     args: &Args,
     model: &CoilModel,
@@ -263,60 +361,19 @@ fn write_capture(
             args.channels
         );
     }
-    let fs = args
-        .framing
-        .requested_sample_rate()
-        .unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
-    let framing = args.framing.framing(fs)?;
-    args.framing.check_buffers(args.channels)?;
+    let mut capture = CaptureOut::open(args, args.channels, path)?;
     let full_scale = args.framing.full_scale;
-    let imp = impairments(
-        args.sample_noise
-            .or(args.noise)
-            .unwrap_or(Noise::Absolute(0.0)),
-        args.hum,
-        args.hum_hz,
-        args.drift,
-        args.phase_deg,
-        args.transient_tau,
-        full_scale,
-    )?;
-    let mut synth = Synthesizer::new(framing, imp)?;
-    let mut sink = CaptureSink::create(
-        &path.to_path_buf(),
-        args.raw_f32,
-        args.pcm16,
-        args.channels,
-        fs,
-        full_scale,
-    )?;
-    let channels = args.channels;
-    let offset = framing.frame_offset_samples;
     let mut poses = poses;
     let peak = render_capture(
-        &mut synth,
-        channels,
+        &mut capture.synth,
+        args.channels,
         args.seed,
         count,
         &mut |_| -> anyhow::Result<_> {
             let pose = poses.next().context("fewer poses than frames")?;
             model_signals(args, model, &pose)
         },
-        &mut |piece| sink.write(piece, full_scale),
+        &mut |piece| capture.sink.write(piece, full_scale),
     )?;
-    sink.finish()?;
-    let samples = offset as f64 + (count as f64) * framing.frame_samples() as f64;
-    eprintln!(
-        "emtrack: wrote {} frames ({samples} samples × {channels} channels, {:.3} s at {fs} Hz) to {}; largest amplitude {:.0} = {:.0}% of full scale {}",
-        count,
-        samples / fs,
-        crate::output::display_name(path),
-        peak,
-        peak / full_scale * 100.0,
-        full_scale
-    );
-    if peak > full_scale {
-        eprintln!("emtrack: warning: amplitudes exceed --full-scale: samples saturate (clipped)");
-    }
-    Ok(())
+    capture.finish(args, count, peak, path)
 }

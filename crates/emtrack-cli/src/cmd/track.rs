@@ -144,6 +144,7 @@ fn track_and_stream(args: &Args, path: &Path, addr: SocketAddr) -> anyhow::Resul
     let stop = install_signal_handlers()?;
     // The gains, coil files and tracker configuration are checked before binding, even
     // when the capture's header is read later.
+    crate::capture_args::check_stream_frame(&args.tracking, &args.sensors)?;
     crate::capture_args::check_sensors(&args.tracking, &args.source, &args.sensors)?;
     let capture =
         crate::streaming::spawn_capture(path, &args.source, &args.tracking, &args.sensors, false)?;
