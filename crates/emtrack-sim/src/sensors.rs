@@ -43,6 +43,8 @@ impl SensorMotion {
 /// One simulated sensor: its hardware, its channels and its motion.
 #[derive(Debug, Clone)]
 pub struct SimSensor {
+    /// Its name, for errors.
+    pub name: String,
     /// The sensor's coils (the model its signal matrices come from).
     pub model: CoilModel,
     /// Capture channels of its receiver x, y, z.
@@ -60,8 +62,8 @@ pub enum SensorsCaptureError {
     /// A sensor's signal matrix could not be computed.
     #[error("sensor {sensor}, frame {frame}: {error}")]
     Signals {
-        /// Sensor index.
-        sensor: usize,
+        /// Sensor name.
+        sensor: String,
         /// Frame.
         frame: usize,
         /// Why.
@@ -79,12 +81,11 @@ pub fn sensor_signals(
 ) -> Result<Vec<SensorSignal>, SensorsCaptureError> {
     sensors
         .iter()
-        .enumerate()
-        .map(|(k, s)| {
+        .map(|s| {
             let pose = s.motion.pose_at(t_s);
             let m: Matrix3<f64> = model_signals(&s.model, spheres, &pose).map_err(|error| {
                 SensorsCaptureError::Signals {
-                    sensor: k,
+                    sensor: s.name.clone(),
                     frame,
                     error,
                 }
@@ -171,11 +172,13 @@ mod tests {
         };
         let sensors = [
             SimSensor {
+                name: "A".into(),
                 model: model.clone(),
                 channels: [0, 1, 2],
                 motion: at(0.3),
             },
             SimSensor {
+                name: "B".into(),
                 model,
                 channels: [3, 4, 5],
                 motion: at(0.0),
@@ -184,6 +187,6 @@ mod tests {
         let e = sensor_signals(&sensors, &[], 7, 0.0)
             .unwrap_err()
             .to_string();
-        assert!(e.starts_with("sensor 1, frame 7"), "{e}");
+        assert!(e.starts_with("sensor B, frame 7"), "{e}");
     }
 }

@@ -12,6 +12,7 @@ mod inputs;
 mod pivot;
 mod register;
 mod sensors;
+mod sim_sensors;
 mod stage;
 mod sweep;
 mod track;

@@ -4,7 +4,6 @@
 
 use std::path::Path;
 
-use anyhow::bail;
 use emtrack_core::nalgebra::Vector3;
 use emtrack_core::pivot_motion::PivotMotion;
 use emtrack_core::{CoilModel, Pose};
@@ -79,6 +78,7 @@ fn sim_sensors(args: &Args, config: &TrackerConfig, name: &str) -> anyhow::Resul
             }
         };
         out.push(SimSensor {
+            name: s.name.clone(),
             model,
             channels: s.channels,
             motion,
@@ -101,12 +101,13 @@ pub(super) fn write_sensors_capture(
     let sensors = sim_sensors(args, &config, &config_path.display().to_string())?;
     let channels = args.channels.max(config.channels_needed());
     if channels > args.channels && args.channels != 3 {
-        bail!(
+        return Err(UsageError(format!(
             "--channels {}: {} uses channel {} (add --channels {channels})",
             args.channels,
             config_path.display(),
             channels - 1
-        );
+        ))
+        .into());
     }
     let mut capture = super::CaptureOut::open(args, channels, path)?;
     let peak = render_sensors_capture::<anyhow::Error>(
