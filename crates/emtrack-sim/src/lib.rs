@@ -36,7 +36,9 @@ pub mod stats;
 pub mod trajectory;
 
 pub use noise::{Noise, ParseNoiseError};
-pub use sensors::{SensorMotion, SensorsCaptureError, SimSensor, render_sensors_capture};
+pub use sensors::{
+    SensorMotion, SensorScene, SensorsCaptureError, SimSensor, render_sensors_capture,
+};
 pub use signals::{SignalError, model_signals, render_capture, simulate};
 pub use stats::ErrorStats;
 pub use trajectory::{demo_pose, demo_trajectory, random_poses};

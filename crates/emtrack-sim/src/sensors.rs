@@ -53,6 +53,15 @@ pub struct SimSensor {
     pub motion: SensorMotion,
 }
 
+/// What a multi-sensor capture sees: the sensors and the field distorters.
+#[derive(Debug, Clone, Copy)]
+pub struct SensorScene<'a> {
+    /// The sensors, in the configuration's order.
+    pub sensors: &'a [SimSensor],
+    /// Spheres scattering the transmitter's field.
+    pub spheres: &'a [Sphere],
+}
+
 /// Why a multi-sensor capture could not be rendered.
 #[derive(Debug, thiserror::Error)]
 pub enum SensorsCaptureError {
@@ -74,22 +83,23 @@ pub enum SensorsCaptureError {
 /// The noise-free signal matrices of frame `k` (at `t_s`): one [`SensorSignal`] per
 /// sensor, with the field scattered by every sphere.
 pub fn sensor_signals(
-    sensors: &[SimSensor],
-    spheres: &[Sphere],
+    scene: &SensorScene<'_>,
     frame: usize,
     t_s: f64,
 ) -> Result<Vec<SensorSignal>, SensorsCaptureError> {
-    sensors
+    scene
+        .sensors
         .iter()
         .map(|s| {
             let pose = s.motion.pose_at(t_s);
-            let m: Matrix3<f64> = model_signals(&s.model, spheres, &pose).map_err(|error| {
-                SensorsCaptureError::Signals {
-                    sensor: s.name.clone(),
-                    frame,
-                    error,
-                }
-            })?;
+            let m: Matrix3<f64> =
+                model_signals(&s.model, scene.spheres, &pose).map_err(|error| {
+                    SensorsCaptureError::Signals {
+                        sensor: s.name.clone(),
+                        frame,
+                        error,
+                    }
+                })?;
             Ok(SensorSignal {
                 s: m,
                 channels: s.channels,
@@ -108,11 +118,10 @@ pub fn render_sensors_capture<E: From<SensorsCaptureError>>(
     seed: u64,
     count: usize,
     sample_rate_hz: f64,
-    sensors: &[SimSensor],
-    spheres: &[Sphere],
+    scene: &SensorScene<'_>,
     sink: &mut dyn FnMut(&[f64]) -> Result<(), E>,
 ) -> Result<f64, E> {
-    check_channel_map(sensors.iter().map(|s| s.channels), channels)
+    check_channel_map(scene.sensors.iter().map(|s| s.channels), channels)
         .map_err(SensorsCaptureError::from)?;
     let framing = *synth.framing();
     let frame_s = framing.frame_samples() as f64 / sample_rate_hz;
@@ -129,7 +138,7 @@ pub fn render_sensors_capture<E: From<SensorsCaptureError>>(
     buf.resize(framing.frame_samples() * channels, 0.0);
     let mut peak = 0.0f64;
     for k in 0..count {
-        let signals = sensor_signals(sensors, spheres, k, k as f64 * frame_s)?;
+        let signals = sensor_signals(scene, k, k as f64 * frame_s)?;
         for s in &signals {
             peak = peak.max(s.s.amax());
         }
@@ -173,7 +182,7 @@ mod tests {
         let sensors = [
             SimSensor {
                 name: "A".into(),
-                model: model.clone(),
+                model,
                 channels: [0, 1, 2],
                 motion: at(0.3),
             },
@@ -184,9 +193,16 @@ mod tests {
                 motion: at(0.0),
             },
         ];
-        let e = sensor_signals(&sensors, &[], 7, 0.0)
-            .unwrap_err()
-            .to_string();
+        let e = sensor_signals(
+            &SensorScene {
+                sensors: &sensors,
+                spheres: &[],
+            },
+            7,
+            0.0,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.starts_with("sensor B, frame 7"), "{e}");
     }
 }

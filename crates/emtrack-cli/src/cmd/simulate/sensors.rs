@@ -8,7 +8,7 @@ use emtrack_core::nalgebra::Vector3;
 use emtrack_core::pivot_motion::PivotMotion;
 use emtrack_core::{CoilModel, Pose};
 use emtrack_io::{SensorRole, TrackerConfig};
-use emtrack_sim::{SensorMotion, SimSensor, render_sensors_capture};
+use emtrack_sim::{SensorMotion, SensorScene, SimSensor, render_sensors_capture};
 
 use super::Args;
 use crate::cli_args::UsageError;
@@ -116,8 +116,10 @@ pub(super) fn write_sensors_capture(
         args.seed,
         count,
         capture.fs,
-        &sensors,
-        &args.sphere,
+        &SensorScene {
+            sensors: &sensors,
+            spheres: &args.sphere,
+        },
         &mut |piece| capture.sink.write(piece, args.framing.full_scale),
     )?;
     capture.finish(args, count, peak, path)
