@@ -13,6 +13,7 @@ mod pivot;
 mod register;
 mod sensors;
 mod sequence;
+mod sim_sensors;
 mod stage;
 mod sweep;
 mod track;
