@@ -1,5 +1,5 @@
 //! Elementary functions on the hot paths: the hardware square root where the target
-//! has one.
+//! has one, and a correctly rounded cube root four at a time ([`cbrt4`]).
 //!
 //! `libm::sqrt` is correct everywhere but, on x86-64, it is an inline-assembly legacy
 //! (non-VEX) `sqrtsd`: the compiler can neither vectorize nor schedule around it, and
@@ -10,6 +10,9 @@
 //! arithmetic. Both are the IEEE 754 correctly rounded square root, so the results
 //! are bit-identical; targets without a double-precision square-root instruction
 //! (thumbv7em's single-precision FPU) keep `libm`.
+
+mod cbrt;
+pub use cbrt::cbrt4;
 
 /// `√x`, correctly rounded (IEEE 754), NaN for `x < 0`.
 ///

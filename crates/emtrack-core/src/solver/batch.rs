@@ -10,7 +10,8 @@
 //! and never disturbs the others — its data is replaced by a benign matrix before the
 //! vector stage, so NaN, zero or saturated records cost nothing to their neighbours.
 //! The rare lane that the inverse-free projection does not settle (a badly skewed
-//! `P`) is finished by the scalar [`nearest_rotation`].
+//! `P`) is finished by the scalar [`nearest_rotation`]. The distance's cube root is
+//! [`cbrt4`](crate::math::cbrt4), libm's correctly rounded one four lanes at a time.
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use wide::f64x4;
@@ -248,7 +249,10 @@ impl ClosedForm {
         let p_raw: M = mul(&f, &m_inv).map(|v| v * neg_r3);
         let (rotation, settled) = newton_schulz(&p_raw);
 
+        // Undo the scaling: R = ∛(R_scaled³ / scale), correctly rounded as libm's.
         let r3 = r3.to_array();
+        let ratio: [f64; LANES] = core::array::from_fn(|lane| r3[lane] / scale[lane]);
+        let cbrt_ratio = crate::math::cbrt4(ratio);
         let u = u.map(|c| c.to_array());
         let p_raw = p_raw.map(|v| v.to_array());
         let rotation = rotation.map(|v| v.to_array());
@@ -264,15 +268,13 @@ impl ClosedForm {
                     normalized_det: nd[lane],
                 })?
             };
-            let (r3, scale) = (r3[lane], scale[lane]);
-            let ratio = r3 / scale;
-            // libm's correctly rounded cube root, lane by lane: a vector one (wide's,
-            // within an ulp) would be cheaper but change the last digit of a position
-            // now and then, and `solve` output is to stay byte for byte what it was.
-            let distance_m = if ratio.is_finite() {
-                libm::cbrt(ratio)
+            let scale = scale[lane];
+            // `cbrt4` is libm's correctly rounded cube root bit for bit (a cube root
+            // within an ulp would change the last digit of a position now and then).
+            let distance_m = if ratio[lane].is_finite() {
+                cbrt_ratio[lane]
             } else {
-                libm::cbrt(r3) / libm::cbrt(scale)
+                libm::cbrt(r3[lane]) / libm::cbrt(scale)
             };
             if !(distance_m.is_finite() && distance_m > 0.0) {
                 return Err(SolveError::OutOfRange { scale });
