@@ -147,12 +147,14 @@ impl ClosedForm {
     ) -> impl Iterator<Item = Result<Unsigned, SolveError>> + 'a {
         inputs
             .chunks(LANES)
-            .flat_map(move |chunk| self.solve_chunk(chunk, gains).into_iter().take(chunk.len()))
+            .flat_map(move |chunk| self.solve_lanes(chunk, gains).into_iter().take(chunk.len()))
     }
 
-    /// Up to [`LANES`] records; the results of the missing lanes are meaningless.
+    /// The batch solve of up to [`LANES`] records side by side (lane `i` is
+    /// `chunk[i]`), for callers that walk the records themselves: no iterator state is
+    /// moved per record. The results of the lanes beyond `chunk.len()` are meaningless.
     #[inline]
-    fn solve_chunk(
+    pub fn solve_lanes(
         &self,
         chunk: &[Matrix3<f64>],
         gains: &GainMatrix,

@@ -6,6 +6,7 @@ use nalgebra::Matrix3;
 
 use super::{Method, Solved, Tracker, Uncertainty};
 use crate::SolveError;
+use crate::solver::{LANES, Unsigned};
 
 impl Tracker {
     /// [`Tracker::solve`] of every matrix of `inputs` in order, `emit(index, result)`
@@ -27,25 +28,35 @@ impl Tracker {
             return;
         }
         let gains = self.gains;
-        let starts = self.refine.start.solve_batch_unsigned(inputs, &gains);
-        for (i, (s, start)) in inputs.iter().zip(starts).enumerate() {
-            // The hemisphere follows the records solved so far, as in `solve`.
-            let hemisphere = self.current_hemisphere();
-            let result = start.and_then(|start| {
-                let start = start.pose(&hemisphere);
-                match self.method {
-                    Method::ClosedForm => self.finish(s, start, None),
-                    Method::Refined => {
-                        let r = self.refine.refine_from(s, &gains, &hemisphere, start);
-                        let u = Uncertainty {
-                            position_std_m: r.position_std_m(),
-                            attitude_std_rad: r.attitude_std_rad(),
-                        };
-                        self.finish(s, r.pose, Some(u))
-                    }
-                }
-            });
-            emit(i, result);
+        for (c, chunk) in inputs.chunks(LANES).enumerate() {
+            let starts = self.refine.start.solve_lanes(chunk, &gains);
+            for (lane, (s, start)) in chunk.iter().zip(starts).enumerate() {
+                emit(c * LANES + lane, self.solve_from(s, start));
+            }
+        }
+    }
+
+    /// The rest of [`Tracker::solve`] from a batched closed-form start.
+    #[inline]
+    fn solve_from(
+        &mut self,
+        s: &Matrix3<f64>,
+        start: Result<Unsigned, SolveError>,
+    ) -> Result<Solved, SolveError> {
+        let gains = self.gains;
+        // The hemisphere follows the records solved so far, as in `solve`.
+        let hemisphere = self.current_hemisphere();
+        let start = start?.pose(&hemisphere);
+        match self.method {
+            Method::ClosedForm => self.finish(s, start, None),
+            Method::Refined => {
+                let r = self.refine.refine_from(s, &gains, &hemisphere, start);
+                let u = Uncertainty {
+                    position_std_m: r.position_std_m(),
+                    attitude_std_rad: r.attitude_std_rad(),
+                };
+                self.finish(s, r.pose, Some(u))
+            }
         }
     }
 }
