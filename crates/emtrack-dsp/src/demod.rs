@@ -109,6 +109,9 @@ pub struct Demodulator {
     detector: Detector,
     w_cos: Vec<f64>,
     w_sin: Vec<f64>,
+    /// The weights repeated per channel, for 3-channel frames (`lockin::slot3`).
+    w_cos3: Vec<f64>,
+    w_sin3: Vec<f64>,
     gains_reciprocal: Matrix3<f64>,
     clip_level: f64,
 }
@@ -155,7 +158,7 @@ impl Demodulator {
         let m0 = framing.settle_samples as f64;
         let c: Vec<f64> = (0..l).map(|n| libm::cos(omega * (m0 + n as f64))).collect();
         let s: Vec<f64> = (0..l).map(|n| libm::sin(omega * (m0 + n as f64))).collect();
-        let (w_cos, w_sin) = match detector {
+        let (w_cos, w_sin): (Vec<f64>, Vec<f64>) = match detector {
             Detector::PlainLockIn => {
                 if l < 2 {
                     return Err(ConfigError::WindowTooShort {
@@ -238,6 +241,8 @@ impl Demodulator {
         Ok(Self {
             framing,
             detector,
+            w_cos3: crate::lockin::tripled(&w_cos),
+            w_sin3: crate::lockin::tripled(&w_sin),
             w_cos,
             w_sin,
             gains_reciprocal: Matrix3::repeat(1.0),
@@ -321,7 +326,12 @@ impl Demodulator {
         for t in 0..3 {
             let start = (t * n + m) * channels;
             let window = &frame[start..start + l * channels];
-            let (ci, cq, peak) = crate::lockin::slot(window, channels, &self.w_cos, &self.w_sin);
+            let (ci, cq, peak) = if channels == 3 {
+                let (wc, ws) = (&self.w_cos, &self.w_sin);
+                crate::lockin::slot3(window, wc, ws, &self.w_cos3, &self.w_sin3)
+            } else {
+                crate::lockin::slot(window, channels, &self.w_cos, &self.w_sin)
+            };
             if peak >= self.clip_level {
                 clipped += count_clipped(window, channels, self.clip_level);
             }

@@ -18,6 +18,13 @@ use crate::demod::Sample;
 /// Samples per step (the accumulators' lanes per channel).
 const STEP: usize = 4;
 
+/// Weights repeated once per channel (`w3[3m + r] = w[m]`), so that the sums of a
+/// 3-channel interleaved window are plain elementwise products of two contiguous
+/// streams ([`slot3`]).
+pub(crate) fn tripled(w: &[f64]) -> alloc::vec::Vec<f64> {
+    w.iter().flat_map(|&v| [v; 3]).collect()
+}
+
 /// The sums of the first three channels of an interleaved `window` of `channels`
 /// channels, `wc.len().min(wsamples)` samples: `(I, Q, peak)`.
 #[inline]
@@ -34,31 +41,73 @@ pub(crate) fn slot<T: Sample>(
     let mut peak = [0.0f64; 3 * STEP];
     for b in 0..blocks {
         let base = b * STEP;
-        let c: &[f64; STEP] = wc[base..base + STEP].try_into().expect("STEP weights");
-        let s: &[f64; STEP] = ws[base..base + STEP].try_into().expect("STEP weights");
-        let mut x = [0.0f64; 3 * STEP];
-        if channels == 3 {
-            let w: &[T; 3 * STEP] = window[3 * base..3 * (base + STEP)]
-                .try_into()
-                .expect("3·STEP samples");
-            for j in 0..3 * STEP {
-                x[j] = w[j].to_f64();
-            }
-        } else {
-            for k in 0..STEP {
-                for r in 0..3 {
-                    x[3 * k + r] = window[(base + k) * channels + r].to_f64();
-                }
+        for k in 0..STEP {
+            let (c, s) = (wc[base + k], ws[base + k]);
+            for r in 0..3 {
+                let j = 3 * k + r;
+                let x = window[(base + k) * channels + r].to_f64();
+                ai[j] += x * c;
+                aq[j] += x * s;
+                let a = libm::fabs(x);
+                peak[j] = if a > peak[j] { a } else { peak[j] };
             }
         }
-        for j in 0..3 * STEP {
-            let k = j / 3;
-            ai[j] += x[j] * c[k];
-            aq[j] += x[j] * s[k];
-            let a = libm::fabs(x[j]);
+    }
+    finish(window, channels, wc, ws, blocks * STEP..samples, ai, aq, peak)
+}
+
+/// [`slot`] of a window of exactly three channels, with the weights [`tripled`]: the
+/// same accumulators in the same order (accumulator `j` of block `b` takes element
+/// `12b + j`), so the same sums bit for bit, but every step is an elementwise
+/// multiply-add of contiguous arrays, which LLVM vectorizes (the strided form kept a
+/// scalar loop with its accumulators in memory).
+#[inline]
+pub(crate) fn slot3<T: Sample>(
+    window: &[T],
+    wc: &[f64],
+    ws: &[f64],
+    wc3: &[f64],
+    ws3: &[f64],
+) -> ([f64; 3], [f64; 3], f64) {
+    const W: usize = 3 * STEP;
+    let samples = (window.len() / 3).min(wc.len()).min(ws.len());
+    let blocks = samples / STEP;
+    let mut ai = [0.0f64; W];
+    let mut aq = [0.0f64; W];
+    let mut peak = [0.0f64; W];
+    let n = blocks * W;
+    for ((x, c), s) in window[..n]
+        .chunks_exact(W)
+        .zip(wc3[..n].chunks_exact(W))
+        .zip(ws3[..n].chunks_exact(W))
+    {
+        let x: &[T; W] = x.try_into().expect("W samples");
+        let c: &[f64; W] = c.try_into().expect("W weights");
+        let s: &[f64; W] = s.try_into().expect("W weights");
+        for j in 0..W {
+            let v = x[j].to_f64();
+            ai[j] += v * c[j];
+            aq[j] += v * s[j];
+            let a = libm::fabs(v);
             peak[j] = if a > peak[j] { a } else { peak[j] };
         }
     }
+    finish(window, 3, wc, ws, blocks * STEP..samples, ai, aq, peak)
+}
+
+/// The accumulators summed pairwise, then the samples of `tail` sequentially.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn finish<T: Sample>(
+    window: &[T],
+    channels: usize,
+    wc: &[f64],
+    ws: &[f64],
+    tail: core::ops::Range<usize>,
+    ai: [f64; 3 * STEP],
+    aq: [f64; 3 * STEP],
+    peak: [f64; 3 * STEP],
+) -> ([f64; 3], [f64; 3], f64) {
     let mut i = [0.0f64; 3];
     let mut q = [0.0f64; 3];
     let mut top = 0.0f64;
@@ -71,7 +120,7 @@ pub(crate) fn slot<T: Sample>(
             top = p;
         }
     }
-    for m in blocks * STEP..samples {
+    for m in tail {
         for r in 0..3 {
             let v = window[m * channels + r].to_f64();
             i[r] += v * wc[m];
@@ -144,6 +193,30 @@ mod tests {
                 prop_assert!((q[r] - rq[r]).abs() <= 1e-12 * scale);
             }
             prop_assert_eq!(peak, rpeak);
+        }
+
+        /// The 3-channel form with tripled weights gives the strided form's sums bit
+        /// for bit (same accumulators, same order), on windows of any length.
+        #[test]
+        fn slot3_is_bit_identical_to_slot(samples in 0usize..200, seed in any::<u64>()) {
+            let mut state = seed | 1;
+            let mut next = || {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            };
+            let window: Vec<f32> = (0..samples * 3).map(|_| (next() * 3e5) as f32).collect();
+            let wc: Vec<f64> = (0..samples).map(|_| next()).collect();
+            let ws: Vec<f64> = (0..samples).map(|_| next()).collect();
+            let (wc3, ws3) = (tripled(&wc), tripled(&ws));
+            let (i, q, peak) = slot(&window, 3, &wc, &ws);
+            let (i3, q3, peak3) = slot3(&window, &wc, &ws, &wc3, &ws3);
+            for r in 0..3 {
+                prop_assert_eq!(i[r].to_bits(), i3[r].to_bits());
+                prop_assert_eq!(q[r].to_bits(), q3[r].to_bits());
+            }
+            prop_assert_eq!(peak.to_bits(), peak3.to_bits());
         }
     }
 }
