@@ -1,0 +1,65 @@
+//! The solvers' cost per pose as the *minimum* over many short runs, one thread: the
+//! batched closed form (`closed_form_batch` over 1024 matrices), the scalar closed
+//! form and the refined solve, on the matrices of the criterion bench
+//! (`benches/closed_form.rs`: 1024 poses over the workspace, 0.1 % perturbation).
+//!
+//! On a shared machine a median is inflated by every other process; the fastest of
+//! 300 runs of ~0.1 ms is the one least disturbed, so two builds run one after the
+//! other compare fairly. `cargo run --release -p emtrack-core --example solver_min_time`.
+
+use emtrack_core::*;
+use nalgebra::Matrix3;
+use std::hint::black_box;
+use std::time::Instant;
+/// The criterion bench's matrices.
+fn inputs() -> Vec<Matrix3<f64>> {
+    let gains = GainMatrix::paper_simulation();
+    (0..1024)
+        .map(|k| {
+            let k = k as f64;
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(
+                    0.1 + 0.0005 * k,
+                    -170.0 + 0.33 * k,
+                    5.0 + 0.17 * k,
+                ),
+                EulerAngles::from_degrees(0.35 * k - 180.0, 0.17 * k - 89.0, 179.0 - 0.3 * k),
+            );
+            let s = signal_matrix(&gains, &truth);
+            s.map_with_location(|r, c, v| {
+                v * (1.0 + 1e-3 * ((k + 3.0 * r as f64 + c as f64).sin()))
+            })
+        })
+        .collect()
+}
+fn main() {
+    let gains = GainMatrix::paper_simulation();
+    let inputs = inputs();
+    let mut best_b = f64::INFINITY;
+    let mut best_s = f64::INFINITY;
+    let mut best_r = f64::INFINITY;
+    for _ in 0..300 {
+        let t = Instant::now();
+        for r in closed_form_batch(black_box(&inputs), &gains, &Hemisphere::PLUS_X) {
+            black_box(r.ok());
+        }
+        best_b = best_b.min(t.elapsed().as_secs_f64() * 1e9 / 1024.0);
+        let t = Instant::now();
+        for s in &inputs {
+            black_box(closed_form(black_box(s), &gains, &Hemisphere::PLUS_X).ok());
+        }
+        best_s = best_s.min(t.elapsed().as_secs_f64() * 1e9 / 1024.0);
+    }
+    for _ in 0..30 {
+        let t = Instant::now();
+        for s in &inputs {
+            black_box(
+                Refine::default()
+                    .solve(black_box(s), &gains, &Hemisphere::PLUS_X)
+                    .ok(),
+            );
+        }
+        best_r = best_r.min(t.elapsed().as_secs_f64() * 1e9 / 1024.0);
+    }
+    println!("min ns/pose: batch {best_b:.1} scalar {best_s:.1} refined {best_r:.1}");
+}
