@@ -53,7 +53,16 @@ pub(crate) fn slot<T: Sample>(
             }
         }
     }
-    finish(window, channels, wc, ws, blocks * STEP..samples, ai, aq, peak)
+    finish(
+        window,
+        channels,
+        wc,
+        ws,
+        blocks * STEP..samples,
+        ai,
+        aq,
+        peak,
+    )
 }
 
 /// [`slot`] of a window of exactly three channels, with the weights [`tripled`]: the

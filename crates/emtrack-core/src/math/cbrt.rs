@@ -84,7 +84,9 @@ fn reduced(m: f64x4, f: f64x4, c: f64x4) -> (f64x4, u32) {
     let exponent_bits = f64x4::splat(f64::INFINITY); // 0x7ff0…0
     let binade = s & exponent_bits; // 2^⌊log₂ s⌋
     let half_ulp = binade * f64x4::splat(f64::EPSILON * 0.5);
-    let safe = t.abs().simd_lt(half_ulp * f64x4::splat(1.0 - 1.0 / (1u64 << 30) as f64))
+    let safe = t
+        .abs()
+        .simd_lt(half_ulp * f64x4::splat(1.0 - 1.0 / (1u64 << 30) as f64))
         & s.simd_ne(binade);
     (s, safe.to_bitmask())
 }
