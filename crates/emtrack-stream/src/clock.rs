@@ -7,7 +7,8 @@
 //! after more than a second behind it is re-timed from the present. Timestamps stay
 //! within one period of the wall clock and strictly increase, across replays too.
 //! Unpaced, a capture's poses carry their frame times and other poses the time they
-//! were produced.
+//! were produced. A replayed recording ([`Pace::Recorded`]) is stamped with its recorded
+//! times (shifted only after a stall of more than a second), however late it is sent.
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
@@ -30,6 +31,10 @@ pub enum Pace {
     RateHz(f64),
     /// At the items' own frame times (captures).
     FrameTime,
+    /// At the items' own times, and stamped with exactly those times even when sent
+    /// late (a replayed recording: its relative timing is the data, not the moment a
+    /// loaded machine got round to sending it).
+    Recorded,
 }
 
 impl Pace {
@@ -109,6 +114,9 @@ impl Clock {
             }
             let now_s = start.elapsed().as_secs_f64();
             if now_s >= due_s {
+                if self.pace == Pace::Recorded {
+                    return Some(due_s);
+                }
                 // Catching up, the pose is stamped no earlier than one period before now.
                 return Some(due_s.max(now_s - period_s));
             }
@@ -118,5 +126,28 @@ impl Clock {
 
     pub(crate) fn epoch_unix_s(&self) -> Option<f64> {
         self.start.map(|(_, unix_s)| unix_s)
+    }
+}
+
+#[cfg(test)]
+mod recorded_tests {
+    use super::*;
+
+    /// Regression (CI under load): a replayed frame sent 30 ms late kept its recorded
+    /// stamp only to within one period; a recording's stamps are its own times.
+    #[test]
+    fn issue16_a_late_replayed_frame_keeps_its_recorded_stamp() {
+        let stop = AtomicBool::new(false);
+        let mut recorded = Clock::new(Pace::Recorded);
+        let mut frame_time = Clock::new(Pace::FrameTime);
+        assert_eq!(recorded.next(Some(10.0), &stop), Some(0.0));
+        assert!(frame_time.next(Some(10.0), &stop).is_some());
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(recorded.next(Some(10.001), &stop), Some(10.001 - 10.0));
+        let live = frame_time.next(Some(10.001), &stop).unwrap();
+        assert!(
+            live > 0.02,
+            "FrameTime stamps a late frame near the clock: {live}"
+        );
     }
 }

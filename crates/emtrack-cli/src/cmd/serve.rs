@@ -236,7 +236,8 @@ fn serve(args: &Args) -> anyhow::Result<()> {
         let default_pace = match &source {
             Source::Demo(_) | Source::Tools(_) | Source::File(..) => Pace::RateHz(DEFAULT_RATE_HZ),
             Source::Capture(_) if !capture_stdin => Pace::FrameTime,
-            Source::Replay(_) => Pace::FrameTime,
+            // Header stamps are the recorded times even when a frame goes out late.
+            Source::Replay(_) => Pace::Recorded,
             Source::Capture(_) | Source::Stdin(_) => Pace::Unpaced,
         };
         let mut stream = PoseStream::new(
