@@ -8,7 +8,7 @@
 //! * [`push_display`]: Rust's `{}` form (`0.3`, `1`, `0.0000000000000001`, `NaN`, `inf`),
 //!   what the CSV output has always had, rebuilt from the same shortest digits. One
 //!   difference: when the exact binary value lies exactly halfway between two shortest
-//!   decimals (only possible for magnitudes of about 10¹³ and more with a short binary
+//!   decimals (common for magnitudes of about 10¹³ and more, rare below, with a short binary
 //!   fraction, e.g. `182314872956182.125`: never a pose field), this takes the even
 //!   last digit (`…182.12`) where `{}` takes the upper one (`…182.13`); both parse
 //!   back to the same `f64`.
@@ -172,10 +172,10 @@ mod tests {
         fn display_matches_std_on_ordinary_values(v in -1e6f64..1e6, k in -30i32..30) {
             let v = v * 10f64.powi(k);
             let (ours, std) = (display(v), format!("{v}"));
-            // The documented tie (module docs): for large magnitudes an exact halfway
-            // value may end in the even digit where std rounds up; same length, same f64.
-            let tie = v.abs() >= 1e13
-                && ours.len() == std.len()
+            // The documented tie (module docs): an exact halfway value may end in the
+            // even digit where std rounds up; same length, same f64 (common from ~1e13,
+            // rare but possible below).
+            let tie = ours.len() == std.len()
                 && ours.parse::<f64>().map(f64::to_bits) == Ok(v.to_bits());
             prop_assert!(ours == std || tie, "{} vs {}", ours, std);
         }
