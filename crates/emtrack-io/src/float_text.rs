@@ -9,7 +9,7 @@
 //!   what the CSV output has always had, rebuilt from the same shortest digits. One
 //!   difference: when the exact binary value lies exactly halfway between two shortest
 //!   decimals (common for magnitudes of about 10¹³ and more, rare below, with a short binary
-//!   fraction, e.g. `182314872956182.125`: never a pose field), this takes the even
+//!   fraction, e.g. `182314872956182.125`), this takes the even
 //!   last digit (`…182.12`) where `{}` takes the upper one (`…182.13`); both parse
 //!   back to the same `f64`.
 
