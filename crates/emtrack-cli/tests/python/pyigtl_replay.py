@@ -171,27 +171,8 @@ def test_replay_reproduces_transforms_statuses_and_timing(emtrack, directory):
 
 
 def main():
-    if len(sys.argv) != 2:
-        print(__doc__)
-        return 2
-    emtrack = sys.argv[1]
-    tests = [test_replay_reproduces_transforms_statuses_and_timing]
-    passed = failed = 0
-    with tempfile.TemporaryDirectory() as directory:
-        for test in tests:
-            t0 = time.time()
-            try:
-                test(emtrack, directory)
-            except Exception:
-                failed += 1
-                print("FAIL %s" % test.__name__)
-                traceback.print_exc()
-            else:
-                passed += 1
-                print("ok   %s (%.1f s)" % (test.__name__, time.time() - t0))
-    print("pyigtl replay %s: %d passed, %d failed"
-          % (importlib.metadata.version("pyigtl"), passed, failed))
-    return 0 if failed == 0 and passed == len(tests) else 1
+    import harness
+    return harness.run(__doc__, [test_replay_reproduces_transforms_statuses_and_timing], " replay")
 
 
 if __name__ == "__main__":
