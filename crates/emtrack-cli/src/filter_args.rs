@@ -40,8 +40,8 @@ pub struct FilterArgs {
     #[arg(long, value_name = "POS,ATT", value_parser = process_noise_value, default_value = "0.002,0.02")]
     pub process_noise: [f64; 2],
     /// Report the Kalman filter's pose this many milliseconds ahead of the measurement
-    /// (to make up for the pipeline's latency).
-    #[arg(long, value_name = "MS", value_parser = crate::cli_args::non_negative_f64, default_value_t = 0.0)]
+    /// (to make up for the pipeline's latency), 0 to 1000.
+    #[arg(long, value_name = "MS", value_parser = predict_ms_value, default_value_t = 0.0)]
     pub predict_ms: f64,
     /// Time between records that carry no time of their own (signal-matrix input),
     /// milliseconds.
@@ -98,6 +98,22 @@ fn adaptive(values: Option<[f64; 4]>, default: AdaptiveParams) -> AdaptiveParams
             factor,
             ..default
         },
+    }
+}
+
+/// The longest `--predict-ms`: a latency, not an extrapolation (a huge lead made the
+/// reported poses non-finite, so that `serve --record` stopped at the second frame).
+pub const MAX_PREDICT_MS: f64 = 1000.0;
+
+/// `--predict-ms`: a finite number of milliseconds, 0 to [`MAX_PREDICT_MS`].
+fn predict_ms_value(text: &str) -> Result<f64, String> {
+    let v = crate::cli_args::non_negative_f64(text)?;
+    if v <= MAX_PREDICT_MS {
+        Ok(v)
+    } else {
+        Err(format!(
+            "{text:?}: at most {MAX_PREDICT_MS} ms (the lead that makes up for the pipeline's latency)"
+        ))
     }
 }
 

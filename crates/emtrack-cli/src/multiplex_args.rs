@@ -1,8 +1,8 @@
 //! `--multiplex tdm|fdm`, `--carriers-hz F1,F2,F3` and `--window-samples W`
 //! (docs/reference.md §4.9; SPEC §8).
 
-use emtrack_dsp::{DEFAULT_CARRIERS_HZ, FdmFraming, SlotCorrection};
-use emtrack_stream::source::capture::{FdmConfig, PoseRate};
+use emtrack_dsp::{FdmFraming, SlotCorrection};
+use emtrack_stream::source::capture::{FdmConfig, PoseRate, carriers_of};
 
 use crate::cli_args::UsageError;
 
@@ -36,14 +36,7 @@ pub struct MultiplexArgs {
 impl MultiplexArgs {
     /// `--carriers-hz` (three values) or the default carriers.
     pub fn carriers(&self) -> Result<[f64; 3], UsageError> {
-        match self.carriers_hz.as_deref() {
-            None => Ok(DEFAULT_CARRIERS_HZ),
-            Some([a, b, c]) => Ok([*a, *b, *c]),
-            Some(v) => Err(UsageError(format!(
-                "--carriers-hz: {} values given, three needed (coil x, y, z)",
-                v.len()
-            ))),
-        }
+        carriers_of(self.carriers_hz.as_deref()).map_err(|e| UsageError(e.to_string()))
     }
 
     /// The FDM configuration (`None` for time division), checked: a bad carrier set is
@@ -155,42 +148,20 @@ impl CaptureRateArgs {
                 SlotCorrectionArg::Linear => SlotCorrection::Linear,
             }),
         };
-        if self.multiplex.multiplex == Multiplex::Tdm {
-            if self.multiplex.carriers_hz.is_some() || self.multiplex.window_samples.is_some() {
-                return Err(UsageError(
-                    "--carriers-hz and --window-samples apply with --multiplex fdm".into(),
-                ));
-            }
-            if self.hop_samples.is_some() {
-                return Err(UsageError(
-                    "--hop-samples applies with --multiplex fdm (time division: --pose-rate slot for three poses per frame)".into(),
-                ));
-            }
-            return Ok((None, rate));
-        }
-        if self.pose_rate == PoseRateArg::Slot {
+        let fdm = self.multiplex.multiplex == Multiplex::Fdm;
+        if fdm && self.pose_rate == PoseRateArg::Slot {
             return Err(UsageError(
                 "--pose-rate slot does not apply with --multiplex fdm: a pose per slot is time division's; use --hop-samples for overlapping windows".into(),
             ));
         }
-        let carriers_hz = self.multiplex.carriers()?;
-        let window_samples = self
-            .multiplex
-            .window_samples
-            .unwrap_or(slot_samples.saturating_mul(3));
-        let hop_samples = self.hop_samples.unwrap_or(window_samples);
-        if hop_samples == 0 {
-            return Err(UsageError(
-                "--hop-samples 0: a hop is at least one sample".into(),
-            ));
-        }
-        Ok((
-            Some(FdmConfig {
-                carriers_hz,
-                window_samples,
-                hop_samples,
-            }),
-            rate,
-        ))
+        let config = FdmConfig::from_options(
+            fdm,
+            self.multiplex.carriers_hz.as_deref(),
+            self.multiplex.window_samples,
+            self.hop_samples,
+            slot_samples,
+        )
+        .map_err(|e| UsageError(e.to_string()))?;
+        Ok((config, rate))
     }
 }

@@ -69,6 +69,25 @@ pub fn detected() -> Level {
     Level::Portable
 }
 
+/// The body of every `…_at` function: `$avx2` (a call of a function compiled with
+/// `#[target_feature(enable = "avx2")]`) where `level` asks for AVX2 and this machine
+/// has it, else `$portable`. The one place where the detection and the unsafe call
+/// meet, so that no call of an AVX2 copy can go without its check.
+macro_rules! at_level {
+    ($level:expr, avx2: $avx2:expr, portable: $portable:expr $(,)?) => {{
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        {
+            if $level != Level::Portable && std::is_x86_feature_detected!("avx2") {
+                // SAFETY: AVX2 was detected on this machine just now, and `$avx2`
+                // calls a copy compiled with exactly that feature.
+                return unsafe { $avx2 };
+            }
+        }
+        let _ = $level;
+        $portable
+    }};
+}
+
 /// The closed form of `chunk` (at most [`LANES`] records) into `out[..chunk.len()]`,
 /// at the best level of this machine.
 #[inline]
@@ -91,16 +110,50 @@ pub(crate) fn closed_form_lanes_at(
     gains: &GainMatrix,
     out: &mut [Result<Unsigned, SolveError>; LANES],
 ) {
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    {
-        if level != Level::Portable && std::is_x86_feature_detected!("avx2") {
-            // SAFETY: AVX2 was detected on this machine just now.
-            unsafe { x86::closed_form_avx2(eigenvalue, chunk, gains, out) };
-            return;
-        }
-    }
-    let _ = level;
-    closed_form_portable(eigenvalue, chunk, gains, out);
+    at_level!(level,
+        avx2: x86::closed_form_avx2(eigenvalue, chunk, gains, out),
+        portable: closed_form_portable(eigenvalue, chunk, gains, out),
+    )
+}
+
+/// The closed form of one record (one lane) at the best level of this machine: the
+/// work of [`ClosedForm::solve`](crate::ClosedForm::solve). The AVX2 copy is not
+/// vectorized across records, but its three-operand (VEX) instructions spare the
+/// register copies of SSE2's two-operand form that LLVM's pairing of the 3×3
+/// products costs (a sixth of the baseline copy's instructions).
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn closed_form_one(
+    eigenvalue: EigenvalueChoice,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+) -> Result<Unsigned, SolveError> {
+    closed_form_one_at(detected(), eigenvalue, s, gains)
+}
+
+/// [`closed_form_one`] at `level`, or at the portable level if this machine lacks it.
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn closed_form_one_at(
+    level: Level,
+    eigenvalue: EigenvalueChoice,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+) -> Result<Unsigned, SolveError> {
+    let mut out = [Err(SolveError::ZeroSignal)];
+    let one = |out: &mut [Result<Unsigned, SolveError>; 1]| {
+        at_level!(level,
+            avx2: x86::closed_form_one_avx2(eigenvalue, s, gains, out),
+            portable: batch_kernel::solve_lanes::<1>(
+                eigenvalue,
+                core::slice::from_ref(s),
+                gains,
+                out,
+            ),
+        )
+    };
+    one(&mut out);
+    out[0]
 }
 
 /// Four lanes at a time in the build's baseline instructions.
@@ -129,6 +182,173 @@ mod x86 {
     ) {
         batch_kernel::solve_lanes::<8>(eigenvalue, chunk, gains, out);
     }
+
+    /// One lane, AVX2 (VEX) instructions.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn closed_form_one_avx2(
+        eigenvalue: EigenvalueChoice,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        out: &mut [Result<Unsigned, SolveError>; 1],
+    ) {
+        batch_kernel::solve_lanes::<1>(eigenvalue, core::slice::from_ref(s), gains, out);
+    }
+}
+
+/// The vector finish of a closed-form chunk (tracker/finish_lanes.rs) into the
+/// columns, at the best level of this machine: the bits of the lanes left to the
+/// scalar finish. Four lanes at a time in both copies (the finish is bound by its
+/// divisions and square roots, not by latency; eight would spill).
+#[inline]
+pub(crate) fn finish_lanes(
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    starts: &[Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    finish_lanes_at(detected(), params, chunk, starts, out, base)
+}
+
+/// [`finish_lanes`] at `level`, or at the portable level if this machine lacks it.
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn finish_lanes_at(
+    level: Level,
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    starts: &[Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    at_level!(level,
+        avx2: x86_finish::finish_avx2(params, chunk, starts, out, base),
+        portable: finish_by_four(params, chunk, starts, out, base),
+    )
+}
+
+/// The finish four lanes at a time, inlined into each copy.
+#[inline(always)]
+fn finish_by_four(
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    starts: &[Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    let mut scalar = 0;
+    for (q, (c, s)) in chunk.chunks(4).zip(starts.chunks(4)).enumerate() {
+        let bits = crate::tracker::finish_lanes::<4>(params, c, s, out, base + 4 * q);
+        scalar |= bits << (4 * q);
+    }
+    scalar
+}
+
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+mod x86_finish {
+    use super::*;
+
+    /// The finish compiled for AVX2 (four lanes in one register).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn finish_avx2(
+        params: &crate::tracker::FinishParams,
+        chunk: &[Matrix3<f64>],
+        starts: &[Result<Unsigned, SolveError>; LANES],
+        out: &mut crate::PoseColumns<'_>,
+        base: usize,
+    ) -> u32 {
+        finish_by_four(params, chunk, starts, out, base)
+    }
+}
+
+/// [`Refine::refine_from`](crate::Refine::refine_from) at the best level of this
+/// machine (the refinement is one record at a time; AVX2's wider registers and VEX
+/// forms serve its normal equations, `JᵀJ` as 36 sums side by side).
+#[inline]
+pub(crate) fn refine_from(
+    refine: &crate::Refine,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+    hemisphere: &crate::Hemisphere,
+    start: crate::Pose,
+) -> crate::Refined {
+    refine_from_at(detected(), refine, s, gains, hemisphere, start)
+}
+
+/// [`refine_from`] at `level`, or at the portable level if this machine lacks it.
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn refine_from_at(
+    level: Level,
+    refine: &crate::Refine,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+    hemisphere: &crate::Hemisphere,
+    start: crate::Pose,
+) -> crate::Refined {
+    at_level!(level,
+        avx2: x86_refine::refine_from_avx2(refine, s, gains, hemisphere, start),
+        portable: refine.refine_from_inline(s, gains, hemisphere, start),
+    )
+}
+
+/// [`Refine::refine_std_from`](crate::Refine::refine_std_from) at the best level of
+/// this machine.
+#[inline]
+pub(crate) fn refine_std_from(
+    refine: &crate::Refine,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+    hemisphere: &crate::Hemisphere,
+    start: crate::Pose,
+) -> (crate::Pose, [f64; 3], [f64; 3]) {
+    refine_std_from_at(detected(), refine, s, gains, hemisphere, start)
+}
+
+/// [`refine_std_from`] at `level`, or at the portable level if this machine lacks it.
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn refine_std_from_at(
+    level: Level,
+    refine: &crate::Refine,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+    hemisphere: &crate::Hemisphere,
+    start: crate::Pose,
+) -> (crate::Pose, [f64; 3], [f64; 3]) {
+    at_level!(level,
+        avx2: x86_refine::refine_std_from_avx2(refine, s, gains, hemisphere, start),
+        portable: refine.refine_std_from_inline(s, gains, hemisphere, start),
+    )
+}
+
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+mod x86_refine {
+    use super::*;
+
+    /// The refinement compiled for AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn refine_from_avx2(
+        refine: &crate::Refine,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &crate::Hemisphere,
+        start: crate::Pose,
+    ) -> crate::Refined {
+        refine.refine_from_inline(s, gains, hemisphere, start)
+    }
+
+    /// [`super::refine_std_from`] compiled for AVX2.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn refine_std_from_avx2(
+        refine: &crate::Refine,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &crate::Hemisphere,
+        start: crate::Pose,
+    ) -> (crate::Pose, [f64; 3], [f64; 3]) {
+        refine.refine_std_from_inline(s, gains, hemisphere, start)
+    }
 }
 
 #[cfg(test)]
@@ -152,8 +372,9 @@ mod tests {
         all
     }
 
-    /// Every dispatched copy (those this machine runs) gives the portable copy's
-    /// results bit for bit, and the scalar solve's, on noisy poses mixed with hostile
+    /// Every dispatched copy (those this machine runs), eight, four or one lane at a
+    /// time, gives the portable copy's results bit for bit, and the scalar reference
+    /// solve's (`ClosedForm::solve_reference`), on noisy poses mixed with hostile
     /// records in every lane position.
     #[test]
     fn dispatched_copies_are_bit_identical() {
@@ -179,11 +400,102 @@ mod tests {
             let portable = closed_form_at(Level::Portable, eigenvalue, &inputs);
             let solver = ClosedForm { eigenvalue };
             for (p, s) in portable.iter().zip(&inputs) {
-                let scalar = solver.solve(s, &gains, &Hemisphere::PLUS_X);
+                let scalar = solver.solve_reference(s, &gains, &Hemisphere::PLUS_X);
                 assert_eq!(p.map(|u| u.pose(&Hemisphere::PLUS_X)), scalar);
             }
             let avx2 = closed_form_at(Level::Avx2, eigenvalue, &inputs);
             assert_eq!(avx2, portable);
+            // One lane at a time (`ClosedForm::solve`), both levels.
+            for level in [Level::Portable, Level::Avx2] {
+                for (p, s) in portable.iter().zip(&inputs) {
+                    assert_eq!(&closed_form_one_at(level, eigenvalue, s, &gains), p);
+                }
+            }
+        }
+    }
+
+    /// The refinement's AVX2 copy gives the portable copy's poses, covariances and
+    /// standard deviations bit for bit, on noisy poses from 5 cm to 1.5 m and hostile
+    /// starts (a NaN signal, a zero matrix, a start far from the optimum).
+    #[test]
+    fn refine_copies_are_bit_identical() {
+        let gains = GainMatrix::paper_simulation();
+        let refine = crate::Refine::default();
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for k in 0..300 {
+            let k = f64::from(k);
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(0.05 + 0.005 * k, -170.0 + 1.1 * k, 3.0 + 0.6 * k),
+                EulerAngles::from_degrees(1.2 * k - 180.0, 0.6 * k - 88.0, 179.0 - 1.1 * k),
+            );
+            let level = 1e-4 * 10f64.powf((k * 0.37) % 2.5);
+            let s = signal_matrix(&gains, &truth).map_with_location(|r, c, v| {
+                v * (1.0 + level * (k * 7.1 + 3.0 * r as f64 + c as f64).sin())
+            });
+            let far = Pose::new(truth.position_m * 1.7, truth.sensor_from_transmitter);
+            let mut nan = s;
+            nan[(1, 2)] = f64::NAN;
+            for (s, start) in [
+                (s, truth),
+                (s, far),
+                (nan, truth),
+                (Matrix3::zeros(), truth),
+            ] {
+                let h = Hemisphere::PLUS_X;
+                let [p, a] = [Level::Portable, Level::Avx2]
+                    .map(|l| refine_from_at(l, &refine, &s, &gains, &h, start));
+                assert_eq!(
+                    bits(p.pose.position_m.as_slice()),
+                    bits(a.pose.position_m.as_slice())
+                );
+                assert_eq!(
+                    bits(p.pose.sensor_from_transmitter.matrix().as_slice()),
+                    bits(a.pose.sensor_from_transmitter.matrix().as_slice())
+                );
+                assert_eq!(bits(p.covariance.as_slice()), bits(a.covariance.as_slice()));
+                assert_eq!(p.iterations, a.iterations);
+                assert_eq!(
+                    [p.cost, p.cost_start].map(f64::to_bits),
+                    [a.cost, a.cost_start].map(f64::to_bits)
+                );
+                let [(pp, pps, pas), (ap, aps, aas)] = [Level::Portable, Level::Avx2]
+                    .map(|l| refine_std_from_at(l, &refine, &s, &gains, &h, start));
+                assert_eq!(
+                    bits(pp.position_m.as_slice()),
+                    bits(ap.position_m.as_slice())
+                );
+                assert_eq!(bits(&pps), bits(&aps));
+                assert_eq!(bits(&pas), bits(&aas));
+                // The standard deviations are those of the full covariance.
+                assert_eq!(bits(&pps), bits(&p.position_std_m()));
+                assert_eq!(bits(&pas), bits(&p.attitude_std_rad()));
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// `ClosedForm::solve` (one lane through the kernel, at this machine's level)
+        /// is the scalar reference bit for bit, poses and errors, on random poses with
+        /// random noise, distances from 1 mm to 100 m.
+        #[test]
+        fn solve_is_the_scalar_reference_bit_for_bit(
+            r in -3.0f64..2.0, alpha in -180.0f64..180.0, beta in -90.0f64..90.0,
+            yaw in -180.0f64..180.0, pitch in -90.0f64..90.0, roll in -180.0f64..180.0,
+            noise in proptest::array::uniform9(-1e-2f64..1e-2),
+            paper in proptest::bool::ANY,
+        ) {
+            let gains = GainMatrix::paper_simulation();
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(10f64.powf(r), alpha, beta),
+                EulerAngles::from_degrees(yaw, pitch, roll),
+            );
+            let s = signal_matrix(&gains, &truth)
+                .map_with_location(|row, col, v| v * (1.0 + noise[3 * row + col]));
+            let solver = if paper { ClosedForm::paper() } else { ClosedForm::default() };
+            proptest::prop_assert_eq!(
+                solver.solve(&s, &gains, &Hemisphere::PLUS_X),
+                solver.solve_reference(&s, &gains, &Hemisphere::PLUS_X)
+            );
         }
     }
 }

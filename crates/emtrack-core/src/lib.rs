@@ -95,8 +95,8 @@ pub use solver::{
 pub use status::{Reading, SensorStatus, StatusRules, classify};
 pub use tool::{SensorSample, Tool, ToolTransform, TransformKind, frame_transforms};
 pub use tracker::{
-    DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M, Method,
-    NoiseLevel, Solved, Tracker, Uncertainty, distortion,
+    ColumnsError, DEFAULT_DISTORTION_THRESHOLD, HemisphereMode, MAX_DISTANCE_M, MIN_DISTANCE_M,
+    Method, NoiseLevel, PoseColumns, Solved, Tracker, Uncertainty, distortion,
 };
 
 /// Re-export of the nalgebra version the core is built against.

@@ -7,6 +7,11 @@ use crate::solver::{GlobalStart, Workspace};
 use crate::{ClosedForm, CoilModel, FieldModel, GainMatrix, Hemisphere, Pose, Refine, SolveError};
 
 mod batch;
+mod columns;
+mod finish_lanes;
+
+pub use columns::{ColumnsError, PoseColumns};
+pub(crate) use finish_lanes::{FinishParams, finish_lanes};
 
 /// Which solver a tracker runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

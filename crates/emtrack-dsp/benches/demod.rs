@@ -13,9 +13,9 @@
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
 use emtrack_core::{EulerAngles, GainMatrix, Pose, SphericalPosition, signal_matrix};
 use emtrack_dsp::{
-    Demodulator, Detector, Excitation, FdmDemodulator, FdmFraming, Framing, Gaussian, Impairments,
-    PhaseCorrection, Plant, SlotCorrection, SlotPoses, Synthesizer, corrected, energy_profile,
-    idle_ratio, locate_edge,
+    Demodulator, Detector, Excitation, FdmDemodulator, FdmFraming, FdmSliding, Framing, Gaussian,
+    Impairments, PhaseCorrection, Plant, SlotCorrection, SlotPoses, Synthesizer, corrected,
+    energy_profile, idle_ratio, locate_edge,
 };
 use std::hint::black_box;
 
@@ -156,6 +156,21 @@ fn bench(c: &mut Criterion) {
             for j in 0..hops {
                 let w = &fdata[j * 450..j * 450 + 1800];
                 black_box(fdemod.demodulate(black_box(w), 3, 150 * j as u64).ok());
+            }
+        })
+    });
+    // The same windows from the streaming form: each new 150-sample block's moments
+    // once, the window from the ring of the last four (throughput: new samples).
+    let mut sliding = FdmSliding::new(&fdemod, 150, 3, [0, 1, 2], None).unwrap();
+    group.bench_function("fdm_sliding_hop150_stream", |b| {
+        b.iter(|| {
+            // Sample 0 does not follow the last block: each iteration is a new run.
+            for (j, block) in fdata.chunks_exact(450).enumerate() {
+                black_box(
+                    sliding
+                        .push_hop_demodulated(black_box(block), 150 * j as u64)
+                        .ok(),
+                );
             }
         })
     });

@@ -87,6 +87,20 @@ pub trait Sample: Copy {
     ) -> ([f64; 3], [f64; 3], f64) {
         crate::lockin::slot3_kernel(window, wc, ws, wc3, ws3)
     }
+
+    /// The moments of one channel of a sub-block (`fdm_kernel::moments_kernel`): the
+    /// hook through which `f32` blocks reach the dispatched AVX2 copy. Not meant to be
+    /// overridden.
+    #[doc(hidden)]
+    #[inline]
+    fn fdm_moments(
+        block: &[Self],
+        channels: usize,
+        lane: usize,
+        q: &[f64],
+    ) -> ([f64; crate::fdm_kernel::MOMENTS], f64) {
+        crate::fdm_kernel::moments_kernel(block, channels, lane, q)
+    }
 }
 
 impl Sample for f32 {
@@ -104,6 +118,16 @@ impl Sample for f32 {
         ws3: &[f64],
     ) -> ([f64; 3], [f64; 3], f64) {
         crate::dispatch::slot3_f32(window, wc, ws, wc3, ws3)
+    }
+
+    #[inline]
+    fn fdm_moments(
+        block: &[Self],
+        channels: usize,
+        lane: usize,
+        q: &[f64],
+    ) -> ([f64; crate::fdm_kernel::MOMENTS], f64) {
+        crate::dispatch::fdm_moments_f32(block, channels, lane, q)
     }
 }
 
@@ -135,8 +159,8 @@ pub struct Demodulator {
     w_cos: Vec<f64>,
     w_sin: Vec<f64>,
     /// The weights repeated per channel, for 3-channel frames (`lockin::slot3`).
-    w_cos3: Vec<f64>,
-    w_sin3: Vec<f64>,
+    w_cos3: crate::aligned::Aligned64,
+    w_sin3: crate::aligned::Aligned64,
     gains_reciprocal: Matrix3<f64>,
     clip_level: f64,
 }
@@ -277,8 +301,8 @@ impl Demodulator {
         Ok(Self {
             framing,
             detector,
-            w_cos3: crate::lockin::tripled(&w_cos),
-            w_sin3: crate::lockin::tripled(&w_sin),
+            w_cos3: crate::aligned::Aligned64::new(&crate::lockin::tripled(&w_cos)),
+            w_sin3: crate::aligned::Aligned64::new(&crate::lockin::tripled(&w_sin)),
             w_cos,
             w_sin,
             gains_reciprocal: Matrix3::repeat(1.0),
@@ -364,7 +388,8 @@ impl Demodulator {
             let window = &frame[start..start + l * channels];
             let (ci, cq, peak) = if channels == 3 {
                 let (wc, ws) = (&self.w_cos, &self.w_sin);
-                crate::lockin::slot3(window, wc, ws, &self.w_cos3, &self.w_sin3)
+                let (wc3, ws3) = (self.w_cos3.as_slice(), self.w_sin3.as_slice());
+                crate::lockin::slot3(window, wc, ws, wc3, ws3)
             } else {
                 crate::lockin::slot(window, channels, &self.w_cos, &self.w_sin)
             };
@@ -390,7 +415,7 @@ impl Demodulator {
         let (s, phase_rad) = common_phase(&i, &q);
         let (s, flipped) = resolve_sign(&s, &self.gains_reciprocal);
         let phase_rad = if flipped {
-            wrap_pi(phase_rad + core::f64::consts::PI)
+            flipped_phase(phase_rad)
         } else {
             phase_rad
         };
@@ -423,6 +448,17 @@ pub(crate) fn wrap_pi(a: f64) -> f64 {
     }
 }
 
+/// The phase of [`common_phase`] (in `[−π/2, π/2]`) after the sign flip of
+/// [`resolve_sign`]: `φ + π` wrapped into `(−π, π]`, by one subtraction or addition
+/// (exact where `wrap_pi(φ + π)` rounded `φ + π` and then went through atan2).
+pub(crate) fn flipped_phase(phase_rad: f64) -> f64 {
+    if phase_rad > 0.0 {
+        phase_rad - core::f64::consts::PI
+    } else {
+        phase_rad + core::f64::consts::PI
+    }
+}
+
 /// The signed amplitudes of nine I/Q pairs that share one unknown carrier phase.
 ///
 /// With `I_k = A_k cos φ0`, `Q_k = −A_k sin φ0`, the points `(I_k, Q_k)` lie on a line
@@ -442,7 +478,9 @@ pub fn common_phase(i: &Matrix3<f64>, q: &Matrix3<f64>) -> (Matrix3<f64>, f64) {
     let theta = 0.5 * libm::atan2(2.0 * sxy, sxx - syy);
     let (st, ct) = libm::sincos(theta);
     let s = i.zip_map(q, |a, b| a * ct + b * st);
-    (s, wrap_pi(-theta))
+    // ϑ ∈ [−π/2, π/2] (half an atan2, NaN aside), so −ϑ is already in (−π, π]:
+    // exactly, where `wrap_pi`'s atan2(sin, cos) moved it by up to 2 ulp.
+    (s, -theta)
 }
 
 /// Fixes the global sign of a signal matrix: a dipole field has
@@ -464,4 +502,49 @@ pub fn resolve_sign(s: &Matrix3<f64>, gains_reciprocal: &Matrix3<f64>) -> (Matri
 /// A reusable frame buffer of the right size for a demodulator (allocated once).
 pub fn frame_buffer<T: Sample + Default>(demod: &Demodulator, channels: usize) -> Vec<T> {
     vec![T::default(); demod.frame_len(channels)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use core::f64::consts::PI;
+
+    /// The common phase needs no wrapping: over every quadrant of the scatter
+    /// matrix (2ΣIQ, ΣI² − ΣQ²), incl. the axes, −ϑ is in [−π/2, π/2] and equals the
+    /// wrapped angle to 2 ulp; the flipped phase is `wrap_pi(φ + π)` to 1e-15 and in
+    /// (−π, π] (φ = 0 gives π, the range's closed end).
+    #[test]
+    fn common_and_flipped_phases_are_in_range_without_atan2() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+        };
+        for k in 0..2000 {
+            let (i, q) = if k < 4 {
+                // On the axes: ΣIQ = 0 with ΣI² ≷ ΣQ², and ΣI² = ΣQ².
+                let d = Matrix3::from_diagonal_element(1.0);
+                [(d, d * 0.0), (d * 0.0, d), (d, d), (d, -d)][k]
+            } else {
+                (
+                    Matrix3::from_fn(|_, _| next()),
+                    Matrix3::from_fn(|_, _| next()),
+                )
+            };
+            let (_, phase) = common_phase(&i, &q);
+            assert!((-PI / 2.0..=PI / 2.0).contains(&phase), "{phase}");
+            assert!(
+                (wrap_pi(phase) - phase).abs() <= 2.0 * f64::EPSILON,
+                "{phase}"
+            );
+            let flipped = flipped_phase(phase);
+            assert!(flipped > -PI && flipped <= PI, "{flipped}");
+            assert!((flipped - wrap_pi(phase + PI)).abs() <= 1e-15, "{phase}");
+        }
+        assert_eq!(flipped_phase(0.0), PI);
+        assert_eq!(flipped_phase(-PI / 2.0), PI / 2.0);
+        assert!(flipped_phase(f64::NAN).is_nan());
+    }
 }

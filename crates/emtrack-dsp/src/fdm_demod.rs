@@ -269,7 +269,11 @@ impl FdmDemodulator {
 
     /// The window's coefficients turned back to sample 0: the window repeats every W
     /// samples, so the start phase modulo W is exact.
-    fn turned_back(&self, sums: &[[f64; 6]; 3], start_sample: u64) -> (Matrix3<f64>, Matrix3<f64>) {
+    pub(crate) fn turned_back(
+        &self,
+        sums: &[[f64; 6]; 3],
+        start_sample: u64,
+    ) -> (Matrix3<f64>, Matrix3<f64>) {
         let n0 = (start_sample % self.fdm.window_samples as u64) as f64;
         let omega = self.fdm.omega_rad_per_sample();
         let mut i = Matrix3::zeros();
@@ -297,14 +301,34 @@ impl FdmDemodulator {
         start_sample: u64,
     ) -> Result<FdmDemodulated, FrameError> {
         let (i, q, clipped_samples) = self.iq(window, channels, start_sample)?;
-        let (s, theta) = crate::fdm_phase::carrier_phases(&i, &q);
+        Ok(self.demodulated(&i, &q, clipped_samples))
+    }
+
+    /// The per-carrier phases and the global sign of a window's `I`, `Q`.
+    pub(crate) fn demodulated(
+        &self,
+        i: &Matrix3<f64>,
+        q: &Matrix3<f64>,
+        clipped_samples: u32,
+    ) -> FdmDemodulated {
+        let (s, theta) = crate::fdm_phase::carrier_phases(i, q);
         let (s, flipped) = resolve_sign(&s, &self.gains_reciprocal);
         let extra = if flipped { core::f64::consts::PI } else { 0.0 };
-        Ok(FdmDemodulated {
+        FdmDemodulated {
             s,
             phase_rad: theta.map(|th| wrap_pi(-th + extra)),
             clipped_samples,
-        })
+        }
+    }
+
+    /// Weight row `k` (`w_k[m]`, the window's samples in order).
+    pub(crate) fn row(&self, k: usize) -> impl Iterator<Item = f64> + '_ {
+        self.w6.iter().skip(k).step_by(6).copied()
+    }
+
+    /// The clip level (`∞` if none).
+    pub(crate) fn clip_level(&self) -> f64 {
+        self.clip_level
     }
 }
 

@@ -72,6 +72,34 @@ fn step<T: Sample>(x: [T; 3], w: &[f64], acc: &mut [[f64; ROWS]; 3], peak: &mut 
     }
 }
 
+/// Columns of a sub-block's moments ([`crate::FdmSliding`]: at most 20 local basis
+/// columns, padded with zero columns to 20 = five 4-lane vectors).
+pub(crate) const MOMENTS: usize = 20;
+
+/// `(m, peak)`: `m[f] = Σ_j x[j]·q[20j + f]` of channel `lane` of an interleaved
+/// `block` of `channels` channels (`q.len()/20` samples), each a sequential sum in
+/// sample order, and `max |x|` over those samples.
+#[inline(always)]
+pub(crate) fn moments_kernel<T: Sample>(
+    block: &[T],
+    channels: usize,
+    lane: usize,
+    q: &[f64],
+) -> ([f64; MOMENTS], f64) {
+    let mut acc = [0.0f64; MOMENTS];
+    let mut peak = 0.0f64;
+    for (x, w) in block.chunks_exact(channels).zip(q.chunks_exact(MOMENTS)) {
+        let w: &[f64; MOMENTS] = w.try_into().expect("20 columns");
+        let v = x[lane].to_f64();
+        for f in 0..MOMENTS {
+            acc[f] += v * w[f];
+        }
+        let a = v.abs();
+        peak = if a > peak { a } else { peak };
+    }
+    (acc, peak)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -41,6 +41,7 @@ extern crate alloc;
 #[cfg(feature = "std")]
 extern crate std;
 
+mod aligned;
 pub mod demod;
 mod dispatch;
 pub mod excite;
@@ -48,6 +49,7 @@ pub mod fdm;
 pub mod fdm_demod;
 mod fdm_kernel;
 pub mod fdm_phase;
+pub mod fdm_sliding;
 pub mod framing;
 mod lockin;
 pub mod moving;
@@ -66,6 +68,7 @@ pub use excite::{Excitation, ExciteError, Preset};
 pub use fdm::{DEFAULT_CARRIERS_HZ, FdmError, FdmFraming};
 pub use fdm_demod::{FdmDemodError, FdmDemodulated, FdmDemodulator};
 pub use fdm_phase::{FdmCorrected, carrier_phases, fdm_corrected};
+pub use fdm_sliding::{FdmSliding, SlidingError};
 pub use framing::{ConfigError, Framing, MAX_SLOT_SAMPLES};
 pub use phase::{
     Corrected, IqFrame, PhaseCorrection, PhaseFit, ReferenceError, corrected, estimate_phases,

@@ -21,7 +21,7 @@
 
 use nalgebra::Matrix3;
 
-use crate::demod::{Demodulator, FrameError, Sample, common_phase, resolve_sign, wrap_pi};
+use crate::demod::{Demodulator, FrameError, Sample, common_phase, flipped_phase, resolve_sign};
 
 /// How the older columns are brought to the newest slot's time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -131,11 +131,7 @@ impl SlotPoses {
         let (s, flipped) = resolve_sign(&s, self.demod.gains_reciprocal());
         Ok(Some(SlotMatrix {
             s,
-            phase_rad: if flipped {
-                wrap_pi(phase + core::f64::consts::PI)
-            } else {
-                phase
-            },
+            phase_rad: if flipped { flipped_phase(phase) } else { phase },
             t_s: m.t_s,
             slot,
             clipped_samples: m.iq.clipped_samples,

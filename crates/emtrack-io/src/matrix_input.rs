@@ -495,6 +495,28 @@ mod fuzz {
             prop_assert_eq!(parse_line_general(&json).unwrap().unwrap(), m);
         }
     }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(20_000))]
+        /// Near-valid numbers (long digit runs, 19/20 digits, leading zeros, signs,
+        /// missing parts, huge/small exponents, NaN/Infinity spellings) in every slot of
+        /// both record forms: the fast paths accept exactly what the general parser
+        /// (`str::parse` for text, serde_json for JSON) accepts, with the same bits.
+        #[test]
+        fn near_valid_numbers_are_read_as_the_general_parser_reads_them(
+            tok in "[+-]{0,2}(0{0,3}[0-9]{0,22})(\\.[0-9]{0,22})?([eE][+-]?[0-9]{0,4})?|[+-]?(nan|NaN|inf|Infinity|infinity|INF)|[0-9]{17,21}|9007199254740993|0\\.[0]{18,24}[1-9]",
+            slot in 0usize..9,
+        ) {
+            let mut v = vec!["1".to_string(); 9];
+            v[slot] = tok.clone();
+            let text = v.join(" ");
+            let rows = (0..3).map(|r| format!("[{}]", v[3 * r..3 * r + 3].join(","))).collect::<Vec<_>>().join(",");
+            let json = format!("{{\"s\":[{rows}]}}");
+            let bits = |r: &Result<Option<Matrix3<f64>>, LineError>| r.as_ref().map(|m| m.map(|m| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>())).map_err(|e| e.to_string());
+            prop_assert_eq!(bits(&parse_line(&text)), bits(&parse_line_general(&text)), "{}", text);
+            prop_assert_eq!(bits(&parse_line(&json)), bits(&parse_line_general(&json)), "{}", json);
+        }
+    }
 }
 
 #[cfg(test)]

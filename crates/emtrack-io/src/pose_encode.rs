@@ -10,143 +10,163 @@ use crate::pose_units::LengthUnit;
 /// The JSON line of `record` (with its `\n`) appended to `out`, lengths in `unit`
 /// (`r_mm`, `position_mm`, `position_std_mm` in millimetres).
 pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
+    // One growth check for the whole line (a refined record is ~600 bytes).
+    out.reserve(768);
     let mm = unit == LengthUnit::Millimetres;
     let per_m = unit.per_metre();
     let scaled = |v: [f64; 3]| v.map(|x| x * per_m);
     let mut first = true;
-    let mut key = |out: &mut Vec<u8>, k: &str| {
-        out.push(if first { b'{' } else { b',' });
-        first = false;
-        out.push(b'"');
-        out.extend_from_slice(k.as_bytes());
-        out.extend_from_slice(b"\":");
-    };
-    let array = |out: &mut Vec<u8>, values: &[f64]| {
-        out.push(b'[');
-        for (i, &v) in values.iter().enumerate() {
-            if i > 0 {
-                out.push(b',');
-            }
-            push_json(out, v);
-        }
-        out.push(b']');
-    };
+    let first = &mut first;
     if let Some(line) = record.line {
-        key(out, "line");
+        key(out, first, b"\"line\":");
         push_u64(out, line);
     }
     if let Some(frame) = record.frame {
-        key(out, "frame");
+        key(out, first, b"\"frame\":");
         push_u64(out, frame);
     }
     if let Some(t_s) = record.t_s {
-        key(out, "t_s");
+        key(out, first, b"\"t_s\":");
         push_json(out, t_s);
     }
     if let Some(sensor) = &record.sensor {
-        key(out, "sensor");
+        key(out, first, b"\"sensor\":");
         json_string(out, sensor);
     }
     if let Some(status) = record.status {
-        key(out, "status");
+        key(out, first, b"\"status\":");
         json_string(out, status);
     }
     if let Some(p) = &record.pose {
-        for (k, v) in [
-            (if mm { "r_mm" } else { "r_m" }, p.r_m * per_m),
-            ("alpha_deg", p.alpha_deg),
-            ("beta_deg", p.beta_deg),
-        ] {
-            key(out, k);
-            push_json(out, v);
+        // The keys after the first with their commas, as whole constants.
+        if mm {
+            key(out, first, b"\"r_mm\":");
+        } else {
+            key(out, first, b"\"r_m\":");
         }
-        key(out, if mm { "position_mm" } else { "position_m" });
+        push_json(out, p.r_m * per_m);
+        out.extend_from_slice(b",\"alpha_deg\":");
+        push_json(out, p.alpha_deg);
+        out.extend_from_slice(b",\"beta_deg\":");
+        push_json(out, p.beta_deg);
+        if mm {
+            out.extend_from_slice(b",\"position_mm\":");
+        } else {
+            out.extend_from_slice(b",\"position_m\":");
+        }
         array(out, &scaled(p.position_m));
-        for (k, v) in [
-            ("psi_deg", p.psi_deg),
-            ("theta_deg", p.theta_deg),
-            ("phi_deg", p.phi_deg),
-        ] {
-            key(out, k);
-            push_json(out, v);
-        }
-        key(out, "quat_wxyz");
+        out.extend_from_slice(b",\"psi_deg\":");
+        push_json(out, p.psi_deg);
+        out.extend_from_slice(b",\"theta_deg\":");
+        push_json(out, p.theta_deg);
+        out.extend_from_slice(b",\"phi_deg\":");
+        push_json(out, p.phi_deg);
+        out.extend_from_slice(b",\"quat_wxyz\":");
         array(out, &p.quat_wxyz);
-        key(out, "residual");
+        out.extend_from_slice(b",\"residual\":");
         push_json(out, p.residual);
         if let Some(v) = p.position_std_m {
-            key(
-                out,
-                if mm {
-                    "position_std_mm"
-                } else {
-                    "position_std_m"
-                },
-            );
+            if mm {
+                out.extend_from_slice(b",\"position_std_mm\":");
+            } else {
+                out.extend_from_slice(b",\"position_std_m\":");
+            }
             array(out, &scaled(v));
         }
         if let Some(v) = &p.attitude_std_rad {
-            key(out, "attitude_std_rad");
+            out.extend_from_slice(b",\"attitude_std_rad\":");
             array(out, v);
         }
         if let Some(d) = p.distortion {
-            key(out, "distortion");
+            out.extend_from_slice(b",\"distortion\":");
             push_json(out, d);
         }
         if let Some(d) = p.distorted {
-            key(out, "distorted");
-            out.extend_from_slice(if d { b"true" } else { b"false" });
+            if d {
+                out.extend_from_slice(b",\"distorted\":true");
+            } else {
+                out.extend_from_slice(b",\"distorted\":false");
+            }
         }
     }
     let t = &record.tool;
-    let lengths = [
-        (["tip_position_m", "tip_position_mm"], t.tip_position_m),
+    let lengths: [(&[&[u8]; 2], _); 2] = [
         (
-            ["to_reference_position_m", "to_reference_position_mm"],
+            &[b"\"tip_position_m\":", b"\"tip_position_mm\":"],
+            t.tip_position_m,
+        ),
+        (
+            &[
+                b"\"to_reference_position_m\":",
+                b"\"to_reference_position_mm\":",
+            ],
             t.to_reference_position_m,
         ),
     ];
     for (names, v) in lengths {
         if let Some(v) = v {
-            key(out, names[usize::from(mm)]);
+            key(out, first, names[usize::from(mm)]);
             array(out, &scaled(v));
         }
     }
     if let Some(q) = &t.to_reference_quat_wxyz {
-        key(out, "to_reference_quat_wxyz");
+        key(out, first, b"\"to_reference_quat_wxyz\":");
         array(out, q);
     }
     if let Some(v) = t.tip_to_reference_position_m {
         key(
             out,
+            first,
             if mm {
-                "tip_to_reference_position_mm"
+                b"\"tip_to_reference_position_mm\":"
             } else {
-                "tip_to_reference_position_m"
+                b"\"tip_to_reference_position_m\":"
             },
         );
         array(out, &scaled(v));
     }
     if let Some(e) = &record.error {
-        key(out, "error");
+        key(out, first, b"\"error\":");
         json_string(out, e);
     }
     if let Some(c) = record.clipped {
-        key(out, "clipped");
+        key(out, first, b"\"clipped\":");
         push_u64(out, u64::from(c));
     }
     if let Some(l) = record.lock {
-        key(out, "lock");
+        key(out, first, b"\"lock\":");
         json_string(out, l);
     }
     if let Some(q) = record.quadrature {
-        key(out, "quadrature");
+        key(out, first, b"\"quadrature\":");
         push_json(out, q);
     }
-    if first {
+    if *first {
         out.push(b'{');
     }
     out.extend_from_slice(b"}\n");
+}
+
+/// A JSON key (`quoted` is `"name":`, quotes and colon included) after its `{` (the
+/// record's first key) or `,`.
+#[inline(always)]
+fn key(out: &mut Vec<u8>, first: &mut bool, quoted: &[u8]) {
+    out.push(if *first { b'{' } else { b',' });
+    *first = false;
+    out.extend_from_slice(quoted);
+}
+
+/// A JSON array of numbers.
+#[inline(always)]
+fn array(out: &mut Vec<u8>, values: &[f64]) {
+    out.push(b'[');
+    for (i, &v) in values.iter().enumerate() {
+        if i > 0 {
+            out.push(b',');
+        }
+        push_json(out, v);
+    }
+    out.push(b']');
 }
 
 fn json_string(out: &mut Vec<u8>, s: &str) {

@@ -2,8 +2,8 @@
 //! records are independent.
 //!
 //! The records are those of `emtrack solve` (the same [`TrackingStage`]: tracker, output
-//! frame, correction), solved with the batched closed form
-//! ([`emtrack_core::Tracker::solve_batch`]). With a fixed hemisphere and no calibrated
+//! frame, correction), solved with the batched closed form straight into the columns
+//! ([`TrackingStage::solve_batch_columns`], the closed form's finish in SIMD lanes). With a fixed hemisphere and no calibrated
 //! workspace a record does not depend on the ones before it, so the batch is cut into
 //! blocks solved on a rayon pool, each block by its own copy of the stage: the same
 //! numbers as one pass in order. The `auto` hemisphere (continuity) and a workspace's
@@ -12,7 +12,7 @@
 use std::sync::{Arc, Mutex};
 
 use emtrack_core::nalgebra::Matrix3;
-use emtrack_core::{HemisphereMode, Method};
+use emtrack_core::{ColumnsError, HemisphereMode, Method};
 use emtrack_stream::TrackingStage;
 use rayon::prelude::*;
 
@@ -52,6 +52,10 @@ pub enum BatchError {
     /// A thread count of 0.
     #[error("threads must be at least 1")]
     NoThreads,
+    /// The output columns do not fit the input (a defect of this layer, reported
+    /// rather than panicking).
+    #[error(transparent)]
+    Columns(#[from] ColumnsError),
     /// The thread pool could not be started.
     #[error("cannot start {threads} threads: {reason}")]
     Pool {
@@ -93,7 +97,7 @@ pub fn solve_rows(
             if let Threads::Count(0) = threads {
                 return Err(BatchError::NoThreads);
             }
-            errors = solve_block(stage, s, view);
+            errors = solve_block(stage, s, view)?;
         } else {
             let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK_RECORDS));
             let mut rest = view;
@@ -117,7 +121,11 @@ pub fn solve_rows(
                 Threads::All => run(),
                 Threads::Count(k) => pool(k)?.install(run),
             };
-            errors = per_block.into_iter().flatten().collect();
+            let mut all = Vec::new();
+            for block in per_block {
+                all.extend(block?);
+            }
+            errors = all;
         }
     }
     columns.errors = errors;
@@ -129,22 +137,28 @@ pub fn solve_rows(
 /// pass over the input).
 const CHUNK_RECORDS: usize = 64;
 
-/// One block in order: the batched solve of its matrices into its window.
+/// One block in order: the batched solve of its matrices straight into its window
+/// ([`TrackingStage::solve_batch_columns`]).
 fn solve_block(
     stage: &mut TrackingStage,
     s: &[f64],
     mut view: ColumnsMut<'_>,
-) -> Vec<(usize, String)> {
+) -> Result<Vec<(usize, String)>, BatchError> {
     let mut buffer = [Matrix3::<f64>::zeros(); CHUNK_RECORDS];
+    let offset = view.offset();
     for (c, rows) in s.chunks(9 * CHUNK_RECORDS).enumerate() {
         let k = rows.len() / 9;
         for (m, nine) in buffer.iter_mut().zip(rows.chunks_exact(9)) {
             *m = matrix_row_major(nine);
         }
         let base = c * CHUNK_RECORDS;
-        stage.solve_batch(0, &buffer[..k], |i, pose| view.set(base + i, &pose.solved));
+        let errors = &mut view.errors;
+        let mut window = view.columns.window(base, k);
+        stage.solve_batch_columns(0, &buffer[..k], &mut window, |i, e| {
+            errors.push((offset + base + i, e.to_string()))
+        })?;
     }
-    view.errors
+    Ok(view.errors)
 }
 
 /// A pool of `threads` threads, kept for the next call with the same count.

@@ -13,7 +13,7 @@
 //! columns when asked, the same f64 as the command line's `PoseFields`.
 
 use emtrack_core::nalgebra::{Matrix3, Rotation3, Vector3};
-use emtrack_core::{EulerAngles, SolveError, Solved, SphericalPosition};
+use emtrack_core::{EulerAngles, PoseColumns, SolveError, Solved, SphericalPosition};
 
 /// Solved records, column by column (radians and metres, docs/reference.md §1).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -40,17 +40,6 @@ pub struct SolveColumns {
     /// The error of each record that has one, `(index, message)`, in index order.
     pub errors: Vec<(usize, String)>,
 }
-
-/// Numeric columns of a [`ColumnsMut`], and their widths.
-const COLUMNS: usize = 7;
-const WIDTHS: [usize; COLUMNS] = [3, 4, 9, 1, 3, 3, 1];
-const POSITION: usize = 0;
-const QUAT: usize = 1;
-const ATTITUDE: usize = 2;
-const RESIDUAL: usize = 3;
-const POSITION_STD: usize = 4;
-const ATTITUDE_STD: usize = 5;
-const DISTORTION: usize = 6;
 
 impl SolveColumns {
     /// `n` records, to be set one by one (each exactly once); `with_std`: the
@@ -97,9 +86,8 @@ impl SolveColumns {
             error_mask,
             errors: _,
         } = self;
-        let with_std = !position_std_m.is_empty();
         ColumnsMut {
-            f: [
+            columns: PoseColumns {
                 position_m,
                 quat_wxyz,
                 attitude,
@@ -107,24 +95,21 @@ impl SolveColumns {
                 position_std_m,
                 attitude_std_rad,
                 distortion,
-            ]
-            .map(|v| v.as_mut_slice()),
-            with_std,
-            distorted,
-            error_mask,
+                distorted,
+                error_mask,
+            },
             errors: Vec::new(),
             offset: 0,
         }
     }
 }
 
-/// A window of records of a [`SolveColumns`], written by one thread.
+/// A window of records of a [`SolveColumns`], written by one thread: the core's
+/// [`PoseColumns`] and the messages of the window's error records.
 #[derive(Debug)]
 pub struct ColumnsMut<'a> {
-    f: [&'a mut [f64]; COLUMNS],
-    with_std: bool,
-    distorted: &'a mut [bool],
-    error_mask: &'a mut [bool],
+    /// The window's columns.
+    pub columns: PoseColumns<'a>,
     /// Errors of this window, indices relative to the whole columns.
     pub errors: Vec<(usize, String)>,
     offset: usize,
@@ -133,40 +118,30 @@ pub struct ColumnsMut<'a> {
 impl<'a> ColumnsMut<'a> {
     /// Records in the window.
     pub fn len(&self) -> usize {
-        self.error_mask.len()
+        self.columns.error_mask.len()
     }
 
     /// Whether the window is empty.
     pub fn is_empty(&self) -> bool {
-        self.error_mask.is_empty()
+        self.columns.error_mask.is_empty()
+    }
+
+    /// Index of the window's first record in the whole columns.
+    pub fn offset(&self) -> usize {
+        self.offset
     }
 
     /// The first `k` records and the rest.
     pub fn split_at(self, k: usize) -> (ColumnsMut<'a>, ColumnsMut<'a>) {
-        let mut left: [&'a mut [f64]; COLUMNS] = Default::default();
-        let mut right: [&'a mut [f64]; COLUMNS] = Default::default();
-        for (j, column) in self.f.into_iter().enumerate() {
-            let at = if column.is_empty() { 0 } else { k * WIDTHS[j] };
-            let (a, b) = column.split_at_mut(at);
-            left[j] = a;
-            right[j] = b;
-        }
-        let (da, db) = self.distorted.split_at_mut(k);
-        let (ea, eb) = self.error_mask.split_at_mut(k);
+        let (a, b) = self.columns.split_at(k);
         (
             ColumnsMut {
-                f: left,
-                with_std: self.with_std,
-                distorted: da,
-                error_mask: ea,
+                columns: a,
                 errors: Vec::new(),
                 offset: self.offset,
             },
             ColumnsMut {
-                f: right,
-                with_std: self.with_std,
-                distorted: db,
-                error_mask: eb,
+                columns: b,
                 errors: Vec::new(),
                 offset: self.offset + k,
             },
@@ -183,52 +158,16 @@ impl<'a> ColumnsMut<'a> {
         }
     }
 
-    #[inline(always)]
-    fn put<const W: usize>(&mut self, column: usize, i: usize, values: &[f64; W]) {
-        self.f[column][W * i..W * (i + 1)].copy_from_slice(values);
-    }
-
     /// Record `i` is an error with this message: NaN in every numeric column.
     pub fn set_error(&mut self, i: usize, message: String) {
-        let nan = f64::NAN;
-        self.put(POSITION, i, &[nan; 3]);
-        self.put(QUAT, i, &[nan; 4]);
-        self.put(ATTITUDE, i, &[nan; 9]);
-        self.put(RESIDUAL, i, &[nan]);
-        self.put(DISTORTION, i, &[nan]);
-        if self.with_std {
-            self.put(POSITION_STD, i, &[nan; 3]);
-            self.put(ATTITUDE_STD, i, &[nan; 3]);
-        }
-        self.distorted[i] = false;
-        self.error_mask[i] = true;
+        self.columns.set_error(i);
         self.errors.push((self.offset + i, message));
     }
 
     /// Record `i` is this solution.
     #[inline]
     pub fn set_solved(&mut self, i: usize, s: &Solved) {
-        let pose = &s.pose;
-        let p = pose.position_m;
-        self.put(POSITION, i, &[p.x, p.y, p.z]);
-        self.put(QUAT, i, &pose.quat_wxyz());
-        // Pᵀ row-major: row r of Pᵀ is column r of P, and nalgebra stores P column-major.
-        let m = pose.sensor_from_transmitter.matrix();
-        let column_major: [f64; 9] = core::array::from_fn(|k| m[(k % 3, k / 3)]);
-        self.put(ATTITUDE, i, &column_major);
-        self.put(RESIDUAL, i, &[s.residual]);
-        if self.with_std {
-            let nan = [f64::NAN; 3];
-            let (ps, at) = match &s.uncertainty {
-                Some(u) => (u.position_std_m, u.attitude_std_rad),
-                None => (nan, nan),
-            };
-            self.put(POSITION_STD, i, &ps);
-            self.put(ATTITUDE_STD, i, &at);
-        }
-        self.put(DISTORTION, i, &[s.distortion.unwrap_or(f64::NAN)]);
-        self.distorted[i] = s.distorted;
-        self.error_mask[i] = false;
+        self.columns.set_solved(i, s);
     }
 }
 

@@ -2,6 +2,11 @@
 //! white noise, 50 Hz hum, a settle transient, an unknown carrier phase) rendered frame
 //! by frame as raw interleaved little-endian f32 — what a sound card would deliver — for
 //! as long as it is read (`emtrack view`'s demo: samples → demodulator → tracker).
+//! Time division renders the synthesizer's frames ([`LiveCapture::new`]); frequency
+//! division ([`LiveCapture::fdm`]) every coil at once on its carrier through the FDM
+//! plant, as `simulate --capture --multiplex fdm` does (unit current on every coil, the
+//! demo's phase on every coil's current, its hum and noise), one signal matrix per
+//! window.
 //!
 //! Sample `x` is quantized as a 16-bit converter does:
 //! `x_q = clamp(round(x / q), −32768, 32767) · q` with `q = full_scale / 32767`, so a
@@ -14,13 +19,14 @@
 use std::io::Read;
 
 use emtrack_dsp::{
-    ChannelMapError, ConfigError, Framing, Gaussian, Impairments, SensorSignal, Synthesizer,
-    check_channel_map,
+    ChannelMapError, ConfigError, Excitation, ExciteError, FdmFraming, Framing, Gaussian,
+    Impairments, Plant, SensorSignal, Synthesizer, check_channel_map,
 };
 
 use crate::demo::{DemoReceiver, PHASE_DEG, TRANSIENT_TAU};
 
-/// The signals of frame `k`: one [`SensorSignal`] per sensor (its matrix and channels).
+/// The signals of frame `k` (frequency division: window `k`): one [`SensorSignal`] per
+/// sensor (its matrix and channels).
 pub type FrameSignals = Box<dyn FnMut(u64) -> Vec<SensorSignal> + Send>;
 
 /// Why a live capture cannot be made.
@@ -32,11 +38,24 @@ pub enum LiveCaptureError {
     /// The sensors' channels do not fit.
     #[error(transparent)]
     Channels(#[from] ChannelMapError),
+    /// The frequency-division drive is invalid (carriers, window).
+    #[error("--multiplex fdm: {0}")]
+    Drive(#[from] ExciteError),
+}
+
+/// What renders the samples.
+enum Renderer {
+    /// Time division: the synthesizer's frames.
+    Tdm(Synthesizer),
+    /// Frequency division: the plant, a window per block.
+    Fdm(Box<Plant>),
 }
 
 /// A capture rendered as it is read, frame after frame, without end.
 pub struct LiveCapture {
-    synth: Synthesizer,
+    renderer: Renderer,
+    /// Samples of one frame (a window with frequency division).
+    block_samples: usize,
     rng: Gaussian,
     channels: usize,
     step: f64,
@@ -55,7 +74,7 @@ impl LiveCapture {
         receiver: &DemoReceiver,
         framing: Framing,
         channels: usize,
-        mut signals: FrameSignals,
+        signals: FrameSignals,
     ) -> Result<Self, LiveCaptureError> {
         let fs = receiver.full_scale;
         let imp = Impairments {
@@ -67,17 +86,63 @@ impl LiveCapture {
             ..Impairments::default()
         };
         let synth = Synthesizer::new(framing, imp)?;
+        Self::with_renderer(
+            receiver,
+            Renderer::Tdm(synth),
+            framing.frame_samples(),
+            channels,
+            signals,
+        )
+    }
+
+    /// The frequency-division capture of `receiver` with windows `fdm` on `channels`
+    /// channels, window `k` (samples `k·W … k·W + W − 1`) carrying `signals(k)`: every
+    /// coil at unit current on its carrier, the demo's carrier phase on every coil's
+    /// current, its hum and noise ([`Plant::fill_sensors`]), quantized to 16 bits.
+    pub fn fdm(
+        receiver: &DemoReceiver,
+        fdm: FdmFraming,
+        channels: usize,
+        signals: FrameSignals,
+    ) -> Result<Self, LiveCaptureError> {
+        let fs = receiver.full_scale;
+        let drive = Excitation::fdm(fdm, 0, 1.0, 3)?;
+        let plant = Plant {
+            slot_phase_rad: [PHASE_DEG.to_radians(); 3],
+            hum_amplitude: receiver.hum.amplitude(fs),
+            hum_hz: 50.0,
+            noise_rms: receiver.noise.amplitude(fs),
+            channels,
+            ..Plant::ideal(drive, fs)
+        };
+        Self::with_renderer(
+            receiver,
+            Renderer::Fdm(Box::new(plant)),
+            fdm.window_samples,
+            channels,
+            signals,
+        )
+    }
+
+    fn with_renderer(
+        receiver: &DemoReceiver,
+        renderer: Renderer,
+        block_samples: usize,
+        channels: usize,
+        mut signals: FrameSignals,
+    ) -> Result<Self, LiveCaptureError> {
         let first = signals(0);
         check_channel_map(first.iter().map(|s| s.channels), channels)?;
         let mut live = Self {
-            synth,
+            renderer,
+            block_samples,
             rng: Gaussian::new(receiver.seed),
             channels,
-            step: fs / 32767.0,
+            step: receiver.full_scale / 32767.0,
             signals,
             frame: 0,
-            values: vec![0.0; framing.frame_samples() * channels],
-            bytes: Vec::with_capacity(framing.frame_samples() * channels * 4),
+            values: vec![0.0; block_samples * channels],
+            bytes: Vec::with_capacity(block_samples * channels * 4),
             at: 0,
         };
         live.render(&first);
@@ -92,18 +157,29 @@ impl LiveCapture {
     fn render(&mut self, signals: &[SensorSignal]) {
         // The map was checked on frame 0; a closure that changes it later gets the
         // channels that fit (never a panic).
-        if self
-            .synth
-            .frame_sensors(
-                self.frame,
-                signals,
-                self.channels,
-                &mut self.rng,
-                &mut self.values,
-            )
-            .is_err()
-        {
-            self.values.fill(0.0);
+        match &mut self.renderer {
+            Renderer::Tdm(synth) => {
+                if synth
+                    .frame_sensors(
+                        self.frame,
+                        signals,
+                        self.channels,
+                        &mut self.rng,
+                        &mut self.values,
+                    )
+                    .is_err()
+                {
+                    self.values.fill(0.0);
+                }
+            }
+            Renderer::Fdm(plant) => {
+                if plant.check_sensors(signals).is_ok() {
+                    let start = self.frame * self.block_samples as u64;
+                    plant.fill_sensors(start, signals, &mut self.rng, &mut self.values);
+                } else {
+                    self.values.fill(0.0);
+                }
+            }
         }
         self.frame += 1;
         self.bytes.clear();
@@ -172,6 +248,63 @@ mod tests {
             (f64::from(peak) - 1000.0 * 32768.0 / 32767.0).abs() < 1e-3,
             "{peak}"
         );
+    }
+
+    /// Frequency division: window `k` carries `signals(k)` on all three carriers at
+    /// once, the demo's 47° on every coil's current; the FDM demodulator gives back
+    /// each window's matrix (16-bit quantization only) and the carrier phases.
+    #[test]
+    fn the_live_fdm_capture_carries_each_windows_matrix_on_the_carriers() {
+        let fdm = emtrack_dsp::FdmFraming::default();
+        let w = fdm.window_samples;
+        let s = |k: u64| {
+            Matrix3::new(2e3, 3e2, -1e2, 1e2, 1.5e3, 2e2, -2e2, 1e2, 1e3) * (1.0 + 0.1 * k as f64)
+        };
+        let receiver = DemoReceiver {
+            full_scale: 2.5e5,
+            ..receiver()
+        };
+        let mut live = LiveCapture::fdm(
+            &receiver,
+            fdm,
+            3,
+            Box::new(move |k| {
+                vec![SensorSignal {
+                    s: s(k),
+                    channels: [0, 1, 2],
+                }]
+            }),
+        )
+        .unwrap();
+        let mut bytes = vec![0u8; 3 * w * 3 * 4];
+        live.read_exact(&mut bytes).unwrap();
+        assert_eq!(live.frames(), 3);
+        let v: Vec<f32> = bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect();
+        let d = emtrack_dsp::FdmDemodulator::new(fdm, emtrack_dsp::Detector::default()).unwrap();
+        for k in 0..3u64 {
+            let window = &v[3 * w * k as usize..3 * w * (k as usize + 1)];
+            let out = d.demodulate(window, 3, k * w as u64).unwrap();
+            let want = s(k);
+            // Quantization: 2.5e5/32767 ≈ 7.6 per step, averaged over 600 samples.
+            assert!(
+                (out.s - want).norm() < 2e-3 * want.norm(),
+                "window {k}: {}",
+                out.s - want
+            );
+            for p in out.phase_rad {
+                assert!((p - PHASE_DEG.to_radians()).abs() < 1e-2, "{p}");
+            }
+        }
+        // Carriers that do not fit the window are refused with the FDM message.
+        let bad = emtrack_dsp::FdmFraming {
+            carriers_hz: [9000.0, 10_000.0, 11_050.0],
+            ..fdm
+        };
+        let e = LiveCapture::fdm(&receiver, bad, 3, Box::new(|_| Vec::new()));
+        assert!(matches!(e, Err(LiveCaptureError::Drive(_))));
     }
 
     #[test]

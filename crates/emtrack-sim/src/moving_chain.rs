@@ -12,7 +12,7 @@
 use emtrack_core::{CoilModel, GainMatrix, HemisphereMode, Pose, SolveError, Tracker, Uncertainty};
 use emtrack_dsp::{
     Demodulator, Detector, Excitation, ExciteError, FdmDemodError, FdmDemodulator, FdmFraming,
-    Framing, Gaussian, Plant, SlotCorrection, SlotPoses,
+    FdmSliding, Framing, Gaussian, Plant, SlotCorrection, SlotPoses,
 };
 
 use crate::motion::Trajectory;
@@ -184,11 +184,29 @@ impl MovingChain {
                     .with_clip_level(clip);
                 let w = fdm.window_samples;
                 // The first window starts after the drive's ramp.
-                let mut at = fdm.frame_offset_samples as usize + RAMP_SAMPLES;
-                while (at + w) * 3 <= cap.len() {
-                    let d = demod.demodulate(&cap[at * 3..(at + w) * 3], 3, at as u64)?;
-                    out.push(solve(window_centre_s(at as u64, w, fs), &d.s));
-                    at += hop_samples;
+                let first = fdm.frame_offset_samples as usize + RAMP_SAMPLES;
+                // Overlapping windows from each hop's sub-block moments where the hop
+                // divides the window, the direct sums otherwise.
+                let sliding = (hop_samples < w)
+                    .then(|| FdmSliding::new(&demod, hop_samples, 3, [0, 1, 2], None).ok())
+                    .flatten();
+                if let Some(mut sliding) = sliding {
+                    let mut at = first;
+                    while (at + hop_samples) * 3 <= cap.len() {
+                        let block = &cap[at * 3..(at + hop_samples) * 3];
+                        if let Some(d) = sliding.push_hop_demodulated(block, at as u64)? {
+                            let start = (at + hop_samples - w) as u64;
+                            out.push(solve(window_centre_s(start, w, fs), &d.s));
+                        }
+                        at += hop_samples;
+                    }
+                } else {
+                    let mut at = first;
+                    while (at + w) * 3 <= cap.len() {
+                        let d = demod.demodulate(&cap[at * 3..(at + w) * 3], 3, at as u64)?;
+                        out.push(solve(window_centre_s(at as u64, w, fs), &d.s));
+                        at += hop_samples;
+                    }
                 }
             }
         }

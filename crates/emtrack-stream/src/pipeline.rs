@@ -45,7 +45,10 @@ where
         let mut written = Ok(());
         stage.solve_batch(0, &batch.matrices, |i, pose| {
             if written.is_ok() {
-                written = writer.write(&pose.record().at_line(batch.lines[i]));
+                // Built in place and tagged there (no move of the ~0.5 kB record).
+                let mut record = pose.record();
+                record.line = Some(batch.lines[i]);
+                written = writer.write(&record);
             }
         });
         written?;

@@ -20,7 +20,8 @@ use std::sync::Arc;
 
 use emtrack_core::nalgebra::Matrix3;
 use emtrack_core::{
-    FilterConfig, PoseFilter, SensorStatus, SolveError, Solved, StatusRules, Tracker, classify,
+    ColumnsError, FilterConfig, PoseColumns, PoseFilter, SensorStatus, SolveError, Solved,
+    StatusRules, Tracker, classify,
 };
 use emtrack_dsp::PhaseCorrection;
 
@@ -138,6 +139,18 @@ fn run_filter(
         *untimed += 1;
         *untimed as f64 * record_period_s
     });
+    filter_or_reset(filter, t_s, solved, status)
+}
+
+/// The filtering rule of every path (the capture pipeline, the tools demo): a valid
+/// pose with status OK or none is filtered at `t_s`; anything else resets the filter
+/// and passes through.
+pub(crate) fn filter_or_reset(
+    filter: &mut PoseFilter,
+    t_s: f64,
+    solved: Result<Solved, SolveError>,
+    status: Option<SensorStatus>,
+) -> Result<Solved, SolveError> {
     match (&solved, status) {
         (Ok(s), None | Some(SensorStatus::Ok)) => Ok(filter.update(t_s, s)),
         _ => {
@@ -401,6 +414,45 @@ impl TrackingStage {
                 },
             )
         });
+    }
+
+    /// [`Self::solve_batch`] of sensor `k` written into columns: record `i` of `s` into
+    /// record `i` of `out` (its `solved` part: the status of a classified sensor is
+    /// not stored), an error record as NaN with `on_error(i, error)`. A sensor that is
+    /// neither classified nor filtered and reports in the transmitter frame (no
+    /// correction, no output frame) is solved by
+    /// [`Tracker::solve_batch_columns`] (the closed form vectorized end to end);
+    /// otherwise record by record through [`Self::solve_batch`]. The same records,
+    /// bit for bit, either way.
+    pub fn solve_batch_columns(
+        &mut self,
+        k: usize,
+        s: &[Matrix3<f64>],
+        out: &mut PoseColumns<'_>,
+        mut on_error: impl FnMut(usize, SolveError),
+    ) -> Result<(), ColumnsError> {
+        let sensor = &mut self.sensors[k];
+        if sensor.spec.rules.is_none()
+            && !sensor.filter.is_active()
+            && sensor.spec.frame_out == FrameOut::default()
+        {
+            return sensor.spec.tracker.solve_batch_columns(s, out, on_error);
+        }
+        let records = out.records()?;
+        if records != s.len() {
+            return Err(ColumnsError::Records {
+                records,
+                inputs: s.len(),
+            });
+        }
+        self.solve_batch(k, s, |i, pose| match pose.solved {
+            Ok(solved) => out.set_solved(i, &solved),
+            Err(e) => {
+                out.set_error(i);
+                on_error(i, e);
+            }
+        });
+        Ok(())
     }
 
     /// Tracks every sensor, `s[k]` being sensor `k`'s signal matrix (`s` has one

@@ -189,17 +189,8 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
     // Every input (gains, coils, the tracker configuration, the matrix file, a capture
     // file's header) is checked before the server binds and says "listening".
     let tracker = args.tracking.tracker()?;
-    let filter = args.tracking.filter.config()?;
-    if filter.kind != emtrack_core::FilterKind::None
-        && args.demo == Some(DemoKind::Tools)
-        && args.capture.is_none()
-        && args.input.is_none()
-    {
-        return Err(UsageError(
-            "--filter: the tools demo streams its own simulated sensors unfiltered; use --filter with --capture, --input or the pose demo".into(),
-        )
-        .into());
-    }
+    // The filter settings, checked before binding (every source filters per sensor).
+    args.tracking.filter.config()?;
     if args.sensors.tracker_config.is_some() {
         crate::capture_args::check_stream_frame(&args.tracking, &args.sensors)?;
         crate::capture_args::check_sensors(&args.tracking, &args.capture_options, &args.sensors)?;

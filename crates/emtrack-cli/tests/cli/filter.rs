@@ -112,6 +112,28 @@ fn issue15_filter_options_of_another_filter_are_usage_errors() {
     }
 }
 
+/// Regression: `--predict-ms 1e300` was accepted (finite) and made the predicted
+/// poses non-finite (`serve --demo tools --filter kalman --record` stopped at frame 1
+/// on a non-finite transform); a lead over a second is refused, naming the option.
+#[test]
+fn a_predict_ms_beyond_a_second_is_refused() {
+    for ms in ["1e300", "1000.5"] {
+        let o = run(&["solve", "--filter", "kalman", "--predict-ms", ms], "");
+        assert_eq!(o.status.code(), Some(2), "{ms}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("--predict-ms") && err.contains("at most 1000"),
+            "{err}"
+        );
+    }
+    let line = "1 0 0 0 1 0 0 0 1\n";
+    let o = run(
+        &["solve", "--filter", "kalman", "--predict-ms", "1000"],
+        line,
+    );
+    assert_ne!(o.status.code(), Some(2));
+}
+
 #[test]
 fn issue15_track_filters_a_capture_and_predicts() {
     let dir = std::env::temp_dir().join(format!("emtrack-filter-{}", std::process::id()));

@@ -144,6 +144,92 @@ fn the_tools_demo_shows_two_sensors_on_six_channels_and_the_plus_transforms() {
     );
 }
 
+/// The figure-eight's position at `s` of a loop (emtrack-sim's `demo_pose`).
+fn demo_position(s: f64) -> [f64; 3] {
+    let a = std::f64::consts::TAU * s;
+    [
+        0.30 + 0.14 * a.sin(),
+        0.15 * (2.0 * a).sin(),
+        0.10 * a.cos(),
+    ]
+}
+
+/// `view --multiplex fdm --hop-samples 150`: the live demo rendered in frequency
+/// division (all coils at once on 9, 10, 11 kHz, 600-sample windows) and tracked by the
+/// pipeline's FDM path: real levels on three channels, poses on the
+/// figure-eight at each window's time, and a pose every hop (150 samples = 1.5 ms, four
+/// per window), paced at that rate.
+#[test]
+fn the_live_demo_renders_and_tracks_frequency_division_at_the_hops_rate() {
+    let r = start(&[
+        "view",
+        "--http",
+        "0",
+        "--multiplex",
+        "fdm",
+        "--hop-samples",
+        "150",
+    ]);
+    let ev = events(&r, 30);
+    assert_eq!(ev.len(), 30);
+    let (fs, window, hop) = (100_000.0, 600.0, 150.0);
+    // The demo's loop: 500 poses at 50/s = 10 s, a pose per rendered window of 6 ms.
+    let n = (10.0f64 / (window / fs)).round();
+    for e in &ev {
+        assert_eq!(e["source"], "demo (simulated raw samples)");
+        let channels = e["channels"].as_array().unwrap();
+        assert_eq!(channels.len(), 3);
+        for c in channels {
+            let peak = c["peak_fs"].as_f64().unwrap();
+            assert!(peak > 0.0 && peak < 1.0, "{c}");
+            assert_eq!(c["clipped"], 0);
+        }
+        let frame = e["frame"].as_u64().unwrap() as f64;
+        let sensor = &e["sensors"][0];
+        assert_eq!(sensor["status"], "OK", "{sensor}");
+        // The rendered window under the centre carries the pose; a window that
+        // straddles two of them is within a window's travel (under 1 mm) of it.
+        let k = ((frame * hop + (window - 1.0) / 2.0) / window).floor();
+        let truth = demo_position((k % n) / n);
+        let p: Vec<f64> = sensor["position_m"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        let err = (0..3)
+            .map(|i| (p[i] - truth[i]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(err < 3e-3, "frame {frame}: {p:?} vs {truth:?} ({err} m)");
+    }
+    let frames: Vec<u64> = ev.iter().map(|e| e["frame"].as_u64().unwrap()).collect();
+    assert!(frames.windows(2).all(|w| w[1] > w[0]), "{frames:?}");
+    // Paced at the capture's own rate: the stream time advances a hop (1.5 ms) per
+    // window number (the view shows at most 60 events/s, so numbers skip).
+    let t = |e: &Value| e["t_s"].as_f64().unwrap();
+    let per_window_s = (t(&ev[29]) - t(&ev[0])) / (frames[29] - frames[0]) as f64;
+    assert!(
+        (per_window_s / (hop / fs) - 1.0).abs() < 0.25,
+        "{per_window_s} s per window, want {}",
+        hop / fs
+    );
+    // Time division's flags that do not apply stay usage errors.
+    let o = run(
+        &[
+            "view",
+            "--http",
+            "0",
+            "--multiplex",
+            "fdm",
+            "--pose-rate",
+            "slot",
+        ],
+        b"",
+    );
+    assert_eq!(o.status.code(), Some(2));
+}
+
 #[test]
 fn a_matrix_file_has_no_levels_and_says_so() {
     let sim = run(&["simulate", "--count", "20"], b"");
@@ -194,6 +280,37 @@ fn serve_http_shows_what_serve_streams() {
     assert_eq!(e["source"], "demo tools (signal matrices)");
     assert_eq!(e["transforms"].as_array().unwrap().len(), 4);
     assert_eq!(e["channels"], Value::Null);
+}
+
+/// `serve --demo tools --filter kalman` (refused before issue 15's follow-up): the
+/// tools demo's sensors are filtered per sensor and streamed as before, the four PLUS
+/// transforms per frame (the jitter it removes: `emtrack-stream`'s tools-demo tests).
+#[test]
+fn serve_tools_demo_takes_a_filter() {
+    let r = start(&[
+        "serve", "--listen", "0", "--http", "0", "--demo", "tools", "--filter", "kalman",
+    ]);
+    let e = &events(&r, 3)[2];
+    let t = e["transforms"].as_array().unwrap();
+    assert_eq!(t.len(), 4);
+    assert!(t.iter().all(|t| t["status"] == "OK"), "{t:?}");
+    let o = run(
+        &[
+            "serve",
+            "--demo",
+            "tools",
+            "--filter",
+            "none",
+            "--predict-ms",
+            "5",
+        ],
+        b"",
+    );
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "a setting of another filter stays refused"
+    );
 }
 
 #[test]

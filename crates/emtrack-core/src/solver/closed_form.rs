@@ -1,9 +1,14 @@
 //! The paper's closed-form location and orientation algorithm (eq. 7–17).
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
+#[cfg(test)]
+use nalgebra::Vector3;
 
+#[cfg(test)]
 use super::small::{gram, mul};
-use crate::{GainMatrix, Hemisphere, Pose, SolveError, solver::nearest_rotation};
+#[cfg(test)]
+use crate::solver::nearest_rotation;
+use crate::{GainMatrix, Hemisphere, Pose, SolveError};
 
 /// Which eigenvalue of `Y` the pointing vector belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -44,6 +49,7 @@ pub fn closed_form(
 }
 
 /// Adjugate of a symmetric matrix (upper triangle read), returned as its three rows.
+#[cfg(test)]
 #[inline]
 fn symmetric_adjugate(a: &Matrix3<f64>) -> [Vector3<f64>; 3] {
     let (a00, a01, a02) = (a[(0, 0)], a[(0, 1)], a[(0, 2)]);
@@ -92,9 +98,32 @@ impl ClosedForm {
     /// all-zero matrix, a (nearly) singular `F` (a dead coil), `det P < 0` (a sign
     /// flip), a `Y` without a distinct largest eigenvalue, or a distance beyond f64.
     ///
+    /// The work is that of the batched kernel with one lane
+    /// (`batch_kernel::solve_lanes`, at the machine's
+    /// instruction level: [`crate::dispatch`]): every record, alone or in a batch, on any
+    /// machine, goes through the same operations and gets the same bits. The steps
+    /// above, written as scalar code with early returns, are `ClosedForm::solve_reference` (in test builds),
+    /// which the tests hold the kernel to, bit for bit.
+    ///
     /// # Reference
     /// The paper, eq. 7–16.
+    #[inline]
     pub fn solve(
+        &self,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+    ) -> Result<Pose, SolveError> {
+        crate::dispatch::closed_form_one(self.eigenvalue, s, gains).map(|u| u.pose(hemisphere))
+    }
+
+    /// [`ClosedForm::solve`] as straight scalar code (the steps of its documentation,
+    /// with early returns): the reference the lane kernel is tested against.
+    ///
+    /// # Reference
+    /// The paper, eq. 7–16.
+    #[cfg(test)]
+    pub(crate) fn solve_reference(
         &self,
         s: &Matrix3<f64>,
         gains: &GainMatrix,
@@ -207,6 +236,7 @@ pub(super) fn power_of_two_scale(x: f64) -> (f64, f64) {
 /// root near `λ0 = 2w/3` is simple and isolated and Halley's cubically convergent step
 /// needs one or two iterations. `None` if there is no root within 25 % of `λ0`: then `Y` is not the `M²/R⁶`
 /// of any dipole field.
+#[cfg(test)]
 #[inline]
 fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> Option<f64> {
     let (y00, y01, y02) = (y[(0, 0)], y[(0, 1)], y[(0, 2)]);

@@ -92,8 +92,121 @@ pub(super) fn normal_equations(j: &Jacobian, r: &Matrix3<f64>) -> (Matrix6<f64>,
     (a, g)
 }
 
+/// The dipole model at a pose, as the fit needs it: the cost `‖S − Ŝ‖²` and the
+/// normal equations `JᵀJ`, `Jᵀr` of the residual `r = S − Ŝ`.
+struct Evaluation {
+    cost: f64,
+    jtj: Matrix6<f64>,
+    jtr: Vector6<f64>,
+}
+
+/// [`model_and_jacobian`] and [`normal_equations`] fused, bit for bit the same values:
+/// the Jacobian is built row by row (`J[3t + i]`, the same expressions) in a local
+/// array instead of being returned by value (a 432-byte copy per evaluation), and the
+/// normal equations are accumulated row by row as outer products `Jₘᵀ Jₘ`, `Jₘᵀ rₘ`:
+/// every entry is still the sum over `m = 0..9` in order of the same products (the
+/// 36 sums run side by side and vectorize; `JᵀJ[k][i]`'s products are `JᵀJ[i][k]`'s,
+/// multiplication being commutative), so the only change is speed.
+///
+/// # Reference
+/// The paper, eq. 6 (the model being differentiated).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // the index loops are the equations' indices
+fn evaluate(s: &Matrix3<f64>, gains: &GainMatrix, pose: &Pose) -> Evaluation {
+    let g = gains.matrix().as_slice(); // column-major: g[3t + i] = G[(i, t)]
+    let p = pose.position_m;
+    let pm_matrix = pose.sensor_from_transmitter.matrix();
+    let pm = pm_matrix.as_slice();
+    let r2 = p.norm_squared();
+    let r = crate::math::sqrt(r2);
+    let inv_r5 = 1.0 / (r2 * r2 * r);
+    let b = (p * p.transpose() * 3.0 - Matrix3::identity() * r2) * inv_r5;
+    let c_matrix = mul(pm_matrix, &b);
+    let s_hat = gains.matrix().component_mul(&c_matrix);
+    let c = c_matrix.as_slice();
+    let w = pm_matrix * p;
+    let three_inv_r5 = 3.0 * inv_r5;
+    let a: [f64; 3] = core::array::from_fn(|k| 2.0 * p[k] * inv_r5);
+    let bk: [f64; 3] = core::array::from_fn(|k| 5.0 * p[k] / r2);
+    // rows[3t + i][k]: ∂Ŝ_it/∂p_k (k < 3), ∂Ŝ_it/∂ε_(k−3); [6] and [7] are zero
+    // padding, so that the sums below run four at a time.
+    let mut rows = [[0.0f64; 8]; 9];
+    for t in 0..3 {
+        for k in 0..3 {
+            // ∂Ŝ/∂ε_k, column t: G ∘ (C_t × q_k), q_k = P e_k (nalgebra's `cross`).
+            let (cx, cy, cz) = (c[3 * t], c[3 * t + 1], c[3 * t + 2]);
+            let (qx, qy, qz) = (pm[3 * k], pm[3 * k + 1], pm[3 * k + 2]);
+            let x = [cy * qz - cz * qy, cz * qx - cx * qz, cx * qy - cy * qx];
+            for i in 0..3 {
+                let mut v = three_inv_r5 * pm[3 * k + i] * p[t]
+                    - a[k] * pm[3 * t + i]
+                    - bk[k] * c[3 * t + i];
+                if t == k {
+                    v += three_inv_r5 * w[i];
+                }
+                rows[3 * t + i][k] = g[3 * t + i] * v;
+                rows[3 * t + i][3 + k] = g[3 * t + i] * x[i];
+            }
+        }
+    }
+    let residual = s - s_hat;
+    let rs = residual.as_slice();
+    // The upper triangle of JᵀJ and Jᵀr as ten sums of four: row i of JᵀJ is
+    // Σₘ Jₘᵢ·Jₘ[0..8] for i < 2 (eight entries, two sums) and Σₘ Jₘᵢ·Jₘ[2..6]
+    // for i ≥ 2 (its entries from the diagonal on), Jᵀr is Σₘ rₘ·Jₘ[0..8]. The
+    // first product of each sum is the sum itself (`−0 + x = x`, as `Sum` starts).
+    let quad =
+        |row: &[f64; 8], from: usize| -> [f64; 4] { core::array::from_fn(|l| row[from + l]) };
+    let product = |x: f64, y: [f64; 4]| -> [f64; 4] { core::array::from_fn(|l| x * y[l]) };
+    let add = |acc: &mut [f64; 4], x: f64, y: [f64; 4]| {
+        for l in 0..4 {
+            acc[l] += x * y[l];
+        }
+    };
+    let r0 = &rows[0];
+    let (lo, hi, mid) = (quad(r0, 0), quad(r0, 4), quad(r0, 2));
+    let mut sums = [
+        product(r0[0], lo),
+        product(r0[0], hi),
+        product(r0[1], lo),
+        product(r0[1], hi),
+        product(r0[2], mid),
+        product(r0[3], mid),
+        product(r0[4], mid),
+        product(r0[5], mid),
+        product(rs[0], lo),
+        product(rs[0], hi),
+    ];
+    for m in 1..9 {
+        let row = &rows[m];
+        let (lo, hi, mid) = (quad(row, 0), quad(row, 4), quad(row, 2));
+        add(&mut sums[0], row[0], lo);
+        add(&mut sums[1], row[0], hi);
+        add(&mut sums[2], row[1], lo);
+        add(&mut sums[3], row[1], hi);
+        add(&mut sums[4], row[2], mid);
+        add(&mut sums[5], row[3], mid);
+        add(&mut sums[6], row[4], mid);
+        add(&mut sums[7], row[5], mid);
+        add(&mut sums[8], rs[m], lo);
+        add(&mut sums[9], rs[m], hi);
+    }
+    // Entry (i, k), k ≥ i, of the upper triangle.
+    let upper = |i: usize, k: usize| match i {
+        0 | 1 => sums[2 * i + k / 4][k % 4],
+        _ => sums[2 + i][k - 2],
+    };
+    let jtj = Matrix6::from_fn(|i, k| if i <= k { upper(i, k) } else { upper(k, i) });
+    let jtr = Vector6::from_fn(|i, _| sums[8 + i / 4][i % 4]);
+    Evaluation {
+        cost: residual.norm_squared(),
+        jtj,
+        jtr,
+    }
+}
+
 /// Applies a step `(Δp, Δε)` to a pose.
-#[inline]
+#[inline(always)]
 pub(super) fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
     let dp = Vector3::new(step[0], step[1], step[2]);
     let de = Vector3::new(step[3], step[4], step[5]);
@@ -178,6 +291,19 @@ impl Refine {
         hemisphere: &Hemisphere,
         start: Pose,
     ) -> Refined {
+        crate::dispatch::refine_from(self, s, gains, hemisphere, start)
+    }
+
+    /// [`Self::refine_from`], inlined into each copy of `crate::dispatch` (the same
+    /// bits at every instruction-set level: no fused multiply-add).
+    #[inline(always)]
+    pub(crate) fn refine_from_inline(
+        &self,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+        start: Pose,
+    ) -> Refined {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
         let covariance = fit
@@ -204,6 +330,18 @@ impl Refine {
         hemisphere: &Hemisphere,
         start: Pose,
     ) -> (Pose, [f64; 3], [f64; 3]) {
+        crate::dispatch::refine_std_from(self, s, gains, hemisphere, start)
+    }
+
+    /// [`Self::refine_std_from`], inlined into each copy of `crate::dispatch`.
+    #[inline(always)]
+    pub(crate) fn refine_std_from_inline(
+        &self,
+        s: &Matrix3<f64>,
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+        start: Pose,
+    ) -> (Pose, [f64; 3], [f64; 3]) {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
         let variance = fit
@@ -220,9 +358,11 @@ impl Refine {
 
     /// The Levenberg–Marquardt fit of [`Self::solve`] from `start`, with the Cholesky
     /// factor of `JᵀJ` at the last evaluated pose for the covariance: the factor of the
-    /// last undamped step when `JᵀJ` has not changed since (the usual end: the step
-    /// below the noise floor is solved with `μ = 0` on the final `JᵀJ`), else a new one.
-    #[inline]
+    /// last step when it is undamped (the usual end: the step below the noise floor is
+    /// solved with `μ = 0` on the final `JᵀJ`), else a new one. Each evaluation of the
+    /// model is [`evaluate`]'s (no Jacobian copied), each damped matrix factored in
+    /// place ([`Cholesky6::new_scaled_diagonal`]).
+    #[inline(always)]
     fn fit(
         &self,
         s: &Matrix3<f64>,
@@ -231,30 +371,21 @@ impl Refine {
         start: Pose,
     ) -> Fit {
         let mut pose = start;
-        let (s_hat, j) = model_and_jacobian(gains, &pose);
-        let mut residual = s - s_hat;
-        let cost_start = residual.norm_squared();
+        let first = evaluate(s, gains, &pose);
+        let cost_start = first.cost;
         let mut cost = cost_start;
-        let (mut jtj, mut jtr) = normal_equations(&j, &residual);
-        // The factor of the current `jtj`, once an undamped step computed it.
-        let mut factor = None;
+        let (mut jtj, mut jtr) = (first.jtj, first.jtr);
         let mut mu = 0.0;
         let mut iterations = 0;
         let mut rejections = 0;
         while iterations < self.max_iterations && rejections < 8 {
-            let mut a = jtj;
-            for i in 0..6 {
-                a[(i, i)] *= 1.0 + mu;
-            }
-            let Some(chol) = Cholesky6::new(&a) else {
+            // `jtj` with its diagonal times `1 + μ`, factored in place.
+            let factor = Cholesky6::new_scaled_diagonal(&jtj, 1.0 + mu);
+            let Some(chol) = factor.as_ref() else {
                 mu = if mu == 0.0 { 1e-6 } else { mu * 10.0 };
                 rejections += 1;
                 continue;
             };
-            if mu == 0.0 {
-                // `a` is `jtj` exactly (`x·(1 + 0) = x`).
-                factor = Some(chol);
-            }
             let step = chol.solve(&jtr);
             // Predicted decrease of ‖r‖² for this step: 2gᵀΔ − ΔᵀJᵀJΔ ≈ |Δ|²_{JᵀJ}, while
             // the cost is ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard
@@ -265,18 +396,20 @@ impl Refine {
                     pose = apply(&pose, &step);
                     cost -= predicted;
                 }
-                break;
+                // With `μ = 0` the factor is `jtj`'s exactly (`x·(1 + 0) = x`).
+                let factor = if mu == 0.0 {
+                    factor
+                } else {
+                    Cholesky6::new(&jtj)
+                };
+                return self.fit_end(pose, hemisphere, iterations, cost_start, cost, factor);
             }
             let candidate = apply(&pose, &step);
-            let (cand_s_hat, cand_j) = model_and_jacobian(gains, &candidate);
-            let cand_residual = s - cand_s_hat;
-            let cand_cost = cand_residual.norm_squared();
-            if cand_cost <= cost {
+            let e = evaluate(s, gains, &candidate);
+            if e.cost <= cost {
                 pose = candidate;
-                residual = cand_residual;
-                cost = cand_cost;
-                (jtj, jtr) = normal_equations(&cand_j, &residual);
-                factor = None;
+                cost = e.cost;
+                (jtj, jtr) = (e.jtj, e.jtr);
                 mu *= 0.1;
                 iterations += 1;
             } else {
@@ -284,6 +417,27 @@ impl Refine {
                 rejections += 1;
             }
         }
+        self.fit_end(
+            pose,
+            hemisphere,
+            iterations,
+            cost_start,
+            cost,
+            Cholesky6::new(&jtj),
+        )
+    }
+
+    /// The end of [`Self::fit`]: the pose put in the hemisphere, with `JᵀJ`'s factor.
+    #[inline(always)]
+    fn fit_end(
+        &self,
+        mut pose: Pose,
+        hemisphere: &Hemisphere,
+        iterations: usize,
+        cost_start: f64,
+        cost: f64,
+        factor: Option<Cholesky6>,
+    ) -> Fit {
         if pose.position_m.dot(hemisphere.direction()) < 0.0 {
             pose.position_m = -pose.position_m;
         }
@@ -292,7 +446,7 @@ impl Refine {
             iterations,
             cost_start,
             cost,
-            factor: factor.or_else(|| Cholesky6::new(&jtj)),
+            factor,
         }
     }
 }
@@ -350,5 +504,39 @@ impl CramerRao {
     /// Bound on the RMS attitude error angle, `√tr Σ_εε` (rad).
     pub fn attitude_rms_rad(&self) -> f64 {
         crate::math::sqrt(self.covariance.fixed_view::<3, 3>(3, 3).trace())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{EulerAngles, SphericalPosition, signal_matrix};
+
+    proptest::proptest! {
+        /// The fit's fused evaluation is [`model_and_jacobian`] then
+        /// [`normal_equations`] bit for bit (cost, `JᵀJ`, `Jᵀr`), at random poses
+        /// from 1 cm to 10 m with random noise on the signals.
+        #[test]
+        fn evaluate_is_model_and_jacobian_bit_for_bit(
+            r in -2.0f64..1.0, alpha in -180.0f64..180.0, beta in -90.0f64..90.0,
+            yaw in -180.0f64..180.0, pitch in -90.0f64..90.0, roll in -180.0f64..180.0,
+            noise in proptest::array::uniform9(-1e-1f64..1e-1),
+        ) {
+            let gains = GainMatrix::paper_simulation();
+            let pose = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(10f64.powf(r), alpha, beta),
+                EulerAngles::from_degrees(yaw, pitch, roll),
+            );
+            let s = signal_matrix(&gains, &pose)
+                .map_with_location(|i, t, v| v * (1.0 + noise[3 * t + i]));
+            let e = evaluate(&s, &gains, &pose);
+            let (s_hat, j) = model_and_jacobian(&gains, &pose);
+            let residual = s - s_hat;
+            let (jtj, jtr) = normal_equations(&j, &residual);
+            proptest::prop_assert_eq!(e.cost.to_bits(), residual.norm_squared().to_bits());
+            for (a, b) in e.jtj.iter().zip(jtj.iter()).chain(e.jtr.iter().zip(jtr.iter())) {
+                proptest::prop_assert_eq!(a.to_bits(), b.to_bits());
+            }
+        }
     }
 }

@@ -67,10 +67,11 @@ pub(crate) struct Cholesky6 {
 #[allow(clippy::needless_range_loop)]
 fn column<const J: usize>(
     a: &nalgebra::Matrix6<f64>,
+    diagonal_scale: f64,
     l: &mut [[f64; 6]; 6],
     inv_diag: &mut [f64; 6],
 ) -> bool {
-    let mut d = a[(J, J)];
+    let mut d = a[(J, J)] * diagonal_scale;
     for k in 0..J {
         d -= l[J][k] * l[J][k];
     }
@@ -100,14 +101,26 @@ impl Cholesky6 {
     /// Golub & Van Loan, *Matrix Computations* (4th ed.), Algorithm 4.2.1.
     #[inline]
     pub(crate) fn new(a: &nalgebra::Matrix6<f64>) -> Option<Self> {
+        Self::new_scaled_diagonal(a, 1.0)
+    }
+
+    /// The factor of `a` with its diagonal multiplied by `diagonal_scale` (the
+    /// Levenberg–Marquardt damping `A_ii·(1 + μ)`), without a copy of `a`: the same
+    /// bits as [`Self::new`] of the scaled copy (`x·1 = x` for `μ = 0`).
+    #[inline(always)]
+    pub(crate) fn new_scaled_diagonal(
+        a: &nalgebra::Matrix6<f64>,
+        diagonal_scale: f64,
+    ) -> Option<Self> {
         let mut l = [[0.0f64; 6]; 6];
         let mut inv_diag = [0.0f64; 6];
-        let ok = column::<0>(a, &mut l, &mut inv_diag)
-            && column::<1>(a, &mut l, &mut inv_diag)
-            && column::<2>(a, &mut l, &mut inv_diag)
-            && column::<3>(a, &mut l, &mut inv_diag)
-            && column::<4>(a, &mut l, &mut inv_diag)
-            && column::<5>(a, &mut l, &mut inv_diag);
+        let c = diagonal_scale;
+        let ok = column::<0>(a, c, &mut l, &mut inv_diag)
+            && column::<1>(a, c, &mut l, &mut inv_diag)
+            && column::<2>(a, c, &mut l, &mut inv_diag)
+            && column::<3>(a, c, &mut l, &mut inv_diag)
+            && column::<4>(a, c, &mut l, &mut inv_diag)
+            && column::<5>(a, c, &mut l, &mut inv_diag);
         ok.then_some(Self { l, inv_diag })
     }
 
@@ -153,7 +166,7 @@ impl Cholesky6 {
     }
 
     /// `A⁻¹ = L⁻ᵀL⁻¹`.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn inverse(&self) -> nalgebra::Matrix6<f64> {
         let m = self.inverse_factor();
         let mut out = nalgebra::Matrix6::zeros();
@@ -172,7 +185,7 @@ impl Cholesky6 {
 
     /// The diagonal of [`Self::inverse`], bit for bit (the same sums in the same
     /// order), without the off-diagonal elements: what the standard deviations need.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn inverse_diagonal(&self) -> [f64; 6] {
         let m = self.inverse_factor();
         core::array::from_fn(|i| {

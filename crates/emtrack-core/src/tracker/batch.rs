@@ -4,7 +4,9 @@
 
 use nalgebra::Matrix3;
 
-use super::{Method, Solved, Tracker, Uncertainty};
+use super::columns::{ColumnsError, PoseColumns};
+use super::finish_lanes::FinishParams;
+use super::{HemisphereMode, Method, Solved, Tracker, Uncertainty};
 use crate::SolveError;
 use crate::solver::{LANES, Unsigned};
 
@@ -34,6 +36,76 @@ impl Tracker {
                 emit(c * LANES + lane, self.solve_from(s, start));
             }
         }
+    }
+
+    /// [`Tracker::solve_batch`] written straight into columns: record `i` of `inputs`
+    /// into record `i` of `out` ([`PoseColumns::set_solved`]'s values), an error record
+    /// as NaN with `error_mask` set and `on_error(i, error)`. The same records, bit for
+    /// bit. The closed form with a fixed hemisphere and the dipole model (no
+    /// characterized model) is vectorized end to end: the batched kernel, then the
+    /// finish of [`LANES`] records side by side (the forward model, residual,
+    /// distortion, checks and quaternion), writing the columns with no per-record
+    /// struct; any other configuration runs [`Tracker::solve_batch`] and writes each
+    /// record.
+    ///
+    /// Errors only if the columns do not hold `inputs.len()` records.
+    ///
+    /// # Reference
+    /// The paper, eq. 6 (the residual's forward model) and eq. 7–17 (the closed form).
+    pub fn solve_batch_columns(
+        &mut self,
+        inputs: &[Matrix3<f64>],
+        out: &mut PoseColumns<'_>,
+        mut on_error: impl FnMut(usize, SolveError),
+    ) -> Result<(), ColumnsError> {
+        let records = out.records()?;
+        if records != inputs.len() {
+            return Err(ColumnsError::Records {
+                records,
+                inputs: inputs.len(),
+            });
+        }
+        let hemisphere = match (self.method, &self.model, self.hemisphere) {
+            (Method::ClosedForm, None, HemisphereMode::Fixed(h)) => h,
+            _ => {
+                self.solve_batch(inputs, |i, r| match r {
+                    Ok(s) => out.set_solved(i, &s),
+                    Err(e) => {
+                        out.set_error(i);
+                        on_error(i, e);
+                    }
+                });
+                return Ok(());
+            }
+        };
+        let gains = self.gains;
+        let params = FinishParams::new(&gains, &hemisphere, self.noise, self.distortion_threshold);
+        for (c, chunk) in inputs.chunks(LANES).enumerate() {
+            let base = c * LANES;
+            let starts = self.refine.start.solve_lanes(chunk, &gains);
+            let mut scalar = crate::dispatch::finish_lanes(&params, chunk, &starts, out, base);
+            // The lanes the vector finish did not write: errors, and records the
+            // checks refuse, worded by the scalar finish.
+            while scalar != 0 {
+                let lane = scalar.trailing_zeros() as usize;
+                scalar &= scalar - 1;
+                let i = base + lane;
+                match starts[lane]
+                    .and_then(|u| self.finish(&chunk[lane], u.pose(&hemisphere), None))
+                {
+                    Ok(s) => out.set_solved(i, &s),
+                    Err(e) => {
+                        out.set_error(i);
+                        on_error(i, e);
+                    }
+                }
+            }
+        }
+        // The continuity state, as after `solve` of each record: the last valid pose.
+        if let Some(last) = out.error_mask.iter().rposition(|e| !e) {
+            self.previous = Some(out.pose(last));
+        }
+        Ok(())
     }
 
     /// The rest of [`Tracker::solve`] from a batched closed-form start.

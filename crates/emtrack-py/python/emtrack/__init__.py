@@ -22,6 +22,7 @@ message in ``error``, as the command line's ``"error"`` records.
 
 from __future__ import annotations
 
+import operator
 import os
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
@@ -371,8 +372,13 @@ def demodulate(
     detector: str = "least-squares",
     phase: Union[None, Calibration, Tuple[Sequence[float], Sequence[float]]] = None,
     gains: Gains = "paper",
+    multiplex: str = "tdm",
+    carriers_hz: Optional[Sequence[float]] = None,
+    window_samples: Optional[int] = None,
+    hop_samples: Optional[int] = None,
 ) -> Dict[str, Any]:
-    """Signal matrices from raw receiver samples: ``emtrack track --emit matrices``.
+    """Signal matrices from raw receiver samples: ``emtrack track --emit matrices``
+    (``[--multiplex fdm …]``).
 
     Args:
         samples: (n_samples, channels) receiver samples (signal units; read as f32 as
@@ -387,10 +393,21 @@ def demodulate(
         phase: a :class:`Calibration` from ``calibrate phase`` or
             ``(receiver_phase_deg, transmitter_phase_deg)``.
         gains: as :func:`solve` (the sign convention of the signed amplitudes).
+        multiplex: ``"tdm"`` (one coil per slot) or ``"fdm"``: every coil all the time
+            on its own carrier, demodulated per window (docs/reference.md §4.9).
+        carriers_hz: with ``"fdm"``, the three carriers of coils x, y, z [9000, 10000,
+            11000].
+        window_samples: with ``"fdm"``, the window [3 × slot_samples]: whole cycles of
+            every carrier (else a ValueError naming the nearest good window).
+        hop_samples: with ``"fdm"``, samples from one window's start to the next [the
+            window; shorter hops overlap windows, a matrix every hop].
+        The messages of bad multiplexing options are ``emtrack track``'s.
 
     Returns:
-        ``frame`` (F,), ``t_s`` (F,), ``s`` (F, 3, 3), ``s_quadrature`` (F, 3, 3),
-        ``clipped`` (F,), ``phase_deg`` (F,), ``lock`` (F values or None),
+        ``frame`` (F,), ``t_s`` (F,: the centre of each frame's or window's
+        measurement), ``s`` (F, 3, 3), ``s_quadrature`` (F, 3, 3), ``clipped`` (F,),
+        ``phase_deg`` (F,), ``carrier_phase_deg`` (F, 3: each carrier's phase removed
+        with ``"fdm"``, NaN with ``"tdm"``), ``lock`` (F values or None),
         ``error_mask`` (F,), ``error`` (F messages or None).
     """
     a = _float_array(samples, "samples")
@@ -412,6 +429,51 @@ def demodulate(
         detector,
         phase,
         _gains(gains),
+        multiplex,
+        _carriers(carriers_hz),
+        _sample_count(window_samples, "window_samples"),
+        _sample_count(hop_samples, "hop_samples"),
+    )
+
+
+def _carriers(carriers_hz: Optional[Sequence[float]]) -> Optional[List[float]]:
+    """The carriers as floats (their count is checked as ``--carriers-hz`` is)."""
+    if carriers_hz is None:
+        return None
+    return [float(f) for f in np.asarray(carriers_hz, dtype=float).ravel()]
+
+
+def _sample_count(value: Optional[int], name: str) -> Optional[int]:
+    """A count of samples (``None``: not given) as an int: a fraction (``600.7``), a
+    bool or a negative count is a ValueError naming ``name``, never truncated."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} {value!r}: expected a whole number of samples")
+    try:
+        n = operator.index(value)
+    except TypeError:
+        f = float(value)
+        if not f.is_integer():
+            raise ValueError(f"{name} {value!r}: expected a whole number of samples") from None
+        n = int(f)
+    if not 0 <= n < 2**64:
+        raise ValueError(f"{name} {n}: expected a whole number of samples, 0 to 2**64 - 1")
+    return n
+
+
+def _multiplex_options(
+    multiplex: str,
+    carriers_hz: Optional[Sequence[float]],
+    window_samples: Optional[int],
+    hop_samples: Optional[int],
+) -> Dict[str, Any]:
+    """The multiplexing keys of a streaming tracker's capture settings."""
+    return dict(
+        multiplex=multiplex,
+        carriers_hz=_carriers(carriers_hz),
+        window_samples=_sample_count(window_samples, "window_samples"),
+        hop_samples=_sample_count(hop_samples, "hop_samples"),
     )
 
 
@@ -487,7 +549,8 @@ class Tracker:
     The stream's state is kept between pushes: the ``auto`` hemisphere's continuity, a
     workspace's warm start, and (for samples) the partial frame and the frame count.
     Takes the options of :func:`solve`; pass ``sample_rate`` (and the framing options
-    of :func:`demodulate`, fixed framing) to push samples.
+    of :func:`demodulate`, fixed framing, or ``multiplex="fdm"`` with its carriers,
+    window and hop) to push samples.
     """
 
     def __init__(
@@ -513,6 +576,10 @@ class Tracker:
         reference_amplitude: float = 1.0,
         detector: str = "least-squares",
         phase: Union[None, Calibration, Tuple[Sequence[float], Sequence[float]]] = None,
+        multiplex: str = "tdm",
+        carriers_hz: Optional[Sequence[float]] = None,
+        window_samples: Optional[int] = None,
+        hop_samples: Optional[int] = None,
     ) -> None:
         if isinstance(noise_sigma, (int, float)) and not isinstance(noise_sigma, bool):
             noise_sigma = repr(float(noise_sigma))
@@ -531,6 +598,7 @@ class Tracker:
                 reference_amplitude=float(reference_amplitude),
                 detector=detector,
                 phase=phase,
+                **_multiplex_options(multiplex, carriers_hz, window_samples, hop_samples),
             )
         self._t = _emtrack._Tracker(
             _gains(gains),
@@ -551,8 +619,8 @@ class Tracker:
 
     def push_samples(self, samples: Any) -> Solution:
         """Tracks the next raw samples (n_samples, channels): one record per frame
-        completed by them (with ``frame`` and ``t_s``); the rest waits for the next
-        push."""
+        (frequency division: per window) completed by them (with ``frame`` and
+        ``t_s``); the rest waits for the next push."""
         a = _float_array(samples, "samples")
         if a.ndim != 2:
             raise ValueError(f"samples: expected an array of shape (n_samples, channels), got {a.shape}")

@@ -131,6 +131,10 @@ def demodulate(
     detector: str,
     phase: Any,
     gains: Any,
+    multiplex: str = "tdm",
+    carriers_hz: Optional[List[float]] = None,
+    window_samples: Optional[int] = None,
+    hop_samples: Optional[int] = None,
 ) -> Dict[str, Any]: ...
 def calibrate_three_point(
     s: npt.NDArray[np.float64], a_m: float, b_m: float, offset_z_sign: str, allow_zero_dx: bool, source: str

@@ -4,12 +4,12 @@
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, List, Optional, Union
+from typing import Any, Dict, List, Optional, Sequence, Union
 
 import numpy as np
 
 from . import _emtrack
-from . import Solution, _batch, _float_array, DEFAULT_DISTORTION_THRESHOLD
+from . import Solution, _batch, _float_array, _multiplex_options, DEFAULT_DISTORTION_THRESHOLD
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -74,7 +74,9 @@ class SensorTracker:
     channels with its own calibration, coils, hemisphere and workspace, classified
     (``status``), the tools' tips and the poses relative to the reference sensor.
 
-    Push raw samples (pass ``sample_rate`` and the framing, fixed framing) or each
+    Push raw samples (pass ``sample_rate`` and the framing, fixed framing, or
+    ``multiplex="fdm"`` with ``carriers_hz``, ``window_samples``, ``hop_samples`` as
+    :func:`emtrack.demodulate` takes them: a record per window) or each
     frame's per-sensor signal matrices; every push returns ``{name: SensorSolution}``
     in the configuration's order, one row per frame completed. Records equal those of
     ``emtrack track CAPTURE --tracker-config FILE`` with the same options (``gains``
@@ -110,6 +112,10 @@ class SensorTracker:
         reference_channel: Optional[int] = None,
         reference_amplitude: float = 1.0,
         detector: str = "least-squares",
+        multiplex: str = "tdm",
+        carriers_hz: Optional[Sequence[float]] = None,
+        window_samples: Optional[int] = None,
+        hop_samples: Optional[int] = None,
     ) -> None:
         if not isinstance(tracker_config, (str, os.PathLike)):
             raise TypeError(
@@ -136,6 +142,7 @@ class SensorTracker:
                 reference_amplitude=float(reference_amplitude),
                 detector=detector,
                 phase=None,
+                **_multiplex_options(multiplex, carriers_hz, window_samples, hop_samples),
             )
         self._t = _emtrack._SensorTracker(
             os.fspath(tracker_config),

@@ -12,8 +12,8 @@ use pyo3::types::{PyDict, PyList};
 use super::config::TrackingOptions;
 use super::files::CoilModel;
 use super::framing::{
-    CaptureOptions, SampleQueue, capture_bytes, capture_options, check_channels, options_of_dict,
-    pipeline, py_err,
+    CaptureOptions, SampleQueue, capture_bytes, capture_options, check_channels, fdm_of,
+    options_of_dict, pipeline, py_err, queued_pipeline,
 };
 use super::solve::{columns_dict, threads_of};
 use super::{array, set, usage};
@@ -30,9 +30,10 @@ pub(crate) fn demod_stage(o: &CaptureOptions, gains: emtrack_core::GainMatrix) -
     )
 }
 
-/// Demodulates raw receiver samples into signal matrices, frame by frame.
+/// Demodulates raw receiver samples into signal matrices, frame by frame (with
+/// `multiplex = "fdm"`, window by window: every coil on its own carrier).
 #[pyfunction]
-#[pyo3(signature = (samples, sample_rate, carrier_hz, slot_samples, settle_samples, frame_offset, full_scale, idle_slot, sync, receiver_channels, reference_channel, reference_amplitude, detector, phase, gains))]
+#[pyo3(signature = (samples, sample_rate, carrier_hz, slot_samples, settle_samples, frame_offset, full_scale, idle_slot, sync, receiver_channels, reference_channel, reference_amplitude, detector, phase, gains, multiplex="tdm", carriers_hz=None, window_samples=None, hop_samples=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn demodulate<'py>(
     py: Python<'py>,
@@ -51,7 +52,18 @@ pub fn demodulate<'py>(
     detector: &str,
     phase: Option<Bound<'py, PyAny>>,
     gains: &Bound<'py, PyAny>,
+    multiplex: &str,
+    carriers_hz: Option<Vec<f64>>,
+    window_samples: Option<usize>,
+    hop_samples: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    let fdm = fdm_of(
+        multiplex,
+        carriers_hz.as_deref(),
+        window_samples,
+        hop_samples,
+        slot_samples,
+    )?;
     let o = capture_options(
         sample_rate,
         carrier_hz,
@@ -66,6 +78,7 @@ pub fn demodulate<'py>(
         reference_amplitude,
         detector,
         phase.as_ref(),
+        fdm,
     )?;
     let gains = super::config::gains_of(gains)?;
     let (bytes, channels) = capture_bytes(&samples)?;
@@ -127,6 +140,18 @@ pub fn demodulate<'py>(
                 .map(|r| r.phase_deg.unwrap_or(f64::NAN))
                 .collect(),
             &[n],
+        )?,
+    )?;
+    set(
+        &d,
+        "carrier_phase_deg",
+        array(
+            py,
+            records
+                .iter()
+                .flat_map(|r| r.carrier_phase_deg.unwrap_or([f64::NAN; 3]))
+                .collect(),
+            &[n, 3],
         )?,
     )?;
     set(&d, "lock", PyList::new(py, records.iter().map(|r| r.lock))?)?;
@@ -254,14 +279,13 @@ impl StreamTracker {
         let mut frames = Vec::new();
         let mut columns = SolveColumns::new(0, with_std);
         check_channels(o, &self.stage, &samples)?;
-        if let Some((bytes, ch, first)) = queue.push(o, &samples)? {
-            let whole = bytes.len() / (4 * ch * o.frame_samples());
+        if let Some((bytes, ch, first, whole)) = queue.push(o, &samples)? {
             columns = SolveColumns::new(whole, with_std);
-            let config = o.without_offset();
             let stage = self.stage.clone();
             let mut view = columns.view();
+            let o = &*o;
             let result = py.detach(|| {
-                let mut poses = pipeline("samples", bytes, ch, &config, stage, true)?;
+                let mut poses = queued_pipeline(bytes, ch, o, first, stage)?;
                 let mut i = 0;
                 while let Some(frame) = poses.next_frame()? {
                     let k = first + frame.frame;

@@ -4,7 +4,7 @@
 //! trackers.
 
 use emtrack_dsp::{Detector, PhaseCorrection};
-use emtrack_stream::source::capture::{Capture, CaptureConfig, FramingConfig};
+use emtrack_stream::source::capture::{Capture, CaptureConfig, FdmConfig, FramingConfig};
 use emtrack_stream::{CapturePoses, StreamError, TrackingStage};
 use numpy::PyReadonlyArrayDyn;
 use numpy::PyUntypedArrayMethods;
@@ -38,6 +38,7 @@ pub(crate) fn capture_options(
     reference_amplitude: f64,
     detector: &str,
     phase: Option<&Bound<'_, PyAny>>,
+    fdm: Option<FdmConfig>,
 ) -> PyResult<CaptureOptions> {
     if !(sample_rate.is_finite() && sample_rate > 0.0) {
         return Err(usage(format!(
@@ -99,15 +100,45 @@ pub(crate) fn capture_options(
         reference_channel,
         reference_amplitude,
         raw_f32: false,
+        fdm,
         ..CaptureConfig::default()
     };
     config.check().map_err(usage)?;
+    if let Some(f) = &fdm {
+        // The carriers and window against the sample rate, before any sample is read
+        // (the message `track` gives, after the capture's name).
+        f.framing(sample_rate, frame_offset).map_err(py_err)?;
+    }
     Ok(CaptureOptions {
         config,
         receiver_channels,
         phase,
         sample_rate_hz: sample_rate,
     })
+}
+
+/// The frequency-division settings of `multiplex` (`"tdm"` or `"fdm"`),
+/// `carriers_hz`, `window_samples` and `hop_samples` (`None`: not given; defaults and
+/// messages as `track`'s `--multiplex fdm`, `--carriers-hz`, `--window-samples` and
+/// `--hop-samples`, docs/reference.md §4.9); `None` for time division.
+pub(crate) fn fdm_of(
+    multiplex: &str,
+    carriers_hz: Option<&[f64]>,
+    window_samples: Option<usize>,
+    hop_samples: Option<usize>,
+    slot_samples: usize,
+) -> PyResult<Option<FdmConfig>> {
+    let fdm = match multiplex {
+        "tdm" => false,
+        "fdm" => true,
+        _ => {
+            return Err(usage(format!(
+                "multiplex {multiplex:?}: expected \"tdm\" or \"fdm\""
+            )));
+        }
+    };
+    FdmConfig::from_options(fdm, carriers_hz, window_samples, hop_samples, slot_samples)
+        .map_err(py_err)
 }
 
 /// Samples (n, channels) as the little-endian f32 bytes of a raw capture, and the
@@ -143,6 +174,23 @@ pub(crate) fn pipeline(
     CapturePoses::new(capture, &o.config, stage, solve, false)
 }
 
+/// [`pipeline`] over the whole blocks a [`SampleQueue`] cut, block `first` of the
+/// stream being the first (frequency division's carrier phases count from the
+/// stream's start).
+pub(crate) fn queued_pipeline(
+    bytes: Vec<u8>,
+    channels: usize,
+    o: &CaptureOptions,
+    first: u64,
+    stage: TrackingStage,
+) -> Result<CapturePoses, StreamError> {
+    let origin = o.block_start(first);
+    Ok(
+        pipeline("samples", bytes, channels, &o.without_offset(), stage, true)?
+            .starting_at_sample(origin),
+    )
+}
+
 /// A stream error as a Python exception: usage errors are ValueError.
 pub(crate) fn py_err(e: StreamError) -> PyErr {
     match e {
@@ -172,8 +220,34 @@ pub(crate) fn options_of_dict(c: &Bound<'_, PyDict>) -> PyResult<CaptureOptions>
         get("reference_amplitude")?.extract()?,
         &get("detector")?.extract::<String>()?,
         c.get_item("phase")?.filter(|p| !p.is_none()).as_ref(),
+        fdm_of_dict(c)?,
     )
 }
+
+/// The frequency-division settings of a streaming tracker's `capture` dict (keys
+/// `multiplex`, `carriers_hz`, `window_samples`, `hop_samples`; time division without
+/// them).
+fn fdm_of_dict(c: &Bound<'_, PyDict>) -> PyResult<Option<FdmConfig>> {
+    let opt = |k: &str| -> PyResult<Option<Bound<'_, PyAny>>> {
+        Ok(c.get_item(k)?.filter(|v| !v.is_none()))
+    };
+    let multiplex: String = match opt("multiplex")? {
+        Some(m) => m.extract()?,
+        None => "tdm".into(),
+    };
+    let carriers: Option<Vec<f64>> = opt("carriers_hz")?.map(|v| v.extract()).transpose()?;
+    let window: Option<usize> = opt("window_samples")?.map(|v| v.extract()).transpose()?;
+    let hop: Option<usize> = opt("hop_samples")?.map(|v| v.extract()).transpose()?;
+    let slot: usize = c
+        .get_item("slot_samples")?
+        .ok_or_else(|| usage("capture: missing \"slot_samples\""))?
+        .extract()?;
+    fdm_of(&multiplex, carriers.as_deref(), window, hop, slot)
+}
+
+/// Whole blocks cut by [`SampleQueue::push`]: the raw f32 bytes, the channel count,
+/// the first block's number in the stream and the number of blocks.
+pub(crate) type Pushed = (Vec<u8>, usize, u64, usize);
 
 /// Pushed samples cut into whole frames: the frame offset skipped once, the partial
 /// frame kept for the next push, frames numbered across pushes.
@@ -205,15 +279,16 @@ impl SampleQueue {
         *self = Self::new(o);
     }
 
-    /// Appends `samples` (n, channels): the whole frames now complete as the raw f32
-    /// bytes of a capture, with its channel count and the first frame's number
-    /// (`None` when no frame is complete). A channel count other than the stream's is
+    /// Appends `samples` (n, channels): the whole frames (frequency division: windows)
+    /// now complete as the raw f32 bytes of a capture, with its channel count, the
+    /// first frame's number and the number of frames (`None` when no frame is
+    /// complete). A channel count other than the stream's is
     /// a ValueError.
     pub fn push(
         &mut self,
         o: &CaptureOptions,
         samples: &PyReadonlyArrayDyn<'_, f64>,
-    ) -> PyResult<Option<(Vec<u8>, usize, u64)>> {
+    ) -> PyResult<Option<Pushed>> {
         let shape = samples.shape();
         if shape.len() != 2 || shape[1] == 0 {
             return Err(usage(format!(
@@ -234,20 +309,30 @@ impl SampleQueue {
         let skip = (self.skip as usize).min(data.len() / ch);
         self.skip -= skip as u64;
         self.pending.extend_from_slice(&data[skip * ch..]);
-        let frame_samples = o.frame_samples();
-        let whole = self.pending.len() / (ch * frame_samples);
-        if whole == 0 {
+        // Blocks (frames, FDM windows) of `len` samples every `hop` samples: those
+        // wholly received go out, the samples of the next ones stay.
+        let (len, hop) = (o.block_samples(), o.hop_samples());
+        let have = self.pending.len() / ch;
+        if have < len {
             return Ok(None);
         }
-        let take = whole * frame_samples * ch;
-        let bytes: Vec<u8> = self
-            .pending
-            .drain(..take)
-            .flat_map(|v| (v as f32).to_le_bytes())
+        let whole = (have - len) / hop + 1;
+        let used = (whole - 1) * hop + len;
+        let bytes: Vec<u8> = self.pending[..used * ch]
+            .iter()
+            .flat_map(|v| (*v as f32).to_le_bytes())
             .collect();
+        let next = whole * hop;
+        if next <= have {
+            self.pending.drain(..next * ch);
+        } else {
+            // Hops longer than a window: the gap before the next window is skipped.
+            self.pending.clear();
+            self.skip += (next - have) as u64;
+        }
         let first = self.frames;
         self.frames += whole as u64;
-        Ok(Some((bytes, ch, first)))
+        Ok(Some((bytes, ch, first, whole)))
     }
 }
 
@@ -267,10 +352,25 @@ pub(crate) fn check_channels(
 }
 
 impl CaptureOptions {
-    /// Samples per frame (three or four slots).
-    pub fn frame_samples(&self) -> usize {
-        let slots = if self.config.idle_slot { 4 } else { 3 };
-        slots * self.config.framing.slot_samples
+    /// Samples of one block: a frame (three or four slots), or a frequency-division
+    /// window.
+    pub fn block_samples(&self) -> usize {
+        match &self.config.fdm {
+            Some(f) => f.window_samples,
+            None => {
+                let slots = if self.config.idle_slot { 4 } else { 3 };
+                slots * self.config.framing.slot_samples
+            }
+        }
+    }
+
+    /// Samples from one block's start to the next's (a frame; the hop with frequency
+    /// division).
+    pub fn hop_samples(&self) -> usize {
+        match &self.config.fdm {
+            Some(f) => f.hop_samples,
+            None => self.block_samples(),
+        }
     }
 
     /// The same options for frames cut by a [`SampleQueue`] (no offset left to skip).
@@ -280,14 +380,26 @@ impl CaptureOptions {
         o
     }
 
+    /// Stream sample index of block `k`'s first sample.
+    pub fn block_start(&self, k: u64) -> u64 {
+        self.config.framing.frame_offset_samples + k * self.hop_samples() as u64
+    }
+
     /// Time of frame `k` of the stream, seconds, as `track` stamps it: the centre of
     /// its measurement window (from the first used sample of slot x, after the settle
-    /// samples, to the last sample of slot z; docs/reference.md §4.7), computed as the
-    /// capture source does so that the values are the same bits.
+    /// samples, to the last sample of slot z; a frequency-division window's centre,
+    /// `(W − 1)/2` after its start; docs/reference.md §4.7), computed as the capture
+    /// source does so that the values are the same bits.
     pub fn frame_time_s(&self, k: u64) -> f64 {
         let framing = &self.config.framing;
-        let at = framing.frame_offset_samples + k * self.frame_samples() as u64;
-        let (n, m) = (framing.slot_samples as f64, framing.settle_samples as f64);
-        (at as f64 + (m + 3.0 * n - 1.0) / 2.0) / self.sample_rate_hz
+        let at = self.block_start(k);
+        let centre = match &self.config.fdm {
+            Some(f) => (f.window_samples as f64 - 1.0) / 2.0,
+            None => {
+                let (n, m) = (framing.slot_samples as f64, framing.settle_samples as f64);
+                (m + 3.0 * n - 1.0) / 2.0
+            }
+        };
+        (at as f64 + centre) / self.sample_rate_hz
     }
 }

@@ -66,6 +66,7 @@ pub fn calibrate_phase<'py>(
         reference_amplitude,
         detector,
         None,
+        None,
     )?;
     let mut cal = base_file(gains)?;
     let (bytes, channels) = capture_bytes(&samples)?;

@@ -19,7 +19,7 @@ use pyo3::types::{PyDict, PyList};
 use super::capture::solved_of;
 use super::config::{hemisphere_of, method_of};
 use super::framing::{
-    CaptureOptions, SampleQueue, check_channels, options_of_dict, pipeline, py_err,
+    CaptureOptions, SampleQueue, check_channels, options_of_dict, py_err, queued_pipeline,
 };
 use super::solve::columns_dict;
 use super::{array, failure, set, usage};
@@ -337,19 +337,16 @@ impl SensorTracker {
         let k = self.stage.len();
         check_channels(o, &self.stage, &samples)?;
         let pushed = queue.push(o, &samples)?;
-        let whole = pushed.as_ref().map_or(0, |(bytes, ch, _)| {
-            bytes.len() / (4 * ch * o.frame_samples())
-        });
+        let whole = pushed.as_ref().map_or(0, |p| p.3);
         let mut out: Vec<SensorColumns> = (0..k)
             .map(|_| SensorColumns::new(whole, self.with_std))
             .collect();
         let (mut frames, mut times) = (Vec::with_capacity(whole), Vec::with_capacity(whole));
-        if let Some((bytes, ch, first)) = pushed {
-            let config = o.without_offset();
+        if let Some((bytes, ch, first, _)) = pushed {
             let stage = self.stage.clone();
             let o = &*o;
             let result = py.detach(|| {
-                let mut poses = pipeline("samples", bytes, ch, &config, stage, true)?;
+                let mut poses = queued_pipeline(bytes, ch, o, first, stage)?;
                 let mut i = 0;
                 while let Some(frame) = poses.next_frame()? {
                     let n = first + frame.frame;

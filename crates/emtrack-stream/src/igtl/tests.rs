@@ -231,7 +231,9 @@ fn a_silent_client_is_dropped_and_never_blocks_the_source_or_the_others() {
         longest_publish < Duration::from_millis(100),
         "{longest_publish:?}"
     );
-    let stats = server.shutdown();
+    // The flush waits only until the writer has sent its queue; a long bound keeps a
+    // starved reader (test binaries and builds in parallel) from being cut off.
+    let stats = server.shutdown_with(Duration::from_secs(30));
     assert_eq!(stats.published, n);
     let received = reader.join().unwrap();
     assert_eq!(received, n, "the reading client lost poses");

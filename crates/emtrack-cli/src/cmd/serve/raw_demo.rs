@@ -3,7 +3,9 @@
 //! noise, hum, an unknown carrier phase) and run through the same chain as a capture —
 //! framing, demodulator, tracking stage — so the view's levels, clipping and signal
 //! matrices are real. The figure-eight (one sensor, channels 0–2) or the tools demo (the
-//! stylus on channels 0–2, the reference on 3–5, as tools).
+//! stylus on channels 0–2, the reference on 3–5, as tools). Time division renders the
+//! demo receiver's frames; `--multiplex fdm` every coil at once on its carrier through
+//! the FDM plant ([`LiveCapture::fdm`]), a pose per window (every `--hop-samples`).
 
 use emtrack_core::pivot_motion::PivotMotion;
 use emtrack_core::{GainMatrix, StatusRules, signal_matrix};
@@ -27,6 +29,14 @@ pub(super) fn name(kind: DemoKind) -> &'static str {
     }
 }
 
+/// What the live receiver renders.
+enum Drive {
+    /// Time-division frames.
+    Tdm(emtrack_dsp::Framing),
+    /// Frequency-division windows.
+    Fdm(emtrack_dsp::FdmFraming),
+}
+
 /// Starts the raw demo on its own thread, as a capture.
 pub(super) fn spawn(
     args: &Args,
@@ -40,18 +50,22 @@ pub(super) fn spawn(
     let open = move || -> anyhow::Result<CapturePoses> {
         let config = options.config()?;
         config.check()?;
-        if config.fdm.is_some() {
-            // The live demo renders time-division frames (the demo receiver's).
-            anyhow::bail!(
-                "--multiplex fdm: the live demo is time-division; use --capture with an FDM capture"
-            );
-        }
         let fs_hz = config
             .framing
             .requested_sample_rate()
             .unwrap_or(DEFAULT_SAMPLE_RATE_HZ);
-        let framing = config.framing.framing(fs_hz)?;
-        let frame_s = framing.frame_samples() as f64 / fs_hz;
+        // The drive: time-division frames, or frequency-division windows (the poses of
+        // the demo's trajectory then change once per window).
+        let (drive, frame_s) = match &config.fdm {
+            Some(f) => {
+                let fdm = f.framing(fs_hz, config.framing.frame_offset_samples)?;
+                (Drive::Fdm(fdm), fdm.window_samples as f64 / fs_hz)
+            }
+            None => {
+                let framing = config.framing.framing(fs_hz)?;
+                (Drive::Tdm(framing), framing.frame_samples() as f64 / fs_hz)
+            }
+        };
         let hardware = GainMatrix::paper_simulation();
         let receiver = DemoReceiver {
             full_scale: config.framing.full_scale,
@@ -104,7 +118,10 @@ pub(super) fn spawn(
                     (6, stage, signals)
                 }
             };
-        let live = LiveCapture::new(&receiver, framing, channels, signals)?;
+        let live = match drive {
+            Drive::Tdm(framing) => LiveCapture::new(&receiver, framing, channels, signals)?,
+            Drive::Fdm(fdm) => LiveCapture::fdm(&receiver, fdm, channels, signals)?,
+        };
         let capture = Capture::from_raw_reader(name(kind), Box::new(live), channels, fs_hz);
         Ok(CapturePoses::new(capture, &config, stage, true, false)?)
     };

@@ -131,7 +131,8 @@ pub(super) fn stream_demo(
     Ok(())
 }
 
-/// The tools demo (`emtrack_stream::source::tools_demo`), one frame per period.
+/// The tools demo (`emtrack_stream::source::tools_demo`), one frame per period, each
+/// sensor through its own `--filter`.
 pub(super) fn stream_tools(
     args: &Args,
     tracker: Tracker,
@@ -143,7 +144,8 @@ pub(super) fn stream_tools(
         GainMatrix::paper_simulation(),
         tracker,
         1.0 / rate_hz,
-    );
+    )
+    .with_filter(args.tracking.filter.config()?);
     let mut rng = StdRng::seed_from_u64(args.seed);
     let noise = args.noise;
     Ok(demo.stream(stream, |s| (noise.apply(s, &mut rng), noise.sigma_for(s)))?)

@@ -197,6 +197,69 @@ impl FdmConfig {
     }
 }
 
+/// The three carriers of `--carriers-hz` (`None`: [`emtrack_dsp::DEFAULT_CARRIERS_HZ`]);
+/// another count is a usage error.
+pub fn carriers_of(carriers_hz: Option<&[f64]>) -> Result<[f64; 3], StreamError> {
+    match carriers_hz {
+        None => Ok(emtrack_dsp::DEFAULT_CARRIERS_HZ),
+        Some([a, b, c]) => Ok([*a, *b, *c]),
+        Some(v) => Err(StreamError::Usage(format!(
+            "--carriers-hz: {} values given, three needed (coil x, y, z)",
+            v.len()
+        ))),
+    }
+}
+
+impl FdmConfig {
+    /// The settings of `--multiplex` (`fdm`: frequency division), `--carriers-hz`,
+    /// `--window-samples` [3 × `slot_samples`, a TDM frame] and `--hop-samples` [the
+    /// window] as given (`None`: not given), with the messages of `track`: the FDM
+    /// options without `fdm` and a hop of 0 are usage errors naming them (`None` for
+    /// time division). The carriers and window are checked against the sample rate by
+    /// [`FdmConfig::framing`].
+    pub fn from_options(
+        fdm: bool,
+        carriers_hz: Option<&[f64]>,
+        window_samples: Option<usize>,
+        hop_samples: Option<usize>,
+        slot_samples: usize,
+    ) -> Result<Option<Self>, StreamError> {
+        if !fdm {
+            if carriers_hz.is_some() || window_samples.is_some() {
+                return Err(StreamError::Usage(
+                    "--carriers-hz and --window-samples apply with --multiplex fdm".into(),
+                ));
+            }
+            if hop_samples.is_some() {
+                return Err(StreamError::Usage(
+                    "--hop-samples applies with --multiplex fdm (time division: --pose-rate slot for three poses per frame)".into(),
+                ));
+            }
+            return Ok(None);
+        }
+        let carriers_hz = carriers_of(carriers_hz)?;
+        let window_samples = window_samples.unwrap_or(slot_samples.saturating_mul(3));
+        if window_samples == 0 {
+            // Before the hop, which defaults to the window (the message names the cause).
+            return Err(StreamError::Usage(
+                "--window-samples 0: a window is at least one sample (default 3 × --slot-samples)"
+                    .into(),
+            ));
+        }
+        let hop_samples = hop_samples.unwrap_or(window_samples);
+        if hop_samples == 0 {
+            return Err(StreamError::Usage(
+                "--hop-samples 0: a hop is at least one sample".into(),
+            ));
+        }
+        Ok(Some(Self {
+            carriers_hz,
+            window_samples,
+            hop_samples,
+        }))
+    }
+}
+
 /// How often a time-division capture gives a pose.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PoseRate {
@@ -271,5 +334,28 @@ impl CaptureConfig {
             ));
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: `--window-samples 0` (or `--slot-samples 0`, the window's default)
+    /// was refused as "--hop-samples 0" (the hop defaults to the window); the message
+    /// now names the window, and a hop of 0 given as such still names the hop.
+    #[test]
+    fn a_zero_window_is_refused_naming_the_window() {
+        let message = |w, hop, slot| match FdmConfig::from_options(true, None, w, hop, slot) {
+            Err(StreamError::Usage(m)) => m,
+            other => panic!("{other:?}"),
+        };
+        assert!(message(Some(0), None, 200).starts_with("--window-samples 0:"));
+        assert!(message(None, None, 0).starts_with("--window-samples 0:"));
+        assert!(message(Some(600), Some(0), 200).starts_with("--hop-samples 0:"));
+        let ok = FdmConfig::from_options(true, None, None, None, 200)
+            .unwrap()
+            .unwrap();
+        assert_eq!((ok.window_samples, ok.hop_samples), (600, 600));
     }
 }

@@ -74,6 +74,36 @@ impl CapturePoses {
         );
     }
 
+    /// The stderr note for a capture that ends `got` samples into the block that starts
+    /// at `at` (`got < len`): the frame offset not reached, or a trailing partial block.
+    /// `None` when nothing is lost: the capture ends in the gap between two windows
+    /// (hops longer than the window: those samples belong to no window), or it is cut
+    /// from a longer stream (the Python trackers' pushes: its tail starts the next cut).
+    pub(super) fn end_note(&self, got: usize, at: u64) -> Option<String> {
+        if self.cut {
+            return None;
+        }
+        let name = self.capture.name();
+        if self.window.start < at {
+            // Short of the block's start: the frame offset before the first block;
+            // after one, the gap of a hop longer than the window (no sample lost).
+            return (self.frame == 0).then(|| {
+                format!(
+                    "emtrack: {name}: the capture ends at sample {} within the frame offset of {}: no frame",
+                    self.window.start, self.framing.frame_offset_samples
+                )
+            });
+        }
+        (got > 0).then(|| {
+            format!(
+                "emtrack: {name}: trailing partial {} {} ({got} of {} samples from sample offset {at}) is not a pose",
+                self.block_name(),
+                self.frame,
+                self.block_samples(),
+            )
+        })
+    }
+
     /// Reads the next frame into the window: its number, start time and lock state;
     /// `None` at the end of the capture.
     pub(super) fn read_frame(&mut self) -> Result<Option<(u64, f64, LockState)>, StreamError> {
@@ -108,22 +138,8 @@ impl CapturePoses {
             if self.check.finish() {
                 self.warn_framing();
             }
-            if self.window.start < at {
-                log_line!(
-                    "emtrack: {}: the capture ends at sample {} within the frame offset of {}: no frame",
-                    self.capture.name(),
-                    self.window.start,
-                    self.framing.frame_offset_samples
-                );
-            } else if got > 0 {
-                log_line!(
-                    "emtrack: {}: trailing partial {} {frame} ({} of {} samples from sample offset {}) is not a pose",
-                    self.capture.name(),
-                    self.block_name(),
-                    got / channels,
-                    len,
-                    at,
-                );
+            if let Some(note) = self.end_note(got / channels, at) {
+                log_line!("{note}");
             }
             return Ok(None);
         }
@@ -256,5 +272,61 @@ impl CapturePoses {
             self.capture.name(),
             e.quiet_samples
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use emtrack_core::{GainMatrix, HemisphereMode, Tracker};
+
+    use crate::source::capture::{Capture, CaptureConfig, CapturePoses, FdmConfig};
+    use crate::stage::{SensorSpec, TrackingStage};
+
+    /// A frequency-division pipeline over `samples` zero samples (3 channels, 100 kHz,
+    /// 600-sample windows every `hop`), read to its end; the end's stderr note.
+    fn end_note_of(samples: usize, hop: usize, frame_offset: u64, cut: bool) -> Option<String> {
+        let capture = Capture::from_raw_bytes("samples", vec![0u8; samples * 12], 3, 1e5);
+        let mut config = CaptureConfig {
+            fdm: Some(FdmConfig {
+                carriers_hz: emtrack_dsp::DEFAULT_CARRIERS_HZ,
+                window_samples: 600,
+                hop_samples: hop,
+            }),
+            ..CaptureConfig::default()
+        };
+        config.framing.frame_offset_samples = frame_offset;
+        let tracker = Tracker::new(GainMatrix::paper_simulation(), HemisphereMode::default());
+        let stage = TrackingStage::new(vec![SensorSpec::new(tracker)]).unwrap();
+        let mut poses = CapturePoses::new(capture, &config, stage, false, false).unwrap();
+        if cut {
+            poses = poses.starting_at_sample(12_345);
+        }
+        while poses.read_frame().unwrap().is_some() {}
+        let at = poses.next_start;
+        let got = (samples as u64).saturating_sub(at).min(600) as usize;
+        poses.end_note(got, at)
+    }
+
+    /// Regression: a capture cut from a stream (the Python trackers' pushes of
+    /// overlapping or gapped FDM windows) printed "trailing partial window …" or "ends
+    /// … within the frame offset of 0" on every push; a capture whose last hop (longer
+    /// than the window) jumps past its end said it ended "within the frame offset". A
+    /// real trailing partial window and a short first offset are still reported.
+    #[test]
+    fn cut_captures_and_hop_gaps_get_no_end_note() {
+        // Overlapping windows cut by a push: 3 windows of 600 every 150 = 900 samples.
+        assert_eq!(end_note_of(900, 150, 0, true), None);
+        // Hops longer than the window, the capture ending in the gap after window 1.
+        assert_eq!(end_note_of(1900, 1300, 0, false), None);
+        assert_eq!(end_note_of(1900, 1300, 0, true), None);
+        // The same capture not cut: its trailing partial window is a lost pose.
+        let note = end_note_of(900, 150, 0, false).expect("a trailing partial window");
+        assert!(
+            note.contains("trailing partial window 3 (450 of 600"),
+            "{note}"
+        );
+        // A capture shorter than its frame offset.
+        let note = end_note_of(100, 600, 400, false).expect("within the frame offset");
+        assert!(note.contains("within the frame offset of 400"), "{note}");
     }
 }

@@ -14,7 +14,9 @@ mod poses;
 mod reader;
 mod window;
 
-pub use config::{CaptureConfig, FdmConfig, FramingConfig, MAX_FRAME_BUFFER_BYTES, PoseRate};
+pub use config::{
+    CaptureConfig, FdmConfig, FramingConfig, MAX_FRAME_BUFFER_BYTES, PoseRate, carriers_of,
+};
 pub use frame::{ChannelLevel, Frame, MatrixRecord, SensorFrame, channel_levels};
 pub use lock::IDLE_RATIO_MAX;
 pub use poses::CapturePoses;

@@ -6,7 +6,7 @@
 //! division, normalized by the reference channel's current per carrier) and solved by
 //! the same stage.
 
-use emtrack_dsp::{FdmDemodulator, IqFrame, SlotPoses, corrected, fdm_corrected};
+use emtrack_dsp::{FdmDemodulator, FdmSliding, IqFrame, SlotPoses, corrected, fdm_corrected};
 
 use super::frame::Frame;
 use super::poses::CapturePoses;
@@ -22,8 +22,14 @@ pub(super) enum Mode {
         combiners: Vec<SlotPoses>,
         scratch: Vec<f32>,
     },
-    /// Frequency division: windows of `W` samples every `hop` samples.
-    Fdm { demod: FdmDemodulator, hop: usize },
+    /// Frequency division: windows of `W` samples every `hop` samples; per sensor the
+    /// sliding form where the hop divides the window (each new hop's sub-block
+    /// moments once, [`FdmSliding`]).
+    Fdm {
+        demod: FdmDemodulator,
+        hop: usize,
+        sliding: Vec<Option<FdmSliding>>,
+    },
 }
 
 /// Sensor `map`'s channels of an interleaved block, as three interleaved channels.
@@ -33,6 +39,34 @@ fn gather(block: &[f32], channels: usize, map: [usize; 3], out: &mut [f32]) {
         o[1] = x[map[1]];
         o[2] = x[map[2]];
     }
+}
+
+/// The window of `block` (starting at capture sample `start`) from `sliding`: only the
+/// last hop's sub-block if the previous window was `hop` samples earlier, else every
+/// sub-block of the window (a new run).
+fn sliding_window(
+    sliding: &mut FdmSliding,
+    block: &[f32],
+    channels: usize,
+    hop: usize,
+    start: u64,
+) -> Result<IqFrame, emtrack_dsp::FrameError> {
+    let w = block.len() / channels;
+    let last = start + (w - hop) as u64;
+    let first = if sliding.next_start() == Some(last) {
+        w - hop
+    } else {
+        sliding.reset();
+        0
+    };
+    let mut out = None;
+    for b in (first..w).step_by(hop) {
+        out = sliding.push_hop(&block[b * channels..(b + hop) * channels], start + b as u64)?;
+    }
+    out.ok_or(emtrack_dsp::FrameError::Length {
+        expected: w * channels,
+        got: block.len(),
+    })
 }
 
 impl CapturePoses {
@@ -117,15 +151,29 @@ impl CapturePoses {
                         continue;
                     }
                 }
-                Mode::Fdm { demod, .. } => {
-                    for spec in self.stage.specs() {
-                        match demod.iq_mapped(
-                            block,
-                            channels,
-                            spec.receiver_channels,
-                            self.reference,
-                            self.block_start,
-                        ) {
+                Mode::Fdm {
+                    demod,
+                    hop,
+                    sliding,
+                } => {
+                    for (spec, sliding) in self.stage.specs().zip(sliding.iter_mut()) {
+                        let iq = match sliding {
+                            Some(s) => sliding_window(
+                                s,
+                                block,
+                                channels,
+                                *hop,
+                                self.origin_samples + self.block_start,
+                            ),
+                            None => demod.iq_mapped(
+                                block,
+                                channels,
+                                spec.receiver_channels,
+                                self.reference,
+                                self.origin_samples + self.block_start,
+                            ),
+                        };
+                        match iq {
                             Ok(iq) => iqs.push(iq),
                             Err(e) => {
                                 let message = e.to_string();

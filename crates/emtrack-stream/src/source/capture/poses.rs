@@ -3,7 +3,7 @@
 //! reference correction, and the tracking stage.
 
 use emtrack_dsp::{
-    Demodulator, FdmDemodulator, Framing, IqFrame, SlotPoses, corrected, idle_ratio,
+    Demodulator, FdmDemodulator, FdmSliding, Framing, IqFrame, SlotPoses, corrected, idle_ratio,
 };
 
 use super::check::{
@@ -51,6 +51,13 @@ pub struct CapturePoses {
     pub(super) mode: Mode,
     /// Stream sample index of the block just read.
     pub(super) block_start: u64,
+    /// Stream sample index of the capture's first sample (0 unless the capture is
+    /// cut from a longer stream, [`CapturePoses::starting_at_sample`]).
+    pub(super) origin_samples: u64,
+    /// Whether the capture is cut from a longer stream: its end is not the stream's
+    /// (the samples after its last whole block begin the next cut), so it is not
+    /// reported ([`CapturePoses::end_note`]).
+    pub(super) cut: bool,
 }
 
 impl CapturePoses {
@@ -144,12 +151,35 @@ impl CapturePoses {
         let slots = if config.idle_slot { 4 } else { 3 };
         let frame_samples = slots * framing.slot_samples;
         let mode = match (fdm, config.pose_rate) {
-            (Some((f, hop)), _) => Mode::Fdm {
-                demod: FdmDemodulator::new(f, config.detector)
+            (Some((f, hop)), _) => {
+                let demod = FdmDemodulator::new(f, config.detector)
                     .map_err(|e| StreamError::Input(format!("{name}: --multiplex fdm: {e}")))?
-                    .with_clip_level(config.framing.clip_level()),
-                hop,
-            },
+                    .with_clip_level(config.framing.clip_level());
+                // Overlapping windows from per-hop sub-block moments where the hop
+                // divides the window; the direct sums otherwise.
+                let sliding = stage
+                    .specs()
+                    .map(|spec| {
+                        (hop < f.window_samples)
+                            .then(|| {
+                                FdmSliding::new(
+                                    &demod,
+                                    hop,
+                                    channels,
+                                    spec.receiver_channels,
+                                    config.reference_channel,
+                                )
+                                .ok()
+                            })
+                            .flatten()
+                    })
+                    .collect();
+                Mode::Fdm {
+                    demod,
+                    hop,
+                    sliding,
+                }
+            }
             (None, PoseRate::Frame) => Mode::Frame,
             (None, PoseRate::Slot(correction)) => Mode::Slot {
                 combiners: (0..stage.len())
@@ -182,7 +212,20 @@ impl CapturePoses {
             full_scale: config.framing.full_scale,
             mode,
             block_start: 0,
+            origin_samples: 0,
+            cut: false,
         })
+    }
+
+    /// The same for a capture cut from a longer stream whose first sample is stream
+    /// sample `origin` (the Python streaming trackers' pushes): frequency division's
+    /// carrier phases then count from the stream's start, so a window gives the same
+    /// amplitudes as in the whole stream (the frame numbers and times stay the cut
+    /// capture's).
+    pub fn starting_at_sample(mut self, origin: u64) -> Self {
+        self.origin_samples = origin;
+        self.cut = true;
+        self
     }
 
     /// The tracking stage (to replace a sensor's phase correction, say).

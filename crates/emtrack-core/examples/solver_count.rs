@@ -1,0 +1,73 @@
+//! One solver over the criterion bench's 1024 matrices (`benches/closed_form.rs`: poses
+//! over the workspace, 0.1 % perturbation), `reps` times, for instruction counts:
+//! `valgrind --tool=callgrind target/release/examples/solver_count batch 10` (also
+//! `scalar`, `refined`). Deterministic whatever the machine's load, so two builds
+//! compare fairly on a shared machine; divide the counts by `1024 × reps`.
+
+use emtrack_core::*;
+use nalgebra::Matrix3;
+use std::hint::black_box;
+
+/// The criterion bench's matrices.
+fn inputs() -> Vec<Matrix3<f64>> {
+    let gains = GainMatrix::paper_simulation();
+    (0..1024)
+        .map(|k| {
+            let k = k as f64;
+            let truth = Pose::from_spherical_euler(
+                SphericalPosition::from_degrees(
+                    0.1 + 0.0005 * k,
+                    -170.0 + 0.33 * k,
+                    5.0 + 0.17 * k,
+                ),
+                EulerAngles::from_degrees(0.35 * k - 180.0, 0.17 * k - 89.0, 179.0 - 0.3 * k),
+            );
+            let s = signal_matrix(&gains, &truth);
+            s.map_with_location(|r, c, v| {
+                v * (1.0 + 1e-3 * ((k + 3.0 * r as f64 + c as f64).sin()))
+            })
+        })
+        .collect()
+}
+
+fn main() {
+    let mut args = std::env::args().skip(1);
+    let mode = args.next().unwrap_or_else(|| "batch".into());
+    let reps: usize = args.next().and_then(|r| r.parse().ok()).unwrap_or(10);
+    let gains = GainMatrix::paper_simulation();
+    let inputs = inputs();
+    let mut ok = 0usize;
+    for _ in 0..reps {
+        match mode.as_str() {
+            "batch" => {
+                for r in closed_form_batch(black_box(&inputs), &gains, &Hemisphere::PLUS_X) {
+                    ok += usize::from(black_box(r).is_ok());
+                }
+            }
+            "scalar" => {
+                for s in &inputs {
+                    ok += usize::from(
+                        black_box(closed_form(black_box(s), &gains, &Hemisphere::PLUS_X)).is_ok(),
+                    );
+                }
+            }
+            "refined" => {
+                for s in &inputs {
+                    ok += usize::from(
+                        black_box(Refine::default().solve(
+                            black_box(s),
+                            &gains,
+                            &Hemisphere::PLUS_X,
+                        ))
+                        .is_ok(),
+                    );
+                }
+            }
+            other => {
+                eprintln!("unknown mode {other:?}: batch, scalar or refined");
+                std::process::exit(2);
+            }
+        }
+    }
+    println!("{mode}: {ok} poses of {}", reps * inputs.len());
+}
