@@ -83,53 +83,86 @@ pub fn solve_rows(
     if !s.len().is_multiple_of(9) {
         return Err(BatchError::Shape { len: s.len() });
     }
-    let n = s.len() / 9;
-    let with_std = stage
-        .specs()
-        .any(|spec| spec.tracker.method() == Method::Refined);
-    let mut columns = SolveColumns::new(n, with_std);
-    let errors;
-    {
-        let view = columns.view();
-        let parallel =
-            is_stateless(stage, hemisphere) && n > BLOCK_RECORDS && threads != Threads::Count(1);
-        if !parallel {
-            if let Threads::Count(0) = threads {
-                return Err(BatchError::NoThreads);
-            }
-            errors = solve_block(stage, s, view)?;
-        } else {
-            let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK_RECORDS));
-            let mut rest = view;
-            let mut input = s;
-            while !rest.is_empty() {
-                let k = rest.len().min(BLOCK_RECORDS);
-                let (head, tail) = rest.split_at(k);
-                let (sh, st) = input.split_at(9 * k);
-                blocks.push((head, sh));
-                rest = tail;
-                input = st;
-            }
-            let template: &TrackingStage = stage;
-            let run = || {
-                blocks
-                    .into_par_iter()
-                    .map(|(view, input)| solve_block(&mut template.clone(), input, view))
-                    .collect::<Vec<_>>()
-            };
-            let per_block = match threads {
-                Threads::All => run(),
-                Threads::Count(k) => pool(k)?.install(run),
-            };
-            let mut all = Vec::new();
-            for block in per_block {
-                all.extend(block?);
-            }
-            errors = all;
-        }
-    }
+    let mut columns = SolveColumns::new(s.len() / 9, with_std(stage));
+    let errors = solve_rows_into(stage, hemisphere, s, threads, columns.view())?;
     columns.errors = errors;
     Ok(columns)
+}
+
+/// Whether the records of `stage` have uncertainties (the refined method): the
+/// columns `solve_rows_into` is given must then store them.
+pub fn with_std(stage: &TrackingStage) -> bool {
+    stage
+        .specs()
+        .any(|spec| spec.tracker.method() == Method::Refined)
+}
+
+/// [`solve_rows`] into columns the caller allocated (the Python module's numpy
+/// arrays): record `i` of `s` into record `i` of `out`, each value written once.
+/// Returns the errors `(index, message)` in index order. The columns must hold
+/// `s.len() / 9` records, with the uncertainty columns exactly when
+/// [`with_std`]`(stage)`.
+pub fn solve_rows_into(
+    stage: &mut TrackingStage,
+    hemisphere: &HemisphereMode,
+    s: &[f64],
+    threads: Threads,
+    out: ColumnsMut<'_>,
+) -> Result<Vec<(usize, String)>, BatchError> {
+    if !s.len().is_multiple_of(9) {
+        return Err(BatchError::Shape { len: s.len() });
+    }
+    let n = s.len() / 9;
+    let records = out.columns.records()?;
+    if records != n {
+        return Err(ColumnsError::Records { records, inputs: n }.into());
+    }
+    if out.columns.with_std() != with_std(stage) {
+        let expected = if with_std(stage) { 3 * n } else { 0 };
+        return Err(ColumnsError::Length {
+            column: "position_std_m",
+            len: out.columns.position_std_m.len(),
+            expected,
+            records: n,
+        }
+        .into());
+    }
+    let view = out;
+    let parallel =
+        is_stateless(stage, hemisphere) && n > BLOCK_RECORDS && threads != Threads::Count(1);
+    if !parallel {
+        if let Threads::Count(0) = threads {
+            return Err(BatchError::NoThreads);
+        }
+        return solve_block(stage, s, view);
+    }
+    let mut blocks = Vec::with_capacity(n.div_ceil(BLOCK_RECORDS));
+    let mut rest = view;
+    let mut input = s;
+    while !rest.is_empty() {
+        let k = rest.len().min(BLOCK_RECORDS);
+        let (head, tail) = rest.split_at(k);
+        let (sh, st) = input.split_at(9 * k);
+        blocks.push((head, sh));
+        rest = tail;
+        input = st;
+    }
+    let template: &TrackingStage = stage;
+    let run = || {
+        blocks
+            .into_par_iter()
+            .map(|(view, input)| solve_block(&mut template.clone(), input, view))
+            .collect::<Vec<_>>()
+    };
+    let per_block = match threads {
+        Threads::All => run(),
+        Threads::Count(k) => pool(k)?.install(run),
+    };
+    let mut all = Vec::new();
+    for block in per_block {
+        all.extend(block?);
+    }
+    Ok(all)
 }
 
 /// Matrices converted at a time: row-major `f64`s to nalgebra's column-major

@@ -116,6 +116,15 @@ pub struct ColumnsMut<'a> {
 }
 
 impl<'a> ColumnsMut<'a> {
+    /// All records of `columns` (the first at index 0), no error yet.
+    pub fn new(columns: PoseColumns<'a>) -> Self {
+        Self {
+            columns,
+            errors: Vec::new(),
+            offset: 0,
+        }
+    }
+
     /// Records in the window.
     pub fn len(&self) -> usize {
         self.columns.error_mask.len()

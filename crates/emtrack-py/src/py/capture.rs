@@ -15,9 +15,8 @@ use super::framing::{
     CaptureOptions, SampleQueue, capture_bytes, capture_options, check_channels, fdm_of,
     options_of_dict, pipeline, py_err, queued_pipeline,
 };
-use super::solve::{columns_dict, threads_of};
+use super::solve::{columns_dict, solve_to_dict, threads_of};
 use super::{array, set, usage};
-use crate::batch::solve_rows;
 use crate::columns::SolveColumns;
 
 /// A stage for the demodulator alone (its gains only fix the sign convention).
@@ -257,10 +256,7 @@ impl StreamTracker {
         let (_, data) = super::records(&s, &[3, 3], "s")?;
         let (stage, mode) = (&mut self.stage, &self.hemisphere);
         let threads = threads_of(Some(1))?;
-        let c = py
-            .detach(|| solve_rows(stage, mode, data, threads))
-            .map_err(usage)?;
-        columns_dict(py, c)
+        solve_to_dict(py, stage, mode, data, threads)
     }
 
     /// Tracks the next raw samples (n, channels): the poses of the frames completed,
