@@ -101,7 +101,7 @@ pub fn with_std(stage: &TrackingStage) -> bool {
 /// arrays): record `i` of `s` into record `i` of `out`, each value written once.
 /// Returns the errors `(index, message)` in index order. The columns must hold
 /// `s.len() / 9` records, with the uncertainty columns exactly when
-/// [`with_std`]`(stage)`.
+/// [`with_std`]`(stage)` (either way for no records).
 pub fn solve_rows_into(
     stage: &mut TrackingStage,
     hemisphere: &HemisphereMode,
@@ -117,7 +117,8 @@ pub fn solve_rows_into(
     if records != n {
         return Err(ColumnsError::Records { records, inputs: n }.into());
     }
-    if out.columns.with_std() != with_std(stage) {
+    // (No records: no uncertainty numbers either way.)
+    if n > 0 && out.columns.with_std() != with_std(stage) {
         let expected = if with_std(stage) { 3 * n } else { 0 };
         return Err(ColumnsError::Length {
             column: "position_std_m",
@@ -286,6 +287,60 @@ mod tests {
             assert_eq!(bits(&par), bits(&expected), "{method:?}");
             assert_eq!(par.error_mask, expected.error_mask);
             assert_eq!(par.errors, expected.errors);
+        }
+    }
+
+    /// Columns the caller allocated get the records of `solve_rows`; columns that do
+    /// not fit the batch are an error, not a panic.
+    #[test]
+    fn solve_rows_into_given_columns_equals_solve_rows_and_checks_their_size() {
+        let s = inputs(BLOCK_RECORDS + 5);
+        let n = s.len() / 9;
+        let fixed = HemisphereMode::Fixed(Hemisphere::PLUS_X);
+        for method in [Method::ClosedForm, Method::Refined] {
+            let expected = solve_rows(&mut stage(method, fixed), &fixed, &s, Threads::All).unwrap();
+            let mut given = SolveColumns::new(n, method == Method::Refined);
+            let errors = solve_rows_into(
+                &mut stage(method, fixed),
+                &fixed,
+                &s,
+                Threads::Count(2),
+                given.view(),
+            )
+            .unwrap();
+            given.errors = errors;
+            // NaN != NaN: the error records' NaNs compare through their text.
+            assert_eq!(format!("{given:?}"), format!("{expected:?}"), "{method:?}");
+            assert!(!given.errors.is_empty());
+
+            let mut short = SolveColumns::new(n - 1, method == Method::Refined);
+            assert_eq!(
+                solve_rows_into(
+                    &mut stage(method, fixed),
+                    &fixed,
+                    &s,
+                    Threads::Count(1),
+                    short.view()
+                ),
+                Err(BatchError::Columns(ColumnsError::Records {
+                    records: n - 1,
+                    inputs: n
+                }))
+            );
+            let mut other_std = SolveColumns::new(n, method != Method::Refined);
+            assert!(matches!(
+                solve_rows_into(
+                    &mut stage(method, fixed),
+                    &fixed,
+                    &s,
+                    Threads::Count(1),
+                    other_std.view()
+                ),
+                Err(BatchError::Columns(ColumnsError::Length {
+                    column: "position_std_m",
+                    ..
+                }))
+            ));
         }
     }
 
