@@ -104,7 +104,7 @@ pub fn solve_rows(
             let mut input = s;
             while !rest.is_empty() {
                 let k = rest.len().min(BLOCK_RECORDS);
-                let (head, tail) = rest.split_at(k);
+                let (head, tail) = rest.split_at(k)?;
                 let (sh, st) = input.split_at(9 * k);
                 blocks.push((head, sh));
                 rest = tail;
@@ -153,7 +153,7 @@ fn solve_block(
         }
         let base = c * CHUNK_RECORDS;
         let errors = &mut view.errors;
-        let mut window = view.columns.window(base, k);
+        let mut window = view.columns.window(base, k)?;
         stage.solve_batch_columns(0, &buffer[..k], &mut window, |i, e| {
             errors.push((offset + base + i, e.to_string()))
         })?;

@@ -13,7 +13,7 @@
 //! columns when asked, the same f64 as the command line's `PoseFields`.
 
 use emtrack_core::nalgebra::{Matrix3, Rotation3, Vector3};
-use emtrack_core::{EulerAngles, PoseColumns, SolveError, Solved, SphericalPosition};
+use emtrack_core::{ColumnsError, EulerAngles, PoseColumns, SolveError, Solved, SphericalPosition};
 
 /// Solved records, column by column (radians and metres, docs/reference.md §1).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -131,10 +131,10 @@ impl<'a> ColumnsMut<'a> {
         self.offset
     }
 
-    /// The first `k` records and the rest.
-    pub fn split_at(self, k: usize) -> (ColumnsMut<'a>, ColumnsMut<'a>) {
-        let (a, b) = self.columns.split_at(k);
-        (
+    /// The first `k` records and the rest (`k` past the window: an error).
+    pub fn split_at(self, k: usize) -> Result<(ColumnsMut<'a>, ColumnsMut<'a>), ColumnsError> {
+        let (a, b) = self.columns.split_at(k)?;
+        Ok((
             ColumnsMut {
                 columns: a,
                 errors: Vec::new(),
@@ -145,7 +145,7 @@ impl<'a> ColumnsMut<'a> {
                 errors: Vec::new(),
                 offset: self.offset + k,
             },
-        )
+        ))
     }
 
     /// Record `i` of the window: the pose fields of `solved` (as the CLI's pose records

@@ -31,6 +31,16 @@ pub enum ColumnsError {
         /// Matrices of the batch.
         inputs: usize,
     },
+    /// A split or window reaches past the records held.
+    #[error("records {start}..{end} asked of output columns holding {records}")]
+    Range {
+        /// First record asked.
+        start: usize,
+        /// One past the last record asked.
+        end: usize,
+        /// Records held.
+        records: usize,
+    },
 }
 
 /// Mutable output columns of solved records (radians and metres, docs/reference.md §1).
@@ -96,8 +106,17 @@ impl<'a> PoseColumns<'a> {
         !self.position_std_m.is_empty()
     }
 
-    /// The first `k` records and the rest (`k` at most [`Self::records`]).
-    pub fn split_at(self, k: usize) -> (PoseColumns<'a>, PoseColumns<'a>) {
+    /// The first `k` records and the rest; `k` above [`Self::records`] (or columns of
+    /// inconsistent lengths) is an error, not a panic.
+    pub fn split_at(self, k: usize) -> Result<(PoseColumns<'a>, PoseColumns<'a>), ColumnsError> {
+        let records = self.records()?;
+        if k > records {
+            return Err(ColumnsError::Range {
+                start: 0,
+                end: k,
+                records,
+            });
+        }
         let with_std = self.with_std();
         let std_k = if with_std { 3 * k } else { 0 };
         let (pa, pb) = self.position_m.split_at_mut(3 * k);
@@ -109,7 +128,7 @@ impl<'a> PoseColumns<'a> {
         let (da, db) = self.distortion.split_at_mut(k);
         let (xa, xb) = self.distorted.split_at_mut(k);
         let (ea, eb) = self.error_mask.split_at_mut(k);
-        (
+        Ok((
             PoseColumns {
                 position_m: pa,
                 quat_wxyz: qa,
@@ -132,24 +151,34 @@ impl<'a> PoseColumns<'a> {
                 distorted: xb,
                 error_mask: eb,
             },
-        )
+        ))
     }
 
-    /// Records `[start, start + len)` as columns of their own (a reborrow).
-    pub fn window(&mut self, start: usize, len: usize) -> PoseColumns<'_> {
+    /// Records `[start, start + len)` as columns of their own (a reborrow). A window past the records held (or columns of inconsistent lengths) is an
+    /// error, not a panic.
+    pub fn window(&mut self, start: usize, len: usize) -> Result<PoseColumns<'_>, ColumnsError> {
+        let records = self.records()?;
+        let end = start.checked_add(len).filter(|&end| end <= records);
+        let Some(end) = end else {
+            return Err(ColumnsError::Range {
+                start,
+                end: start.saturating_add(len),
+                records,
+            });
+        };
         let std = |k: usize| if self.position_std_m.is_empty() { 0 } else { k };
-        let (s0, s1) = (std(3 * start), std(3 * (start + len)));
-        PoseColumns {
-            position_m: &mut self.position_m[3 * start..3 * (start + len)],
-            quat_wxyz: &mut self.quat_wxyz[4 * start..4 * (start + len)],
-            attitude: &mut self.attitude[9 * start..9 * (start + len)],
-            residual: &mut self.residual[start..start + len],
+        let (s0, s1) = (std(3 * start), std(3 * end));
+        Ok(PoseColumns {
+            position_m: &mut self.position_m[3 * start..3 * end],
+            quat_wxyz: &mut self.quat_wxyz[4 * start..4 * end],
+            attitude: &mut self.attitude[9 * start..9 * end],
+            residual: &mut self.residual[start..end],
             position_std_m: &mut self.position_std_m[s0..s1],
             attitude_std_rad: &mut self.attitude_std_rad[s0..s1],
-            distortion: &mut self.distortion[start..start + len],
-            distorted: &mut self.distorted[start..start + len],
-            error_mask: &mut self.error_mask[start..start + len],
-        }
+            distortion: &mut self.distortion[start..end],
+            distorted: &mut self.distorted[start..end],
+            error_mask: &mut self.error_mask[start..end],
+        })
     }
 
     #[inline(always)]
@@ -209,5 +238,107 @@ impl<'a> PoseColumns<'a> {
             // The stored row-major Pᵀ is P column-major.
             nalgebra::Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_column_slice(m)),
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::string::ToString;
+    use std::vec;
+    use std::vec::Vec;
+
+    /// Owned storage for `n` records (`with_std`: the uncertainty columns).
+    struct Store {
+        f: [Vec<f64>; 7],
+        b: [Vec<bool>; 2],
+    }
+
+    impl Store {
+        fn new(n: usize, with_std: bool) -> Self {
+            let s = if with_std { 3 * n } else { 0 };
+            Self {
+                f: [
+                    vec![0.0; 3 * n],
+                    vec![0.0; 4 * n],
+                    vec![0.0; 9 * n],
+                    vec![0.0; n],
+                    vec![0.0; s],
+                    vec![0.0; s],
+                    vec![0.0; n],
+                ],
+                b: [vec![false; n], vec![false; n]],
+            }
+        }
+
+        fn columns(&mut self) -> PoseColumns<'_> {
+            let [p, q, a, r, ps, at, d] = &mut self.f;
+            let [x, e] = &mut self.b;
+            PoseColumns {
+                position_m: p,
+                quat_wxyz: q,
+                attitude: a,
+                residual: r,
+                position_std_m: ps,
+                attitude_std_rad: at,
+                distortion: d,
+                distorted: x,
+                error_mask: e,
+            }
+        }
+    }
+
+    /// Out-of-range splits and windows were slice-index panics: now errors naming the
+    /// records asked and held.
+    #[test]
+    fn columns_split_at_and_window_out_of_range_are_errors_not_panics() {
+        for with_std in [false, true] {
+            let mut store = Store::new(5, with_std);
+            let mut c = store.columns();
+            assert_eq!(
+                c.window(3, 3).err(),
+                Some(ColumnsError::Range {
+                    start: 3,
+                    end: 6,
+                    records: 5
+                })
+            );
+            assert!(matches!(
+                c.window(usize::MAX, 2),
+                Err(ColumnsError::Range { records: 5, .. })
+            ));
+            let mut w = c.window(1, 4).expect("in range");
+            assert_eq!(w.records(), Ok(4));
+            w.set_error(3);
+            assert!(store.b[1][4], "window record 3 is record 4");
+            let c = store.columns();
+            let e = c.split_at(6).err().expect("past the end");
+            assert_eq!(
+                e,
+                ColumnsError::Range {
+                    start: 0,
+                    end: 6,
+                    records: 5
+                }
+            );
+            assert!(e.to_string().contains("0..6") && e.to_string().contains('5'));
+            let (a, b) = store.columns().split_at(5).expect("all and none");
+            assert_eq!((a.records(), b.records()), (Ok(5), Ok(0)));
+            assert_eq!(a.with_std(), with_std);
+        }
+        // Columns of inconsistent lengths: the length error, not a panic.
+        let mut store = Store::new(4, false);
+        store.f[0].truncate(5);
+        assert!(matches!(
+            store.columns().split_at(2),
+            Err(ColumnsError::Length {
+                column: "position_m",
+                ..
+            })
+        ));
+        assert!(matches!(
+            store.columns().window(0, 1),
+            Err(ColumnsError::Length { .. })
+        ));
     }
 }
