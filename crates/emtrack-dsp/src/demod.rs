@@ -515,13 +515,7 @@ mod tests {
     /// (−π, π] (φ = 0 gives π, the range's closed end).
     #[test]
     fn common_and_flipped_phases_are_in_range_without_atan2() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = crate::test_rng::uniform(0x2545_f491_4f6c_dd1du64);
         for k in 0..2000 {
             let (i, q) = if k < 4 {
                 // On the axes: ΣIQ = 0 with ΣI² ≷ ΣQ², and ΣI² = ΣQ².

@@ -249,13 +249,7 @@ mod tests {
     /// with NaN, infinite and −0 samples too.
     #[test]
     fn dispatched_fdm_copies_are_bit_identical() {
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = crate::test_rng::uniform(0x2545_f491_4f6c_dd1du64);
         for (samples, channels) in [(0, 3), (1, 3), (5, 4), (150, 3), (151, 4), (600, 3)] {
             let mut block: Vec<f32> = (0..samples * channels)
                 .map(|_| (next() * 3e5) as f32)
@@ -285,13 +279,7 @@ mod tests {
     /// on windows of any length, with NaN and infinite samples too.
     #[test]
     fn dispatched_lockin_copies_are_bit_identical() {
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-        };
+        let mut next = crate::test_rng::uniform(0x9e37_79b9_7f4a_7c15u64);
         // 13 and 29 samples: pairs of steps and one step more (the AVX2 copy takes
         // two steps at a time, the peak eight f32 at a time).
         for samples in [0, 1, 3, 4, 5, 13, 17, 29, 160, 203] {

@@ -115,13 +115,7 @@ mod tests {
             samples in 0usize..200,
             seed in any::<u64>(),
         ) {
-            let mut state = seed | 1;
-            let mut next = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut next = crate::test_rng::uniform(seed);
             let window: Vec<f32> = (0..samples * channels).map(|_| (next() * 3e5) as f32).collect();
             let rows: [Vec<f64>; ROWS] = core::array::from_fn(|_| (0..samples).map(|_| next()).collect());
             let (acc, peak) = sums(&window, channels, [0, 1, 2], &interleave(&rows));

@@ -59,6 +59,8 @@ pub mod sensors;
 pub mod slots;
 pub mod sync;
 pub mod synth;
+#[cfg(test)]
+mod test_rng;
 
 pub use demod::{
     Demodulated, Demodulator, Detector, FrameError, Sample, common_phase, frame_buffer,

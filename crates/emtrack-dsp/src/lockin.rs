@@ -193,13 +193,7 @@ mod tests {
             samples in 0usize..200,
             seed in any::<u64>(),
         ) {
-            let mut state = seed | 1;
-            let mut next = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut next = crate::test_rng::uniform(seed);
             let window: Vec<f32> = (0..samples * channels).map(|_| (next() * 3e5) as f32).collect();
             let wc: Vec<f64> = (0..samples).map(|_| next()).collect();
             let ws: Vec<f64> = (0..samples).map(|_| next()).collect();
@@ -220,13 +214,7 @@ mod tests {
         /// for bit (same accumulators, same order), on windows of any length.
         #[test]
         fn slot3_is_bit_identical_to_slot(samples in 0usize..200, seed in any::<u64>()) {
-            let mut state = seed | 1;
-            let mut next = || {
-                state ^= state << 13;
-                state ^= state >> 7;
-                state ^= state << 17;
-                (state >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
-            };
+            let mut next = crate::test_rng::uniform(seed);
             let window: Vec<f32> = (0..samples * 3).map(|_| (next() * 3e5) as f32).collect();
             let wc: Vec<f64> = (0..samples).map(|_| next()).collect();
             let ws: Vec<f64> = (0..samples).map(|_| next()).collect();
