@@ -63,6 +63,17 @@ pub enum FdmError {
         /// Third.
         f3: f64,
     },
+    /// A window longer than [`MAX_WINDOW_SAMPLES`] (it held whole cycles, and was
+    /// refused as if it did not; `u64::MAX` overflowed the nearest window's product).
+    #[error(
+        "--window-samples {window_samples}: at most {MAX_WINDOW_SAMPLES} samples ({sample_rate_hz} Hz)"
+    )]
+    WindowTooLong {
+        /// The window.
+        window_samples: usize,
+        /// Sample rate.
+        sample_rate_hz: f64,
+    },
     /// The window does not hold whole cycles of every carrier.
     #[error(
         "--carriers-hz {f1},{f2},{f3} at {sample_rate_hz} Hz: a window of {window_samples} samples holds {cycles} cycles of {carrier_hz} Hz; a window must hold whole cycles of every carrier ({nearest})"
@@ -203,12 +214,21 @@ impl FdmFraming {
             return Err(FdmError::Repeated { f1, f2, f3 });
         }
         let w = self.window_samples;
+        if w > MAX_WINDOW_SAMPLES {
+            return Err(FdmError::WindowTooLong {
+                window_samples: w,
+                sample_rate_hz: fs,
+            });
+        }
         for &f in &self.carriers_hz {
             let c = cycles(w, f, fs);
-            if w == 0 || w > MAX_WINDOW_SAMPLES || !whole(c) {
+            if w == 0 || !whole(c) {
                 let nearest = match Self::shortest_window(fs, self.carriers_hz) {
+                    // Within 1..=MAX_WINDOW_SAMPLES: no overflow.
                     Some(s) => NearestWindow::Samples {
-                        nearest: (libm::round(w as f64 / s as f64).max(1.0) as usize) * s,
+                        nearest: (libm::round(w as f64 / s as f64) as usize)
+                            .clamp(1, MAX_WINDOW_SAMPLES / s)
+                            * s,
                         shortest: s,
                     },
                     None => NearestWindow::None,
@@ -233,6 +253,48 @@ impl FdmFraming {
 mod tests {
     use super::*;
     use alloc::string::ToString;
+
+    /// Regression: `--window-samples 18446744073709551615` panicked (overflow of the
+    /// nearest window), and a long window of whole cycles (10¹¹ samples) was refused as
+    /// "not whole cycles"; both are now "at most MAX_WINDOW_SAMPLES".
+    #[test]
+    fn fdm_window_too_long_is_an_error_naming_the_limit_not_a_panic() {
+        for w in [usize::MAX, 100_000_000_000, MAX_WINDOW_SAMPLES + 100] {
+            let f = FdmFraming {
+                window_samples: w,
+                ..FdmFraming::default()
+            };
+            let e = f.validate().unwrap_err();
+            assert!(matches!(e, FdmError::WindowTooLong { .. }), "{w}: {e:?}");
+            let text = e.to_string();
+            assert!(
+                text.contains("--window-samples") && text.contains("at most 1048576"),
+                "{text}"
+            );
+        }
+        let longest = FdmFraming {
+            window_samples: MAX_WINDOW_SAMPLES / 100 * 100,
+            ..FdmFraming::default()
+        };
+        longest.validate().unwrap();
+        // Near the limit, the nearest good window stays within it.
+        let e = FdmFraming {
+            window_samples: MAX_WINDOW_SAMPLES - 1,
+            ..FdmFraming::default()
+        }
+        .validate()
+        .unwrap_err();
+        match e {
+            FdmError::NotWholeCycles {
+                nearest: NearestWindow::Samples { nearest, .. },
+                ..
+            } => assert!(
+                nearest <= MAX_WINDOW_SAMPLES && nearest % 100 == 0,
+                "{nearest}"
+            ),
+            e => panic!("{e:?}"),
+        }
+    }
 
     #[test]
     fn default_carriers_give_a_one_millisecond_window() {
