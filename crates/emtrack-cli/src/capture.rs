@@ -33,18 +33,20 @@ pub struct FramingArgs {
     /// different --sample-rate is an error).
     #[arg(long, value_name = "HZ")]
     pub sample_rate: Option<f64>,
-    /// Carrier frequency, Hz. A slot must hold a whole number of carrier cycles.
-    #[arg(long, value_name = "F", default_value_t = 10_000.0)]
-    pub carrier_hz: f64,
+    /// Carrier frequency, Hz (default 10000; time division: frequency division's are
+    /// --carriers-hz). A slot must hold a whole number of carrier cycles.
+    #[arg(long, value_name = "F")]
+    pub carrier_hz: Option<f64>,
     /// Samples per slot (a frame is three slots: transmitter x, y, z).
     #[arg(long, value_name = "N", default_value_t = 200)]
     pub slot_samples: usize,
     /// Samples of the capture before the first frame.
     #[arg(long, value_name = "K", default_value_t = 0)]
     pub frame_offset: u64,
-    /// Transient samples at the start of each slot, not used.
-    #[arg(long, value_name = "M", default_value_t = 40)]
-    pub settle_samples: usize,
+    /// Transient samples at the start of each slot, not used (default 40; time
+    /// division only).
+    #[arg(long, value_name = "M")]
+    pub settle_samples: Option<usize>,
     /// Full scale in signal units: integer PCM WAV maps its largest code to V (8-bit
     /// 127, 16-bit 32767, 24-bit 8388607, 32-bit 2147483647); float samples (WAV or
     /// raw) are signal units as they are, not scaled; samples within 1 ppm of ±V count
@@ -109,18 +111,51 @@ pub fn channels_value(text: &str) -> Result<usize, String> {
     Ok(n)
 }
 
+/// `--carrier-hz` (given: `carrier`) and `--settle-samples` (`settle`) are time
+/// division's: with frequency division (`fdm`) they would be ignored, so either is a
+/// usage error naming it.
+pub fn check_tdm_only(
+    fdm: bool,
+    carrier: bool,
+    settle: bool,
+) -> Result<(), crate::cli_args::UsageError> {
+    let why = match (fdm, carrier, settle) {
+        (false, ..) | (true, false, false) => return Ok(()),
+        (true, true, _) => ("--carrier-hz", "the carriers are --carriers-hz"),
+        (true, false, true) => (
+            "--settle-samples",
+            "frequency division has no slots to settle",
+        ),
+    };
+    Err(crate::cli_args::UsageError(format!(
+        "{} applies with --multiplex tdm, not with --multiplex fdm ({}): it would be ignored",
+        why.0, why.1
+    )))
+}
+
 impl FramingArgs {
     /// The framing asked for, as the pipeline takes it.
     pub fn config(&self) -> FramingConfig {
+        let default = FramingConfig::default();
         FramingConfig {
             preset: self.preset.map(|p| (p.into(), p.name())),
             sample_rate_hz: self.sample_rate,
-            carrier_hz: self.carrier_hz,
+            carrier_hz: self.carrier_hz.unwrap_or(default.carrier_hz),
             slot_samples: self.slot_samples,
-            settle_samples: self.settle_samples,
+            settle_samples: self.settle_samples.unwrap_or(default.settle_samples),
             frame_offset_samples: self.frame_offset,
             full_scale: self.full_scale,
         }
+    }
+
+    /// The time-division flags given (`--carrier-hz`, `--settle-samples`), refused with
+    /// frequency division (`fdm`), which would ignore them ([`check_tdm_only`]).
+    pub fn check_multiplex(&self, fdm: bool) -> Result<(), crate::cli_args::UsageError> {
+        check_tdm_only(
+            fdm,
+            self.carrier_hz.is_some(),
+            self.settle_samples.is_some(),
+        )
     }
 
     /// The sample rate these flags ask for: the preset's, `--sample-rate`, or none.

@@ -107,6 +107,9 @@ impl CaptureArgs {
     /// The pipeline's capture settings (a usage error for multiplexing flags that do
     /// not apply).
     pub fn config(&self) -> Result<CaptureConfig, UsageError> {
+        self.framing.check_multiplex(
+            self.rate.multiplex.multiplex == crate::multiplex_args::Multiplex::Fdm,
+        )?;
         let (fdm, pose_rate) = self.rate.config(self.framing.config().slot_len())?;
         Ok(CaptureConfig {
             framing: self.framing.config(),
@@ -157,7 +160,7 @@ pub fn stage(
     let Some(path) = tracker_config else {
         return tracking
             .filter
-            .apply(TrackingStage::single(sensor_spec(tracking, source)?));
+            .apply_to_capture(TrackingStage::single(sensor_spec(tracking, source)?));
     };
     if tracking.output_frame == OutputFrame::Stage {
         return Err(UsageError(
@@ -194,7 +197,7 @@ pub fn stage(
     };
     let stage = stage_from_config(&config, &defaults)
         .map_err(|e| anyhow::anyhow!("--tracker-config {e}"))?;
-    tracking.filter.apply(stage)
+    tracking.filter.apply_to_capture(stage)
 }
 
 /// The lab frame of `--output-frame lab` with `--tracker-config`: the configuration's
@@ -307,7 +310,7 @@ impl CapturePoses {
         config.check()?;
         let stage = tracking
             .filter
-            .apply(TrackingStage::single(sensor_spec(tracking, source)?))?;
+            .apply_to_capture(TrackingStage::single(sensor_spec(tracking, source)?))?;
         let solve = emit == Emit::Poses;
         Ok(Self(lib::CapturePoses::new(
             capture, &config, stage, solve, live,

@@ -19,6 +19,17 @@ pub enum FilterArg {
     Kalman,
 }
 
+impl FilterArg {
+    /// The name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::None => "none",
+            Self::Adaptive => "adaptive",
+            Self::Kalman => "kalman",
+        }
+    }
+}
+
 /// The pose filter options.
 #[derive(clap::Args, Debug, Clone)]
 pub struct FilterArgs {
@@ -36,17 +47,18 @@ pub struct FilterArgs {
     #[arg(long, value_name = "F,FLOW,FHIGH,FACTOR", value_parser = adaptive_value)]
     pub adaptive_attitude: Option<[f64; 4]>,
     /// Kalman process noise: white-acceleration densities of the position (m/s²/√Hz)
-    /// and attitude (rad/s²/√Hz).
-    #[arg(long, value_name = "POS,ATT", value_parser = process_noise_value, default_value = "0.002,0.02")]
-    pub process_noise: [f64; 2],
+    /// and attitude (rad/s²/√Hz) (default 0.002,0.02; with --filter kalman only).
+    #[arg(long, value_name = "POS,ATT", value_parser = process_noise_value)]
+    pub process_noise: Option<[f64; 2]>,
     /// Report the Kalman filter's pose this many milliseconds ahead of the measurement
     /// (to make up for the pipeline's latency), 0 to 1000.
     #[arg(long, value_name = "MS", value_parser = predict_ms_value, default_value_t = 0.0)]
     pub predict_ms: f64,
     /// Time between records that carry no time of their own (signal-matrix input),
-    /// milliseconds.
-    #[arg(long, value_name = "MS", value_parser = crate::cli_args::positive_f64, default_value_t = 6.0)]
-    pub record_period_ms: f64,
+    /// milliseconds, for the filter's clock (default 6; with --filter adaptive or
+    /// kalman only).
+    #[arg(long, value_name = "MS", value_parser = crate::cli_args::positive_f64)]
+    pub record_period_ms: Option<f64>,
 }
 
 fn numbers<const N: usize>(text: &str) -> Result<[f64; N], String> {
@@ -118,20 +130,40 @@ fn predict_ms_value(text: &str) -> Result<f64, String> {
 }
 
 impl FilterArgs {
-    /// The filter these options describe; a setting of another filter is a usage error.
+    /// The filter these options describe; a setting of another filter (or of a filter
+    /// with `--filter none`) is a usage error naming the flag and the filter it needs.
     pub fn config(&self) -> anyhow::Result<FilterConfig> {
-        let adaptive_set = self.adaptive_position.is_some() || self.adaptive_attitude.is_some();
-        if adaptive_set && self.filter != FilterArg::Adaptive {
-            return Err(UsageError(
-                "--adaptive-position/--adaptive-attitude apply with --filter adaptive".into(),
-            )
-            .into());
+        let needs = |flag: &str, needed: &str| -> anyhow::Result<FilterConfig> {
+            Err(UsageError(format!(
+                "{flag} applies with {needed}, not with --filter {}: it would be ignored",
+                self.filter.name()
+            ))
+            .into())
+        };
+        if self.filter != FilterArg::Adaptive {
+            if self.adaptive_position.is_some() {
+                return needs("--adaptive-position", "--filter adaptive");
+            }
+            if self.adaptive_attitude.is_some() {
+                return needs("--adaptive-attitude", "--filter adaptive");
+            }
         }
-        if self.predict_ms > 0.0 && self.filter != FilterArg::Kalman {
-            return Err(UsageError(
-                "--predict-ms needs --filter kalman (the filter that estimates velocities)".into(),
-            )
-            .into());
+        if self.filter != FilterArg::Kalman {
+            if self.process_noise.is_some() {
+                return needs("--process-noise", "--filter kalman");
+            }
+            if self.predict_ms > 0.0 {
+                return needs(
+                    "--predict-ms",
+                    "--filter kalman (the filter that estimates velocities)",
+                );
+            }
+        }
+        if self.filter == FilterArg::None && self.record_period_ms.is_some() {
+            return needs(
+                "--record-period-ms",
+                "--filter adaptive or kalman (the clock of a filter)",
+            );
         }
         let kind = match self.filter {
             FilterArg::None => FilterKind::None,
@@ -139,10 +171,13 @@ impl FilterArgs {
                 position: adaptive(self.adaptive_position, AdaptiveParams::POSITION_DEFAULT),
                 attitude: adaptive(self.adaptive_attitude, AdaptiveParams::ATTITUDE_DEFAULT),
             },
-            FilterArg::Kalman => FilterKind::Kalman(KalmanParams {
-                position_accel: self.process_noise[0],
-                attitude_accel: self.process_noise[1],
-                ..KalmanParams::default()
+            FilterArg::Kalman => FilterKind::Kalman(match self.process_noise {
+                Some([position_accel, attitude_accel]) => KalmanParams {
+                    position_accel,
+                    attitude_accel,
+                    ..KalmanParams::default()
+                },
+                None => KalmanParams::default(),
             }),
         };
         Ok(FilterConfig {
@@ -151,8 +186,37 @@ impl FilterArgs {
         })
     }
 
+    /// [`Self::config`] for records that carry their own times (a capture's frames,
+    /// `serve`'s stream clock): `--record-period-ms` would be ignored, so it is a usage
+    /// error naming `source`.
+    pub fn timed_config(&self, source: &str) -> anyhow::Result<FilterConfig> {
+        let config = self.config()?;
+        if self.record_period_ms.is_some() {
+            return Err(UsageError(format!(
+                "--record-period-ms applies to records without a time (`solve`), not to {source}: it would be ignored"
+            ))
+            .into());
+        }
+        Ok(config)
+    }
+
+    /// Seconds between records without a time of their own.
+    pub fn record_period_s(&self) -> f64 {
+        self.record_period_ms
+            .map_or(emtrack_stream::stage::DEFAULT_RECORD_PERIOD_S, |ms| {
+                ms * 1e-3
+            })
+    }
+
+    /// `stage` (a capture's sensors, whose frames carry their times) with these
+    /// options' filter on every sensor ([`Self::timed_config`]).
+    pub fn apply_to_capture(&self, stage: TrackingStage) -> anyhow::Result<TrackingStage> {
+        let config = self.timed_config("a capture (its frames carry their times)")?;
+        Ok(stage.with_filter(config, self.record_period_s()))
+    }
+
     /// `stage` with these options' filter on every sensor.
     pub fn apply(&self, stage: TrackingStage) -> anyhow::Result<TrackingStage> {
-        Ok(stage.with_filter(self.config()?, self.record_period_ms * 1e-3))
+        Ok(stage.with_filter(self.config()?, self.record_period_s()))
     }
 }

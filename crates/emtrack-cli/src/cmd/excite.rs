@@ -71,15 +71,17 @@ pub struct Args {
     /// Sample rate, Hz.
     #[arg(long, value_name = "HZ")]
     pub sample_rate: Option<f64>,
-    /// Carrier frequency, Hz. A slot must hold a whole number of carrier cycles.
-    #[arg(long, value_name = "F", default_value_t = 10_000.0)]
-    pub carrier_hz: f64,
+    /// Carrier frequency, Hz (default 10000; time division: frequency division's are
+    /// --carriers-hz). A slot must hold a whole number of carrier cycles.
+    #[arg(long, value_name = "F")]
+    pub carrier_hz: Option<f64>,
     /// Samples per slot.
     #[arg(long, value_name = "N", default_value_t = 200)]
     pub slot_samples: usize,
-    /// Settle samples at the start of each slot (the ramps must fit in them).
-    #[arg(long, value_name = "M", default_value_t = 40)]
-    pub settle_samples: usize,
+    /// Settle samples at the start of each slot (the ramps must fit in them; default
+    /// 40, time division only).
+    #[arg(long, value_name = "M")]
+    pub settle_samples: Option<usize>,
     /// Silent samples before the first frame.
     #[arg(long, value_name = "K", default_value_t = 0)]
     pub frame_offset: u64,
@@ -109,12 +111,19 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         },
         None => Framing {
             sample_rate_hz: args.sample_rate.unwrap_or(DEFAULT_SAMPLE_RATE_HZ),
-            carrier_hz: args.carrier_hz,
+            carrier_hz: args.carrier_hz.unwrap_or(Framing::default().carrier_hz),
             slot_samples: args.slot_samples,
-            settle_samples: args.settle_samples,
+            settle_samples: args
+                .settle_samples
+                .unwrap_or(Framing::default().settle_samples),
             frame_offset_samples: args.frame_offset,
         },
     };
+    crate::capture::check_tdm_only(
+        args.multiplex.multiplex == crate::multiplex_args::Multiplex::Fdm,
+        args.carrier_hz.is_some(),
+        args.settle_samples.is_some(),
+    )?;
     framing.validate().context("framing")?;
     let channels = args.channels.unwrap_or(if args.marker { 4 } else { 3 });
     let marker = args.marker.then_some(3);

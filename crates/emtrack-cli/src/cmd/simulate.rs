@@ -171,6 +171,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
             .into());
         }
         let fdm = args.multiplex.multiplex == crate::multiplex_args::Multiplex::Fdm;
+        args.framing.check_multiplex(fdm)?;
         if fdm && (args.drift != Noise::Absolute(0.0) || args.transient_tau != 0.0) {
             return Err(UsageError(
                 "--drift and --transient-tau describe the time-division synthesizer; with --multiplex fdm use --plant's --current-drift".into(),

@@ -102,3 +102,128 @@ fn bad_carrier_sets_are_usage_errors_naming_the_nearest_window() {
         assert_eq!(out.status.code(), Some(2), "{args:?}");
     }
 }
+
+/// Regression (robustness leftovers, defect 2): `--carrier-hz` and `--settle-samples`
+/// (time division's) were silently ignored with `--multiplex fdm`; now usage errors
+/// naming the flag, in `track`, `simulate --capture` and `excite`.
+#[test]
+fn tdm_only_framing_flags_with_fdm_are_usage_errors() {
+    for (args, flag) in [
+        (
+            &[
+                "track",
+                "-",
+                "--raw-f32",
+                "--multiplex",
+                "fdm",
+                "--carrier-hz",
+                "9000",
+            ][..],
+            "--carrier-hz",
+        ),
+        (
+            &[
+                "track",
+                "-",
+                "--raw-f32",
+                "--multiplex",
+                "fdm",
+                "--settle-samples",
+                "10",
+            ][..],
+            "--settle-samples",
+        ),
+        (
+            &[
+                "simulate",
+                "--count",
+                "1",
+                "--capture",
+                "-",
+                "--raw-f32",
+                "--multiplex",
+                "fdm",
+                "--carrier-hz",
+                "10000",
+            ][..],
+            "--carrier-hz",
+        ),
+        (
+            &[
+                "excite",
+                "--multiplex",
+                "fdm",
+                "--settle-samples",
+                "20",
+                "--frames",
+                "1",
+                "--raw-f32",
+                "-",
+            ][..],
+            "--settle-samples",
+        ),
+    ] {
+        let o = run(args, "");
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(flag) && err.contains("--multiplex tdm"),
+            "{args:?}: {err}"
+        );
+    }
+    // With time division they still apply.
+    let o = run(
+        &[
+            "excite",
+            "--settle-samples",
+            "20",
+            "--frames",
+            "1",
+            "--raw-f32",
+            "-",
+        ],
+        "",
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Regression (attack on the newest inputs): `--window-samples 18446744073709551615`
+/// panicked in `track` (an overflow computing the nearest window) and, in `view`, killed
+/// the capture thread ("the capture thread ended before reading the capture"); a long
+/// window of whole cycles was called "not whole cycles". Both: exit 2, "at most".
+#[test]
+fn an_fdm_window_beyond_the_limit_is_a_usage_error_not_a_panic() {
+    for w in ["18446744073709551615", "100000000000"] {
+        for cmd in [
+            &[
+                "track",
+                "-",
+                "--raw-f32",
+                "--multiplex",
+                "fdm",
+                "--window-samples",
+                w,
+            ][..],
+            &[
+                "view",
+                "--http",
+                "0",
+                "--count",
+                "1",
+                "--multiplex",
+                "fdm",
+                "--window-samples",
+                w,
+            ][..],
+        ] {
+            let o = run(cmd, "");
+            assert_eq!(o.status.code(), Some(2), "{cmd:?}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(
+                err.contains("--window-samples") && err.contains("at most 1048576"),
+                "{cmd:?}: {err}"
+            );
+            assert!(!err.contains("panicked"), "{err}");
+        }
+    }
+}

@@ -177,3 +177,101 @@ fn issue15_track_filters_a_capture_and_predicts() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Regression (robustness leftovers, defect 2): `--process-noise` had a default and was
+/// silently ignored with `--filter adaptive` or `none`, and `--record-period-ms` with
+/// `--filter none` or wherever records carry their own times (`track`, `serve`): each
+/// is now a usage error naming the flag and the filter (or input) it needs.
+#[test]
+fn filter_settings_for_another_filter_are_usage_errors_naming_flag_and_filter() {
+    for (args, flag, needs) in [
+        (
+            &[
+                "solve",
+                "--filter",
+                "adaptive",
+                "--process-noise",
+                "0.01,0.1",
+            ][..],
+            "--process-noise",
+            "--filter kalman",
+        ),
+        (
+            &["solve", "--process-noise", "0.01,0.1"][..],
+            "--process-noise",
+            "--filter kalman",
+        ),
+        (
+            &["solve", "--adaptive-position", "0.2,0.2,0.8,0.95"][..],
+            "--adaptive-position",
+            "--filter adaptive",
+        ),
+        (
+            &[
+                "solve",
+                "--filter",
+                "kalman",
+                "--adaptive-attitude",
+                "0.2,0.2,0.8,0.95",
+            ][..],
+            "--adaptive-attitude",
+            "--filter adaptive",
+        ),
+        (
+            &["solve", "--record-period-ms", "10"][..],
+            "--record-period-ms",
+            "--filter adaptive or kalman",
+        ),
+        (
+            &[
+                "serve",
+                "--filter",
+                "kalman",
+                "--record-period-ms",
+                "10",
+                "--count",
+                "1",
+            ][..],
+            "--record-period-ms",
+            "without a time",
+        ),
+        (
+            &[
+                "track",
+                "-",
+                "--filter",
+                "kalman",
+                "--record-period-ms",
+                "10",
+            ][..],
+            "--record-period-ms",
+            "a capture",
+        ),
+        (
+            &[
+                "view",
+                "--filter",
+                "adaptive",
+                "--process-noise",
+                "1,1",
+                "--count",
+                "1",
+            ][..],
+            "--process-noise",
+            "--filter kalman",
+        ),
+    ] {
+        let o = run(args, "");
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(flag) && err.contains(needs), "{args:?}: {err}");
+    }
+    // Each setting with its own filter still runs.
+    let line = "1 0 0 0 1 0 0 0 1\n";
+    for args in [
+        &["solve", "--filter", "kalman", "--process-noise", "0.01,0.1"][..],
+        &["solve", "--filter", "adaptive", "--record-period-ms", "10"][..],
+    ] {
+        assert_ne!(run(args, line).status.code(), Some(2), "{args:?}");
+    }
+}
