@@ -49,9 +49,33 @@ pub struct Args {
     pub http: Option<SocketAddr>,
     #[command(flatten)]
     pub igtl: IgtlArgs,
+    /// The pose source and what is done with it (shared with `emtrack view`).
+    #[command(flatten)]
+    pub source: SourceArgs,
+    /// Hold the source until this many clients are connected (at most --max-clients).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub wait_clients: usize,
+    /// Demo source: measurement noise, SIGMA (signal units) or P% of each matrix's
+    /// largest element.
+    #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
+    pub noise: Noise,
+}
+
+/// The pose source of `serve` and `view` and what is done with it: the built-in demo,
+/// signal matrices, a raw capture or a recording; the tracking options; recording,
+/// pace, looping and the frame count. One struct, so that the two commands cannot
+/// drift apart.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SourceArgs {
+    /// The built-in source: figure-eight (one sensor, the default) or tools (a stylus
+    /// pivoting about its tip and a reference, on channels 0–2 and 3–5:
+    /// StylusToTracker, StylusToReference, StylusTipToReference, ReferenceToTracker,
+    /// and STATUS on a status change).
+    #[arg(long, value_enum, conflicts_with_all = ["input", "capture", "replay", "tracker_config"])]
+    pub demo: Option<DemoKind>,
     /// Signal matrices to track and stream (nine numbers per line, as for `solve`), or -
-    /// for standard input (live). Without it (and without --capture): the built-in demo
-    /// trajectory.
+    /// for standard input (live): no raw samples, so no levels or clipping on the view.
+    /// Without it (and without --capture or --replay): the built-in demo.
     #[arg(long, conflicts_with = "capture")]
     pub input: Option<PathBuf>,
     /// A raw capture to demodulate, track and stream (as for `track`: WAV, or raw f32
@@ -61,7 +85,7 @@ pub struct Args {
     pub capture: Option<PathBuf>,
     /// A recording to stream again: a PLUS sequence file (.igs.mha/.seq.mha MetaIO or
     /// .igs.nrrd/.seq.nrrd NRRD, ours or PLUS's), every frame's transforms under their
-    /// names with their statuses, at the recorded timing (unless --rate-hz).
+    /// names with their statuses, at the recorded timing (unless --rate-hz): poses only.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["input", "capture"])]
     pub replay: Option<PathBuf>,
     /// Record every frame streamed into a PLUS sequence file (FILE.igs.mha: MetaIO;
@@ -75,33 +99,23 @@ pub struct Args {
     pub tracking: TrackingArgs,
     #[command(flatten)]
     pub sensors: SensorsArgs,
-    /// The built-in source: figure-eight (one sensor, the default) or tools (a stylus
-    /// pivoting about its tip and a reference: StylusToTracker, StylusToReference,
-    /// StylusTipToReference, ReferenceToTracker, and STATUS on a status change).
-    #[arg(long, value_enum, conflicts_with_all = ["input", "capture", "tracker_config"])]
-    pub demo: Option<DemoKind>,
-    /// Poses per second (0: as fast as possible). Default: 50 for the demo and --input
-    /// files, a capture file's own frame rate; standard input is not paced unless given.
+    /// Frames per second (0: as fast as possible). Default: a capture file's own frame
+    /// rate (`view`'s demo: 166.7), a recording's own timing, 50 for --input files and
+    /// `serve`'s demo; standard input is not paced unless given.
     #[arg(long, value_name = "HZ", value_parser = rate_value)]
     pub rate_hz: Option<f64>,
-    /// Play the --input or --replay file again and again (the demo source always
+    /// Play the --input, --capture or --replay file again and again (the demo always
     /// loops).
     #[arg(long = "loop")]
     pub repeat: bool,
-    /// Stop after this many poses (at least 1).
+    /// Stop after this many frames (at least 1).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
     pub count: Option<u64>,
-    /// Hold the source until this many clients are connected (at most --max-clients).
-    #[arg(long, value_name = "N", default_value_t = 0)]
-    pub wait_clients: usize,
-    /// Demo source: measurement noise, SIGMA (signal units) or P% of each matrix's
-    /// largest element.
-    #[arg(long, value_parser = Noise::parse, default_value = "0.1%")]
-    pub noise: Noise,
-    /// Demo source: poses per loop of the figure-eight.
+    /// Demo: length of one loop of the figure-eight, in poses of `serve`'s demo (50 per
+    /// second: 500 is 10 s; `view`'s demo takes the same 10 s).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u64).range(2..=10_000_000))]
     pub demo_poses: u64,
-    /// Demo source: seed of the noise generator.
+    /// Demo: seed of the noise generator.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
 }
@@ -170,15 +184,23 @@ pub(crate) fn run_to(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
 
 fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
     streaming::check_wait_clients(args.wait_clients, &args.igtl)?;
-    let stdin = args.input.as_ref().is_some_and(|p| p.as_os_str() == "-");
-    let capture_stdin = args.capture.as_ref().is_some_and(|p| p.as_os_str() == "-");
-    if (stdin || capture_stdin) && args.repeat {
+    let stdin = args
+        .source
+        .input
+        .as_ref()
+        .is_some_and(|p| p.as_os_str() == "-");
+    let capture_stdin = args
+        .source
+        .capture
+        .as_ref()
+        .is_some_and(|p| p.as_os_str() == "-");
+    if (stdin || capture_stdin) && args.source.repeat {
         return Err(UsageError(
             "--loop needs a file: standard input cannot be replayed".to_string(),
         )
         .into());
     }
-    if args.sensors.tracker_config.is_some() && args.capture.is_none() {
+    if args.source.sensors.tracker_config.is_some() && args.source.capture.is_none() {
         return Err(UsageError(
             "--tracker-config needs --capture: the sensors are read from a capture's channels"
                 .to_string(),
@@ -188,21 +210,29 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
     let stop = install_signal_handlers()?;
     // Every input (gains, coils, the tracker configuration, the matrix file, a capture
     // file's header) is checked before the server binds and says "listening".
-    let tracker = args.tracking.tracker()?;
-    // The filter settings, checked before binding (every source filters per sensor).
-    args.tracking.filter.config()?;
-    if args.sensors.tracker_config.is_some() {
-        crate::capture_args::check_stream_frame(&args.tracking, &args.sensors)?;
-        crate::capture_args::check_sensors(&args.tracking, &args.capture_options, &args.sensors)?;
+    let tracker = args.source.tracking.tracker()?;
+    // The filter settings, checked before binding (every source filters per sensor, at
+    // the stream's or the capture's times).
+    args.source
+        .tracking
+        .filter
+        .timed_config("`serve` and `view` (records take the stream's clock)")?;
+    if args.source.sensors.tracker_config.is_some() {
+        crate::capture_args::check_stream_frame(&args.source.tracking, &args.source.sensors)?;
+        crate::capture_args::check_sensors(
+            &args.source.tracking,
+            &args.source.capture_options,
+            &args.source.sensors,
+        )?;
     }
-    let source = match (&args.input, &args.capture) {
+    let source = match (&args.source.input, &args.source.capture) {
         (_, Some(path)) => {
             let capture = streaming::spawn_capture(
                 path,
-                &args.capture_options,
-                &args.tracking,
-                &args.sensors,
-                args.repeat,
+                &args.source.capture_options,
+                &args.source.tracking,
+                &args.source.sensors,
+                args.source.repeat,
             )?;
             // Standard input's header may take a while: clients can connect meanwhile.
             if !capture_stdin && !capture.wait_opened(&stop)? {
@@ -210,10 +240,10 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
             }
             Source::Capture(capture)
         }
-        (None, None) if args.replay.is_some() => {
-            let path = args.replay.as_ref().expect("checked");
+        (None, None) if args.source.replay.is_some() => {
+            let path = args.source.replay.as_ref().expect("checked");
             crate::cli_args::check_input_file(path)?;
-            let replay = Replay::open(path, args.repeat)?;
+            let replay = Replay::open(path, args.source.repeat)?;
             if replay.is_empty() {
                 note_no_records(&path.display().to_string());
                 return Ok(());
@@ -221,14 +251,14 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
             Source::Replay(replay)
         }
         (None, None) if let Some(receiver) = outputs.raw_demo => {
-            let kind = args.demo.unwrap_or(DemoKind::FigureEight);
+            let kind = args.source.demo.unwrap_or(DemoKind::FigureEight);
             let capture = raw_demo::spawn(args, kind, receiver)?;
             if !capture.wait_opened(&stop)? {
                 return Ok(());
             }
             Source::Capture(capture)
         }
-        (None, None) if args.demo == Some(DemoKind::Tools) => Source::Tools(tracker),
+        (None, None) if args.source.demo == Some(DemoKind::Tools) => Source::Tools(tracker),
         (None, None) => Source::Demo(tracker),
         (Some(_), None) if stdin => Source::Stdin(tracker),
         (Some(path), None) => match open_records(path)? {
@@ -240,15 +270,15 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
         },
     };
     // The output frame (and the coil file's correction) is checked before binding too.
-    let out = args.tracking.frame_out()?;
+    let out = args.source.tracking.frame_out()?;
     let mut config = args.igtl.config(args.listen);
     // The mover's pose in the stage frame: PLUS-style `<From>To<To>` naming.
-    if args.tracking.output_frame == crate::cli_args::OutputFrame::Stage
+    if args.source.tracking.output_frame == crate::cli_args::OutputFrame::Stage
         && config.device_name == "SensorToTracker"
     {
         config.device_name = "MoverToStage".into();
     }
-    config.frame_devices = match (&source, &args.sensors.tracker_config) {
+    config.frame_devices = match (&source, &args.source.sensors.tracker_config) {
         (Source::Tools(t), _) => ToolsDemo::new(
             PivotMotion::demo(),
             GainMatrix::paper_simulation(),
@@ -263,9 +293,14 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
         _ => Vec::new(),
     };
     let recorder = recorder(args)?;
-    let source_name = match (&source, &args.input, &args.capture, &args.replay) {
+    let source_name = match (
+        &source,
+        &args.source.input,
+        &args.source.capture,
+        &args.source.replay,
+    ) {
         (Source::Capture(_), None, None, _) => {
-            raw_demo::name(args.demo.unwrap_or(DemoKind::FigureEight)).to_string()
+            raw_demo::name(args.source.demo.unwrap_or(DemoKind::FigureEight)).to_string()
         }
         (Source::Demo(_), ..) => "demo (signal matrices)".to_string(),
         (Source::Tools(_), ..) => "demo tools (signal matrices)".to_string(),
@@ -305,10 +340,10 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
             Source::Replay(_) => Pace::Recorded,
             Source::Capture(_) | Source::Stdin(_) => Pace::Unpaced,
         };
-        let pace = Pace::from_rate(args.rate_hz, default_pace);
+        let pace = Pace::from_rate(args.source.rate_hz, default_pace);
         let stream = match &server {
-            Some(server) => PoseStream::new(server, &stop, pace, args.count),
-            None => PoseStream::without_igtl(&stop, pace, args.count),
+            Some(server) => PoseStream::new(server, &stop, pace, args.source.count),
+            None => PoseStream::without_igtl(&stop, pace, args.source.count),
         };
         let mut stream = stream
             .with_recorder(recorder)
@@ -324,7 +359,7 @@ fn serve(args: &Args, outputs: Outputs) -> anyhow::Result<()> {
             }
             Source::Stdin(tracker) => stream_stdin(
                 tracker,
-                emtrack_core::PoseFilter::new(args.tracking.filter.config()?),
+                emtrack_core::PoseFilter::new(args.source.tracking.filter.config()?),
                 &out,
                 &mut stream,
             ),

@@ -422,3 +422,57 @@ fn a_plus_recording_is_shown_as_its_transforms_without_levels() {
         assert_eq!(e["transforms"][0]["device"], "ToolToTracker");
     }
 }
+
+/// Regression (robustness leftovers, defect 4): `serve` and `view` declared their
+/// source flags twice and had drifted (`serve --demo … --replay F` streamed the
+/// replay and ignored the demo; `view` refused it). One shared struct: the same flags,
+/// the same help lines, the same conflicts.
+#[test]
+fn serve_and_view_share_their_source_flags() {
+    let help = |cmd: &str| {
+        let o = crate::common::run(&[cmd, "--help"], "");
+        assert!(o.status.success());
+        String::from_utf8(o.stdout).unwrap()
+    };
+    let (serve, view) = (help("serve"), help("view"));
+    let flag_lines = |h: &str, flag: &str| -> Vec<String> {
+        let lines: Vec<&str> = h.lines().collect();
+        let start = lines
+            .iter()
+            .position(|l| {
+                let t = l.trim_start();
+                t == flag || t.starts_with(&format!("{flag} "))
+            })
+            .unwrap_or_else(|| panic!("{flag}"));
+        lines[start..]
+            .iter()
+            .take_while(|l| !l.trim().is_empty())
+            .map(|l| l.to_string())
+            .collect()
+    };
+    for flag in [
+        "--demo",
+        "--input",
+        "--capture",
+        "--replay",
+        "--record",
+        "--rate-hz",
+        "--loop",
+        "--count",
+        "--demo-poses",
+        "--seed",
+        "--filter",
+        "--multiplex",
+    ] {
+        assert_eq!(flag_lines(&serve, flag), flag_lines(&view, flag), "{flag}");
+    }
+    for cmd in ["serve", "view"] {
+        let o = crate::common::run(&[cmd, "--demo", "tools", "--replay", "x.igs.mha"], "");
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("--demo") && err.contains("--replay"),
+            "{cmd}: {err}"
+        );
+    }
+}

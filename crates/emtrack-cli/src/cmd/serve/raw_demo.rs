@@ -43,10 +43,10 @@ pub(super) fn spawn(
     kind: DemoKind,
     receiver: DemoReceiver,
 ) -> anyhow::Result<CaptureSource> {
-    let options = args.capture_options.clone();
-    let tracking = args.tracking.clone();
+    let options = args.source.capture_options.clone();
+    let tracking = args.source.tracking.clone();
     // A loop of the figure-eight takes as long as the matrix demo's (at 50 poses/s).
-    let loop_s = args.demo_poses as f64 / DEFAULT_RATE_HZ;
+    let loop_s = args.source.demo_poses as f64 / DEFAULT_RATE_HZ;
     let open = move || -> anyhow::Result<CapturePoses> {
         let config = options.config()?;
         config.check()?;

@@ -37,10 +37,14 @@ impl Skipped {
 /// `--record FILE`: created before the server binds (a bad name is a usage error), and
 /// never one of the inputs.
 pub(super) fn recorder(args: &Args) -> anyhow::Result<Option<Recorder>> {
-    let Some(path) = &args.record else {
+    let Some(path) = &args.source.record else {
         return Ok(None);
     };
-    let inputs = [&args.replay, &args.input, &args.capture];
+    let inputs = [
+        &args.source.replay,
+        &args.source.input,
+        &args.source.capture,
+    ];
     if inputs
         .iter()
         .any(|i| i.as_ref().is_some_and(|i| same_file(i, path)))
@@ -101,8 +105,8 @@ pub(super) fn stream_demo(
     stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
     let hardware = GainMatrix::paper_simulation();
-    let n = args.demo_poses;
-    let mut rng = StdRng::seed_from_u64(args.seed);
+    let n = args.source.demo_poses;
+    let mut rng = StdRng::seed_from_u64(args.source.seed);
     let mut demo = DemoSource::new(n, |k| {
         simulate(
             &hardware,
@@ -112,7 +116,7 @@ pub(super) fn stream_demo(
         )
     });
     let mut skipped = Skipped { n: 0 };
-    let mut filter = PoseFilter::new(args.tracking.filter.config()?);
+    let mut filter = PoseFilter::new(args.source.tracking.filter.config()?);
     while !stream.done() {
         let (record, s) = demo.next_matrix();
         let Some(t_s) = stream.due(None) else { break };
@@ -138,15 +142,19 @@ pub(super) fn stream_tools(
     tracker: Tracker,
     stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
-    let rate_hz = args.rate_hz.filter(|r| *r > 0.0).unwrap_or(DEFAULT_RATE_HZ);
+    let rate_hz = args
+        .source
+        .rate_hz
+        .filter(|r| *r > 0.0)
+        .unwrap_or(DEFAULT_RATE_HZ);
     let mut demo = ToolsDemo::new(
         PivotMotion::demo(),
         GainMatrix::paper_simulation(),
         tracker,
         1.0 / rate_hz,
     )
-    .with_filter(args.tracking.filter.config()?);
-    let mut rng = StdRng::seed_from_u64(args.seed);
+    .with_filter(args.source.tracking.filter.config()?);
+    let mut rng = StdRng::seed_from_u64(args.source.seed);
     let noise = args.noise;
     Ok(demo.stream(stream, |s| (noise.apply(s, &mut rng), noise.sigma_for(s)))?)
 }
@@ -158,9 +166,13 @@ pub(super) fn stream_file(
     out: &FrameOut,
     stream: &mut PoseStream,
 ) -> anyhow::Result<()> {
-    let path = args.input.as_ref().expect("a file source has a path");
+    let path = args
+        .source
+        .input
+        .as_ref()
+        .expect("a file source has a path");
     let mut skipped = Skipped { n: 0 };
-    let mut filter = PoseFilter::new(args.tracking.filter.config()?);
+    let mut filter = PoseFilter::new(args.source.tracking.filter.config()?);
     loop {
         let mut streamed_this_pass = false;
         for item in records {
@@ -179,7 +191,7 @@ pub(super) fn stream_file(
                 Err(e) => skipped.report(&path.display().to_string(), line, &e),
             }
         }
-        if !args.repeat || stream.done() {
+        if !args.source.repeat || stream.done() {
             return Ok(());
         }
         // Replaying a file without a single pose would stream nothing for ever.
