@@ -1,6 +1,6 @@
 //! `excite --multiplex fdm --carriers-hz F1,F2,F3`.
 
-use crate::common::run;
+use crate::common::{run, usage_error};
 
 fn f32s(bytes: &[u8]) -> Vec<f32> {
     bytes
@@ -108,68 +108,25 @@ fn bad_carrier_sets_are_usage_errors_naming_the_nearest_window() {
 /// naming the flag, in `track`, `simulate --capture` and `excite`.
 #[test]
 fn tdm_only_framing_flags_with_fdm_are_usage_errors() {
-    for (args, flag) in [
+    for (command, flag) in [
         (
-            &[
-                "track",
-                "-",
-                "--raw-f32",
-                "--multiplex",
-                "fdm",
-                "--carrier-hz",
-                "9000",
-            ][..],
+            "track - --raw-f32 --multiplex fdm --carrier-hz 9000",
             "--carrier-hz",
         ),
         (
-            &[
-                "track",
-                "-",
-                "--raw-f32",
-                "--multiplex",
-                "fdm",
-                "--settle-samples",
-                "10",
-            ][..],
+            "track - --raw-f32 --multiplex fdm --settle-samples 10",
             "--settle-samples",
         ),
         (
-            &[
-                "simulate",
-                "--count",
-                "1",
-                "--capture",
-                "-",
-                "--raw-f32",
-                "--multiplex",
-                "fdm",
-                "--carrier-hz",
-                "10000",
-            ][..],
+            "simulate --count 1 --capture - --raw-f32 --multiplex fdm --carrier-hz 10000",
             "--carrier-hz",
         ),
         (
-            &[
-                "excite",
-                "--multiplex",
-                "fdm",
-                "--settle-samples",
-                "20",
-                "--frames",
-                "1",
-                "--raw-f32",
-                "-",
-            ][..],
+            "excite --multiplex fdm --settle-samples 20 --frames 1 --raw-f32 -",
             "--settle-samples",
         ),
     ] {
-        let o = run(args, "");
-        assert_eq!(o.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            err.contains(flag) && err.contains("--multiplex tdm"),
-            "{args:?}: {err}"
-        );
+        usage_error(command, &[flag, "--multiplex tdm"]);
     }
     // With time division they still apply.
     let o = run(
@@ -194,36 +151,83 @@ fn tdm_only_framing_flags_with_fdm_are_usage_errors() {
 #[test]
 fn an_fdm_window_beyond_the_limit_is_a_usage_error_not_a_panic() {
     for w in ["18446744073709551615", "100000000000"] {
-        for cmd in [
-            &[
-                "track",
-                "-",
-                "--raw-f32",
-                "--multiplex",
-                "fdm",
-                "--window-samples",
-                w,
-            ][..],
-            &[
-                "view",
-                "--http",
-                "0",
-                "--count",
-                "1",
-                "--multiplex",
-                "fdm",
-                "--window-samples",
-                w,
-            ][..],
+        for command in [
+            format!("track - --raw-f32 --multiplex fdm --window-samples {w}"),
+            format!("view --http 0 --count 1 --multiplex fdm --window-samples {w}"),
         ] {
-            let o = run(cmd, "");
-            assert_eq!(o.status.code(), Some(2), "{cmd:?}");
-            let err = String::from_utf8_lossy(&o.stderr);
-            assert!(
-                err.contains("--window-samples") && err.contains("at most 1048576"),
-                "{cmd:?}: {err}"
-            );
-            assert!(!err.contains("panicked"), "{err}");
+            usage_error(&command, &["--window-samples", "at most 1048576"]);
         }
     }
+}
+
+/// Regression (attack on the newest inputs): NaN or infinite samples gave matrix
+/// records (`--emit matrices`, Python `demodulate`) of nulls with no `"error"`, and with
+/// time division a misleading "the framing looks wrong" warning. Now each such frame
+/// is an error record naming the cause, with either multiplexing, and the other frames
+/// are untouched.
+#[test]
+fn non_finite_samples_give_error_records_not_silent_null_matrices() {
+    let dir = std::env::temp_dir().join(format!("emtrack-nonfinite-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for multiplex in ["tdm", "fdm"] {
+        let raw = dir.join(format!("{multiplex}.f32"));
+        let raw_s = raw.to_str().unwrap();
+        let o = run(
+            &[
+                "simulate",
+                "--count",
+                "6",
+                "--capture",
+                raw_s,
+                "--raw-f32",
+                "--multiplex",
+                multiplex,
+            ],
+            "",
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let mut bytes = std::fs::read(&raw).unwrap();
+        // Frame 0 (600 samples × 3 channels), past slot x's 40 settle samples: one NaN
+        // (sample 100, channel 0) and one infinite sample (sample 150, channel 1).
+        bytes[1200..1204].copy_from_slice(&f32::NAN.to_le_bytes());
+        bytes[1804..1808].copy_from_slice(&f32::INFINITY.to_le_bytes());
+        std::fs::write(&raw, &bytes).unwrap();
+        for emit in ["matrices", "poses"] {
+            let args = [
+                "track",
+                raw_s,
+                "--raw-f32",
+                "--multiplex",
+                multiplex,
+                "--emit",
+                emit,
+            ];
+            let o = run(&args, "");
+            assert!(o.status.success(), "{args:?}");
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!err.contains("framing looks wrong"), "{args:?}: {err}");
+            let records: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+            assert_eq!(records.len(), 6, "{args:?}");
+            let e = records[0]["error"]
+                .as_str()
+                .unwrap_or_else(|| panic!("{args:?}"));
+            assert!(
+                e.contains("not finite") && e.contains("NaN or infinite"),
+                "{e}"
+            );
+            for r in &records[1..] {
+                assert!(r.get("error").is_none(), "{args:?}: {r}");
+                let key = if emit == "matrices" {
+                    "s"
+                } else {
+                    "position_m"
+                };
+                assert!(r[key].is_array(), "{args:?}: {r}");
+            }
+        }
+    }
+    std::fs::remove_dir_all(&dir).ok();
 }

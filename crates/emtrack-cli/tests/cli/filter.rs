@@ -4,7 +4,7 @@
 
 use serde_json::Value;
 
-use crate::common::run;
+use crate::common::{run, usage_error};
 
 fn jsonl(o: &std::process::Output) -> Vec<Value> {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -184,87 +184,49 @@ fn issue15_track_filters_a_capture_and_predicts() {
 /// is now a usage error naming the flag and the filter (or input) it needs.
 #[test]
 fn filter_settings_for_another_filter_are_usage_errors_naming_flag_and_filter() {
-    for (args, flag, needs) in [
+    for (command, flag, needs) in [
         (
-            &[
-                "solve",
-                "--filter",
-                "adaptive",
-                "--process-noise",
-                "0.01,0.1",
-            ][..],
+            "solve --filter adaptive --process-noise 0.01,0.1",
             "--process-noise",
             "--filter kalman",
         ),
         (
-            &["solve", "--process-noise", "0.01,0.1"][..],
+            "solve --process-noise 0.01,0.1",
             "--process-noise",
             "--filter kalman",
         ),
         (
-            &["solve", "--adaptive-position", "0.2,0.2,0.8,0.95"][..],
+            "solve --adaptive-position 0.2,0.2,0.8,0.95",
             "--adaptive-position",
             "--filter adaptive",
         ),
         (
-            &[
-                "solve",
-                "--filter",
-                "kalman",
-                "--adaptive-attitude",
-                "0.2,0.2,0.8,0.95",
-            ][..],
+            "solve --filter kalman --adaptive-attitude 0.2,0.2,0.8,0.95",
             "--adaptive-attitude",
             "--filter adaptive",
         ),
         (
-            &["solve", "--record-period-ms", "10"][..],
+            "solve --record-period-ms 10",
             "--record-period-ms",
             "--filter adaptive or kalman",
         ),
         (
-            &[
-                "serve",
-                "--filter",
-                "kalman",
-                "--record-period-ms",
-                "10",
-                "--count",
-                "1",
-            ][..],
+            "serve --filter kalman --record-period-ms 10 --count 1",
             "--record-period-ms",
             "without a time",
         ),
         (
-            &[
-                "track",
-                "-",
-                "--filter",
-                "kalman",
-                "--record-period-ms",
-                "10",
-            ][..],
+            "track - --filter kalman --record-period-ms 10",
             "--record-period-ms",
             "a capture",
         ),
         (
-            &[
-                "view",
-                "--filter",
-                "adaptive",
-                "--process-noise",
-                "1,1",
-                "--count",
-                "1",
-            ][..],
+            "view --filter adaptive --process-noise 1,1 --count 1",
             "--process-noise",
             "--filter kalman",
         ),
     ] {
-        let o = run(args, "");
-        assert_eq!(o.status.code(), Some(2), "{args:?}");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains(flag) && err.contains(needs), "{args:?}: {err}");
+        usage_error(command, &[flag, needs]);
     }
     // Each setting with its own filter still runs.
     let line = "1 0 0 0 1 0 0 0 1\n";

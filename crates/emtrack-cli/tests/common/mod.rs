@@ -29,6 +29,21 @@ pub fn run(args: &[&str], stdin: impl AsRef<[u8]>) -> Output {
     out
 }
 
+/// Runs `emtrack COMMAND` (`command`: the arguments separated by spaces, no stdin) and
+/// checks that it is a usage error (exit 2, no panic) whose message holds every one of
+/// `wanted`; returns the message.
+pub fn usage_error(command: &str, wanted: &[&str]) -> String {
+    let args: Vec<&str> = command.split_whitespace().collect();
+    let o = run(&args, "");
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(o.status.code(), Some(2), "{command}: {err}");
+    assert!(!err.contains("panicked"), "{command}: {err}");
+    for w in wanted {
+        assert!(err.contains(w), "{command}: {w:?} not in {err}");
+    }
+    err
+}
+
 /// The three matrices of a well-conditioned three-point setup (a = 0.2 m, b = 0.3 m,
 /// transmitter offset (0.05, 0.03, 0.04) m), as `calibrate simulate-three-point` writes
 /// them.

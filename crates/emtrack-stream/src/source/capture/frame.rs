@@ -143,6 +143,10 @@ pub struct MatrixRecord {
     pub error: Option<String>,
 }
 
+/// The error of a frame whose demodulated matrix is not finite.
+pub const NON_FINITE: &str =
+    "the demodulated signal matrix is not finite: NaN or infinite samples in the frame's windows";
+
 /// A matrix's rows as arrays.
 pub(super) fn rows(m: &Matrix3<f64>) -> [[f64; 3]; 3] {
     std::array::from_fn(|r| std::array::from_fn(|t| m[(r, t)]))
@@ -189,7 +193,10 @@ pub(super) fn error_part(
 
 impl super::CapturePoses {
     /// Sensor `k`'s part of a frame from its demodulated and corrected amplitudes, with
-    /// whether its matrix is silent and its residual (for the framing check).
+    /// whether the framing check should pass it over (its matrix is silent, or not
+    /// finite) and its residual (for the framing check). A matrix that is not finite
+    /// (NaN or infinite samples in the windows) is an error part ([`NON_FINITE`]), not
+    /// a matrix record of nulls without an error.
     pub(super) fn sensor_part(
         &mut self,
         k: usize,
@@ -200,6 +207,20 @@ impl super::CapturePoses {
         lock: Option<&'static str>,
     ) -> (SensorFrame, bool, Option<f64>) {
         let sensor = self.stage.name(k).cloned();
+        let finite = |m: &Matrix3<f64>| m.iter().all(|v| v.is_finite());
+        if !(finite(&c.s) && finite(&c.s_quadrature)) {
+            let status = self.stage.spec(k).rules.map(|_| SensorStatus::Missing);
+            let part = error_part(
+                sensor.as_ref(),
+                frame,
+                t_s,
+                iq.clipped_samples,
+                lock,
+                NON_FINITE,
+                status,
+            );
+            return (part, true, None);
+        }
         let quadrature = {
             let n = c.s.norm();
             if n > 0.0 {

@@ -204,7 +204,9 @@ impl CapturePoses {
                     }
                 };
                 let mut part = self.sensor_part(k, iq, &c, frame, t_s, None).0;
-                part.matrices.carrier_phase_deg = phases.map(|p| p.map(f64::to_degrees));
+                if part.matrices.error.is_none() {
+                    part.matrices.carrier_phase_deg = phases.map(|p| p.map(f64::to_degrees));
+                }
                 parts.push(part);
             }
             return Ok(Some(Frame {
