@@ -123,3 +123,36 @@ def test_fdm_pushes_print_no_end_of_capture_notes(cli, tmp_path, capfd, hop):
     assert capfd.readouterr().err == ""
     assert np.concatenate([g.frame for g in got]).tolist() == whole.frame.tolist()
     assert np.abs(np.concatenate([g.position_m for g in got]) - whole.position_m).max() <= 1e-12
+
+
+def test_nested_or_mode_foreign_sequence_options_are_value_errors(cli, tmp_path):
+    """Regression (robustness leftovers, defect 3): `carriers_hz=[[9000, 10000, 11000]]`
+    was flattened by `ravel()` and accepted; nested `receiver_channels` were flattened
+    and fractional ones truncated; `carrier_hz`/`settle_samples` with `"fdm"` were
+    ignored. Each is a ValueError (the command line's message where it has one)."""
+    _, x = fdm_capture(cli, tmp_path)
+    for bad in ([[9000, 10000, 11000]], np.array([[9000.0], [10000.0], [11000.0]]), 9000.0):
+        with pytest.raises(ValueError, match="carriers_hz"):
+            emtrack.demodulate(x, FS, multiplex="fdm", carriers_hz=bad)
+        with pytest.raises(ValueError, match="carriers_hz"):
+            emtrack.Tracker(sample_rate=FS, multiplex="fdm", carriers_hz=bad)
+    for bad in (np.array([[0], [1], [2]]), (0.5, 1, 2), (True, 1, 2)):
+        with pytest.raises(ValueError, match="receiver_channels"):
+            emtrack.demodulate(x, FS, multiplex="fdm", receiver_channels=bad)
+    for kw, args in [
+        (dict(carrier_hz=9000.0), ["--carrier-hz", "9000"]),
+        (dict(settle_samples=10), ["--settle-samples", "10"]),
+    ]:
+        code, _, err = cli("track", tmp_path / "fdm.f32", "--raw-f32", "--multiplex", "fdm", *args)
+        assert code == 2, args
+        with pytest.raises(ValueError) as e:
+            emtrack.demodulate(x, FS, multiplex="fdm", **kw)
+        assert str(e.value) in err, (kw, str(e.value), err)
+        with pytest.raises(ValueError):
+            emtrack.Tracker(sample_rate=FS, multiplex="fdm", **kw)
+    with pytest.raises(ValueError, match="slot_samples"):
+        emtrack.demodulate(x, FS, slot_samples=200.5)
+    # Flat sequences, numpy arrays included, still work.
+    a = emtrack.demodulate(x, FS, multiplex="fdm", carriers_hz=np.array([9000.0, 10000.0, 11000.0]))
+    b = emtrack.demodulate(x, FS, multiplex="fdm", receiver_channels=np.arange(3))
+    assert np.array_equal(a["s"], b["s"])

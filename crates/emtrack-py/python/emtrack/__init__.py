@@ -359,9 +359,9 @@ def demodulate(
     samples: Any,
     sample_rate: float,
     *,
-    carrier_hz: float = 10_000.0,
+    carrier_hz: Optional[float] = None,
     slot_samples: int = 200,
-    settle_samples: int = 40,
+    settle_samples: Optional[int] = None,
     frame_offset: int = 0,
     full_scale: float = 250_000.0,
     idle_slot: bool = False,
@@ -385,7 +385,9 @@ def demodulate(
             a raw capture is).
         sample_rate: Hz.
         carrier_hz, slot_samples, settle_samples, frame_offset, full_scale, idle_slot:
-            the framing flags (docs/reference.md §4.7).
+            the framing flags (docs/reference.md §4.7); ``carrier_hz`` [10000] and
+            ``settle_samples`` [40] are time division's: given with ``"fdm"``, a
+            ValueError (they would be ignored).
         sync: ``"none"`` (fixed framing) or ``"auto"`` (frame lock; needs idle_slot).
         receiver_channels: input channels of receiver x, y, z.
         reference_channel, reference_amplitude: the transmitter-current channel.
@@ -416,14 +418,14 @@ def demodulate(
     return _emtrack.demodulate(
         a,
         float(sample_rate),
-        float(carrier_hz),
-        int(slot_samples),
-        int(settle_samples),
-        int(frame_offset),
+        _tdm_only(multiplex, carrier_hz, "carrier_hz", 10_000.0),
+        _sample_count(slot_samples, "slot_samples"),
+        _sample_count(_tdm_only(multiplex, settle_samples, "settle_samples", 40), "settle_samples"),
+        _sample_count(frame_offset, "frame_offset"),
         float(full_scale),
         bool(idle_slot),
         sync,
-        tuple(int(c) for c in receiver_channels),
+        _channels(receiver_channels, "receiver_channels"),
         None if reference_channel is None else int(reference_channel),
         float(reference_amplitude),
         detector,
@@ -437,10 +439,51 @@ def demodulate(
 
 
 def _carriers(carriers_hz: Optional[Sequence[float]]) -> Optional[List[float]]:
-    """The carriers as floats (their count is checked as ``--carriers-hz`` is)."""
+    """The carriers as floats (their count is checked as ``--carriers-hz`` is): a flat
+    sequence; a nested one (``[[9000, 10000, 11000]]``) or a scalar is a ValueError, not
+    flattened."""
     if carriers_hz is None:
         return None
-    return [float(f) for f in np.asarray(carriers_hz, dtype=float).ravel()]
+    try:
+        a = np.asarray(carriers_hz, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"carriers_hz: expected three numbers (coil x, y, z) ({e})") from None
+    if a.ndim != 1:
+        raise ValueError(
+            f"carriers_hz: expected a flat sequence of three numbers (coil x, y, z), got shape {a.shape}"
+        )
+    return [float(f) for f in a]
+
+
+def _channels(channels: Sequence[int], name: str) -> Tuple[int, ...]:
+    """Channel numbers as ints: a flat sequence of whole numbers; a nested sequence
+    (``[[0], [1], [2]]``) or a fraction (``0.5``) is a ValueError, never flattened or
+    truncated."""
+    a = np.asarray(channels)
+    if a.ndim != 1:
+        raise ValueError(f"{name}: expected a flat sequence of channel numbers, got shape {a.shape}")
+    out = []
+    for c in channels:
+        try:
+            if isinstance(c, (bool, np.bool_)):
+                raise TypeError
+            out.append(operator.index(c))
+        except TypeError:
+            raise ValueError(f"{name}: {c!r} is not a channel number (a whole number)") from None
+    return tuple(out)
+
+
+def _tdm_only(multiplex: str, value: Any, name: str, default: Any) -> Any:
+    """A time-division framing option (``carrier_hz``, ``settle_samples``: ``None`` is
+    its default): given with ``multiplex="fdm"``, which would ignore it, it is a
+    ValueError with the command line's message."""
+    if value is None:
+        return default
+    if multiplex == "fdm":
+        flag = "--" + name.replace("_", "-")
+        why = "the carriers are --carriers-hz" if name == "carrier_hz" else "frequency division has no slots to settle"
+        raise ValueError(f"{flag} applies with --multiplex tdm, not with --multiplex fdm ({why}): it would be ignored")
+    return float(value) if name == "carrier_hz" else value
 
 
 def _sample_count(value: Optional[int], name: str) -> Optional[int]:
@@ -523,7 +566,10 @@ def write_sequence(
             ok = value[2] if len(value) == 3 else np.ones(len(t), bool)
         pa, _ = _batch(p, (3,), f"{name}: position_m")
         qa, _ = _batch(q, (4,), f"{name}: quat_wxyz")
-        items.append((str(name), pa, qa, [bool(v) for v in np.asarray(ok).ravel()]))
+        ok_a = np.asarray(ok)
+        if ok_a.ndim != 1:
+            raise ValueError(f"{name}: ok: expected an array of shape (F,), got {ok_a.shape}")
+        items.append((str(name), pa, qa, [bool(v) for v in ok_a]))
     return _emtrack.write_sequence(os.fspath(path), t, items)
 
 
@@ -565,9 +611,9 @@ class Tracker:
         output_frame: str = "transmitter",
         correction: bool = True,
         sample_rate: Optional[float] = None,
-        carrier_hz: float = 10_000.0,
+        carrier_hz: Optional[float] = None,
         slot_samples: int = 200,
-        settle_samples: int = 40,
+        settle_samples: Optional[int] = None,
         frame_offset: int = 0,
         full_scale: float = 250_000.0,
         idle_slot: bool = False,
@@ -587,13 +633,13 @@ class Tracker:
         if sample_rate is not None:
             capture = dict(
                 sample_rate=float(sample_rate),
-                carrier_hz=float(carrier_hz),
-                slot_samples=int(slot_samples),
-                settle_samples=int(settle_samples),
-                frame_offset=int(frame_offset),
+                carrier_hz=_tdm_only(multiplex, carrier_hz, "carrier_hz", 10_000.0),
+                slot_samples=_sample_count(slot_samples, "slot_samples"),
+                settle_samples=_sample_count(_tdm_only(multiplex, settle_samples, "settle_samples", 40), "settle_samples"),
+                frame_offset=_sample_count(frame_offset, "frame_offset"),
                 full_scale=float(full_scale),
                 idle_slot=bool(idle_slot),
-                receiver_channels=tuple(int(c) for c in receiver_channels),
+                receiver_channels=_channels(receiver_channels, "receiver_channels"),
                 reference_channel=None if reference_channel is None else int(reference_channel),
                 reference_amplitude=float(reference_amplitude),
                 detector=detector,

@@ -9,7 +9,7 @@ import os
 from typing import Any, Dict, Optional, Sequence, Union
 
 from . import _emtrack
-from . import Calibration, CoilModel, Gains, PathLike, _batch, _float_array, _gains
+from . import Calibration, CoilModel, Gains, PathLike, _batch, _channels, _float_array, _gains, _sample_count
 
 
 def calibrate_three_point(
@@ -164,13 +164,13 @@ def calibrate_phase(
         a,
         float(sample_rate),
         float(carrier_hz),
-        int(slot_samples),
-        int(settle_samples),
-        int(frame_offset),
+        _sample_count(slot_samples, "slot_samples"),
+        _sample_count(settle_samples, "settle_samples"),
+        _sample_count(frame_offset, "frame_offset"),
         float(full_scale),
         bool(idle_slot),
         sync,
-        tuple(int(c) for c in receiver_channels),
+        _channels(receiver_channels, "receiver_channels"),
         None if reference_channel is None else int(reference_channel),
         float(reference_amplitude),
         detector,

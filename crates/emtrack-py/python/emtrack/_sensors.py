@@ -9,7 +9,7 @@ from typing import Any, Dict, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _emtrack
-from . import Solution, _batch, _float_array, _multiplex_options, DEFAULT_DISTORTION_THRESHOLD
+from . import Solution, _batch, _float_array, _multiplex_options, _sample_count, _tdm_only, DEFAULT_DISTORTION_THRESHOLD
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -103,9 +103,9 @@ class SensorTracker:
         output_frame: str = "transmitter",
         registration: Optional[PathLike] = None,
         sample_rate: Optional[float] = None,
-        carrier_hz: float = 10_000.0,
+        carrier_hz: Optional[float] = None,
         slot_samples: int = 200,
-        settle_samples: int = 40,
+        settle_samples: Optional[int] = None,
         frame_offset: int = 0,
         full_scale: float = 250_000.0,
         idle_slot: bool = False,
@@ -131,10 +131,10 @@ class SensorTracker:
         if sample_rate is not None:
             capture = dict(
                 sample_rate=float(sample_rate),
-                carrier_hz=float(carrier_hz),
-                slot_samples=int(slot_samples),
-                settle_samples=int(settle_samples),
-                frame_offset=int(frame_offset),
+                carrier_hz=_tdm_only(multiplex, carrier_hz, "carrier_hz", 10_000.0),
+                slot_samples=_sample_count(slot_samples, "slot_samples"),
+                settle_samples=_sample_count(_tdm_only(multiplex, settle_samples, "settle_samples", 40), "settle_samples"),
+                frame_offset=_sample_count(frame_offset, "frame_offset"),
                 full_scale=float(full_scale),
                 idle_slot=bool(idle_slot),
                 receiver_channels=(0, 1, 2),
