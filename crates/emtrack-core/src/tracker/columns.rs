@@ -312,7 +312,7 @@ mod tests {
             w.set_error(3);
             assert!(store.b[1][4], "window record 3 is record 4");
             let c = store.columns();
-            let e = c.split_at(6).err().expect("past the end");
+            let e = c.split_at(6).expect_err("past the end");
             assert_eq!(
                 e,
                 ColumnsError::Range {
