@@ -156,3 +156,15 @@ def test_nested_or_mode_foreign_sequence_options_are_value_errors(cli, tmp_path)
     a = emtrack.demodulate(x, FS, multiplex="fdm", carriers_hz=np.array([9000.0, 10000.0, 11000.0]))
     b = emtrack.demodulate(x, FS, multiplex="fdm", receiver_channels=np.arange(3))
     assert np.array_equal(a["s"], b["s"])
+
+
+def test_non_finite_samples_are_error_records(cli, tmp_path):
+    """Regression: NaN or infinite samples gave `demodulate` records of NaN with
+    `error_mask` False and no message; now each such window is an error record."""
+    _, x = fdm_capture(cli, tmp_path)
+    for bad in (np.nan, np.inf):
+        y = x.copy()
+        y[100, 0] = bad
+        d = emtrack.demodulate(y, FS, multiplex="fdm")
+        assert d["error_mask"][0] and "not finite" in d["error"][0]
+        assert not d["error_mask"][1:].any() and np.isfinite(d["s"][1:]).all()

@@ -172,19 +172,9 @@ fn non_finite_samples_give_error_records_not_silent_null_matrices() {
     for multiplex in ["tdm", "fdm"] {
         let raw = dir.join(format!("{multiplex}.f32"));
         let raw_s = raw.to_str().unwrap();
-        let o = run(
-            &[
-                "simulate",
-                "--count",
-                "6",
-                "--capture",
-                raw_s,
-                "--raw-f32",
-                "--multiplex",
-                multiplex,
-            ],
-            "",
-        );
+        let simulate =
+            format!("simulate --count 6 --capture {raw_s} --raw-f32 --multiplex {multiplex}");
+        let o = run(&simulate.split_whitespace().collect::<Vec<_>>(), "");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let mut bytes = std::fs::read(&raw).unwrap();
         // Frame 0 (600 samples × 3 channels), past slot x's 40 settle samples: one NaN
