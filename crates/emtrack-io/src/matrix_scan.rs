@@ -119,21 +119,131 @@ fn clinger(negative: bool, w: u64, digits: usize, frac_digits: usize) -> Option<
     Some(if negative { -v } else { v })
 }
 
-/// Whether the eight bytes of `x` (little-endian) are all ASCII digits.
+/// Fraction digits that [`eisel_lemire`] takes: 10⁻²⁷ to 10⁰ (inside the exponents for
+/// which the algorithm's truncated product is never ambiguous, `−27..=55`).
+const MAX_EL_FRAC_DIGITS: usize = 27;
+
+/// `5⁻ⁿ` for `n = 0..=27` as 128-bit normalized significands (high word, low word):
+/// `⌊2^b / 5ⁿ⌋ + 1` with `b = ⌈log₂ 5ⁿ⌉ + 127`, shifted into `[2¹²⁷, 2¹²⁸)` (`2¹²⁷`
+/// for `n = 0`) — the entries for `q = −n` of Lemire's table (`fast-float2`'s
+/// `POWER_OF_FIVE_128`, the same in `core::num::dec2flt`), recomputed exactly by
+/// `tests::issue13_powers_of_five_are_lemires_table`.
+#[allow(clippy::unreadable_literal)]
+const POW5_NEG_128: [(u64, u64); MAX_EL_FRAC_DIGITS + 1] = [
+    (0x8000_0000_0000_0000, 0x0000_0000_0000_0000),
+    (0xcccc_cccc_cccc_cccc, 0xcccc_cccc_cccc_cccd),
+    (0xa3d7_0a3d_70a3_d70a, 0x3d70_a3d7_0a3d_70a4),
+    (0x8312_6e97_8d4f_df3b, 0x645a_1cac_0831_26ea),
+    (0xd1b7_1758_e219_652b, 0xd3c3_6113_404e_a4a9),
+    (0xa7c5_ac47_1b47_8423, 0x0fcf_80dc_3372_1d54),
+    (0x8637_bd05_af6c_69b5, 0xa63f_9a49_c2c1_b110),
+    (0xd6bf_94d5_e57a_42bc, 0x3d32_9076_0469_1b4d),
+    (0xabcc_7711_8461_cefc, 0xfdc2_0d2b_36ba_7c3e),
+    (0x8970_5f41_36b4_a597, 0x3168_0a88_f895_3031),
+    (0xdbe6_fece_bded_d5be, 0xb573_440e_5a88_4d1c),
+    (0xafeb_ff0b_cb24_aafe, 0xf78f_69a5_1539_d749),
+    (0x8cbc_cc09_6f50_88cb, 0xf93f_87b7_442e_45d4),
+    (0xe12e_1342_4bb4_0e13, 0x2865_a5f2_06b0_6fba),
+    (0xb424_dc35_095c_d80f, 0x5384_84c1_9ef3_8c95),
+    (0x901d_7cf7_3ab0_acd9, 0x0f9d_3701_4bf6_0a11),
+    (0xe695_94be_c44d_e15b, 0x4c2e_be68_7989_a9b4),
+    (0xb877_aa32_36a4_b449, 0x09be_feb9_fad4_87c3),
+    (0x9392_ee8e_921d_5d07, 0x3aff_322e_6243_9fd0),
+    (0xec1e_4a7d_b695_61a5, 0x2b31_e9e3_d06c_32e6),
+    (0xbce5_0864_9211_1aea, 0x88f4_bb1c_a6bc_f585),
+    (0x971d_a050_74da_7bee, 0xd3f6_fc16_ebca_5e04),
+    (0xf1c9_0080_baf7_2cb1, 0x5324_c68b_12dd_6339),
+    (0xc16d_9a00_9592_8a27, 0x75b7_053c_0f17_8294),
+    (0x9abe_14cd_4475_3b52, 0xc492_6a96_7279_3543),
+    (0xf796_87ae_d3ee_c551, 0x3a83_ddbd_83f5_2205),
+    (0xc612_0625_7658_9dda, 0x9536_4afe_032a_819e),
+    (0x9e74_d1b7_91e0_7e48, 0x775e_a264_cf55_347e),
+];
+
+/// The decimal `±w·10^(−frac_digits)` correctly rounded by the Eisel–Lemire algorithm
+/// on the digits already accumulated (`w` of at most 19 digits, `w ≠ 0`,
+/// `frac_digits ≤ 27`), the same `f64` as `str::parse` (which runs the same algorithm
+/// after its own digit scan); `None` outside that range and in the rare cases the
+/// algorithm cannot decide (then the full parser does).
+///
+/// With `w` normalized (`w·2^lz ∈ [2⁶³, 2⁶⁴)`) and `T = 5^q·2^(−t)` the table's 128-bit
+/// significand, the high 64 bits of `w·T` (refined by the low word when the first
+/// product's low 9 bits are all ones) hold the 53-bit significand plus three rounding
+/// bits; `⌊q·log₂10⌋ = (q·217706) >> 16` gives the binary exponent. Round to
+/// nearest, ties to even (exactly-halfway products only occur for `q ≥ −4`).
+///
+/// # Reference
+/// D. Lemire, "Number parsing at a gigabyte per second", Softw. Pract. Exp. 51 (2021),
+/// §§6–8; N. Mushtak, D. Lemire, "Fast number parsing without fallback", Softw. Pract.
+/// Exp. 53 (2023) (no ambiguity for `q ∈ [−27, 55]`); as in `fast-float2`'s
+/// `compute_float`.
+#[inline]
+fn eisel_lemire(negative: bool, w: u64, digits: usize, frac_digits: usize) -> Option<f64> {
+    const EXPLICIT_BITS: i32 = 52;
+    const MINIMUM_EXPONENT: i32 = -1023;
+    const INFINITE_POWER: i32 = 0x7FF;
+    if digits > 19 || w == 0 || frac_digits > MAX_EL_FRAC_DIGITS {
+        return None;
+    }
+    let q = -(frac_digits as i32);
+    let lz = w.leading_zeros();
+    let w = w << lz;
+    let (t_hi, t_lo) = POW5_NEG_128[frac_digits];
+    let first = u128::from(w) * u128::from(t_hi);
+    let (mut lo, mut hi) = (first as u64, (first >> 64) as u64);
+    // Precision 52 + 3 bits: refine with the low word when the rest is all ones.
+    const MASK: u64 = u64::MAX >> (EXPLICIT_BITS + 3);
+    if hi & MASK == MASK {
+        let second_hi = ((u128::from(w) * u128::from(t_lo)) >> 64) as u64;
+        lo = lo.wrapping_add(second_hi);
+        if second_hi > lo {
+            hi += 1;
+        }
+    }
+    let upperbit = (hi >> 63) as i32;
+    let shift = upperbit + 64 - EXPLICIT_BITS - 3;
+    let mut mantissa = hi >> shift;
+    let mut power2 =
+        ((q.wrapping_mul(152_170 + 65_536) >> 16) + 63) + upperbit - lz as i32 - MINIMUM_EXPONENT;
+    if power2 <= 0 {
+        // Subnormal: not reachable from 10⁻²⁷; the full parser decides.
+        return None;
+    }
+    if lo <= 1 && q >= -4 && mantissa & 3 == 1 && (mantissa << shift) == hi {
+        // Exactly halfway: round to even.
+        mantissa &= !1;
+    }
+    mantissa += mantissa & 1;
+    mantissa >>= 1;
+    if mantissa >= 2 << EXPLICIT_BITS {
+        mantissa = 1 << EXPLICIT_BITS;
+        power2 += 1;
+    }
+    mantissa &= !(1 << EXPLICIT_BITS);
+    if power2 >= INFINITE_POWER {
+        return None;
+    }
+    let bits = mantissa | (power2 as u64) << EXPLICIT_BITS | u64::from(negative) << 63;
+    Some(f64::from_bits(bits))
+}
+
+/// The top bit of every byte of `x` (little-endian) that is not an ASCII digit, exact
+/// up to and including the lowest such byte (above it a borrow or carry may flag a
+/// digit too); zero when all eight are digits.
 ///
 /// # Reference
 /// D. Lemire, "Number parsing at a gigabyte per second", Softw. Pract. Exp. 51 (2021),
 /// §5 (SWAR digit check and conversion; as in `fast-float2`'s `parse_8digits`).
 #[inline]
-fn is_eight_digits(x: u64) -> bool {
+fn non_digit_bytes(x: u64) -> u64 {
     // A byte below `0` borrows into its top bit, one above `9` carries into it.
     let above = x.wrapping_add(0x4646_4646_4646_4646);
     let below = x.wrapping_sub(0x3030_3030_3030_3030);
-    (above | below) & 0x8080_8080_8080_8080 == 0
+    (above | below) & 0x8080_8080_8080_8080
 }
 
 /// The value of eight ASCII digits in `x` (first digit in the lowest byte), in three
-/// multiplications ([`is_eight_digits`]'s reference).
+/// multiplications ([`non_digit_bytes`]'s reference).
 #[inline]
 fn eight_digits_value(x: u64) -> u64 {
     const MASK: u64 = 0x0000_00FF_0000_00FF;
@@ -147,20 +257,40 @@ fn eight_digits_value(x: u64) -> u64 {
         >> 32
 }
 
+/// `10^k` for `k` digits of a partial chunk, 10⁰ to 10⁷.
+const POW10_U64: [u64; 8] = [1, 10, 100, 1_000, 10_000, 100_000, 1_000_000, 10_000_000];
+
 /// Digits from `bytes[*i..]` accumulated into `w` (wrapping: the caller counts them),
-/// eight at a time while eight follow; returns how many.
+/// eight bytes at a time while eight bytes follow; returns how many.
+///
+/// A chunk of eight bytes whose first `k < 8` bytes are digits gives those `k` at
+/// once: the lowest flagged byte of the SWAR check is exactly the first non-digit
+/// (digit bytes below it neither borrow nor carry), and the `k` digits shifted to the
+/// top with `'0'` bytes under them are an eight-digit number of value `d₁…d_k`.
+/// Only the last bytes of the text (fewer than eight left) go one at a time.
 #[inline]
 fn accumulate_digits(bytes: &[u8], i: &mut usize, w: &mut u64) -> usize {
     let start = *i;
     while let Some(Ok(chunk)) = bytes.get(*i..*i + 8).map(<[u8; 8]>::try_from) {
         let x = u64::from_le_bytes(chunk);
-        if !is_eight_digits(x) {
-            break;
+        let flagged = non_digit_bytes(x);
+        if flagged == 0 {
+            *w = w
+                .wrapping_mul(100_000_000)
+                .wrapping_add(eight_digits_value(x));
+            *i += 8;
+            continue;
         }
-        *w = w
-            .wrapping_mul(100_000_000)
-            .wrapping_add(eight_digits_value(x));
-        *i += 8;
+        let k = (flagged.trailing_zeros() / 8) as usize;
+        if k > 0 {
+            let shift = 64 - 8 * k as u32;
+            let padded = (x << shift) | (0x3030_3030_3030_3030 >> (8 * k as u32));
+            *w = w
+                .wrapping_mul(POW10_U64[k])
+                .wrapping_add(eight_digits_value(padded));
+            *i += k;
+        }
+        return *i - start;
     }
     while let Some(&b) = bytes.get(*i) {
         let d = b.wrapping_sub(b'0');
@@ -173,8 +303,8 @@ fn accumulate_digits(bytes: &[u8], i: &mut usize, w: &mut u64) -> usize {
     *i - start
 }
 
-/// A token of the plain form `[+-]?digits[.digits]` (no exponent) that [`clinger`]
-/// takes; `None` for any other token (left to the full parser).
+/// A token of the plain form `[+-]?digits[.digits]` (no exponent) that [`clinger`] or
+/// [`eisel_lemire`] takes; `None` for any other token (left to the full parser).
 #[inline]
 fn plain_decimal(token: &[u8]) -> Option<f64> {
     let (negative, mut i) = match token.first() {
@@ -194,6 +324,7 @@ fn plain_decimal(token: &[u8]) -> Option<f64> {
         return None;
     }
     clinger(negative, w, digits, frac_digits)
+        .or_else(|| eisel_lemire(negative, w, digits, frac_digits))
 }
 
 /// The number that is all of `token`, with Rust's `str::parse::<f64>` syntax and value.
@@ -226,9 +357,12 @@ impl Cursor<'_> {
         }
     }
 
-    /// `b` after optional whitespace.
+    /// `b` after optional whitespace (looked for first without any: the usual line).
     #[inline]
     fn expect(&mut self, b: u8) -> Option<()> {
+        if self.raw(b).is_some() {
+            return Some(());
+        }
         self.skip_ws();
         self.raw(b)
     }
@@ -250,7 +384,8 @@ impl Cursor<'_> {
 
     /// A JSON number: `-?(0|[1-9][0-9]*)(\.[0-9]+)?([eE][+-]?[0-9]+)?`, its digits
     /// accumulated in the same pass that checks the syntax: a number without exponent
-    /// that [`clinger`] takes is done there, any other goes to the full parser.
+    /// that [`clinger`] or [`eisel_lemire`] takes is done there, any other goes to the
+    /// full parser.
     #[inline]
     fn number(&mut self) -> Option<f64> {
         self.skip_ws();
@@ -281,7 +416,9 @@ impl Cursor<'_> {
             if self.digits() == 0 {
                 return None;
             }
-        } else if let Some(v) = clinger(negative, w, digits, frac_digits) {
+        } else if let Some(v) = clinger(negative, w, digits, frac_digits)
+            .or_else(|| eisel_lemire(negative, w, digits, frac_digits))
+        {
             return Some(v);
         }
         let v = parse_f64_full(&self.bytes[start..self.i])?;
@@ -384,6 +521,94 @@ mod tests {
                 j += 1;
             }
             prop_assert_eq!((n, i, w), (j - start, j, v));
+        }
+    }
+
+    /// `⌊2^b / 5ⁿ⌋ + 1` (`b = ⌈log₂ 5ⁿ⌉ + 127`) normalized into `[2¹²⁷, 2¹²⁸)`, by long
+    /// division one bit at a time (an independent computation of Lemire's entries).
+    fn pow5_neg_128_exact(n: u32) -> u128 {
+        let d = 5u128.pow(n);
+        if n == 0 {
+            return 1 << 127;
+        }
+        let z = 128 - (d - 1).leading_zeros(); // ⌈log₂ d⌉
+        let b = z + 127;
+        let (mut quotient, mut remainder) = (0u128, 0u128);
+        for bit in (0..=b).rev() {
+            remainder = (remainder << 1) | u128::from(bit == b);
+            quotient <<= 1;
+            if remainder >= d {
+                remainder -= d;
+                quotient |= 1;
+            }
+        }
+        let mut t = quotient + 1;
+        while t < 1 << 127 {
+            t <<= 1;
+        }
+        t
+    }
+
+    /// Regression (issue 13): the copied table of powers of five is Lemire's, entry by
+    /// entry.
+    #[test]
+    fn issue13_powers_of_five_are_lemires_table() {
+        for (n, &(hi, lo)) in POW5_NEG_128.iter().enumerate() {
+            let t = pow5_neg_128_exact(n as u32);
+            assert_eq!((hi, lo), ((t >> 64) as u64, t as u64), "5^-{n}");
+        }
+    }
+
+    proptest! {
+        /// Regression (issue 13): numbers of 17–19 significant digits (beyond Clinger's
+        /// 2⁵³), which the Eisel–Lemire step takes on the digits already accumulated,
+        /// give `str::parse`'s bits: any u64's digits with the point anywhere (and
+        /// leading zeros after it, up to 27 fraction digits), exact halfway points
+        /// between two doubles above 2⁵², in the plain text token and in the JSON line.
+        #[test]
+        fn issue13_eisel_lemire_equals_std_parse(
+            w in any::<u64>(),
+            small in 1u64..(1 << 53),
+            point in 0usize..21,
+            zeros in 0usize..10,
+            negative in any::<bool>(),
+            n in (1u64 << 52)..(1u64 << 63),
+        ) {
+            let mut texts = Vec::new();
+            for w in [w, w >> 4, w >> 8, (1u64 << 53) + small, small * 1000 + 7] {
+                let digits = w.to_string();
+                let p = point.min(digits.len());
+                let (int, frac) = digits.split_at(digits.len() - p);
+                let int = if int.is_empty() { "0" } else { int };
+                let sign = if negative { "-" } else { "" };
+                if frac.is_empty() {
+                    texts.push(format!("{sign}{int}"));
+                } else {
+                    texts.push(format!("{sign}{int}.{frac}"));
+                }
+                texts.push(format!("{sign}0.{}{digits}", "0".repeat(zeros)));
+                texts.push(format!("{sign}{digits}"));
+            }
+            // The exact midpoint of `m` and the next double, and its neighbours.
+            let m = n as f64;
+            let twice = 2 * u128::from(m as u64) + u128::from((m.next_up() - m) as u64);
+            let mid = if twice % 2 == 0 {
+                format!("{}", twice / 2)
+            } else {
+                format!("{}.5", twice / 2)
+            };
+            texts.push(mid.clone());
+            texts.push(format!("{mid}1"));
+            texts.push(format!("{}", twice / 2 + 1));
+            for text in texts {
+                let std = text.parse::<f64>().ok();
+                let ours = parse_f64(text.as_bytes());
+                prop_assert_eq!(ours.map(f64::to_bits), std.map(f64::to_bits), "{}", text);
+                let line = format!("{{\"s\":[[{text},1,2],[3,4,5],[6,7,{text}]]}}");
+                let json = json_record(&line);
+                prop_assert_eq!(json.map(|m| m[0].to_bits()), std.map(f64::to_bits), "{}", text);
+                prop_assert_eq!(json.map(|m| m[8].to_bits()), std.map(f64::to_bits), "{}", text);
+            }
         }
     }
 
