@@ -46,6 +46,81 @@ pub struct BoundedLines<R> {
     held: usize,
 }
 
+/// The body of [`BoundedLines::next_line`] and [`BoundedLines::next_line_bytes`],
+/// which differ only in the last step (`$finish`: the line's bytes to its text or not).
+macro_rules! next_line_body {
+    ($self:ident, $finish:ident) => {{
+        if $self.failed {
+            return None;
+        }
+        $self.reader.consume(std::mem::take(&mut $self.held));
+        // One byte of slack for the newline itself, one for a `\r` before it.
+        let limit = $self.max_bytes + 2;
+        // The whole line in the reader's buffer: hand it out in place. (Found first,
+        // then borrowed again, so the fallback below may use the reader.)
+        let in_place = match $self.reader.fill_buf() {
+            Ok(a) => memchr::memchr(b'\n', a).map(|i| i + 1),
+            Err(_) => None,
+        };
+        if let Some(take) = in_place.filter(|&take| take <= limit) {
+            $self.line_no += 1;
+            // `fill_buf` without a `consume` in between returns the same buffer.
+            let result = match $self.reader.fill_buf() {
+                Ok(available) => {
+                    $self.held = take.min(available.len());
+                    $finish($self.line_no, &available[..$self.held], $self.max_bytes)
+                }
+                Err(e) => Err(LineReadError::Io(e)),
+            };
+            $self.failed = result.is_err();
+            return Some(result);
+        }
+        $self.buf.clear();
+        let mut saw_any = false;
+        loop {
+            let available = match $self.reader.fill_buf() {
+                Ok(a) => a,
+                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
+                Err(e) => {
+                    $self.line_no += 1;
+                    $self.failed = true;
+                    return Some(Err(LineReadError::Io(e)));
+                }
+            };
+            if available.is_empty() {
+                if !saw_any {
+                    return None;
+                }
+                break;
+            }
+            saw_any = true;
+            let (take, done) = match memchr::memchr(b'\n', available) {
+                Some(i) => (i + 1, true),
+                None => (available.len(), false),
+            };
+            let room = limit - $self.buf.len().min(limit);
+            if take > room {
+                $self.line_no += 1;
+                $self.failed = true;
+                return Some(Err(LineReadError::TooLong {
+                    max_bytes: $self.max_bytes,
+                }));
+            }
+            $self.buf.extend_from_slice(&available[..take]);
+            $self.reader.consume(take);
+            if done {
+                break;
+            }
+        }
+        $self.line_no += 1;
+        let result = $finish($self.line_no, &$self.buf, $self.max_bytes);
+        if result.is_err() {
+            $self.failed = true;
+        }
+        Some(result)
+    }};
+}
+
 impl<R: BufRead> BoundedLines<R> {
     /// Lines of `reader`, at most [`MAX_LINE_BYTES`] each.
     pub fn new(reader: R) -> Self {
@@ -84,80 +159,42 @@ impl<R: BufRead> BoundedLines<R> {
     /// The next line and its number; `None` at the end of the input. After an error
     /// the reader is finished (`None`): the input's position is no longer a line start.
     pub fn next_line(&mut self) -> Option<Result<(u64, &str), LineReadError>> {
-        if self.failed {
-            return None;
-        }
-        self.reader.consume(std::mem::take(&mut self.held));
-        // One byte of slack for the newline itself, one for a `\r` before it.
-        let limit = self.max_bytes + 2;
-        // The whole line in the reader's buffer: hand it out in place. (Found first,
-        // then borrowed again, so the fallback below may use the reader.)
-        let in_place = match self.reader.fill_buf() {
-            Ok(a) => memchr::memchr(b'\n', a).map(|i| i + 1),
-            Err(_) => None,
-        };
-        if let Some(take) = in_place.filter(|&take| take <= limit) {
-            self.line_no += 1;
-            // `fill_buf` without a `consume` in between returns the same buffer.
-            let result = match self.reader.fill_buf() {
-                Ok(available) => {
-                    self.held = take.min(available.len());
-                    finish(self.line_no, &available[..self.held], self.max_bytes)
-                }
-                Err(e) => Err(LineReadError::Io(e)),
-            };
-            self.failed = result.is_err();
-            return Some(result);
-        }
-        self.buf.clear();
-        let mut saw_any = false;
-        loop {
-            let available = match self.reader.fill_buf() {
-                Ok(a) => a,
-                Err(e) if e.kind() == ErrorKind::Interrupted => continue,
-                Err(e) => {
-                    self.line_no += 1;
-                    self.failed = true;
-                    return Some(Err(LineReadError::Io(e)));
-                }
-            };
-            if available.is_empty() {
-                if !saw_any {
-                    return None;
-                }
-                break;
-            }
-            saw_any = true;
-            let (take, done) = match memchr::memchr(b'\n', available) {
-                Some(i) => (i + 1, true),
-                None => (available.len(), false),
-            };
-            let room = limit - self.buf.len().min(limit);
-            if take > room {
-                self.line_no += 1;
-                self.failed = true;
-                return Some(Err(LineReadError::TooLong {
-                    max_bytes: self.max_bytes,
-                }));
-            }
-            self.buf.extend_from_slice(&available[..take]);
-            self.reader.consume(take);
-            if done {
-                break;
-            }
-        }
-        self.line_no += 1;
-        let result = finish(self.line_no, &self.buf, self.max_bytes);
-        if result.is_err() {
-            self.failed = true;
-        }
-        Some(result)
+        next_line_body!(self, finish)
+    }
+
+    /// [`next_line`](Self::next_line)'s line as bytes, not checked to be UTF-8 (for a
+    /// reader whose fast path takes ASCII only): a caller that then finds it is not
+    /// UTF-8 calls [`not_utf8`](Self::not_utf8), which ends the reader as `next_line`
+    /// would have.
+    pub fn next_line_bytes(&mut self) -> Option<Result<(u64, &[u8]), LineReadError>> {
+        next_line_body!(self, finish_bytes)
+    }
+
+    /// The line last returned by [`next_line_bytes`](Self::next_line_bytes) is not
+    /// UTF-8: `next_line`'s error for it, and the reader is finished.
+    pub fn not_utf8(&mut self) -> LineReadError {
+        self.failed = true;
+        LineReadError::NotUtf8
     }
 }
 
 /// Line `line_no`'s text from its bytes (with its newline, if any): the `\n` or
 /// `\r\n` and, on line 1, a byte order mark dropped; at most `max_bytes`, UTF-8.
 fn finish(line_no: u64, bytes: &[u8], max_bytes: usize) -> Result<(u64, &str), LineReadError> {
+    let (line_no, line) = finish_bytes(line_no, bytes, max_bytes)?;
+    match std::str::from_utf8(line) {
+        Ok(s) => Ok((line_no, s)),
+        Err(_) => Err(LineReadError::NotUtf8),
+    }
+}
+
+/// [`finish`] without the UTF-8 check.
+#[inline]
+fn finish_bytes(
+    line_no: u64,
+    bytes: &[u8],
+    max_bytes: usize,
+) -> Result<(u64, &[u8]), LineReadError> {
     let mut line = bytes;
     if let Some(l) = line.strip_suffix(b"\n") {
         line = l.strip_suffix(b"\r").unwrap_or(l);
@@ -168,10 +205,7 @@ fn finish(line_no: u64, bytes: &[u8], max_bytes: usize) -> Result<(u64, &str), L
     if line.len() > max_bytes {
         return Err(LineReadError::TooLong { max_bytes });
     }
-    match std::str::from_utf8(line) {
-        Ok(s) => Ok((line_no, s)),
-        Err(_) => Err(LineReadError::NotUtf8),
-    }
+    Ok((line_no, line))
 }
 
 #[cfg(test)]

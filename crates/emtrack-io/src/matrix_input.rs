@@ -169,15 +169,32 @@ pub fn is_header(content: &str) -> bool {
 /// empty field between commas is an error.
 pub fn parse_line(line: &str) -> Result<Option<Matrix3<f64>>, LineError> {
     let trimmed = line.trim();
-    let fast = if trimmed.starts_with('{') {
+    match fast_record(trimmed.as_bytes()) {
+        Some(m) => Ok(Some(m)),
+        None => parse_line_general(trimmed),
+    }
+}
+
+/// The record of a line by the byte-level fast paths alone, from its bytes before any
+/// UTF-8 check; `None` where [`parse_line`] needs its general parser. A line taken is
+/// ASCII (the fast paths refuse every other byte), so valid UTF-8, and `str::trim`
+/// would have trimmed it the same: for ASCII both drop exactly `\t \n \x0B \x0C \r`
+/// and the space. Equals `parse_line` on every line it takes.
+#[inline]
+fn fast_record(bytes: &[u8]) -> Option<Matrix3<f64>> {
+    let is_ws = |b: &u8| matches!(b, b'\t' | b'\n' | b'\x0B' | b'\x0C' | b'\r' | b' ');
+    let start = bytes.iter().position(|b| !is_ws(b)).unwrap_or(bytes.len());
+    let end = bytes
+        .iter()
+        .rposition(|b| !is_ws(b))
+        .map_or(start, |i| i + 1);
+    let trimmed = &bytes[start..end];
+    let fast = if trimmed.first() == Some(&b'{') {
         crate::matrix_scan::json_record(trimmed)
     } else {
         crate::matrix_scan::text_record(trimmed)
     };
-    match fast {
-        Some(v) => Ok(Some(Matrix3::from_row_slice(&v))),
-        None => parse_line_general(trimmed),
-    }
+    fast.map(|v| Matrix3::from_row_slice(&v))
 }
 
 /// [`parse_line`] without the byte-level fast paths (which must agree with it).
@@ -341,6 +358,38 @@ impl<R: BufRead> Iterator for MatrixReader<R> {
                 line,
                 error,
             };
+            // After the first content line, the bytes go to the fast paths before any
+            // UTF-8 check (a line they take is ASCII); the rest as text, as before.
+            if self.seen_content {
+                let (line_no, bytes) = match self.lines.next_line_bytes()? {
+                    Ok(l) => l,
+                    Err(e) => {
+                        let line = self.lines.line_no();
+                        return Some(Err(InputError::from_line_read(&self.source_name, line, e)));
+                    }
+                };
+                if let Some(s) = fast_record(bytes) {
+                    self.records += 1;
+                    return Some(Ok((line_no, s)));
+                }
+                let parsed = std::str::from_utf8(bytes).map(parse_line);
+                match parsed {
+                    Ok(Ok(None)) => continue,
+                    Ok(Ok(Some(s))) => {
+                        self.records += 1;
+                        return Some(Ok((line_no, s)));
+                    }
+                    Ok(Err(error)) => return Some(Err(malformed(line_no, error))),
+                    Err(_) => {
+                        let e = self.lines.not_utf8();
+                        return Some(Err(InputError::from_line_read(
+                            &self.source_name,
+                            line_no,
+                            e,
+                        )));
+                    }
+                }
+            }
             let (line_no, line) = match self.lines.next_line()? {
                 Ok(l) => l,
                 Err(e) => {
@@ -515,6 +564,113 @@ mod fuzz {
             let bits = |r: &Result<Option<Matrix3<f64>>, LineError>| r.as_ref().map(|m| m.map(|m| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>())).map_err(|e| e.to_string());
             prop_assert_eq!(bits(&parse_line(&text)), bits(&parse_line_general(&text)), "{}", text);
             prop_assert_eq!(bits(&parse_line(&json)), bits(&parse_line_general(&json)), "{}", json);
+        }
+    }
+}
+
+#[cfg(test)]
+mod issue13_bytes {
+    use super::*;
+    use proptest::prelude::*;
+    use std::io::{BufReader, Cursor};
+
+    /// The reader as it was: every line checked to be UTF-8 first, then `parse_line`.
+    fn reference(text: &[u8], capacity: usize) -> Vec<Result<(u64, Vec<u64>), String>> {
+        let mut lines = BoundedLines::new(BufReader::with_capacity(capacity, Cursor::new(text)));
+        let mut seen_content = false;
+        let mut out = Vec::new();
+        while let Some(item) = lines.next_line() {
+            let (line_no, line) = match item {
+                Ok(l) => l,
+                Err(e) => {
+                    let line = lines.line_no();
+                    out.push(Err(InputError::from_line_read("in", line, e).to_string()));
+                    break;
+                }
+            };
+            if !seen_content {
+                let c = content(line);
+                if c.is_empty() {
+                    continue;
+                }
+                seen_content = true;
+                if !c.starts_with('{') && is_header(c) {
+                    continue;
+                }
+            }
+            match parse_line(line) {
+                Ok(None) => {}
+                Ok(Some(m)) => out.push(Ok((line_no, m.iter().map(|x| x.to_bits()).collect()))),
+                Err(error) => {
+                    let e = InputError::Malformed {
+                        source_name: "in".into(),
+                        line: line_no,
+                        error,
+                    };
+                    out.push(Err(e.to_string()));
+                }
+            }
+        }
+        out
+    }
+
+    fn ours(text: &[u8], capacity: usize) -> Vec<Result<(u64, Vec<u64>), String>> {
+        let reader = MatrixReader::new(BufReader::with_capacity(capacity, Cursor::new(text)), "in");
+        let mut out = Vec::new();
+        for item in reader {
+            match item {
+                Ok((n, m)) => out.push(Ok((n, m.iter().map(|x| x.to_bits()).collect()))),
+                Err(e) => {
+                    out.push(Err(e.to_string()));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn issue13_invalid_utf8_after_a_record_ends_the_reader() {
+        let text = b"1 2 3 4 5 6 7 8 9\n\xff\n1 2 3 4 5 6 7 8 9\n";
+        let got = ours(text, 64);
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert!(got[1].as_ref().unwrap_err().contains("line 2"), "{got:?}");
+        assert_eq!(got, reference(text, 64));
+    }
+
+    proptest! {
+        /// Regression (issue 13): records taken from the line's bytes before the UTF-8
+        /// check read exactly as checked text did: the same records, line numbers,
+        /// errors (invalid UTF-8 in or around a record, non-ASCII blanks such as
+        /// U+00A0 and U+3000 at a line's ends, `\x0B`/`\x0C` whitespace, `\r\n`, a BOM,
+        /// headers and comments), with lines in place or gathered across the buffer.
+        #[test]
+        fn issue13_bytes_first_equals_text_first(
+            lines in prop::collection::vec(prop::sample::select(vec![
+                "1 2 3 4 5 6 7 8 9",
+                "{\"s\":[[1,2,3],[4,5,6],[7,8,9.5]]}",
+                " {\"s\": [[1,2,3],[4,5,6],[7,8,9]]}\x0B",
+                "\x0C1,2,3,4,5,6,7,8,9\r",
+                "\u{a0}1 2 3 4 5 6 7 8 9",
+                "1 2 3 4 5 6 7 8 9\u{3000}",
+                "# comment",
+                "",
+                "a b c",
+                "1 2 3 4 5 6 7 8",
+                "\u{feff}1 2 3 4 5 6 7 8 9",
+                "1 2 3 4 5 6 7 8 9 # é",
+            ]), 0..12),
+            bad in prop::option::of((0usize..12, prop::sample::select(vec![
+                &b"\xff"[..], b"\xc3", b"\xe2\x82", b"1 2 3 4 5 6 7 8 \xff9", b"\xef\xbb\xbf",
+            ]))),
+            capacity in 8usize..64,
+        ) {
+            let mut text: Vec<Vec<u8>> = lines.iter().map(|l| l.as_bytes().to_vec()).collect();
+            if let Some((at, bytes)) = bad {
+                let at = at.min(text.len());
+                text.insert(at, bytes.to_vec());
+            }
+            let text = text.join(&b"\n"[..]);
+            prop_assert_eq!(ours(&text, capacity), reference(&text, capacity));
         }
     }
 }

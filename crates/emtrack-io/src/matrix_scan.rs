@@ -4,7 +4,8 @@
 //! the same `f64` for every text, `parse_f64_equals_std_parse`), no allocation.
 //!
 //! Each recognizes only well-formed records of the common shape and answers `None`
-//! for anything else — comments, empty fields, other separators, non-ASCII bytes,
+//! for anything else — comments, empty fields, other separators, any non-ASCII byte
+//! (so a line they take is ASCII, hence UTF-8, checked or not),
 //! further JSON keys, any malformed token — so that the general parser of
 //! [`matrix_input`](crate::matrix_input) decides (and words the error) exactly as
 //! before. A fast-path result equals the general parser's on the same line.
@@ -12,8 +13,7 @@
 /// The nine numbers of a text record made of ASCII numbers separated by blanks
 /// (space, tab) and/or single commas, nothing else on the line (after trimming).
 #[inline]
-pub(crate) fn text_record(line: &str) -> Option<[f64; 9]> {
-    let bytes = line.as_bytes();
+pub(crate) fn text_record(bytes: &[u8]) -> Option<[f64; 9]> {
     let blank = |b: u8| b == b' ' || b == b'\t';
     let mut values = [0.0f64; 9];
     let mut n = 0;
@@ -61,11 +61,8 @@ pub(crate) fn text_record(line: &str) -> Option<[f64; 9]> {
 /// The matrix of a JSON line that is exactly `{"s": [[a, b, c], [d, e, f], [g, h, i]]}`
 /// (any JSON whitespace), numbers in JSON syntax.
 #[inline]
-pub(crate) fn json_record(line: &str) -> Option<[f64; 9]> {
-    let mut c = Cursor {
-        bytes: line.as_bytes(),
-        i: 0,
-    };
+pub(crate) fn json_record(bytes: &[u8]) -> Option<[f64; 9]> {
+    let mut c = Cursor { bytes, i: 0 };
     c.expect(b'{')?;
     c.expect(b'"')?;
     c.raw(b's')?;
@@ -491,7 +488,7 @@ mod tests {
             for text in texts {
                 let line = format!("{{\"s\":[[{text},1,2],[3,4,5],[6,7,{text}]]}}");
                 let std = text.parse::<f64>().ok().filter(|x| x.is_finite());
-                let ours = json_record(&line);
+                let ours = json_record(line.as_bytes());
                 prop_assert_eq!(ours.map(|m| m[0].to_bits()), std.map(f64::to_bits), "{}", text);
                 prop_assert_eq!(ours.map(|m| m[8].to_bits()), std.map(f64::to_bits), "{}", text);
             }
@@ -605,7 +602,7 @@ mod tests {
                 let ours = parse_f64(text.as_bytes());
                 prop_assert_eq!(ours.map(f64::to_bits), std.map(f64::to_bits), "{}", text);
                 let line = format!("{{\"s\":[[{text},1,2],[3,4,5],[6,7,{text}]]}}");
-                let json = json_record(&line);
+                let json = json_record(line.as_bytes());
                 prop_assert_eq!(json.map(|m| m[0].to_bits()), std.map(f64::to_bits), "{}", text);
                 prop_assert_eq!(json.map(|m| m[8].to_bits()), std.map(f64::to_bits), "{}", text);
             }
@@ -621,7 +618,7 @@ mod tests {
             "1 2 3, 4 5 6 ,7\t8 9",
             " 1.0 2e0 +3 4 5 6 7 8 9 ",
         ] {
-            assert_eq!(text_record(ok), Some(nine), "{ok}");
+            assert_eq!(text_record(ok.as_bytes()), Some(nine), "{ok}");
         }
         for other in [
             "1 2 3 4 5 6 7 8",
@@ -634,13 +631,13 @@ mod tests {
             "1\u{a0}2 3 4 5 6 7 8 9",
             "",
         ] {
-            assert_eq!(text_record(other), None, "{other}");
+            assert_eq!(text_record(other.as_bytes()), None, "{other}");
         }
         for ok in [
             r#"{"s":[[1,2,3],[4,5,6],[7,8,9]]}"#,
             r#" { "s" : [ [1.0, 2e0, 3E+0], [4, 5, 6], [7, 8, 9.0] ] } "#,
         ] {
-            assert_eq!(json_record(ok), Some(nine), "{ok}");
+            assert_eq!(json_record(ok.as_bytes()), Some(nine), "{ok}");
         }
         for other in [
             r#"{"s":[[1,2,3],[4,5,6],[7,8,9]], "t_s": 1}"#,
@@ -653,7 +650,7 @@ mod tests {
             r#"{"s":[[1,2,3],[4,5,6],[7,8,9]]} x"#,
             r#"{"t":[[1,2,3],[4,5,6],[7,8,9]]}"#,
         ] {
-            assert_eq!(json_record(other), None, "{other}");
+            assert_eq!(json_record(other.as_bytes()), None, "{other}");
         }
     }
 }
