@@ -36,7 +36,7 @@ pub fn push_u64(out: &mut Vec<u8>, v: u64) {
 /// 10¹⁶) it is already `{}`'s text but for the `.0` of a whole number (`1.0` → `1`),
 /// so it is appended as is; only an exponent form (`1e-16`) is rebuilt digit by digit
 /// ([`push_plain_from_exponent`]).
-#[inline]
+#[inline(always)]
 pub fn push_display(out: &mut Vec<u8>, v: f64) {
     if !v.is_finite() {
         out.extend_from_slice(if v.is_nan() {
