@@ -30,8 +30,9 @@ use crate::{EigenvalueChoice, GainMatrix, SolveError};
 pub enum Level {
     /// The build's baseline (SSE2 on x86-64), four lanes at a time.
     Portable,
-    /// AVX2, eight lanes in two registers (two independent dependency chains: the
-    /// kernel is latency-bound at four).
+    /// AVX2, four lanes in one register (eight measured slower on Zen 3: a 3×3
+    /// matrix of eight lanes is 18 of the 16 ymm registers, and the spills cost more
+    /// than the second dependency chain gains).
     Avx2,
 }
 
@@ -172,7 +173,7 @@ fn closed_form_portable(
 mod x86 {
     use super::*;
 
-    /// Eight lanes in two AVX2 registers.
+    /// Four lanes in one AVX2 register, twice per [`LANES`] chunk.
     #[target_feature(enable = "avx2")]
     pub(super) fn closed_form_avx2(
         eigenvalue: EigenvalueChoice,
@@ -180,7 +181,9 @@ mod x86 {
         gains: &GainMatrix,
         out: &mut [Result<Unsigned, SolveError>; LANES],
     ) {
-        batch_kernel::solve_lanes::<8>(eigenvalue, chunk, gains, out);
+        for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
+            batch_kernel::solve_lanes::<4>(eigenvalue, c, gains, o);
+        }
     }
 
     /// One lane, AVX2 (VEX) instructions.

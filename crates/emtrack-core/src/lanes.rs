@@ -156,6 +156,9 @@ impl<const N: usize> Mask<N> {
     /// `a` where set, `b` elsewhere.
     #[inline(always)]
     pub(crate) fn select(self, a: V<N>, b: V<N>) -> V<N> {
+        if N == 1 {
+            return V(array(|i| select_one(self.0[i], a.0[i], b.0[i])));
+        }
         V(array(|i| {
             f64::from_bits((a.0[i].to_bits() & self.0[i]) | (b.0[i].to_bits() & !self.0[i]))
         }))
@@ -169,11 +172,23 @@ impl<const N: usize> Mask<N> {
         }
         out
     }
+    /// Every lane set (an AND reduction).
+    #[inline(always)]
+    pub(crate) fn is_all(self) -> bool {
+        self.0.iter().fold(u64::MAX, |a, &m| a & m) == u64::MAX
+    }
     /// No lane set (cheaper than `bits() == 0`: an OR reduction).
     #[inline(always)]
     pub(crate) fn is_empty(self) -> bool {
         self.0.iter().fold(0, |a, &m| a | m) == 0
     }
+}
+
+/// One lane of [`Mask::select`] by the mask's sign bit: a `blendvpd` where the
+/// bitwise form is three instructions on the critical path of a one-lane kernel.
+#[inline(always)]
+fn select_one(m: u64, a: f64, b: f64) -> f64 {
+    if (m as i64) < 0 { a } else { b }
 }
 
 impl<const N: usize> BitAnd for Mask<N> {

@@ -1,7 +1,7 @@
 //! The closed form over many matrices at once: [`LANES`] records side by side in a
 //! structure of arrays, one SIMD lane each ([`batch_kernel`](super::batch_kernel)),
-//! compiled for the vector unit the machine has ([`crate::dispatch`]: eight lanes in
-//! two AVX2 registers, or twice four in SSE2 halves).
+//! compiled for the vector unit the machine has ([`crate::dispatch`]: twice four
+//! lanes in an AVX2 register, or twice four in SSE2 halves).
 //!
 //! Every lane runs the scalar algorithm of [`ClosedForm::solve`] operation for
 //! operation (same products in the same order, no fused multiply-add), so every
@@ -15,8 +15,8 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use crate::{ClosedForm, GainMatrix, Hemisphere, Pose, SolveError};
 
-/// Records solved side by side (two AVX2 registers of doubles, two independent
-/// dependency chains; the portable copy takes them four at a time).
+/// Records per chunk of the batch (both copies solve them four at a time: one AVX2
+/// register, or two SSE2 halves, per value).
 pub const LANES: usize = 8;
 
 /// A closed-form solution before the hemisphere picks the sign of the position.

@@ -118,22 +118,29 @@ pub(crate) fn solve_lanes<const N: usize>(
 ) {
     let len = chunk.len().min(N);
     let valid: u32 = (1u32 << len) - 1;
-    // The records side by side (padding lanes zero; they take the benign matrix).
-    let mut raw = [[0.0f64; 9]; N];
-    for (dst, s) in raw.iter_mut().zip(chunk) {
-        dst.copy_from_slice(s.as_slice()); // column-major
-    }
     let g = gains.reciprocal();
     // Row-major element k = 3r + c is column-major index 3c + r.
     let cm = |k: usize| 3 * (k % 3) + k / 3;
-    let s: M<N> = matrix(|k| V(array(|lane| raw[lane][cm(k)])));
+    // The records side by side, straight from the chunk when it fills every lane;
+    // else through a copy whose padding lanes are zero (they take the benign matrix).
+    let s: M<N> = if len == N {
+        matrix(|k| V(array(|lane| chunk[lane].as_slice()[cm(k)])))
+    } else {
+        let mut raw = [[0.0f64; 9]; N];
+        for (dst, s) in raw.iter_mut().zip(chunk) {
+            dst.copy_from_slice(s.as_slice()); // column-major
+        }
+        matrix(|k| V(array(|lane| raw[lane][cm(k)])))
+    };
 
-    // The prelude as lane operations: all finite, F = S ⊘ G finite, max |F| > 0.
+    // The prelude as lane operations: all finite, F = S ⊘ G finite, max |F| > 0. A
+    // non-finite s gives a non-finite f = s·g whatever g (∞·0 and NaN·g are NaN), so
+    // "F finite" is the test of both.
     let mut finite = Mask::all();
     let mut amax = V::splat(0.0);
     let mut f: M<N> = matrix(|k| s[k] * V::splat(g[(k / 3, k % 3)]));
     for k in 0..9 {
-        finite = finite & s[k].is_finite() & f[k].is_finite();
+        finite = finite & f[k].is_finite();
         amax = f[k].abs().max(amax);
     }
     let mut ok = finite & amax.gt(V::splat(0.0));
@@ -167,7 +174,9 @@ pub(crate) fn solve_lanes<const N: usize>(
             }
         }
     }
-    let f: M<N> = matrix(|k| ok.select(f[k], V::splat(BENIGN[k])));
+    if !ok.is_all() {
+        f = matrix(|k| ok.select(f[k], V::splat(BENIGN[k])));
+    }
 
     // Eq. 7–9.
     let y = gram(&f);
@@ -242,12 +251,16 @@ pub(crate) fn solve_lanes<const N: usize>(
     let neg_r3 = -r3;
     let product = mul(&f, &m_inv);
     let p_raw: M<N> = matrix(|k| product[k] * neg_r3);
-    let (rotation, settled) = newton_schulz(&p_raw);
+    let (rotation, settled) = if N == 1 { newton_schulz_free(&p_raw) } else { newton_schulz(&p_raw) };
 
     // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root.
     let ratio = r3 / scale;
     let ratio_finite = ratio.is_finite().bits();
-    let distance = crate::math::cbrt_lanes(ratio);
+    let distance = if N == 1 {
+        V::splat(libm::cbrt(ratio.0[0]))
+    } else {
+        crate::math::cbrt_lanes(ratio)
+    };
     for lane in 0..len {
         let scale = scale.0[lane];
         out[lane] = finish(
@@ -338,6 +351,49 @@ fn polish<const N: usize>(y: &M<N>, lambda0: V<N>) -> (V<N>, Mask<N>) {
         }
     }
     (lambda, failed)
+}
+
+/// The inverse-free Newton–Schulz branch of [`nearest_rotation`], lane by lane: the
+/// rotations and the lanes (bits) where it applies and settled; the others need the
+/// scalar projection.
+///
+/// Every lane steps every iteration (no select per step): a lane where the branch
+/// does not apply starts from the identity (a fixed point, `XᵀX − I = 0` exactly), and
+/// a lane that settles before the last iteration is saved when it does (rare: the
+/// lanes of a chunk usually settle together) and restored at the end.
+#[inline(always)]
+fn newton_schulz_free<const N: usize>(m: &M<N>) -> (M<N>, u32) {
+    let e0 = off_identity(&gram(m));
+    let start = norm_squared(&e0).lt(V::splat(0.01)) & determinant(m).gt(V::splat(0.0));
+    let identity = |k: usize| V::splat(if k.is_multiple_of(4) { 1.0 } else { 0.0 });
+    let all = start.is_all();
+    let mut x = if all { *m } else { matrix(|k| start.select(m[k], identity(k))) };
+    let mut e = if all { e0 } else { matrix(|k| start.select(e0[k], V::splat(0.0))) };
+    let mut active = start;
+    let mut settled = Mask::none();
+    let mut early = Mask::none();
+    let mut saved = x;
+    let half = V::splat(0.5);
+    for _ in 0..16 {
+        let err2 = norm_squared(&e);
+        let xe = mul(&x, &e);
+        x = matrix(|k| x[k] - xe[k] * half);
+        let done = active & err2.lt(V::splat(1e-16));
+        settled = settled | done;
+        active = active & !done;
+        if active.is_empty() {
+            break;
+        }
+        if !done.is_empty() {
+            saved = matrix(|k| done.select(x[k], saved[k]));
+            early = early | done;
+        }
+        e = off_identity(&gram(&x));
+    }
+    if !early.is_empty() {
+        x = matrix(|k| early.select(saved[k], x[k]));
+    }
+    (x, settled.bits())
 }
 
 /// The inverse-free Newton–Schulz branch of [`nearest_rotation`], lane by lane: the
