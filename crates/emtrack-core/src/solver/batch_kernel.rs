@@ -243,6 +243,17 @@ pub(crate) fn solve_lanes<const N: usize>(
         }
     }
 
+    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root
+    // (before the projection in program order, so that its latency overlaps the
+    // projection's, and nothing of it stays live across the projection).
+    let ratio = r3 / scale;
+    let ratio_finite = ratio.is_finite().bits();
+    let distance = if N == 1 {
+        V::splat(libm::cbrt(ratio.0[0]))
+    } else {
+        crate::math::cbrt_lanes(ratio)
+    };
+
     // Eq. 14–16: P = −R³ F (3I − (6/w) Y)/2, then the nearest rotation.
     let m_inv: M<N> = matrix(|k| {
         let diagonal = if k.is_multiple_of(4) { 3.0 } else { 0.0 };
@@ -253,14 +264,6 @@ pub(crate) fn solve_lanes<const N: usize>(
     let p_raw: M<N> = matrix(|k| product[k] * neg_r3);
     let (rotation, settled) = if N == 1 { newton_schulz_free(&p_raw) } else { newton_schulz(&p_raw) };
 
-    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root.
-    let ratio = r3 / scale;
-    let ratio_finite = ratio.is_finite().bits();
-    let distance = if N == 1 {
-        V::splat(libm::cbrt(ratio.0[0]))
-    } else {
-        crate::math::cbrt_lanes(ratio)
-    };
     for lane in 0..len {
         let scale = scale.0[lane];
         out[lane] = finish(
