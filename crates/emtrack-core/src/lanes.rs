@@ -237,6 +237,12 @@ mod tests {
             [2.0, 3.0, 2f64.sqrt(), 0.0]
         );
         assert!(Mask::<4>::none().is_empty() && !Mask::<4>::all().is_empty());
+        assert!(
+            Mask::<4>::all().is_all() && !a.is_finite().is_all() && !Mask::<4>::none().is_all()
+        );
+        // One lane selects by the sign bit (`select_one`), as the bitwise form.
+        assert_eq!(Mask([u64::MAX]).select(V([1.0]), V([2.0])).0, [1.0]);
+        assert!(Mask([0]).select(V([1.0]), V([f64::NAN])).0[0].is_nan());
         assert_eq!((!Mask::<4>::none() & a.is_nan()).bits(), 0b0100);
         assert_eq!((a.is_nan() | a.lt(b)).bits(), 0b0110);
     }

@@ -262,7 +262,11 @@ pub(crate) fn solve_lanes<const N: usize>(
     let neg_r3 = -r3;
     let product = mul(&f, &m_inv);
     let p_raw: M<N> = matrix(|k| product[k] * neg_r3);
-    let (rotation, settled) = if N == 1 { newton_schulz_free(&p_raw) } else { newton_schulz(&p_raw) };
+    let (rotation, settled) = if N == 1 {
+        newton_schulz_free(&p_raw)
+    } else {
+        newton_schulz(&p_raw)
+    };
 
     for lane in 0..len {
         let scale = scale.0[lane];
@@ -370,8 +374,16 @@ fn newton_schulz_free<const N: usize>(m: &M<N>) -> (M<N>, u32) {
     let start = norm_squared(&e0).lt(V::splat(0.01)) & determinant(m).gt(V::splat(0.0));
     let identity = |k: usize| V::splat(if k.is_multiple_of(4) { 1.0 } else { 0.0 });
     let all = start.is_all();
-    let mut x = if all { *m } else { matrix(|k| start.select(m[k], identity(k))) };
-    let mut e = if all { e0 } else { matrix(|k| start.select(e0[k], V::splat(0.0))) };
+    let mut x = if all {
+        *m
+    } else {
+        matrix(|k| start.select(m[k], identity(k)))
+    };
+    let mut e = if all {
+        e0
+    } else {
+        matrix(|k| start.select(e0[k], V::splat(0.0)))
+    };
     let mut active = start;
     let mut settled = Mask::none();
     let mut early = Mask::none();
