@@ -156,6 +156,9 @@ impl<const N: usize> Mask<N> {
     /// `a` where set, `b` elsewhere.
     #[inline(always)]
     pub(crate) fn select(self, a: V<N>, b: V<N>) -> V<N> {
+        if N == 1 {
+            return V(array(|i| select_one(self.0[i], a.0[i], b.0[i])));
+        }
         V(array(|i| {
             f64::from_bits((a.0[i].to_bits() & self.0[i]) | (b.0[i].to_bits() & !self.0[i]))
         }))
@@ -169,11 +172,23 @@ impl<const N: usize> Mask<N> {
         }
         out
     }
+    /// Every lane set (an AND reduction).
+    #[inline(always)]
+    pub(crate) fn is_all(self) -> bool {
+        self.0.iter().fold(u64::MAX, |a, &m| a & m) == u64::MAX
+    }
     /// No lane set (cheaper than `bits() == 0`: an OR reduction).
     #[inline(always)]
     pub(crate) fn is_empty(self) -> bool {
         self.0.iter().fold(0, |a, &m| a | m) == 0
     }
+}
+
+/// One lane of [`Mask::select`] by the mask's sign bit: a `blendvpd` where the
+/// bitwise form is three instructions on the critical path of a one-lane kernel.
+#[inline(always)]
+fn select_one(m: u64, a: f64, b: f64) -> f64 {
+    if (m as i64) < 0 { a } else { b }
 }
 
 impl<const N: usize> BitAnd for Mask<N> {
@@ -222,6 +237,12 @@ mod tests {
             [2.0, 3.0, 2f64.sqrt(), 0.0]
         );
         assert!(Mask::<4>::none().is_empty() && !Mask::<4>::all().is_empty());
+        assert!(
+            Mask::<4>::all().is_all() && !a.is_finite().is_all() && !Mask::<4>::none().is_all()
+        );
+        // One lane selects by the sign bit (`select_one`), as the bitwise form.
+        assert_eq!(Mask([u64::MAX]).select(V([1.0]), V([2.0])).0, [1.0]);
+        assert!(Mask([0]).select(V([1.0]), V([f64::NAN])).0[0].is_nan());
         assert_eq!((!Mask::<4>::none() & a.is_nan()).bits(), 0b0100);
         assert_eq!((a.is_nan() | a.lt(b)).bits(), 0b0110);
     }
