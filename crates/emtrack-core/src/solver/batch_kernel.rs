@@ -186,9 +186,22 @@ pub(crate) fn solve_lanes<const N: usize>(
     let nd = determinant(&f) * r3 * r3 * r3 / V::splat(2.0);
     let rank_or_sign = nd.is_nan() | nd.abs().lt(V::splat(RANK_TOLERANCE)) | nd.lt(V::splat(0.0));
 
-    // Eq. 10–12, with the Halley polish of `polish_largest_eigenvalue`.
+    // Eq. 10–12, with the Halley polish of `polish_largest_eigenvalue`. One lane is
+    // one dependency chain: the cube root of the distance, the polish and the
+    // projection (eq. 14–16; all three independent of each other) are started in turn,
+    // the polish and projection steps interleaved, so that their latencies overlap;
+    // at four lanes the registers are the limit and the steps stay apart.
     let lambda0 = V::splat(2.0) * w / V::splat(3.0);
-    let (polished, not_dipole) = polish(&y, lambda0);
+    let mut one_lane = None;
+    let (polished, not_dipole) = if N == 1 {
+        let distance = V::splat(libm::cbrt((r3 / scale).0[0]));
+        let p_raw = raw_attitude(&f, &y, r6, r3);
+        let (polished, projected) = polish_and_project(&y, lambda0, &p_raw);
+        one_lane = Some((distance, p_raw, projected));
+        polished
+    } else {
+        polish(&y, lambda0)
+    };
     let lambda = match eigenvalue {
         EigenvalueChoice::Paper => lambda0,
         EigenvalueChoice::Polished => polished,
@@ -243,31 +256,21 @@ pub(crate) fn solve_lanes<const N: usize>(
         }
     }
 
-    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root
-    // (before the projection in program order, so that its latency overlaps the
-    // projection's, and nothing of it stays live across the projection).
-    let ratio = r3 / scale;
-    let ratio_finite = ratio.is_finite().bits();
-    let distance = if N == 1 {
-        V::splat(libm::cbrt(ratio.0[0]))
-    } else {
-        crate::math::cbrt_lanes(ratio)
+    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root.
+    // At four lanes it comes before the projection in program order, so
+    // that its latency overlaps the projection's and nothing of it stays live across
+    // the projection.
+    let (distance, p_raw, (rotation, settled)) = match one_lane {
+        Some(done) => done,
+        None => {
+            let distance = crate::math::cbrt_lanes(r3 / scale);
+            let p_raw = raw_attitude(&f, &y, r6, r3);
+            let projected = newton_schulz(&p_raw);
+            (distance, p_raw, projected)
+        }
     };
 
-    // Eq. 14–16: P = −R³ F (3I − (6/w) Y)/2, then the nearest rotation.
-    let m_inv: M<N> = matrix(|k| {
-        let diagonal = if k.is_multiple_of(4) { 3.0 } else { 0.0 };
-        (V::splat(diagonal) - y[k] * r6) * V::splat(0.5)
-    });
-    let neg_r3 = -r3;
-    let product = mul(&f, &m_inv);
-    let p_raw: M<N> = matrix(|k| product[k] * neg_r3);
-    let (rotation, settled) = if N == 1 {
-        newton_schulz_free(&p_raw)
-    } else {
-        newton_schulz(&p_raw)
-    };
-
+    let ratio_finite = (r3 / scale).is_finite().bits();
     for lane in 0..len {
         let scale = scale.0[lane];
         out[lane] = finish(
@@ -326,89 +329,196 @@ fn finish<const N: usize>(
     })
 }
 
+/// Eq. 14–16: `P = −R³ F (3I − (6/w) Y)/2`, before the projection onto the nearest
+/// rotation (`r6 = R⁶ = 6/w`, `r3 = R³`, scaled units).
+#[inline(always)]
+fn raw_attitude<const N: usize>(f: &M<N>, y: &M<N>, r6: V<N>, r3: V<N>) -> M<N> {
+    let m_inv: M<N> = matrix(|k| {
+        let diagonal = if k.is_multiple_of(4) { 3.0 } else { 0.0 };
+        (V::splat(diagonal) - y[k] * r6) * V::splat(0.5)
+    });
+    let neg_r3 = -r3;
+    let product = mul(f, &m_inv);
+    matrix(|k| product[k] * neg_r3)
+}
+
 /// `polish_largest_eigenvalue` lane by lane: the polished `λ` and the lanes without
 /// an eigenvalue near `λ0` (mask).
 #[inline(always)]
 fn polish<const N: usize>(y: &M<N>, lambda0: V<N>) -> (V<N>, Mask<N>) {
-    let (y00, y01, y02) = (y[0], y[1], y[2]);
-    let (y11, y12, y22) = (y[4], y[5], y[8]);
-    let c2 = y00 + y11 + y22;
-    let c1 = y00 * y11 - y01 * y01 + y00 * y22 - y02 * y02 + y11 * y22 - y12 * y12;
-    let c0 = y00 * (y11 * y22 - y12 * y12) - y01 * (y01 * y22 - y12 * y02)
-        + y02 * (y01 * y12 - y11 * y02);
-    let (two, three, six) = (V::splat(2.0), V::splat(3.0), V::splat(6.0));
-    let mut active = Mask::all();
-    let mut failed = Mask::none();
-    let mut lambda = lambda0;
-    for _ in 0..8 {
+    let mut state = Polish::new(y, lambda0);
+    for _ in 0..POLISH_STEPS {
+        if !state.step() {
+            break;
+        }
+    }
+    (state.lambda, state.failed)
+}
+
+/// The most Halley steps of [`polish`] (as `polish_largest_eigenvalue`).
+const POLISH_STEPS: usize = 8;
+
+/// The most Newton–Schulz steps of the inverse-free projection (as [`nearest_rotation`]).
+const PROJECTION_STEPS: usize = 16;
+
+/// The state of [`polish`] between Halley steps: the coefficients of
+/// `p(λ) = −λ³ + c₂λ² − c₁λ + c₀`, the iterate and the lanes still stepping or failed.
+struct Polish<const N: usize> {
+    c0: V<N>,
+    c1: V<N>,
+    c2: V<N>,
+    lambda0: V<N>,
+    lambda: V<N>,
+    active: Mask<N>,
+    failed: Mask<N>,
+}
+
+impl<const N: usize> Polish<N> {
+    #[inline(always)]
+    fn new(y: &M<N>, lambda0: V<N>) -> Self {
+        let (y00, y01, y02) = (y[0], y[1], y[2]);
+        let (y11, y12, y22) = (y[4], y[5], y[8]);
+        let c2 = y00 + y11 + y22;
+        let c1 = y00 * y11 - y01 * y01 + y00 * y22 - y02 * y02 + y11 * y22 - y12 * y12;
+        let c0 = y00 * (y11 * y22 - y12 * y12) - y01 * (y01 * y22 - y12 * y02)
+            + y02 * (y01 * y12 - y11 * y02);
+        Self {
+            c0,
+            c1,
+            c2,
+            lambda0,
+            lambda: lambda0,
+            active: Mask::all(),
+            failed: Mask::none(),
+        }
+    }
+
+    /// One Halley step of the active lanes; `false` once no lane is active.
+    #[inline(always)]
+    fn step(&mut self) -> bool {
+        let (c0, c1, c2, lambda0) = (self.c0, self.c1, self.c2, self.lambda0);
+        let (two, three, six) = (V::splat(2.0), V::splat(3.0), V::splat(6.0));
+        let lambda = self.lambda;
         let p = ((-lambda + c2) * lambda - c1) * lambda + c0;
         let dp = (-three * lambda + two * c2) * lambda - c1;
         let ddp = -six * lambda + two * c2;
         let step = two * p * dp / (two * dp * dp - p * ddp);
-        let bad = active & !step.is_finite();
-        failed = failed | bad;
-        active = active & !bad;
-        lambda = active.select(lambda - step, lambda);
-        let away = active & (lambda - lambda0).abs().gt(V::splat(0.25) * lambda0);
-        failed = failed | away;
-        active = active & !away;
-        active = active & !step.abs().le(V::splat(1e-6) * lambda0);
-        if active.is_empty() {
-            break;
-        }
+        let bad = self.active & !step.is_finite();
+        self.failed = self.failed | bad;
+        self.active = self.active & !bad;
+        self.lambda = self.active.select(lambda - step, lambda);
+        let away = self.active & (self.lambda - lambda0).abs().gt(V::splat(0.25) * lambda0);
+        self.failed = self.failed | away;
+        self.active = self.active & !away;
+        self.active = self.active & !step.abs().le(V::splat(1e-6) * lambda0);
+        !self.active.is_empty()
     }
-    (lambda, failed)
 }
 
-/// The inverse-free Newton–Schulz branch of [`nearest_rotation`], lane by lane: the
-/// rotations and the lanes (bits) where it applies and settled; the others need the
-/// scalar projection.
+/// The state of the inverse-free Newton–Schulz branch of [`nearest_rotation`] without
+/// a select per step (one lane: [`polish_and_project`]) between steps.
 ///
-/// Every lane steps every iteration (no select per step): a lane where the branch
-/// does not apply starts from the identity (a fixed point, `XᵀX − I = 0` exactly), and
-/// a lane that settles before the last iteration is saved when it does (rare: the
-/// lanes of a chunk usually settle together) and restored at the end.
+/// Every lane steps every iteration: a lane where the branch does not apply starts
+/// from the identity (a fixed point, `XᵀX − I = 0` exactly), and a lane that settles
+/// before the last iteration is saved when it does (rare: the lanes of a chunk usually
+/// settle together) and restored at the end.
+struct FreeProjection<const N: usize> {
+    x: M<N>,
+    e: M<N>,
+    active: Mask<N>,
+    settled: Mask<N>,
+    early: Mask<N>,
+    saved: M<N>,
+}
+
+impl<const N: usize> FreeProjection<N> {
+    #[inline(always)]
+    fn new(m: &M<N>) -> Self {
+        let e0 = off_identity(&gram(m));
+        let start = norm_squared(&e0).lt(V::splat(0.01)) & determinant(m).gt(V::splat(0.0));
+        let identity = |k: usize| V::splat(if k.is_multiple_of(4) { 1.0 } else { 0.0 });
+        let all = start.is_all();
+        let x = if all {
+            *m
+        } else {
+            matrix(|k| start.select(m[k], identity(k)))
+        };
+        let e = if all {
+            e0
+        } else {
+            matrix(|k| start.select(e0[k], V::splat(0.0)))
+        };
+        Self {
+            x,
+            e,
+            active: start,
+            settled: Mask::none(),
+            early: Mask::none(),
+            saved: x,
+        }
+    }
+
+    /// One Newton–Schulz step of every lane; `false` once no lane is active.
+    #[inline(always)]
+    fn step(&mut self) -> bool {
+        let half = V::splat(0.5);
+        let err2 = norm_squared(&self.e);
+        let xe = mul(&self.x, &self.e);
+        let x = self.x;
+        self.x = matrix(|k| x[k] - xe[k] * half);
+        let done = self.active & err2.lt(V::splat(1e-16));
+        self.settled = self.settled | done;
+        self.active = self.active & !done;
+        if self.active.is_empty() {
+            return false;
+        }
+        // (At one lane a lane still active is not done: nothing to save.)
+        if N > 1 && !done.is_empty() {
+            let (x, saved) = (self.x, self.saved);
+            self.saved = matrix(|k| done.select(x[k], saved[k]));
+            self.early = self.early | done;
+        }
+        self.e = off_identity(&gram(&self.x));
+        true
+    }
+
+    /// The rotations (settled lanes restored) and the settled lanes (bits).
+    #[inline(always)]
+    fn finish(self) -> (M<N>, u32) {
+        let (x, saved, early) = (self.x, self.saved, self.early);
+        let x = if early.is_empty() {
+            x
+        } else {
+            matrix(|k| early.select(saved[k], x[k]))
+        };
+        (x, self.settled.bits())
+    }
+}
+
+/// [`polish`] and the select-free projection ([`FreeProjection`]) stepped in turn in one loop: the same
+/// operations in each (same bits), but the Halley step's chain of a division and the
+/// projection's chain of products run side by side instead of one after the other
+/// (the one-lane kernel is bound by its dependency chains, not by its instructions).
 #[inline(always)]
-fn newton_schulz_free<const N: usize>(m: &M<N>) -> (M<N>, u32) {
-    let e0 = off_identity(&gram(m));
-    let start = norm_squared(&e0).lt(V::splat(0.01)) & determinant(m).gt(V::splat(0.0));
-    let identity = |k: usize| V::splat(if k.is_multiple_of(4) { 1.0 } else { 0.0 });
-    let all = start.is_all();
-    let mut x = if all {
-        *m
-    } else {
-        matrix(|k| start.select(m[k], identity(k)))
-    };
-    let mut e = if all {
-        e0
-    } else {
-        matrix(|k| start.select(e0[k], V::splat(0.0)))
-    };
-    let mut active = start;
-    let mut settled = Mask::none();
-    let mut early = Mask::none();
-    let mut saved = x;
-    let half = V::splat(0.5);
-    for _ in 0..16 {
-        let err2 = norm_squared(&e);
-        let xe = mul(&x, &e);
-        x = matrix(|k| x[k] - xe[k] * half);
-        let done = active & err2.lt(V::splat(1e-16));
-        settled = settled | done;
-        active = active & !done;
-        if active.is_empty() {
-            break;
+fn polish_and_project<const N: usize>(
+    y: &M<N>,
+    lambda0: V<N>,
+    p_raw: &M<N>,
+) -> ((V<N>, Mask<N>), (M<N>, u32)) {
+    let mut polish = Polish::new(y, lambda0);
+    let mut projection = FreeProjection::new(p_raw);
+    let (mut polishing, mut projecting) = (true, true);
+    let mut i = 0;
+    while polishing || projecting {
+        if polishing {
+            polishing = polish.step() && i + 1 < POLISH_STEPS;
         }
-        if !done.is_empty() {
-            saved = matrix(|k| done.select(x[k], saved[k]));
-            early = early | done;
+        if projecting {
+            projecting = projection.step() && i + 1 < PROJECTION_STEPS;
         }
-        e = off_identity(&gram(&x));
+        i += 1;
     }
-    if !early.is_empty() {
-        x = matrix(|k| early.select(saved[k], x[k]));
-    }
-    (x, settled.bits())
+    ((polish.lambda, polish.failed), projection.finish())
 }
 
 /// The inverse-free Newton–Schulz branch of [`nearest_rotation`], lane by lane: the
