@@ -21,7 +21,7 @@ use nalgebra::Matrix3;
 
 use crate::solver::batch_kernel;
 use crate::solver::{LANES, Unsigned};
-use crate::{EigenvalueChoice, GainMatrix, SolveError};
+use crate::{EigenvalueChoice, GainMatrix, Hemisphere, Pose, SolveError};
 
 /// An instruction-set level the kernels are compiled for (also the DSP crate's
 /// lock-in copies: one detection for both).
@@ -117,19 +117,21 @@ pub(crate) fn closed_form_lanes_at(
     )
 }
 
-/// The closed form of one record (one lane) at the best level of this machine: the
-/// work of [`ClosedForm::solve`](crate::ClosedForm::solve). The AVX2 copy is not
+/// The closed form of one record (one lane) at the best level of this machine, in
+/// `hemisphere`: [`ClosedForm::solve`](crate::ClosedForm::solve). The AVX2 copy is not
 /// vectorized across records, but its three-operand (VEX) instructions spare the
 /// register copies of SSE2's two-operand form that LLVM's pairing of the 3×3
-/// products costs (a sixth of the baseline copy's instructions).
+/// products costs (a sixth of the baseline copy's instructions). The pose is made
+/// inside the copy, so that the kernel's result is not written to memory and read
+/// back (by wider loads than its stores: no store-to-load forwarding) on its way out.
 #[inline]
-#[allow(unsafe_code)]
 pub(crate) fn closed_form_one(
     eigenvalue: EigenvalueChoice,
     s: &Matrix3<f64>,
     gains: &GainMatrix,
-) -> Result<Unsigned, SolveError> {
-    closed_form_one_at(detected(), eigenvalue, s, gains)
+    hemisphere: &Hemisphere,
+) -> Result<Pose, SolveError> {
+    closed_form_one_at(detected(), eigenvalue, s, gains, hemisphere)
 }
 
 /// [`closed_form_one`] at `level`, or at the portable level if this machine lacks it.
@@ -140,21 +142,32 @@ pub(crate) fn closed_form_one_at(
     eigenvalue: EigenvalueChoice,
     s: &Matrix3<f64>,
     gains: &GainMatrix,
-) -> Result<Unsigned, SolveError> {
+    hemisphere: &Hemisphere,
+) -> Result<Pose, SolveError> {
+    at_level!(level,
+        avx2: x86::closed_form_one_avx2(eigenvalue, s, gains, hemisphere),
+        portable: one_pose(eigenvalue, s, gains, hemisphere),
+    )
+}
+
+/// The one-lane kernel and the pose in `hemisphere` ([`Unsigned::pose`]), inlined into
+/// each copy.
+#[inline(always)]
+fn one_pose(
+    eigenvalue: EigenvalueChoice,
+    s: &Matrix3<f64>,
+    gains: &GainMatrix,
+    hemisphere: &Hemisphere,
+) -> Result<Pose, SolveError> {
     let mut out = [Err(SolveError::ZeroSignal)];
-    let one = |out: &mut [Result<Unsigned, SolveError>; 1]| {
-        at_level!(level,
-            avx2: x86::closed_form_one_avx2(eigenvalue, s, gains, out),
-            portable: batch_kernel::solve_lanes::<1>(
-                eigenvalue,
-                core::slice::from_ref(s),
-                gains,
-                out,
-            ),
-        )
-    };
-    one(&mut out);
-    out[0]
+    batch_kernel::solve_lanes::<1>(eigenvalue, core::slice::from_ref(s), gains, &mut out);
+    match out[0] {
+        Ok(u) => {
+            let position_m = hemisphere.choose(u.pointing) * u.distance_m;
+            Ok(Pose::new(position_m, u.sensor_from_transmitter))
+        }
+        Err(e) => Err(e),
+    }
 }
 
 /// Four lanes at a time in the build's baseline instructions.
@@ -192,9 +205,9 @@ mod x86 {
         eigenvalue: EigenvalueChoice,
         s: &Matrix3<f64>,
         gains: &GainMatrix,
-        out: &mut [Result<Unsigned, SolveError>; 1],
-    ) {
-        batch_kernel::solve_lanes::<1>(eigenvalue, core::slice::from_ref(s), gains, out);
+        hemisphere: &Hemisphere,
+    ) -> Result<Pose, SolveError> {
+        one_pose(eigenvalue, s, gains, hemisphere)
     }
 }
 
@@ -411,7 +424,10 @@ mod tests {
             // One lane at a time (`ClosedForm::solve`), both levels.
             for level in [Level::Portable, Level::Avx2] {
                 for (p, s) in portable.iter().zip(&inputs) {
-                    assert_eq!(&closed_form_one_at(level, eigenvalue, s, &gains), p);
+                    assert_eq!(
+                        closed_form_one_at(level, eigenvalue, s, &gains, &Hemisphere::PLUS_X),
+                        p.map(|u| u.pose(&Hemisphere::PLUS_X))
+                    );
                 }
             }
         }

@@ -48,6 +48,7 @@ impl Hemisphere {
     }
 
     /// `u` or `−u`, whichever has `·h ≥ 0` (`u` itself on the boundary).
+    #[inline]
     pub fn choose(&self, u: Vector3<f64>) -> Vector3<f64> {
         if u.dot(&self.h) < 0.0 { -u } else { u }
     }

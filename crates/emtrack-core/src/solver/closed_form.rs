@@ -114,7 +114,7 @@ impl ClosedForm {
         gains: &GainMatrix,
         hemisphere: &Hemisphere,
     ) -> Result<Pose, SolveError> {
-        crate::dispatch::closed_form_one(self.eigenvalue, s, gains).map(|u| u.pose(hemisphere))
+        crate::dispatch::closed_form_one(self.eigenvalue, s, gains, hemisphere)
     }
 
     /// [`ClosedForm::solve`] as straight scalar code (the steps of its documentation,
