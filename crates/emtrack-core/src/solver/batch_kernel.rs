@@ -194,9 +194,9 @@ pub(crate) fn solve_lanes<const N: usize>(
     let lambda0 = V::splat(2.0) * w / V::splat(3.0);
     let mut one_lane = None;
     let (polished, not_dipole) = if N == 1 {
-        let distance = V::splat(libm::cbrt((r3 / scale).0[0]));
         let p_raw = raw_attitude(&f, &y, r6, r3);
         let (polished, projected) = polish_and_project(&y, lambda0, &p_raw);
+        let distance = V::splat(libm::cbrt((r3 / scale).0[0]));
         one_lane = Some((distance, p_raw, projected));
         polished
     } else {
