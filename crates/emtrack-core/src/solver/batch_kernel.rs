@@ -196,7 +196,9 @@ pub(crate) fn solve_lanes<const N: usize>(
     let (polished, not_dipole) = if N == 1 {
         let p_raw = raw_attitude(&f, &y, r6, r3);
         let (polished, projected) = polish_and_project(&y, lambda0, &p_raw);
-        let distance = V::splat(libm::cbrt((r3 / scale).0[0]));
+        // The cube root is taken in `finish` (after the pointing vector, and only for
+        // a pose): its call spills every live register, fewest there.
+        let distance = V::splat(0.0);
         one_lane = Some((distance, p_raw, projected));
         polished
     } else {
@@ -271,6 +273,7 @@ pub(crate) fn solve_lanes<const N: usize>(
     };
 
     let ratio_finite = (r3 / scale).is_finite().bits();
+    let scale_lanes = scale;
     for lane in 0..len {
         let scale = scale.0[lane];
         out[lane] = finish(
@@ -284,7 +287,11 @@ pub(crate) fn solve_lanes<const N: usize>(
             scale,
             || {
                 if ratio_finite & (1 << lane) != 0 {
-                    distance.0[lane]
+                    if N == 1 {
+                        libm::cbrt((r3 / scale_lanes).0[0])
+                    } else {
+                        distance.0[lane]
+                    }
                 } else {
                     libm::cbrt(r3.0[lane]) / libm::cbrt(scale)
                 }
