@@ -199,7 +199,8 @@ pub(crate) fn solve_lanes<const N: usize>(
         // The cube root is taken in `finish` (after the pointing vector, and only for
         // a pose): its call spills every live register, fewest there.
         let distance = V::splat(0.0);
-        one_lane = Some((distance, p_raw, projected));
+        let ratio_finite = (r3 / scale).is_finite().bits();
+        one_lane = Some((distance, ratio_finite, p_raw, projected));
         polished
     } else {
         polish(&y, lambda0)
@@ -262,17 +263,18 @@ pub(crate) fn solve_lanes<const N: usize>(
     // At four lanes it comes before the projection in program order, so
     // that its latency overlaps the projection's and nothing of it stays live across
     // the projection.
-    let (distance, p_raw, (rotation, settled)) = match one_lane {
+    let (distance, ratio_finite, p_raw, (rotation, settled)) = match one_lane {
         Some(done) => done,
         None => {
-            let distance = crate::math::cbrt_lanes(r3 / scale);
+            let ratio = r3 / scale;
+            let ratio_finite = ratio.is_finite().bits();
+            let distance = crate::math::cbrt_lanes(ratio);
             let p_raw = raw_attitude(&f, &y, r6, r3);
             let projected = newton_schulz(&p_raw);
-            (distance, p_raw, projected)
+            (distance, ratio_finite, p_raw, projected)
         }
     };
 
-    let ratio_finite = (r3 / scale).is_finite().bits();
     let scale_lanes = scale;
     for lane in 0..len {
         let scale = scale.0[lane];
