@@ -52,8 +52,17 @@ pub fn push_display(out: &mut Vec<u8>, v: f64) {
     let text = buffer.format_finite(v).as_bytes();
     // zmij writes plain decimals for decimal exponents −5..=15, so certainly inside
     // [10⁻⁴, 10¹⁴); the byte scan is only for the magnitudes outside.
-    let surely_plain = (1e-4..1e14).contains(&v.abs());
-    if surely_plain || !text.iter().any(|&b| b == b'e' || b == b'E') {
+    if (1e-4..1e14).contains(&v.abs()) {
+        // Here zmij's text ends in `.0` exactly when `v` is whole (below 2⁵³ a whole
+        // `f64`'s shortest digits are its integer's; a fraction's are never all
+        // zeros). Decided from the value, not by reading back the two bytes zmij has
+        // just stored: that load spans its last stores, which the CPU cannot forward
+        // to it, and stalled every CSV number (issue 13).
+        let whole = (v as i64) as f64 == v;
+        out.extend_from_slice(&text[..text.len() - 2 * usize::from(whole)]);
+        return;
+    }
+    if !text.iter().any(|&b| b == b'e' || b == b'E') {
         out.extend_from_slice(text.strip_suffix(b".0").unwrap_or(text));
         return;
     }
