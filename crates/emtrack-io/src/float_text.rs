@@ -56,8 +56,9 @@ pub fn push_display(out: &mut Vec<u8>, v: f64) {
         // Here zmij's text ends in `.0` exactly when `v` is whole (below 2⁵³ a whole
         // `f64`'s shortest digits are its integer's; a fraction's are never all
         // zeros). Decided from the value, not by reading back the two bytes zmij has
-        // just stored: that load spans its last stores, which the CPU cannot forward
-        // to it, and stalled every CSV number (issue 13).
+        // just stored (`strip_suffix`): a load right after those stores, likely not
+        // forwarded from them, cost the CSV `solve` ~7 % of its time for ~1 % fewer
+        // instructions (docs/design.md, "End to end, sixth pass").
         let whole = (v as i64) as f64 == v;
         out.extend_from_slice(&text[..text.len() - 2 * usize::from(whole)]);
         return;
@@ -269,6 +270,19 @@ mod tests {
         }
 
         #[test]
+        /// Regression (issue 13): the `.0` of a whole number is dropped from the value
+        /// (`v` whole), not from zmij's bytes; whole numbers across the shortcut's range
+        /// [1e-4, 1e14), their neighbours one and a few ulps away and halves, against
+        /// `{}` (exactly: below 2⁵³ no tie arises for these).
+        #[test]
+        fn issue13_whole_numbers_drop_the_point_zero(n in 1i64..100_000_000_000_000, ulps in -3i64..=3, half in any::<bool>(), negative in any::<bool>()) {
+            let whole = n as f64;
+            let v = f64::from_bits((whole.to_bits() as i64 + ulps) as u64);
+            let v = if half { v + 0.5 } else { v };
+            let v = if negative { -v } else { v };
+            prop_assert_eq!(display(v), format!("{v}"));
+        }
+
         fn display_matches_std_on_ordinary_values(v in -1e6f64..1e6, k in -30i32..30) {
             let v = v * 10f64.powi(k);
             let (ours, std) = (display(v), format!("{v}"));
