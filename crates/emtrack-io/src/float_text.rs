@@ -56,9 +56,9 @@ pub fn push_display(out: &mut Vec<u8>, v: f64) {
         // Here zmij's text ends in `.0` exactly when `v` is whole (below 2⁵³ a whole
         // `f64`'s shortest digits are its integer's; a fraction's are never all
         // zeros). Decided from the value, not by reading back the two bytes zmij has
-        // just stored (`strip_suffix`): a load right after those stores, likely not
-        // forwarded from them, cost the CSV `solve` ~7 % of its time for ~1 % fewer
-        // instructions (docs/design.md, "End to end, sixth pass").
+        // just stored (`strip_suffix`): the copy's length then waited for a load of
+        // bytes still in the store buffer, which cost the CSV `solve` ~7 % of its time
+        // (docs/design.md, "End to end, sixth pass").
         let whole = (v as i64) as f64 == v;
         out.extend_from_slice(&text[..text.len() - 2 * usize::from(whole)]);
         return;
@@ -198,6 +198,9 @@ mod tests {
             1e-16,
             1.5e-7,
             123.0,
+            1e13,
+            99_999_999_999_999.0,
+            -4_503_599_627_370_496.0,
             1e15,
             1e16,
             1e17,
