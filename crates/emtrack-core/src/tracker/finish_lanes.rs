@@ -233,6 +233,12 @@ pub(crate) fn finish_lanes<const N: usize>(
             attitude[k] = p[3 * (k % 3) + k / 3].0[lane];
         }
         out.residual[i] = residual.0[lane];
+        // The closed form has no uncertainty: NaN where the columns store one, as
+        // `PoseColumns::set_solved` writes (not what the caller's buffer held).
+        if out.with_std() {
+            out.position_std_m[3 * i..3 * i + 3].fill(f64::NAN);
+            out.attitude_std_rad[3 * i..3 * i + 3].fill(f64::NAN);
+        }
         out.distortion[i] = distortion.0[lane];
         out.distorted[i] = distorted & (1 << lane) != 0;
         out.error_mask[i] = false;
@@ -422,5 +428,44 @@ mod tests {
             });
             assert!(public == expected, "solve_batch_columns {noise:?}");
         }
+    }
+    /// Regression: with columns that store uncertainties, the vector finish of the
+    /// closed form left the caller's `position_std_m`/`attitude_std_rad` as they were
+    /// (zeros from a fresh buffer: a silent "no uncertainty at all"), where
+    /// `PoseColumns::set_solved` writes NaN; now every record is NaN there, as the
+    /// scalar path writes it.
+    #[test]
+    fn closed_form_columns_with_std_get_nan_not_the_buffers_values() {
+        let gains = GainMatrix::paper_simulation();
+        let s = inputs(&gains);
+        let n = s.len();
+        let mut tracker = Tracker::new(gains, HemisphereMode::Fixed(Hemisphere::PLUS_X))
+            .with_method(Method::ClosedForm);
+        let mut v = vec![0.0; 24 * n];
+        let (mut distorted, mut mask) = (vec![false; n], vec![false; n]);
+        let (pos, rest) = v.split_at_mut(3 * n);
+        let (quat, rest) = rest.split_at_mut(4 * n);
+        let (att, rest) = rest.split_at_mut(9 * n);
+        let (res, rest) = rest.split_at_mut(n);
+        let (ps, rest) = rest.split_at_mut(3 * n);
+        let (at, dist) = rest.split_at_mut(3 * n);
+        let mut out = PoseColumns {
+            position_m: pos,
+            quat_wxyz: quat,
+            attitude: att,
+            residual: res,
+            position_std_m: ps,
+            attitude_std_rad: at,
+            distortion: dist,
+            distorted: &mut distorted,
+            error_mask: &mut mask,
+        };
+        let mut errors = 0;
+        tracker
+            .solve_batch_columns(&s, &mut out, |_, _| errors += 1)
+            .unwrap();
+        assert!(errors > 0 && errors < n, "{errors} of {n}");
+        assert!(out.position_std_m.iter().all(|x| x.is_nan()));
+        assert!(out.attitude_std_rad.iter().all(|x| x.is_nan()));
     }
 }
