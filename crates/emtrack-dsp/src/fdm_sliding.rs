@@ -185,6 +185,26 @@ impl FdmSliding {
         })
     }
 
+    /// Whether windows of `window_samples` every `hop` samples are cheaper by the
+    /// sliding form than by the direct sums, so that a caller picks it: the hop divides
+    /// the window, is shorter than it, and the work per window and channel, weighed by
+    /// the measured cost of a product, is not more than the direct sums':
+    /// `0.5·(20·H + 120·B) ≤ 0.8·6·W` (ns; `20·H` products for the new sub-block's
+    /// moments, `120·B` to combine `B = W/H` sub-blocks of 20 moments into six
+    /// coefficients, `6·W` for the direct sums; ~0.5 and ~0.8 ns per product on Zen 3,
+    /// docs/design.md "FDM sliding windows: where they pay"). At `W = 600` that is
+    /// `H = 15 … 200`. Short hops fail it: `H = 1` combines 72 020 products per window
+    /// against 3 600, and the maps `T` (`120·B` numbers) grow with `B` (1 GB at
+    /// `W = 2²⁰`, `H = 1`); where it holds they are under `10·W` numbers.
+    pub fn pays_off(window_samples: usize, hop: usize) -> bool {
+        if hop == 0 || hop >= window_samples || !window_samples.is_multiple_of(hop) {
+            return false;
+        }
+        let (w, h) = (window_samples as u128, hop as u128);
+        let (moments, rows) = (MOMENTS as u128, ROWS as u128);
+        5 * (moments * h + rows * moments * (w / h)) <= 8 * rows * w
+    }
+
     /// The hop, samples.
     pub fn hop(&self) -> usize {
         self.hop
@@ -521,5 +541,32 @@ mod tests {
             .unwrap();
         let got = last.unwrap();
         assert!((got.i - direct.i).norm() <= 1e-9 * direct.i.norm());
+    }
+    /// Regression: the capture pipeline and `moving_chain` took the sliding form for
+    /// every hop that divides the window, where short hops make it slower than the
+    /// direct sums (`track --multiplex fdm --hop-samples 1`: ~10× the time per window)
+    /// and its maps huge (`--window-samples 1048500 --hop-samples 1`: 1.9 GB resident
+    /// against 0.3 GB); it is chosen only where it does less work per window.
+    #[test]
+    fn sliding_form_is_chosen_only_where_it_does_less_work() {
+        for hop in [1, 2, 5, 10, 12, 300] {
+            assert!(!FdmSliding::pays_off(600, hop), "{hop}");
+        }
+        for hop in [15, 20, 24, 30, 50, 100, 150, 200] {
+            assert!(FdmSliding::pays_off(600, hop), "{hop}");
+        }
+        // Not dividing, not shorter than the window, zero: the direct sums.
+        for hop in [0, 7, 250, 600, 1200] {
+            assert!(!FdmSliding::pays_off(600, hop), "{hop}");
+        }
+        assert!(!FdmSliding::pays_off(1_048_500, 1));
+        assert!(!FdmSliding::pays_off(usize::MAX - 1, 1));
+        // Where chosen, the maps stay under 10 numbers per window sample (the direct
+        // sums' weights are 6).
+        for w in [300usize, 600, 1200, 6000, 1_048_500] {
+            for hop in (1..w).filter(|h| FdmSliding::pays_off(w, *h)) {
+                assert!(ROWS * MOMENTS * (w / hop) < 10 * w, "{w} {hop}");
+            }
+        }
     }
 }

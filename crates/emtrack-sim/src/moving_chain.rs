@@ -186,8 +186,8 @@ impl MovingChain {
                 // The first window starts after the drive's ramp.
                 let first = fdm.frame_offset_samples as usize + RAMP_SAMPLES;
                 // Overlapping windows from each hop's sub-block moments where the hop
-                // divides the window, the direct sums otherwise.
-                let sliding = (hop_samples < w)
+                // divides the window and that is less work, the direct sums otherwise.
+                let sliding = FdmSliding::pays_off(w, hop_samples)
                     .then(|| FdmSliding::new(&demod, hop_samples, 3, [0, 1, 2], None).ok())
                     .flatten();
                 if let Some(mut sliding) = sliding {

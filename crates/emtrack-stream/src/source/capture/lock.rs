@@ -329,4 +329,37 @@ mod tests {
         let note = end_note_of(100, 600, 400, false).expect("within the frame offset");
         assert!(note.contains("within the frame offset of 400"), "{note}");
     }
+    /// Regression: every hop dividing the window took the sliding form, short ones
+    /// too (`--hop-samples 1`: ~10× the direct sums' time per window, and 1.9 GB at
+    /// `--window-samples 1048500`); the pipeline now takes it only where
+    /// `FdmSliding::pays_off`.
+    #[test]
+    fn short_fdm_hops_take_the_direct_sums() {
+        for (hop, sliding) in [
+            (1, false),
+            (5, false),
+            (7, false),
+            (150, true),
+            (600, false),
+        ] {
+            let capture = Capture::from_raw_bytes("samples", vec![0u8; 1200 * 12], 3, 1e5);
+            let config = CaptureConfig {
+                fdm: Some(FdmConfig {
+                    carriers_hz: emtrack_dsp::DEFAULT_CARRIERS_HZ,
+                    window_samples: 600,
+                    hop_samples: hop,
+                }),
+                ..CaptureConfig::default()
+            };
+            let tracker = Tracker::new(GainMatrix::paper_simulation(), HemisphereMode::default());
+            let stage = TrackingStage::new(vec![SensorSpec::new(tracker)]).unwrap();
+            let poses = CapturePoses::new(capture, &config, stage, false, false).unwrap();
+            match &poses.mode {
+                crate::source::capture::multiplex::Mode::Fdm { sliding: s, .. } => {
+                    assert_eq!(s[0].is_some(), sliding, "hop {hop}");
+                }
+                _ => panic!("not frequency division"),
+            }
+        }
+    }
 }

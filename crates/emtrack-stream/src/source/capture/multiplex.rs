@@ -23,7 +23,7 @@ pub(super) enum Mode {
         scratch: Vec<f32>,
     },
     /// Frequency division: windows of `W` samples every `hop` samples; per sensor the
-    /// sliding form where the hop divides the window (each new hop's sub-block
+    /// sliding form where it pays ([`FdmSliding::pays_off`]: each new hop's sub-block
     /// moments once, [`FdmSliding`]).
     Fdm {
         demod: FdmDemodulator,

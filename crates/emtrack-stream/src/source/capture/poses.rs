@@ -156,11 +156,11 @@ impl CapturePoses {
                     .map_err(|e| StreamError::Input(format!("{name}: --multiplex fdm: {e}")))?
                     .with_clip_level(config.framing.clip_level());
                 // Overlapping windows from per-hop sub-block moments where the hop
-                // divides the window; the direct sums otherwise.
+                // divides the window and that is less work; the direct sums otherwise.
                 let sliding = stage
                     .specs()
                     .map(|spec| {
-                        (hop < f.window_samples)
+                        FdmSliding::pays_off(f.window_samples, hop)
                             .then(|| {
                                 FdmSliding::new(
                                     &demod,
