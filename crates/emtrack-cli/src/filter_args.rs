@@ -55,8 +55,8 @@ pub struct FilterArgs {
     #[arg(long, value_name = "MS", value_parser = predict_ms_value, default_value_t = 0.0)]
     pub predict_ms: f64,
     /// Time between records that carry no time of their own (signal-matrix input),
-    /// milliseconds, for the filter's clock (default 6; with --filter adaptive or
-    /// kalman only).
+    /// milliseconds, for the filter's clock (default 6; `solve` only, with --filter
+    /// adaptive or kalman: the other commands' records carry their own times).
     #[arg(long, value_name = "MS", value_parser = crate::cli_args::positive_f64)]
     pub record_period_ms: Option<f64>,
 }
