@@ -198,70 +198,87 @@ mod x86 {
     }
 }
 
-/// The vector finish of a closed-form chunk (tracker/finish_lanes.rs) into the
-/// columns, at the best level of this machine: the bits of the lanes left to the
-/// scalar finish. Four lanes at a time in both copies (the finish is bound by its
-/// divisions and square roots, not by latency; eight would spill).
-#[inline]
-pub(crate) fn finish_lanes(
-    params: &crate::tracker::FinishParams,
-    chunk: &[Matrix3<f64>],
-    starts: &[Result<Unsigned, SolveError>; LANES],
-    out: &mut crate::PoseColumns<'_>,
-    base: usize,
-) -> u32 {
-    finish_lanes_at(detected(), params, chunk, starts, out, base)
-}
-
-/// [`finish_lanes`] at `level`, or at the portable level if this machine lacks it.
-#[inline]
-#[allow(unsafe_code)]
-pub(crate) fn finish_lanes_at(
-    level: Level,
-    params: &crate::tracker::FinishParams,
-    chunk: &[Matrix3<f64>],
-    starts: &[Result<Unsigned, SolveError>; LANES],
-    out: &mut crate::PoseColumns<'_>,
-    base: usize,
-) -> u32 {
-    at_level!(level,
-        avx2: x86_finish::finish_avx2(params, chunk, starts, out, base),
-        portable: finish_by_four(params, chunk, starts, out, base),
-    )
-}
-
-/// The finish four lanes at a time, inlined into each copy.
-#[inline(always)]
-fn finish_by_four(
-    params: &crate::tracker::FinishParams,
-    chunk: &[Matrix3<f64>],
-    starts: &[Result<Unsigned, SolveError>; LANES],
-    out: &mut crate::PoseColumns<'_>,
-    base: usize,
-) -> u32 {
-    let mut scalar = 0;
-    for (q, (c, s)) in chunk.chunks(4).zip(starts.chunks(4)).enumerate() {
-        let bits = crate::tracker::finish_lanes::<4>(params, c, s, out, base + 4 * q);
-        scalar |= bits << (4 * q);
-    }
-    scalar
-}
-
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 mod x86_finish {
     use super::*;
 
-    /// The finish compiled for AVX2 (four lanes in one register).
+    /// The fused closed form and finish compiled for AVX2.
     #[target_feature(enable = "avx2")]
-    pub(super) fn finish_avx2(
+    pub(super) fn solve_finish_avx2(
+        eigenvalue: EigenvalueChoice,
         params: &crate::tracker::FinishParams,
         chunk: &[Matrix3<f64>],
-        starts: &[Result<Unsigned, SolveError>; LANES],
+        gains: &GainMatrix,
+        starts: &mut [Result<Unsigned, SolveError>; LANES],
         out: &mut crate::PoseColumns<'_>,
         base: usize,
     ) -> u32 {
-        finish_by_four(params, chunk, starts, out, base)
+        solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base)
     }
+}
+
+/// The closed form of a chunk and its vector finish fused (tracker/finish_lanes.rs,
+/// `solve_finish_lanes`) into the columns, at the best level of this machine: the
+/// bits of the lanes left to the scalar finish, their kernel results in `starts`.
+/// Four lanes at a time in both copies.
+#[inline]
+pub(crate) fn solve_finish_lanes(
+    eigenvalue: EigenvalueChoice,
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    starts: &mut [Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    solve_finish_lanes_at(detected(), eigenvalue, params, chunk, gains, starts, out, base)
+}
+
+/// [`solve_finish_lanes`] at `level`, or at the portable level if this machine lacks
+/// it.
+#[inline]
+#[allow(unsafe_code, clippy::too_many_arguments)]
+pub(crate) fn solve_finish_lanes_at(
+    level: Level,
+    eigenvalue: EigenvalueChoice,
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    starts: &mut [Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    at_level!(level,
+        avx2: x86_finish::solve_finish_avx2(eigenvalue, params, chunk, gains, starts, out, base),
+        portable: solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base),
+    )
+}
+
+/// The fused closed form and finish four lanes at a time, inlined into each copy.
+#[inline(always)]
+fn solve_finish_by_four(
+    eigenvalue: EigenvalueChoice,
+    params: &crate::tracker::FinishParams,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    starts: &mut [Result<Unsigned, SolveError>; LANES],
+    out: &mut crate::PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    let mut scalar = 0;
+    for (q, (c, s)) in chunk.chunks(4).zip(starts.chunks_mut(4)).enumerate() {
+        let bits = crate::tracker::solve_finish_lanes::<4>(
+            eigenvalue,
+            params,
+            c,
+            gains,
+            s,
+            out,
+            base + 4 * q,
+        );
+        scalar |= bits << (4 * q);
+    }
+    scalar
 }
 
 /// [`Refine::refine_from`](crate::Refine::refine_from) at the best level of this

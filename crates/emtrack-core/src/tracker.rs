@@ -11,7 +11,7 @@ mod columns;
 mod finish_lanes;
 
 pub use columns::{ColumnsError, PoseColumns};
-pub(crate) use finish_lanes::{FinishParams, finish_lanes};
+pub(crate) use finish_lanes::{FinishParams, solve_finish_lanes};
 
 /// Which solver a tracker runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]

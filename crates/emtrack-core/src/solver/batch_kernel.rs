@@ -108,7 +108,6 @@ pub(super) fn prelude(s: &Matrix3<f64>, gains: &GainMatrix) -> Result<([f64; 9],
 }
 
 /// The closed form of `chunk` (at most `N` records), lane `i` into `out[i]`.
-#[allow(clippy::needless_range_loop)] // lane indices into several lane arrays
 #[inline(always)]
 pub(crate) fn solve_lanes<const N: usize>(
     eigenvalue: EigenvalueChoice,
@@ -116,6 +115,74 @@ pub(crate) fn solve_lanes<const N: usize>(
     gains: &GainMatrix,
     out: &mut [Result<Unsigned, SolveError>],
 ) {
+    let k = kernel::<N>(eigenvalue, chunk, gains);
+    for lane in 0..k.len {
+        out[lane] = k.result(lane);
+    }
+}
+
+/// The vector stage's state after the closed form of up to `N` records: the records
+/// themselves and the results side by side, for [`Lanes::result`] of one lane or a
+/// vector consumer of the lanes in [`Lanes::fast`] (the lane finish fused with the
+/// kernel, `tracker/finish_lanes.rs`: the records are not scattered into
+/// [`Unsigned`]s and gathered back).
+pub(crate) struct Lanes<const N: usize> {
+    /// Records in the chunk (the lanes beyond are padding).
+    pub(crate) len: usize,
+    /// `S`, row-major (`s[3 r + c]`), as given.
+    pub(crate) s: M<N>,
+    /// The pointing vector, either sign.
+    pub(crate) pointing: [V<N>; 3],
+    /// `R` of the lanes whose ratio was finite (see [`Lanes::fast`]).
+    pub(crate) distance: V<N>,
+    /// `P` (row-major) of the settled lanes.
+    pub(crate) rotation: M<N>,
+    /// The lanes whose [`Lanes::result`] is `Ok` with exactly `pointing`, `distance`
+    /// and `rotation`: no error, projection settled, distance from the vector cube
+    /// root, finite and positive.
+    pub(crate) fast: u32,
+    error: [Option<SolveError>; N],
+    settled: u32,
+    p_raw: M<N>,
+    nd: V<N>,
+    scale: V<N>,
+    ratio_finite: u32,
+    r3: V<N>,
+}
+
+impl<const N: usize> Lanes<N> {
+    /// Lane `lane`'s result: what the scalar [`ClosedForm::solve`] gives its record.
+    #[inline(always)]
+    pub(crate) fn result(&self, lane: usize) -> Result<Unsigned, SolveError> {
+        let scale = self.scale.0[lane];
+        finish(
+            lane,
+            &self.error,
+            self.settled,
+            &self.rotation,
+            &self.p_raw,
+            &self.nd,
+            &self.pointing,
+            scale,
+            || {
+                if self.ratio_finite & (1 << lane) != 0 {
+                    self.distance.0[lane]
+                } else {
+                    libm::cbrt(self.r3.0[lane]) / libm::cbrt(scale)
+                }
+            },
+        )
+    }
+}
+
+/// The vector stage of [`solve_lanes`] (see [`Lanes`]).
+#[allow(clippy::needless_range_loop)] // lane indices into several lane arrays
+#[inline(always)]
+pub(crate) fn kernel<const N: usize>(
+    eigenvalue: EigenvalueChoice,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+) -> Lanes<N> {
     let len = chunk.len().min(N);
     let valid: u32 = (1u32 << len) - 1;
     let g = gains.reciprocal();
@@ -268,25 +335,28 @@ pub(crate) fn solve_lanes<const N: usize>(
         newton_schulz(&p_raw)
     };
 
+    let mut no_error: u32 = 0;
     for lane in 0..len {
-        let scale = scale.0[lane];
-        out[lane] = finish(
-            lane,
-            &error,
-            settled,
-            &rotation,
-            &p_raw,
-            &nd,
-            &u,
-            scale,
-            || {
-                if ratio_finite & (1 << lane) != 0 {
-                    distance.0[lane]
-                } else {
-                    libm::cbrt(r3.0[lane]) / libm::cbrt(scale)
-                }
-            },
-        );
+        if error[lane].is_none() {
+            no_error |= 1 << lane;
+        }
+    }
+    let positive = (distance.is_finite() & distance.gt(V::splat(0.0))).bits();
+    let fast = no_error & settled & ratio_finite & positive & valid;
+    Lanes {
+        len,
+        s,
+        pointing: u,
+        distance,
+        rotation,
+        fast,
+        error,
+        settled,
+        p_raw,
+        nd,
+        scale,
+        ratio_finite,
+        r3,
     }
 }
 

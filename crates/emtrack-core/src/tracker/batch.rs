@@ -80,10 +80,15 @@ impl Tracker {
         };
         let gains = self.gains;
         let params = FinishParams::new(&gains, &hemisphere, self.noise, self.distortion_threshold);
+        let eigenvalue = self.refine.start.eigenvalue;
         for (c, chunk) in inputs.chunks(LANES).enumerate() {
             let base = c * LANES;
-            let starts = self.refine.start.solve_lanes(chunk, &gains);
-            let mut scalar = crate::dispatch::finish_lanes(&params, chunk, &starts, out, base);
+            let mut starts = [const { Err(SolveError::ZeroSignal) }; LANES];
+            // The kernel's lanes straight into the finish; `starts` holds only the
+            // lanes left to the scalar finish.
+            let mut scalar = crate::dispatch::solve_finish_lanes(
+                eigenvalue, &params, chunk, &gains, &mut starts, out, base,
+            );
             // The lanes the vector finish did not write: errors, and records the
             // checks refuse, worded by the scalar finish.
             while scalar != 0 {

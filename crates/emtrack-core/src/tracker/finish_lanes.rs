@@ -77,46 +77,68 @@ fn mul<const N: usize>(a: &M<N>, b: &M<N>) -> M<N> {
     })
 }
 
-/// The finish of lanes `0..chunk.len()` (at most `N`): `starts[lane]` is the kernel's
-/// result for `chunk[lane]`, record `base + lane` of `out`. Writes every lane that
-/// has a valid record and returns the bits of the others (an error start, or a record
-/// the validity checks refuse), for the scalar finish.
-#[allow(clippy::needless_range_loop)] // lane indices into several lane arrays
+/// The closed form of `chunk` (at most `N` records, record `base + lane` of `out`)
+/// and its finish in one pass: the kernel's lanes go straight into the finish (no
+/// [`Unsigned`] per record scattered and gathered back, the records read once). The
+/// same values as [`crate::solver::batch_kernel::solve_lanes`] then [`finish_lanes`],
+/// bit for bit. A lane whose kernel result is an error, or that fails a validity check,
+/// is not written. Returns the bits of the lanes left to the scalar finish, with their
+/// kernel results in `starts[lane]` (the other lanes of `starts` are not written).
 #[inline(always)]
-pub(crate) fn finish_lanes<const N: usize>(
+pub(crate) fn solve_finish_lanes<const N: usize>(
+    eigenvalue: crate::EigenvalueChoice,
     params: &FinishParams,
     chunk: &[Matrix3<f64>],
-    starts: &[Result<Unsigned, SolveError>],
+    gains: &GainMatrix,
+    starts: &mut [Result<Unsigned, SolveError>],
     out: &mut PoseColumns<'_>,
     base: usize,
 ) -> u32 {
-    let len = chunk.len().min(N).min(starts.len());
+    let k = crate::solver::batch_kernel::kernel::<N>(eigenvalue, chunk, gains);
+    let len = k.len.min(starts.len());
     let all: u32 = (1u32 << len) - 1;
-    // Gather into lanes; a lane without a start gets a benign record (masked out).
-    let mut started: u32 = 0;
-    let mut pointing = [V::<N>::splat(0.0); 3];
-    let mut distance = V::<N>::splat(1.0);
-    let mut p: M<N> = matrix(|k| V::splat(if k % 4 == 0 { 1.0 } else { 0.0 }));
-    let mut s: M<N> = p;
-    pointing[0] = V::splat(1.0);
-    for lane in 0..len {
-        if let Ok(u) = &starts[lane] {
-            started |= 1 << lane;
-            for r in 0..3 {
-                pointing[r].0[lane] = u.pointing[r];
-            }
-            distance.0[lane] = u.distance_m;
-            let pm = u.sensor_from_transmitter.matrix();
-            let sm = &chunk[lane];
-            for k in 0..9 {
-                p[k].0[lane] = pm[(k / 3, k % 3)];
-                s[k].0[lane] = sm[(k / 3, k % 3)];
-            }
-        }
+    let mut left = all;
+    if k.fast & all != 0 {
+        left = finish_vectors(
+            params,
+            &k.s,
+            &k.pointing,
+            k.distance,
+            &k.rotation,
+            k.fast & all,
+            len,
+            out,
+            base,
+        );
     }
-    if started == 0 {
-        return all;
+    let mut rest = left;
+    while rest != 0 {
+        let lane = rest.trailing_zeros() as usize;
+        rest &= rest - 1;
+        starts[lane] = k.result(lane);
     }
+    left
+}
+
+/// The finish of the lanes in `started` (of `0..len`) from the kernel's values side
+/// by side: `s` the records, `pointing`, `distance` and `p` their closed forms. The
+/// bits of `0..len` not written (not started, or refused by the checks).
+#[allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+#[inline(always)]
+fn finish_vectors<const N: usize>(
+    params: &FinishParams,
+    s: &M<N>,
+    pointing: &[V<N>; 3],
+    distance: V<N>,
+    p: &M<N>,
+    started: u32,
+    len: usize,
+    out: &mut PoseColumns<'_>,
+    base: usize,
+) -> u32 {
+    let all: u32 = (1u32 << len) - 1;
+    let pointing = *pointing;
+    let (s, p) = (*s, *p);
 
     // Hemisphere::choose, then `· R`.
     let h = params.hemisphere.map(V::splat);
@@ -244,7 +266,7 @@ pub(crate) fn finish_lanes<const N: usize>(
 #[cfg(all(test, feature = "std"))]
 mod tests {
     use super::*;
-    use crate::dispatch::{Level, closed_form_lanes_at, finish_lanes_at};
+    use crate::dispatch::{Level, solve_finish_lanes_at};
     use crate::solver::LANES;
     use crate::{
         ClosedForm, EulerAngles, HemisphereMode, Method, Pose, SphericalPosition, Tracker,
@@ -384,14 +406,16 @@ mod tests {
                     let mut errors = Vec::new();
                     for (c, chunk) in s.chunks(LANES).enumerate() {
                         let mut starts = [Err(SolveError::ZeroSignal); LANES];
-                        closed_form_lanes_at(
+                        let mut left = solve_finish_lanes_at(
                             level,
                             ClosedForm::default().eigenvalue,
+                            &params,
                             chunk,
                             &gains,
                             &mut starts,
+                            out,
+                            8 * c,
                         );
-                        let mut left = finish_lanes_at(level, &params, chunk, &starts, out, 8 * c);
                         while left != 0 {
                             let lane = left.trailing_zeros() as usize;
                             left &= left - 1;
