@@ -231,7 +231,16 @@ pub(crate) fn solve_finish_lanes(
     out: &mut crate::PoseColumns<'_>,
     base: usize,
 ) -> u32 {
-    solve_finish_lanes_at(detected(), eigenvalue, params, chunk, gains, starts, out, base)
+    solve_finish_lanes_at(
+        detected(),
+        eigenvalue,
+        params,
+        chunk,
+        gains,
+        starts,
+        out,
+        base,
+    )
 }
 
 /// [`solve_finish_lanes`] at `level`, or at the portable level if this machine lacks

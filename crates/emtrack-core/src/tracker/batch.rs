@@ -87,7 +87,13 @@ impl Tracker {
             // The kernel's lanes straight into the finish; `starts` holds only the
             // lanes left to the scalar finish.
             let mut scalar = crate::dispatch::solve_finish_lanes(
-                eigenvalue, &params, chunk, &gains, &mut starts, out, base,
+                eigenvalue,
+                &params,
+                chunk,
+                &gains,
+                &mut starts,
+                out,
+                base,
             );
             // The lanes the vector finish did not write: errors, and records the
             // checks refuse, worded by the scalar finish.
