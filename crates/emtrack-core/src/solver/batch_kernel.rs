@@ -116,8 +116,8 @@ pub(crate) fn solve_lanes<const N: usize>(
     out: &mut [Result<Unsigned, SolveError>],
 ) {
     let k = kernel::<N>(eigenvalue, chunk, gains);
-    for lane in 0..k.len {
-        out[lane] = k.result(lane);
+    for (lane, slot) in out[..k.len].iter_mut().enumerate() {
+        *slot = k.result(lane);
     }
 }
 
