@@ -52,8 +52,18 @@ pub fn push_display(out: &mut Vec<u8>, v: f64) {
     let text = buffer.format_finite(v).as_bytes();
     // zmij writes plain decimals for decimal exponents −5..=15, so certainly inside
     // [10⁻⁴, 10¹⁴); the byte scan is only for the magnitudes outside.
-    let surely_plain = (1e-4..1e14).contains(&v.abs());
-    if surely_plain || !text.iter().any(|&b| b == b'e' || b == b'E') {
+    if (1e-4..1e14).contains(&v.abs()) {
+        // Here zmij's text ends in `.0` exactly when `v` is whole (below 2⁵³ a whole
+        // `f64`'s shortest digits are its integer's; a fraction's are never all
+        // zeros). Decided from the value, not by reading back the two bytes zmij has
+        // just stored (`strip_suffix`): the copy's length then waited for a load of
+        // bytes still in the store buffer, which cost the CSV `solve` ~7 % of its time
+        // (docs/design.md, "End to end, sixth pass").
+        let whole = (v as i64) as f64 == v;
+        out.extend_from_slice(&text[..text.len() - 2 * usize::from(whole)]);
+        return;
+    }
+    if !text.iter().any(|&b| b == b'e' || b == b'E') {
         out.extend_from_slice(text.strip_suffix(b".0").unwrap_or(text));
         return;
     }
@@ -188,6 +198,9 @@ mod tests {
             1e-16,
             1.5e-7,
             123.0,
+            1e13,
+            99_999_999_999_999.0,
+            -4_503_599_627_370_496.0,
             1e15,
             1e16,
             1e17,
@@ -260,6 +273,19 @@ mod tests {
         }
 
         #[test]
+        /// Regression (issue 13): the `.0` of a whole number is dropped from the value
+        /// (`v` whole), not from zmij's bytes; whole numbers across the shortcut's range
+        /// [1e-4, 1e14), their neighbours one and a few ulps away and halves, against
+        /// `{}` (exactly: below 2⁵³ no tie arises for these).
+        #[test]
+        fn issue13_whole_numbers_drop_the_point_zero(n in 1i64..100_000_000_000_000, ulps in -3i64..=3, half in any::<bool>(), negative in any::<bool>()) {
+            let whole = n as f64;
+            let v = f64::from_bits((whole.to_bits() as i64 + ulps) as u64);
+            let v = if half { v + 0.5 } else { v };
+            let v = if negative { -v } else { v };
+            prop_assert_eq!(display(v), format!("{v}"));
+        }
+
         fn display_matches_std_on_ordinary_values(v in -1e6f64..1e6, k in -30i32..30) {
             let v = v * 10f64.powi(k);
             let (ours, std) = (display(v), format!("{v}"));
