@@ -8,30 +8,12 @@
 //! other compare fairly. `cargo run --release -p emtrack-core --example solver_min_time`.
 
 use emtrack_core::*;
-use nalgebra::Matrix3;
 use std::hint::black_box;
 use std::time::Instant;
-/// The criterion bench's matrices.
-fn inputs() -> Vec<Matrix3<f64>> {
-    let gains = GainMatrix::paper_simulation();
-    (0..1024)
-        .map(|k| {
-            let k = k as f64;
-            let truth = Pose::from_spherical_euler(
-                SphericalPosition::from_degrees(
-                    0.1 + 0.0005 * k,
-                    -170.0 + 0.33 * k,
-                    5.0 + 0.17 * k,
-                ),
-                EulerAngles::from_degrees(0.35 * k - 180.0, 0.17 * k - 89.0, 179.0 - 0.3 * k),
-            );
-            let s = signal_matrix(&gains, &truth);
-            s.map_with_location(|r, c, v| {
-                v * (1.0 + 1e-3 * ((k + 3.0 * r as f64 + c as f64).sin()))
-            })
-        })
-        .collect()
-}
+#[path = "../benches/common/mod.rs"]
+mod common;
+use common::inputs;
+
 fn main() {
     let gains = GainMatrix::paper_simulation();
     let inputs = inputs();

@@ -32,14 +32,27 @@ pub(crate) fn array<T: Copy + Default, const N: usize>(f: impl Fn(usize) -> T) -
     out
 }
 
-/// Nine lane vectors (a 3×3 matrix of lanes) by a plain loop, as [`array`].
+/// Nine lane vectors (a 3×3 matrix of lanes), `[f(0), …, f(8)]` written out: a loop
+/// over `k` here is one the loop vectorizer takes across the nine elements, and where
+/// AVX-512 is enabled (`-C target-cpu=native` on such a machine) it turns the
+/// row/column indexing (`k / 3`, `k % 3`) into gathers from the stack, which made the
+/// batched closed form three times slower than without AVX-512.
 #[inline(always)]
 pub(crate) fn matrix<const N: usize>(f: impl Fn(usize) -> V<N>) -> [V<N>; 9] {
-    let mut out = [V([0.0; N]); 9];
-    for (k, o) in out.iter_mut().enumerate() {
-        *o = f(k);
-    }
-    out
+    [f(0), f(1), f(2), f(3), f(4), f(5), f(6), f(7), f(8)]
+}
+
+/// A 3×3 matrix of lanes, row-major (`m[3 r + c]`).
+pub(crate) type M<const N: usize> = [V<N>; 9];
+
+/// nalgebra's `a * b` of 3×3 matrices (`gemm`: `((a₀b₀ + a₁b₁) + a₂b₂)` per element),
+/// lane by lane, so that the lanes give the scalar path's bits.
+#[inline(always)]
+pub(crate) fn mul<const N: usize>(a: &M<N>, b: &M<N>) -> M<N> {
+    matrix(|k| {
+        let (i, j) = (k / 3, k % 3);
+        a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
+    })
 }
 
 macro_rules! binary {

@@ -20,12 +20,9 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 
 use super::batch::Unsigned;
 use super::closed_form::{POINTING_TOLERANCE, RANK_TOLERANCE, power_of_two_scale};
-use crate::lanes::{Mask, V, array, matrix};
+use crate::lanes::{M, Mask, V, array, matrix, mul};
 use crate::solver::nearest_rotation;
 use crate::{EigenvalueChoice, GainMatrix, SolveError};
-
-/// A 3×3 matrix of lanes, row-major (`m[3 r + c]`).
-type M<const N: usize> = [V<N>; 9];
 
 /// A dipole field's `F` (sensor on the x axis at 1, aligned): stands in for a lane
 /// whose record already failed, so the vector stage never sees its data.
@@ -43,14 +40,6 @@ fn gram<const N: usize>(a: &M<N>) -> M<N> {
         dot(2, 2),
     );
     [d00, d01, d02, d01, d11, d12, d02, d12, d22]
-}
-
-#[inline(always)]
-fn mul<const N: usize>(a: &M<N>, b: &M<N>) -> M<N> {
-    matrix(|k| {
-        let (i, j) = (k / 3, k % 3);
-        a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
-    })
 }
 
 /// nalgebra's 3×3 determinant, term for term.

@@ -19,12 +19,9 @@ use nalgebra::Matrix3;
 
 use super::columns::PoseColumns;
 use super::{MAX_DISTANCE_M, MIN_DISTANCE_M, NoiseLevel};
-use crate::lanes::{V, matrix};
+use crate::lanes::{M, V, matrix, mul};
 use crate::solver::Unsigned;
 use crate::{GainMatrix, Hemisphere, SolveError};
-
-/// A 3×3 matrix of lanes, row-major (`m[3 r + c]`).
-type M<const N: usize> = [V<N>; 9];
 
 /// What the finish of a tracker needs, per batch.
 #[derive(Debug, Clone, Copy)]
@@ -66,15 +63,6 @@ fn dot3<const N: usize>(a: &[V<N>; 3], b: &[V<N>; 3]) -> V<N> {
 fn norm_squared<const N: usize>(m: &M<N>) -> V<N> {
     let col = |c: usize| m[c] * m[c] + m[3 + c] * m[3 + c] + m[6 + c] * m[6 + c];
     col(0) + col(1) + col(2)
-}
-
-/// nalgebra's `a * b` of 3×3 matrices (`gemm`: `((a₀b₀ + a₁b₁) + a₂b₂)` per element).
-#[inline(always)]
-fn mul<const N: usize>(a: &M<N>, b: &M<N>) -> M<N> {
-    matrix(|k| {
-        let (i, j) = (k / 3, k % 3);
-        a[3 * i] * b[j] + a[3 * i + 1] * b[3 + j] + a[3 * i + 2] * b[6 + j]
-    })
 }
 
 /// The closed form of `chunk` (at most `N` records, record `base + lane` of `out`)
