@@ -9,10 +9,14 @@
 //! `demod_count time [rounds]`: the minimum and median over `rounds` of the time of
 //! 200 passes over the 64 frames, in M channel-samples/s (a frame is 1800).
 
-use emtrack_core::{EulerAngles, GainMatrix, Pose, SphericalPosition, signal_matrix};
-use emtrack_dsp::{Demodulator, Detector, Framing, Gaussian, Impairments, Synthesizer};
+use emtrack_core::GainMatrix;
+use emtrack_dsp::{Demodulator, Detector, Framing};
 use std::hint::black_box;
 use std::time::Instant;
+
+#[path = "../benches/common/mod.rs"]
+mod common;
+use common::capture;
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -20,36 +24,12 @@ fn main() {
     let repeats: usize = args.next().and_then(|r| r.parse().ok()).unwrap_or(10);
     let framing = Framing::default();
     let gains = GainMatrix::paper_simulation();
-    let imp = Impairments {
-        phase_rad: 0.7,
-        noise_rms: 20.0,
-        hum_amplitude: 2500.0,
-        ..Impairments::default()
-    };
-    let mut synth = Synthesizer::new(framing, imp).expect("default framing");
-    let mut rng = Gaussian::new(3);
     // `EMTRACK_FRAMES=N`: N frames instead of the bench's 64 (a smaller working set).
     let frames: usize = std::env::var("EMTRACK_FRAMES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(64);
-    let mut frame = vec![0.0f64; framing.frame_samples() * 3];
-    let mut data: Vec<f32> = Vec::with_capacity(frames * frame.len());
-    for k in 0..frames {
-        let a = k as f64 / frames as f64 * 360.0;
-        let pose = Pose::from_spherical_euler(
-            SphericalPosition::from_degrees(0.3, 20.0 * a.to_radians().sin(), 80.0),
-            EulerAngles::from_degrees(a - 180.0, 20.0, 10.0),
-        );
-        synth.frame(
-            k as u64,
-            &signal_matrix(&gains, &pose),
-            3,
-            &mut rng,
-            &mut frame,
-        );
-        data.extend(frame.iter().map(|&v| v as f32));
-    }
+    let data = capture(framing, frames);
     let demod = Demodulator::new(framing, Detector::default())
         .expect("default detector")
         .with_gains(&gains)
