@@ -111,14 +111,23 @@ pub fn channels_value(text: &str) -> Result<usize, String> {
     Ok(n)
 }
 
-/// `--carrier-hz` (given: `carrier`) and `--settle-samples` (`settle`) are time
-/// division's: with frequency division (`fdm`) they would be ignored, so either is a
-/// usage error naming it.
+/// `--carrier-hz` (given: `carrier`), `--settle-samples` (`settle`) and `--preset`
+/// (`preset`, its name) are time division's: with frequency division (`fdm`) they
+/// would be ignored (a preset's sample rate alone would be used), so each is a usage
+/// error naming it.
 pub fn check_tdm_only(
     fdm: bool,
     carrier: bool,
     settle: bool,
+    preset: Option<&str>,
 ) -> Result<(), crate::cli_args::UsageError> {
+    if let (true, Some(name)) = (fdm, preset) {
+        return Err(crate::cli_args::UsageError(format!(
+            "--preset {name} applies with --multiplex tdm, not with --multiplex fdm (its carrier, \
+             slots and settle are time division's, and would be ignored): give the rate with \
+             --sample-rate and the carriers with --carriers-hz"
+        )));
+    }
     let why = match (fdm, carrier, settle) {
         (false, ..) | (true, false, false) => return Ok(()),
         (true, true, _) => ("--carrier-hz", "the carriers are --carriers-hz"),
@@ -148,13 +157,14 @@ impl FramingArgs {
         }
     }
 
-    /// The time-division flags given (`--carrier-hz`, `--settle-samples`), refused with
+    /// The time-division flags given (`--carrier-hz`, `--settle-samples`, `--preset`), refused with
     /// frequency division (`fdm`), which would ignore them ([`check_tdm_only`]).
     pub fn check_multiplex(&self, fdm: bool) -> Result<(), crate::cli_args::UsageError> {
         check_tdm_only(
             fdm,
             self.carrier_hz.is_some(),
             self.settle_samples.is_some(),
+            self.preset.map(PresetArg::name),
         )
     }
 

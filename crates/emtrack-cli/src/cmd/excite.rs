@@ -123,6 +123,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.multiplex.multiplex == crate::multiplex_args::Multiplex::Fdm,
         args.carrier_hz.is_some(),
         args.settle_samples.is_some(),
+        args.preset.map(PresetArg::name),
     )?;
     framing.validate().context("framing")?;
     let channels = args.channels.unwrap_or(if args.marker { 4 } else { 3 });

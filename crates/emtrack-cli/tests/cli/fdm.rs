@@ -125,6 +125,20 @@ fn tdm_only_framing_flags_with_fdm_are_usage_errors() {
             "excite --multiplex fdm --settle-samples 20 --frames 1 --raw-f32 -",
             "--settle-samples",
         ),
+        // Regression (noticed in review): a preset's carrier, slots and settle were
+        // dropped without a word with frequency division (only its rate was used).
+        (
+            "track - --raw-f32 --multiplex fdm --preset 100k",
+            "--preset 100k",
+        ),
+        (
+            "simulate --count 1 --capture - --raw-f32 --multiplex fdm --preset 48k",
+            "--preset 48k",
+        ),
+        (
+            "excite --multiplex fdm --preset 96k --frames 1 --raw-f32 -",
+            "--preset 96k",
+        ),
     ] {
         usage_error(command, &[flag, "--multiplex tdm"]);
     }
