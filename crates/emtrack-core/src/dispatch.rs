@@ -1,8 +1,7 @@
 //! Runtime dispatch of the vector kernels to the instruction set the machine has, so
 //! that the default build (`cargo build --release`, baseline x86-64 = SSE2) runs AVX2
-//! code where the processor has it. (An AVX-512 copy of the closed form, eight lanes
-//! in 512-bit or four in 256-bit registers, measured slower than AVX2 on the Xeon this
-//! was tuned on, so there is none.)
+//! code where the processor has it, and the batched closed form eight lanes to an
+//! AVX-512 register where it has that.
 //!
 //! Each kernel is one generic, fully inlined function over plain arrays
 //! ([`crate::lanes::V`]); the copies here differ only in the `#[target_feature]` they
@@ -34,10 +33,22 @@ pub enum Level {
     /// matrix of eight lanes is 18 of the 16 ymm registers, and the spills cost more
     /// than the second dependency chain gains).
     Avx2,
+    /// AVX-512 (F, DQ, VL): the batched closed form eight lanes in one register (32 of
+    /// them: a 3×3 matrix of lanes fits nine); every other kernel as [`Level::Avx2`].
+    Avx512,
+}
+
+impl Level {
+    /// The AVX2 copies apply (AVX2 and above).
+    #[inline]
+    pub fn avx2(self) -> bool {
+        self != Level::Portable
+    }
 }
 
 /// The level the kernels run at: the best this machine has, or a lower one named by
-/// the environment variable `EMTRACK_SIMD=portable` (for comparisons), read once.
+/// the environment variable `EMTRACK_SIMD` (`portable` or `avx2`, for comparisons),
+/// read once.
 #[inline]
 pub fn detected() -> Level {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
@@ -46,14 +57,17 @@ pub fn detected() -> Level {
         static LEVEL: AtomicU8 = AtomicU8::new(0);
         let code = match LEVEL.load(Ordering::Relaxed) {
             0 => {
-                let best = if std::is_x86_feature_detected!("avx2") {
+                let best = if has_avx512() {
+                    3
+                } else if std::is_x86_feature_detected!("avx2") {
                     2
                 } else {
                     1
                 };
                 let wanted = match std::env::var("EMTRACK_SIMD").as_deref() {
                     Ok("portable") => 1,
-                    _ => 2,
+                    Ok("avx2") => 2,
+                    _ => 3,
                 };
                 let code = best.min(wanted);
                 LEVEL.store(code, Ordering::Relaxed);
@@ -62,12 +76,23 @@ pub fn detected() -> Level {
             code => code,
         };
         match code {
+            3 => Level::Avx512,
             2 => Level::Avx2,
             _ => Level::Portable,
         }
     }
     #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
     Level::Portable
+}
+
+/// The features the AVX-512 copies are compiled with, all present.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[inline]
+fn has_avx512() -> bool {
+    std::is_x86_feature_detected!("avx2")
+        && std::is_x86_feature_detected!("avx512f")
+        && std::is_x86_feature_detected!("avx512dq")
+        && std::is_x86_feature_detected!("avx512vl")
 }
 
 /// The body of every `…_at` function: `$avx2` (a call of a function compiled with
@@ -111,6 +136,12 @@ pub(crate) fn closed_form_lanes_at(
     gains: &GainMatrix,
     out: &mut [Result<Unsigned, SolveError>; LANES],
 ) {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if level == Level::Avx512 && has_avx512() {
+        // SAFETY: the features `closed_form_avx512` is compiled with were detected on
+        // this machine just now.
+        return unsafe { x86::closed_form_avx512(eigenvalue, chunk, gains, out) };
+    }
     at_level!(level,
         avx2: x86::closed_form_avx2(eigenvalue, chunk, gains, out),
         portable: closed_form_portable(eigenvalue, chunk, gains, out),
@@ -197,6 +228,17 @@ mod x86 {
         for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
             batch_kernel::solve_lanes::<4>(eigenvalue, c, gains, o);
         }
+    }
+
+    /// Eight lanes in one AVX-512 register.
+    #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
+    pub(super) fn closed_form_avx512(
+        eigenvalue: EigenvalueChoice,
+        chunk: &[Matrix3<f64>],
+        gains: &GainMatrix,
+        out: &mut [Result<Unsigned, SolveError>; LANES],
+    ) {
+        batch_kernel::solve_lanes::<8>(eigenvalue, chunk, gains, out);
     }
 
     /// One lane, AVX2 (VEX) instructions.
@@ -437,6 +479,17 @@ mod tests {
                 bad[(2, 1)] = f64::NAN;
                 inputs.extend([bad, Matrix3::zeros(), -s, s * 1e300, s * 1e-300]);
             }
+            // Far from any dipole field: the closed-form projection does not apply
+            // (or applies badly), the iterations on P take over.
+            if k as usize % 5 == 1 {
+                inputs.push(Matrix3::from_fn(|r, c| {
+                    (k * 1.3 + 3.7 * r as f64 + 0.9 * c as f64).sin() * 10f64.powf(k % 3.0)
+                }));
+                let mut skewed = s;
+                skewed[(0, 1)] += 0.6 * s[(0, 0)];
+                skewed[(2, 2)] *= 3.0;
+                inputs.push(skewed);
+            }
         }
         for eigenvalue in [EigenvalueChoice::Polished, EigenvalueChoice::Paper] {
             let portable = closed_form_at(Level::Portable, eigenvalue, &inputs);
@@ -447,8 +500,11 @@ mod tests {
             }
             let avx2 = closed_form_at(Level::Avx2, eigenvalue, &inputs);
             assert_eq!(avx2, portable);
-            // One lane at a time (`ClosedForm::solve`), both levels.
-            for level in [Level::Portable, Level::Avx2] {
+            // (The AVX2 copy where this machine lacks AVX-512.)
+            let avx512 = closed_form_at(Level::Avx512, eigenvalue, &inputs);
+            assert_eq!(avx512, portable);
+            // One lane at a time (`ClosedForm::solve`), every level.
+            for level in [Level::Portable, Level::Avx2, Level::Avx512] {
                 for (p, s) in portable.iter().zip(&inputs) {
                     assert_eq!(
                         closed_form_one_at(level, eigenvalue, s, &gains, &Hemisphere::PLUS_X),

@@ -49,7 +49,7 @@ pub(crate) fn slot3_f32_at(
 ) -> ([f64; 3], [f64; 3], f64) {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     {
-        if level == Level::Avx2 && std::is_x86_feature_detected!("avx2") {
+        if level.avx2() && std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 was detected on this machine just now.
             return unsafe { x86::slot3_f32_avx2(window, wc, ws, wc3, ws3) };
         }
@@ -81,7 +81,7 @@ pub(crate) fn fdm_moments_f32_at(
 ) -> ([f64; MOMENTS], f64) {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     {
-        if level == Level::Avx2 && std::is_x86_feature_detected!("avx2") {
+        if level.avx2() && std::is_x86_feature_detected!("avx2") {
             // SAFETY: AVX2 was detected on this machine just now.
             return unsafe { x86_moments::fdm_moments_f32_avx2(block, channels, lane, q) };
         }

@@ -51,25 +51,6 @@ fn determinant<const N: usize>(m: &M<N>) -> V<N> {
     m[0] * minor_12_23 - m[1] * minor_11_23 + m[2] * minor_11_22
 }
 
-/// `E = G − I`.
-#[inline(always)]
-fn off_identity<const N: usize>(g: &M<N>) -> M<N> {
-    matrix(|k| {
-        if k.is_multiple_of(4) {
-            g[k] - V::splat(1.0)
-        } else {
-            g[k]
-        }
-    })
-}
-
-/// `‖E‖²_F` summed column by column, as nalgebra's `norm_squared`.
-#[inline(always)]
-fn norm_squared<const N: usize>(e: &M<N>) -> V<N> {
-    let col = |c: usize| e[c] * e[c] + e[3 + c] * e[3 + c] + e[6 + c] * e[6 + c];
-    col(0) + col(1) + col(2)
-}
-
 /// The checks of [`ClosedForm::solve`](crate::ClosedForm::solve) before any product
 /// of `F`, and `F` divided by a power of two near its largest element (row-major),
 /// with that power.
@@ -105,6 +86,19 @@ pub(crate) fn solve_lanes<const N: usize>(
     out: &mut [Result<Unsigned, SolveError>],
 ) {
     let k = kernel::<N>(eigenvalue, chunk, gains);
+    if N == 1 {
+        out[0] = k.result(0);
+    } else {
+        results(&k, out);
+    }
+}
+
+/// The lanes' results into `out`, compiled for the build's baseline (not inlined
+/// into a wider copy): where AVX-512 is enabled LLVM reads a lane's nine rotation
+/// elements with a gather from the kernel's stores, which stalls (no store-to-load
+/// forwarding into a gather).
+#[inline(never)]
+fn results<const N: usize>(k: &Lanes<N>, out: &mut [Result<Unsigned, SolveError>]) {
     for (lane, slot) in out[..k.len].iter_mut().enumerate() {
         *slot = k.result(lane);
     }
@@ -248,57 +242,16 @@ pub(crate) fn kernel<const N: usize>(
     let nd = determinant(&f) * r3 * r3 * r3 / V::splat(2.0);
     let rank_or_sign = nd.is_nan() | nd.abs().lt(V::splat(RANK_TOLERANCE)) | nd.lt(V::splat(0.0));
 
-    // Eq. 10–12, with the Halley polish of `polish_largest_eigenvalue`. One lane is
-    // one dependency chain: the cube root of the distance, the polish and the
-    // projection (eq. 14–16; all three independent of each other) are started in turn,
-    // the polish and projection steps interleaved, so that their latencies overlap;
-    // at four lanes the registers are the limit and the steps stay apart.
+    // Eq. 10–12, with the Halley polish of `polish_largest_eigenvalue`.
     let lambda0 = V::splat(2.0) * w / V::splat(3.0);
-    let mut one_lane = None;
-    let (polished, not_dipole) = if N == 1 {
-        let p_raw = raw_attitude(&f, &y, r6, r3);
-        let (polished, projected) = polish_and_project(&y, lambda0, &p_raw);
-        // The cube root is taken in `Lanes::result` (after the pointing vector, and
-        // only for a pose): its call spills every live register, fewest there. So at
-        // one lane `distance` is a placeholder and no lane is `fast`.
-        let distance = V::splat(0.0);
-        let ratio_finite = (r3 / scale).is_finite().bits();
-        one_lane = Some((distance, ratio_finite, p_raw, projected));
-        polished
-    } else {
-        polish(&y, lambda0)
-    };
+    let (polished, not_dipole, c1) = polish(&y, lambda0);
     let lambda = match eigenvalue {
         EigenvalueChoice::Paper => lambda0,
         EigenvalueChoice::Polished => polished,
     };
-    let (a00, a11, a22) = (y[0] - lambda, y[4] - lambda, y[8] - lambda);
-    let (a01, a02, a12) = (y[1], y[2], y[5]);
-    let c00 = a11 * a22 - a12 * a12;
-    let c01 = a12 * a02 - a01 * a22;
-    let c02 = a01 * a12 - a11 * a02;
-    let c11 = a00 * a22 - a02 * a02;
-    let c12 = a01 * a02 - a00 * a12;
-    let c22 = a00 * a11 - a01 * a01;
-    let n0 = c00 * c00 + c01 * c01 + c02 * c02;
-    let n1 = c01 * c01 + c11 * c11 + c12 * c12;
-    let n2 = c02 * c02 + c12 * c12 + c22 * c22;
-    let pick0 = n0.ge(n1) & n0.ge(n2);
-    let pick1 = !pick0 & n1.ge(n2);
-    let pick = |r0: V<N>, r1: V<N>, r2: V<N>| pick0.select(r0, pick1.select(r1, r2));
-    let best = [
-        pick(c00, c01, c02),
-        pick(c01, c11, c12),
-        pick(c02, c12, c22),
-    ];
-    let best_norm = pick(n0, n1, n2).sqrt();
+    let (u, best_norm) = principal(&y, lambda);
     let no_pointing =
         best_norm.is_nan() | best_norm.le(V::splat(POINTING_TOLERANCE) * lambda * lambda);
-    let u = [
-        best[0] / best_norm,
-        best[1] / best_norm,
-        best[2] / best_norm,
-    ];
     // The errors in the scalar order: prelude, rank/sign, no dipole field.
     let late = (rank_or_sign | not_dipole | no_pointing).bits() & valid;
     if late != 0 {
@@ -322,20 +275,31 @@ pub(crate) fn kernel<const N: usize>(
         }
     }
 
-    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root.
-    // At four lanes it comes before the projection in program order, so
-    // that its latency overlaps the projection's and nothing of it stays live across
-    // the projection.
-    let (distance, ratio_finite, p_raw, (rotation, settled)) = match one_lane {
-        Some(done) => done,
-        None => {
-            let ratio = r3 / scale;
-            let ratio_finite = ratio.is_finite().bits();
-            let distance = crate::math::cbrt_lanes(ratio);
-            let p_raw = raw_attitude(&f, &y, r6, r3);
-            let projected = newton_schulz(&p_raw);
-            (distance, ratio_finite, p_raw, projected)
-        }
+    // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root
+    // (at one lane in `Lanes::result`, after everything else and only for a pose: its
+    // call spills every live register).
+    let ratio_finite = (r3 / scale).is_finite().bits();
+    let distance = if N == 1 {
+        V::splat(0.0)
+    } else {
+        crate::math::cbrt_lanes(r3 / scale)
+    };
+
+    // Eq. 14–16 and the projection onto the nearest rotation, in closed form from the
+    // eigenvalue and eigenvector just found (`polar`). The eigenvector of the pointing
+    // vector belongs to the polished eigenvalue unless the paper's is asked for.
+    let u_polished = match eigenvalue {
+        EigenvalueChoice::Polished => u,
+        EigenvalueChoice::Paper => principal(&y, polished).0,
+    };
+    let (rotation, exact) = polar(&f, &y, w, c1, polished, &u_polished, r6);
+    let settled = exact.bits();
+    // The lanes outside the closed form's conditions (far from any dipole field, and
+    // not already an error) take the scalar projection of `P` itself.
+    let p_raw = if settled & valid != valid {
+        raw_attitude(&f, &y, r6, r3)
+    } else {
+        [V::splat(0.0); 9]
     };
 
     let mut no_error: u32 = 0;
@@ -412,24 +376,127 @@ fn raw_attitude<const N: usize>(f: &M<N>, y: &M<N>, r6: V<N>, r3: V<N>) -> M<N> 
     matrix(|k| product[k] * neg_r3)
 }
 
-/// `polish_largest_eigenvalue` lane by lane: the polished `λ` and the lanes without
-/// an eigenvalue near `λ0` (mask).
+/// `polish_largest_eigenvalue` lane by lane: the polished `λ`, the lanes without an
+/// eigenvalue near `λ0` (mask), and `c₁` (the sum of the principal 2×2 minors of `Y`).
 #[inline(always)]
-fn polish<const N: usize>(y: &M<N>, lambda0: V<N>) -> (V<N>, Mask<N>) {
+fn polish<const N: usize>(y: &M<N>, lambda0: V<N>) -> (V<N>, Mask<N>, V<N>) {
     let mut state = Polish::new(y, lambda0);
     for _ in 0..POLISH_STEPS {
         if !state.step() {
             break;
         }
     }
-    (state.lambda, state.failed)
+    (state.lambda, state.failed, state.c1)
+}
+
+/// The eigenvector of `Y` for `λ` by the paper's "maximal ponderance": the row of
+/// largest norm of the adjugate of `Y − λI` (the cofactors `l_pq`), normalized, and
+/// that row's norm (eq. 12).
+#[inline(always)]
+fn principal<const N: usize>(y: &M<N>, lambda: V<N>) -> ([V<N>; 3], V<N>) {
+    let (a00, a11, a22) = (y[0] - lambda, y[4] - lambda, y[8] - lambda);
+    let (a01, a02, a12) = (y[1], y[2], y[5]);
+    let c00 = a11 * a22 - a12 * a12;
+    let c01 = a12 * a02 - a01 * a22;
+    let c02 = a01 * a12 - a11 * a02;
+    let c11 = a00 * a22 - a02 * a02;
+    let c12 = a01 * a02 - a00 * a12;
+    let c22 = a00 * a11 - a01 * a01;
+    let n0 = c00 * c00 + c01 * c01 + c02 * c02;
+    let n1 = c01 * c01 + c11 * c11 + c12 * c12;
+    let n2 = c02 * c02 + c12 * c12 + c22 * c22;
+    let pick0 = n0.ge(n1) & n0.ge(n2);
+    let pick1 = !pick0 & n1.ge(n2);
+    let pick = |r0: V<N>, r1: V<N>, r2: V<N>| pick0.select(r0, pick1.select(r1, r2));
+    let best = [
+        pick(c00, c01, c02),
+        pick(c01, c11, c12),
+        pick(c02, c12, c22),
+    ];
+    let best_norm = pick(n0, n1, n2).sqrt();
+    let inv = V::splat(1.0) / best_norm;
+    ([best[0] * inv, best[1] * inv, best[2] * inv], best_norm)
+}
+
+/// The rotation nearest to `P = −R³ F m(Y)` (eq. 16, `m(Y) = (3I − (6/w) Y)/2`), in
+/// closed form, and the lanes where that form holds.
+///
+/// `m(Y)` is a polynomial in `Y`, so `PᵀP = (6/w) Y m(Y)²` and the polar factor
+/// `P (PᵀP)^−½` is `−F sgn(m(Y)) Y^−½` (the `R³` cancels). Near a dipole field the
+/// eigenvalues of `(6/w) Y` are near `(4, 1, 1)`: `m` is negative on the largest one's
+/// eigenvector `u` and positive on the plane `Π = I − uuᵀ` orthogonal to it, so
+/// `−sgn(m(Y)) Y^−½ = λ₁^−½ uuᵀ − B₂^−½` with `B₂ = Y − λ₁uuᵀ` restricted to the plane.
+/// A 2×2 positive definite `B` with trace `s` and determinant `p` has
+/// `B^−½ = ((s + √p) I − B)/(τ√p)`, `τ = √(s + 2√p)` (Cayley–Hamilton on `√B`), and here
+/// `s = λ₂ + λ₃ = w − λ₁` and `p = λ₂λ₃ = c₁ − λ₁s`. So the rotation is
+/// `F (α uuᵀ + b I + c Y)` with `c = 1/(τ√p)`, `b = −(s + √p) c`, `α = λ₁^−½ − b − cλ₁`:
+/// one 3×3 product instead of the Newton–Schulz iterations on `P`, the same rotation
+/// (to rounding: orthonormal within ~1e-15). The lanes where the signs of `m` are not
+/// `(−, +, +)` (far from any dipole field) are not `exact`: their caller projects `P`.
+///
+/// # Reference
+/// The paper, eq. 14–16; Higham, *Functions of Matrices* (2008), ch. 8 (the polar
+/// decomposition), ch. 6 (`√B` of a 2×2 matrix).
+#[inline(always)]
+fn polar<const N: usize>(
+    f: &M<N>,
+    y: &M<N>,
+    w: V<N>,
+    c1: V<N>,
+    lambda: V<N>,
+    u: &[V<N>; 3],
+    r6: V<N>,
+) -> (M<N>, Mask<N>) {
+    let s = w - lambda;
+    let p = c1 - lambda * s;
+    let sqrt_p = p.sqrt();
+    let tau = (s + V::splat(2.0) * sqrt_p).sqrt();
+    // One division for both 1/(τ√p) and λ^−½.
+    let (tau_sqrt_p, sqrt_lambda) = (tau * sqrt_p, lambda.sqrt());
+    let d = V::splat(1.0) / (tau_sqrt_p * sqrt_lambda);
+    let c = d * sqrt_lambda;
+    let b = -((s + sqrt_p) * c);
+    let alpha = d * tau_sqrt_p - b - c * lambda;
+    let fu = [
+        f[0] * u[0] + f[1] * u[1] + f[2] * u[2],
+        f[3] * u[0] + f[4] * u[1] + f[5] * u[2],
+        f[6] * u[0] + f[7] * u[1] + f[8] * u[2],
+    ];
+    let afu = [alpha * fu[0], alpha * fu[1], alpha * fu[2]];
+    let fy = mul(f, y);
+    let rotation = matrix(|k| afu[k / 3] * u[k % 3] + b * f[k] + c * fy[k]);
+    // Exact in exact arithmetic, but not well conditioned everywhere (nearly equal
+    // eigenvalues, a nearly singular plane): a lane whose result is not orthonormal
+    // to ORTHONORMAL_TOLERANCE is not `exact`.
+    let defect = orthonormality_defect(&rotation);
+    // sgn m = (−, +, +): (6/w)λ₁ > 3, and on the plane the sum and product of
+    // 3 − (6/w)λ₂,₃ positive; p > 0 (NaN fails every comparison).
+    let (three, six) = (V::splat(3.0), V::splat(6.0));
+    let rs = r6 * s;
+    let exact = (r6 * lambda).gt(three)
+        & (six - rs).gt(V::splat(0.0))
+        & (V::splat(9.0) - three * rs + r6 * r6 * p).gt(V::splat(0.0))
+        & p.gt(V::splat(0.0))
+        & defect.lt(V::splat(ORTHONORMAL_TOLERANCE * ORTHONORMAL_TOLERANCE));
+    (rotation, exact)
+}
+
+/// The most `‖XᵀX − I‖_F` of a rotation from [`polar`] (near a dipole field it is
+/// ~1e-15; the iterations on `P` reach ~1e-16).
+pub(super) const ORTHONORMAL_TOLERANCE: f64 = 1e-13;
+
+/// `‖XᵀX − I‖²_F` (NaN for a non-finite `X`).
+#[inline(always)]
+fn orthonormality_defect<const N: usize>(x: &M<N>) -> V<N> {
+    let g = gram(x);
+    let one = V::splat(1.0);
+    let (d0, d1, d2) = (g[0] - one, g[4] - one, g[8] - one);
+    let two = V::splat(2.0);
+    d0 * d0 + d1 * d1 + d2 * d2 + two * (g[1] * g[1] + g[2] * g[2] + g[5] * g[5])
 }
 
 /// The most Halley steps of [`polish`] (as `polish_largest_eigenvalue`).
 const POLISH_STEPS: usize = 8;
-
-/// The most Newton–Schulz steps of the inverse-free projection (as [`nearest_rotation`]).
-const PROJECTION_STEPS: usize = 16;
 
 /// The state of [`polish`] between Halley steps: the coefficients of
 /// `p(λ) = −λ³ + c₂λ² − c₁λ + c₀`, the iterate and the lanes still stepping or failed.
@@ -483,137 +550,4 @@ impl<const N: usize> Polish<N> {
         self.active = self.active & !step.abs().le(V::splat(1e-6) * lambda0);
         !self.active.is_empty()
     }
-}
-
-/// The state of the inverse-free Newton–Schulz branch of [`nearest_rotation`] without
-/// a select per step (one lane: [`polish_and_project`]) between steps.
-///
-/// Every lane steps every iteration: a lane where the branch does not apply starts
-/// from the identity (a fixed point, `XᵀX − I = 0` exactly), and a lane that settles
-/// before the last iteration is saved when it does (rare: the lanes of a chunk usually
-/// settle together) and restored at the end.
-struct FreeProjection<const N: usize> {
-    x: M<N>,
-    e: M<N>,
-    active: Mask<N>,
-    settled: Mask<N>,
-    early: Mask<N>,
-    saved: M<N>,
-}
-
-impl<const N: usize> FreeProjection<N> {
-    #[inline(always)]
-    fn new(m: &M<N>) -> Self {
-        let e0 = off_identity(&gram(m));
-        let start = norm_squared(&e0).lt(V::splat(0.01)) & determinant(m).gt(V::splat(0.0));
-        let identity = |k: usize| V::splat(if k.is_multiple_of(4) { 1.0 } else { 0.0 });
-        let all = start.is_all();
-        let x = if all {
-            *m
-        } else {
-            matrix(|k| start.select(m[k], identity(k)))
-        };
-        let e = if all {
-            e0
-        } else {
-            matrix(|k| start.select(e0[k], V::splat(0.0)))
-        };
-        Self {
-            x,
-            e,
-            active: start,
-            settled: Mask::none(),
-            early: Mask::none(),
-            saved: x,
-        }
-    }
-
-    /// One Newton–Schulz step of every lane; `false` once no lane is active.
-    #[inline(always)]
-    fn step(&mut self) -> bool {
-        let half = V::splat(0.5);
-        let err2 = norm_squared(&self.e);
-        let xe = mul(&self.x, &self.e);
-        let x = self.x;
-        self.x = matrix(|k| x[k] - xe[k] * half);
-        let done = self.active & err2.lt(V::splat(1e-16));
-        self.settled = self.settled | done;
-        self.active = self.active & !done;
-        if self.active.is_empty() {
-            return false;
-        }
-        // (At one lane a lane still active is not done: nothing to save.)
-        if N > 1 && !done.is_empty() {
-            let (x, saved) = (self.x, self.saved);
-            self.saved = matrix(|k| done.select(x[k], saved[k]));
-            self.early = self.early | done;
-        }
-        self.e = off_identity(&gram(&self.x));
-        true
-    }
-
-    /// The rotations (settled lanes restored) and the settled lanes (bits).
-    #[inline(always)]
-    fn finish(self) -> (M<N>, u32) {
-        let (x, saved, early) = (self.x, self.saved, self.early);
-        let x = if early.is_empty() {
-            x
-        } else {
-            matrix(|k| early.select(saved[k], x[k]))
-        };
-        (x, self.settled.bits())
-    }
-}
-
-/// [`polish`] and the select-free projection ([`FreeProjection`]) stepped in turn in one loop: the same
-/// operations in each (same bits), but the Halley step's chain of a division and the
-/// projection's chain of products run side by side instead of one after the other
-/// (the one-lane kernel is bound by its dependency chains, not by its instructions).
-#[inline(always)]
-fn polish_and_project<const N: usize>(
-    y: &M<N>,
-    lambda0: V<N>,
-    p_raw: &M<N>,
-) -> ((V<N>, Mask<N>), (M<N>, u32)) {
-    let mut polish = Polish::new(y, lambda0);
-    let mut projection = FreeProjection::new(p_raw);
-    let (mut polishing, mut projecting) = (true, true);
-    let mut i = 0;
-    while polishing || projecting {
-        if polishing {
-            polishing = polish.step() && i + 1 < POLISH_STEPS;
-        }
-        if projecting {
-            projecting = projection.step() && i + 1 < PROJECTION_STEPS;
-        }
-        i += 1;
-    }
-    ((polish.lambda, polish.failed), projection.finish())
-}
-
-/// The inverse-free Newton–Schulz branch of [`nearest_rotation`], lane by lane: the
-/// rotations and the lanes (bits) where it applies and settled; the others need the
-/// scalar projection.
-#[inline(always)]
-fn newton_schulz<const N: usize>(m: &M<N>) -> (M<N>, u32) {
-    let mut x = *m;
-    let mut e = off_identity(&gram(&x));
-    let start = norm_squared(&e).lt(V::splat(0.01)) & determinant(&x).gt(V::splat(0.0));
-    let mut active = start;
-    let mut settled = Mask::none();
-    let half = V::splat(0.5);
-    for _ in 0..16 {
-        let err2 = norm_squared(&e);
-        let xe = mul(&x, &e);
-        let next = x;
-        x = matrix(|k| active.select(next[k] - xe[k] * half, next[k]));
-        let done = active & err2.lt(V::splat(1e-16));
-        settled = settled | done;
-        active = active & !done;
-        if active.is_empty() {
-            break;
-        }
-        e = off_identity(&gram(&x));
-    }
-    (x, settled.bits())
 }

@@ -2,7 +2,7 @@
 
 use nalgebra::Matrix3;
 #[cfg(test)]
-use nalgebra::Vector3;
+use nalgebra::{Rotation3, Vector3};
 
 #[cfg(test)]
 use super::small::{gram, mul};
@@ -65,6 +65,27 @@ fn symmetric_adjugate(a: &Matrix3<f64>) -> [Vector3<f64>; 3] {
         Vector3::new(c01, c11, c12),
         Vector3::new(c02, c12, c22),
     ]
+}
+
+/// The eigenvector of `Y` for `λ` from the cofactor row of largest norm ("maximal
+/// ponderance", eq. 12), normalized, and that row's norm.
+#[cfg(test)]
+fn principal(y: &Matrix3<f64>, lambda: f64) -> (Vector3<f64>, f64) {
+    let rows = symmetric_adjugate(&(y - Matrix3::identity() * lambda));
+    let norms = [
+        rows[0].norm_squared(),
+        rows[1].norm_squared(),
+        rows[2].norm_squared(),
+    ];
+    let best = if norms[0] >= norms[1] && norms[0] >= norms[2] {
+        0
+    } else if norms[1] >= norms[2] {
+        1
+    } else {
+        2
+    };
+    let best_norm = crate::math::sqrt(norms[best]);
+    (rows[best] * (1.0 / best_norm), best_norm)
 }
 
 impl ClosedForm {
@@ -167,35 +188,62 @@ impl ClosedForm {
         // A dipole field has an eigenvalue of Y at 2w/3 (eq. 11); without one near it the
         // matrix is no dipole field, whatever the cofactors say.
         let lambda0 = 2.0 * w / 3.0;
-        let polished = polish_largest_eigenvalue(&y, lambda0).ok_or(SolveError::NotADipoleField)?;
+        let (polished, c1) =
+            polish_largest_eigenvalue(&y, lambda0).ok_or(SolveError::NotADipoleField)?;
         let lambda = match self.eigenvalue {
             EigenvalueChoice::Paper => lambda0,
             EigenvalueChoice::Polished => polished,
         };
-        let rows = symmetric_adjugate(&(y - Matrix3::identity() * lambda));
-        let norms = [
-            rows[0].norm_squared(),
-            rows[1].norm_squared(),
-            rows[2].norm_squared(),
-        ];
-        let best = if norms[0] >= norms[1] && norms[0] >= norms[2] {
-            0
-        } else if norms[1] >= norms[2] {
-            1
-        } else {
-            2
-        };
-        let best_norm = crate::math::sqrt(norms[best]);
+        let (unsigned, best_norm) = principal(&y, lambda);
         if best_norm.is_nan() || best_norm <= POINTING_TOLERANCE * lambda * lambda {
             return Err(SolveError::NotADipoleField);
         }
-        let u = hemisphere.choose(rows[best] / best_norm);
+        let u = hemisphere.choose(unsigned);
 
-        // Eq. 14–16: P = −R³ F (3I − (6/w) Y)/2.
-        let m_inv = (Matrix3::identity() * 3.0 - y * r6) * 0.5;
-        let p_raw = mul(&f, &m_inv) * (-r3);
-        let sensor_from_transmitter =
-            nearest_rotation(&p_raw).ok_or(SolveError::ImproperRotation { normalized_det })?;
+        // Eq. 14–16, P = −R³ F (3I − (6/w) Y)/2, projected onto the nearest rotation:
+        // in closed form `F (α uuᵀ + b I + c Y)` from the eigen-structure of `Y` where
+        // that form holds (see `batch_kernel::polar`), else by iterations on `P`.
+        let u_polished = match self.eigenvalue {
+            EigenvalueChoice::Polished => unsigned,
+            EigenvalueChoice::Paper => principal(&y, polished).0,
+        };
+        let s_ = w - polished;
+        let p = c1 - polished * s_;
+        let sqrt_p = crate::math::sqrt(p);
+        let tau = crate::math::sqrt(s_ + 2.0 * sqrt_p);
+        let (tau_sqrt_p, sqrt_lambda) = (tau * sqrt_p, crate::math::sqrt(polished));
+        let d = 1.0 / (tau_sqrt_p * sqrt_lambda);
+        let c = d * sqrt_lambda;
+        let b = -((s_ + sqrt_p) * c);
+        let alpha = d * tau_sqrt_p - b - c * polished;
+        let rs = r6 * s_;
+        let exact = r6 * polished > 3.0
+            && 6.0 - rs > 0.0
+            && 9.0 - 3.0 * rs + r6 * r6 * p > 0.0
+            && p > 0.0
+            && c.is_finite()
+            && alpha.is_finite();
+        let fu = Vector3::from_fn(|r, _| {
+            f[(r, 0)] * u_polished.x + f[(r, 1)] * u_polished.y + f[(r, 2)] * u_polished.z
+        });
+        let fy = mul(&f, &y);
+        let rotation = Matrix3::from_fn(|r, col| {
+            alpha * fu[r] * u_polished[col] + b * f[(r, col)] + c * fy[(r, col)]
+        });
+        let g = gram(&rotation);
+        let (d0, d1, d2) = (g[(0, 0)] - 1.0, g[(1, 1)] - 1.0, g[(2, 2)] - 1.0);
+        let defect = d0 * d0
+            + d1 * d1
+            + d2 * d2
+            + 2.0 * (g[(0, 1)] * g[(0, 1)] + g[(0, 2)] * g[(0, 2)] + g[(1, 2)] * g[(1, 2)]);
+        let tolerance = super::batch_kernel::ORTHONORMAL_TOLERANCE;
+        let sensor_from_transmitter = if exact && defect < tolerance * tolerance {
+            Rotation3::from_matrix_unchecked(rotation)
+        } else {
+            let m_inv = (Matrix3::identity() * 3.0 - y * r6) * 0.5;
+            let p_raw = mul(&f, &m_inv) * (-r3);
+            nearest_rotation(&p_raw).ok_or(SolveError::ImproperRotation { normalized_det })?
+        };
 
         // Undo the scaling: F ∝ 1/R³, so R = (R_scaled³ / scale)^(1/3).
         let ratio = r3 / scale;
@@ -238,7 +286,7 @@ pub(super) fn power_of_two_scale(x: f64) -> (f64, f64) {
 /// of any dipole field.
 #[cfg(test)]
 #[inline]
-fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> Option<f64> {
+fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> Option<(f64, f64)> {
     let (y00, y01, y02) = (y[(0, 0)], y[(0, 1)], y[(0, 2)]);
     let (y11, y12, y22) = (y[(1, 1)], y[(1, 2)], y[(2, 2)]);
     let c2 = y00 + y11 + y22;
@@ -263,5 +311,5 @@ fn polish_largest_eigenvalue(y: &Matrix3<f64>, lambda0: f64) -> Option<f64> {
             break;
         }
     }
-    Some(lambda)
+    Some((lambda, c1))
 }
