@@ -215,6 +215,9 @@ pub(crate) fn kernel<const N: usize>(
         *v = *v * inv;
     }
     let mut error: [Option<SolveError>; N] = [None; N];
+    // The lanes with an error, as bits (the errors' array is read lane by lane only
+    // where one is set).
+    let mut erred: u32 = 0;
     let failed = !ok.bits() & valid;
     if failed != 0 {
         for lane in (0..len).filter(|lane| failed & (1 << lane) != 0) {
@@ -226,7 +229,10 @@ pub(crate) fn kernel<const N: usize>(
                     scale.0[lane] = k;
                     ok.0[lane] = u64::MAX;
                 }
-                Err(e) => error[lane] = Some(e),
+                Err(e) => {
+                    error[lane] = Some(e);
+                    erred |= 1 << lane;
+                }
             }
         }
     }
@@ -257,7 +263,7 @@ pub(crate) fn kernel<const N: usize>(
     if late != 0 {
         let (rank_or_sign, not_dipole) = (rank_or_sign.bits(), (not_dipole | no_pointing).bits());
         for lane in 0..len {
-            if error[lane].is_some() {
+            if erred & (1 << lane) != 0 {
                 continue;
             }
             let normalized_det = nd.0[lane];
@@ -271,6 +277,9 @@ pub(crate) fn kernel<const N: usize>(
                 );
             } else if not_dipole & (1 << lane) != 0 {
                 error[lane] = Some(SolveError::NotADipoleField);
+            }
+            if error[lane].is_some() {
+                erred |= 1 << lane;
             }
         }
     }
@@ -302,12 +311,7 @@ pub(crate) fn kernel<const N: usize>(
         [V::splat(0.0); 9]
     };
 
-    let mut no_error: u32 = 0;
-    for lane in 0..len {
-        if error[lane].is_none() {
-            no_error |= 1 << lane;
-        }
-    }
+    let no_error = !erred;
     let positive = (distance.is_finite() & distance.gt(V::splat(0.0))).bits();
     let fast = no_error & settled & ratio_finite & positive & valid;
     Lanes {
