@@ -49,8 +49,9 @@ pub mod coil_jacobian;
 pub mod coils;
 pub mod device_name;
 mod dispatch;
-/// The instruction-set level of the runtime-dispatched kernels (AVX2 where the machine
-/// has it, unless `EMTRACK_SIMD=portable`), detected once; the DSP crate uses it too.
+/// The instruction-set level of the runtime-dispatched kernels (AVX-512 or AVX2 where
+/// the machine has it, unless `EMTRACK_SIMD=portable` or `avx2`), detected once; the
+/// DSP crate uses it too.
 #[doc(hidden)]
 pub use dispatch::{Level as SimdLevel, detected as simd_level};
 pub mod elliptic;

@@ -109,11 +109,13 @@ impl ClosedForm {
     ///    where the other rows vanish. The sign of `u` is the hemisphere's.
     /// 4. `P = −R³·F·M⁻¹` with `M⁻¹ = (3I − M²)/2 = (3I − (6/w)Y)/2` (eq. 14–16).
     /// 5. With noise or inexact (e.g. isotropic) gains that `P` is not orthogonal; it is
-    ///    projected onto the nearest rotation ([`nearest_rotation`]), the
-    ///    maximum-likelihood rotation for isotropic noise on `P`. The projection costs
-    ///    a few 3×3 Newton steps (well under the solver's total), and it is what makes
-    ///    the attitude a rotation at all: Euler angles, quaternions and OpenIGTLink
-    ///    matrices of a non-orthogonal `P` would each disagree with the others.
+    ///    projected onto the nearest rotation, the maximum-likelihood rotation for
+    ///    isotropic noise on `P`, which is what makes the attitude a rotation at all:
+    ///    Euler angles, quaternions and OpenIGTLink matrices of a non-orthogonal `P`
+    ///    would each disagree with the others. Because `P` is `F` times a polynomial in
+    ///    `Y`, its nearest rotation is `F (α uuᵀ + bI + cY)` with `α, b, c` from the
+    ///    eigenvalues of `Y` (one 3×3 product; checked orthonormal to 1e-13); far from
+    ///    a dipole field, where that form does not hold, [`nearest_rotation`] of `P`.
     ///
     /// Degenerate input gives an error, never a NaN pose: non-finite elements, an
     /// all-zero matrix, a (nearly) singular `F` (a dead coil), `det P < 0` (a sign
