@@ -29,6 +29,7 @@ pub mod pose_output;
 pub mod pose_units;
 pub mod registration;
 pub mod sequence;
+mod shortest;
 pub mod stage;
 pub mod text_file;
 mod toml_shape;

@@ -6,12 +6,13 @@
 use crate::float_text::{push_display, push_json, push_u64};
 use crate::pose_output::{PoseFields, PoseRecord};
 use crate::pose_units::LengthUnit;
+use crate::shortest::{ROOM, write_fixed};
 
 /// The JSON line of `record` (with its `\n`) appended to `out`, lengths in `unit`
 /// (`r_mm`, `position_mm`, `position_std_mm` in millimetres).
-pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
+pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut impl Line) {
     // One growth check for the whole line (a refined record is ~600 bytes).
-    out.reserve(768);
+    out.reserve_line();
     let mm = unit == LengthUnit::Millimetres;
     let per_m = unit.per_metre();
     let scaled = |v: [f64; 3]| v.map(|x| x * per_m);
@@ -19,15 +20,15 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
     let first = &mut first;
     if let Some(line) = record.line {
         key(out, first, b"\"line\":");
-        push_u64(out, line);
+        out.uint(line);
     }
     if let Some(frame) = record.frame {
         key(out, first, b"\"frame\":");
-        push_u64(out, frame);
+        out.uint(frame);
     }
     if let Some(t_s) = record.t_s {
         key(out, first, b"\"t_s\":");
-        push_json(out, t_s);
+        out.json(t_s);
     }
     if let Some(sensor) = &record.sensor {
         key(out, first, b"\"sensor\":");
@@ -44,48 +45,48 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
         } else {
             key(out, first, b"\"r_m\":");
         }
-        push_json(out, p.r_m * per_m);
-        out.extend_from_slice(b",\"alpha_deg\":");
-        push_json(out, p.alpha_deg);
-        out.extend_from_slice(b",\"beta_deg\":");
-        push_json(out, p.beta_deg);
+        out.json(p.r_m * per_m);
+        out.put(b",\"alpha_deg\":");
+        out.json(p.alpha_deg);
+        out.put(b",\"beta_deg\":");
+        out.json(p.beta_deg);
         if mm {
-            out.extend_from_slice(b",\"position_mm\":");
+            out.put(b",\"position_mm\":");
         } else {
-            out.extend_from_slice(b",\"position_m\":");
+            out.put(b",\"position_m\":");
         }
         array(out, &scaled(p.position_m));
-        out.extend_from_slice(b",\"psi_deg\":");
-        push_json(out, p.psi_deg);
-        out.extend_from_slice(b",\"theta_deg\":");
-        push_json(out, p.theta_deg);
-        out.extend_from_slice(b",\"phi_deg\":");
-        push_json(out, p.phi_deg);
-        out.extend_from_slice(b",\"quat_wxyz\":");
+        out.put(b",\"psi_deg\":");
+        out.json(p.psi_deg);
+        out.put(b",\"theta_deg\":");
+        out.json(p.theta_deg);
+        out.put(b",\"phi_deg\":");
+        out.json(p.phi_deg);
+        out.put(b",\"quat_wxyz\":");
         array(out, &p.quat_wxyz);
-        out.extend_from_slice(b",\"residual\":");
-        push_json(out, p.residual);
+        out.put(b",\"residual\":");
+        out.json(p.residual);
         if let Some(v) = p.position_std_m {
             if mm {
-                out.extend_from_slice(b",\"position_std_mm\":");
+                out.put(b",\"position_std_mm\":");
             } else {
-                out.extend_from_slice(b",\"position_std_m\":");
+                out.put(b",\"position_std_m\":");
             }
             array(out, &scaled(v));
         }
         if let Some(v) = &p.attitude_std_rad {
-            out.extend_from_slice(b",\"attitude_std_rad\":");
+            out.put(b",\"attitude_std_rad\":");
             array(out, v);
         }
         if let Some(d) = p.distortion {
-            out.extend_from_slice(b",\"distortion\":");
-            push_json(out, d);
+            out.put(b",\"distortion\":");
+            out.json(d);
         }
         if let Some(d) = p.distorted {
             if d {
-                out.extend_from_slice(b",\"distorted\":true");
+                out.put(b",\"distorted\":true");
             } else {
-                out.extend_from_slice(b",\"distorted\":false");
+                out.put(b",\"distorted\":false");
             }
         }
     }
@@ -131,7 +132,7 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
     }
     if let Some(c) = record.clipped {
         key(out, first, b"\"clipped\":");
-        push_u64(out, u64::from(c));
+        out.uint(u64::from(c));
     }
     if let Some(l) = record.lock {
         key(out, first, b"\"lock\":");
@@ -139,59 +140,58 @@ pub(crate) fn jsonl(record: &PoseRecord, unit: LengthUnit, out: &mut Vec<u8>) {
     }
     if let Some(q) = record.quadrature {
         key(out, first, b"\"quadrature\":");
-        push_json(out, q);
+        out.json(q);
     }
     if *first {
-        out.push(b'{');
+        out.put_byte(b'{');
     }
-    out.extend_from_slice(b"}\n");
+    out.put(b"}\n");
 }
 
 /// A JSON key (`quoted` is `"name":`, quotes and colon included) after its `{` (the
 /// record's first key) or `,`.
 #[inline(always)]
-fn key(out: &mut Vec<u8>, first: &mut bool, quoted: &[u8]) {
-    out.push(if *first { b'{' } else { b',' });
+fn key(out: &mut impl Line, first: &mut bool, quoted: &[u8]) {
+    out.put_byte(if *first { b'{' } else { b',' });
     *first = false;
-    out.extend_from_slice(quoted);
+    out.put(quoted);
 }
 
 /// A JSON array of numbers.
 #[inline(always)]
-fn array(out: &mut Vec<u8>, values: &[f64]) {
-    out.push(b'[');
+fn array(out: &mut impl Line, values: &[f64]) {
+    out.put_byte(b'[');
     for (i, &v) in values.iter().enumerate() {
         if i > 0 {
-            out.push(b',');
+            out.put_byte(b',');
         }
-        push_json(out, v);
+        out.json(v);
     }
-    out.push(b']');
+    out.put_byte(b']');
 }
 
-fn json_string(out: &mut Vec<u8>, s: &str) {
-    // serde_json's escaping; writing into a Vec cannot fail.
-    let _ = serde_json::to_writer(&mut *out, s);
+fn json_string(out: &mut impl Line, s: &str) {
+    out.json_str(s);
 }
 
 /// The CSV row of `record` (29 fields, 15 more with `sensor_column`: `sensor`,
 /// `status` and the tool fields, and its `\n`) appended to `out`, lengths in `unit`.
-pub(crate) fn csv_row(
+pub(crate) fn csv_row<L: Line>(
     record: &PoseRecord,
     unit: LengthUnit,
     sensor_column: bool,
-    out: &mut Vec<u8>,
+    out: &mut L,
 ) {
     let per_m = unit.per_metre();
-    let comma = |out: &mut Vec<u8>| out.push(b',');
-    let opt_u64 = |out: &mut Vec<u8>, v: Option<u64>| {
+    let comma = |out: &mut L| out.put_byte(b',');
+    let opt_u64 = |out: &mut L, v: Option<u64>| {
         if let Some(v) = v {
-            push_u64(out, v);
+            out.uint(v);
         }
     };
-    let opt_f64 = |out: &mut Vec<u8>, v: Option<f64>| {
+    let opt_f64 = |out: &mut L, v: Option<f64>| {
         if let Some(v) = v {
-            push_display(out, v);
+            out.display(v);
         }
     };
     opt_u64(out, record.line);
@@ -223,10 +223,10 @@ pub(crate) fn csv_row(
             ];
             for v in cells {
                 comma(out);
-                push_display(out, v);
+                out.display(v);
             }
         }
-        None => out.extend_from_slice(&[b','; 14]),
+        None => out.put(&[b','; 14]),
     }
     comma(out);
     csv_field(out, record.error.as_deref().unwrap_or_default());
@@ -235,10 +235,10 @@ pub(crate) fn csv_row(
             let [ax, ay, az] = a.map(|x| x * per_m);
             for v in [ax, ay, az, b[0], b[1], b[2]] {
                 comma(out);
-                push_display(out, v);
+                out.display(v);
             }
         }
-        None => out.extend_from_slice(&[b','; 6]),
+        None => out.put(&[b','; 6]),
     }
     comma(out);
     opt_u64(out, record.clipped.map(u64::from));
@@ -246,7 +246,7 @@ pub(crate) fn csv_row(
     opt_f64(out, p.and_then(|p| p.distortion));
     comma(out);
     if let Some(d) = p.and_then(|p| p.distorted) {
-        out.extend_from_slice(if d { b"true" } else { b"false" });
+        out.put(if d { b"true" } else { b"false" });
     }
     comma(out);
     csv_field(out, record.lock.unwrap_or_default());
@@ -275,33 +275,188 @@ pub(crate) fn csv_row(
                 Some(v) => {
                     for x in v {
                         comma(out);
-                        push_display(out, *x);
+                        out.display(*x);
                     }
                 }
-                None => out.extend(std::iter::repeat_n(b',', n)),
+                None => {
+                    for _ in 0..n {
+                        comma(out);
+                    }
+                }
             }
         }
     }
-    out.push(b'\n');
+    out.put_byte(b'\n');
 }
 
 /// A text field as the `csv` crate writes it by default: in double quotes, inner
 /// quotes doubled, when it holds a comma, a quote or a line break.
-fn csv_field(out: &mut Vec<u8>, s: &str) {
+fn csv_field(out: &mut impl Line, s: &str) {
     let bytes = s.as_bytes();
     if !bytes
         .iter()
         .any(|&b| matches!(b, b',' | b'"' | b'\n' | b'\r'))
     {
-        out.extend_from_slice(bytes);
+        out.put(bytes);
         return;
     }
-    out.push(b'"');
+    out.put_byte(b'"');
     for &b in bytes {
         if b == b'"' {
-            out.push(b'"');
+            out.put_byte(b'"');
         }
-        out.push(b);
+        out.put_byte(b);
     }
-    out.push(b'"');
+    out.put_byte(b'"');
+}
+
+/// Where a record's line is built: the reused `Vec` (any record), or [`FixedLine`] (a
+/// record of bounded length, the usual one). The encoders above are written once over
+/// this, so both give the same bytes.
+pub(crate) trait Line {
+    /// Room for a whole line, where growth is checked.
+    fn reserve_line(&mut self);
+    /// Bytes as they are.
+    fn put(&mut self, bytes: &[u8]);
+    /// One byte.
+    fn put_byte(&mut self, byte: u8);
+    /// A number as serde_json writes it ([`push_json`]).
+    fn json(&mut self, v: f64);
+    /// A number as `{}` writes it ([`push_display`]).
+    fn display(&mut self, v: f64);
+    /// An unsigned integer.
+    fn uint(&mut self, v: u64);
+    /// A JSON string with serde_json's escaping.
+    fn json_str(&mut self, s: &str);
+}
+
+impl Line for Vec<u8> {
+    #[inline(always)]
+    fn reserve_line(&mut self) {
+        self.reserve(768);
+    }
+    #[inline(always)]
+    fn put(&mut self, bytes: &[u8]) {
+        self.extend_from_slice(bytes);
+    }
+    #[inline(always)]
+    fn put_byte(&mut self, byte: u8) {
+        self.push(byte);
+    }
+    #[inline(always)]
+    fn json(&mut self, v: f64) {
+        push_json(self, v);
+    }
+    #[inline(always)]
+    fn display(&mut self, v: f64) {
+        push_display(self, v);
+    }
+    #[inline(always)]
+    fn uint(&mut self, v: u64) {
+        push_u64(self, v);
+    }
+    fn json_str(&mut self, s: &str) {
+        // serde_json's escaping; writing into a Vec cannot fail.
+        let _ = serde_json::to_writer(&mut *self, s);
+    }
+}
+
+/// Bytes of a [`FixedLine`]. A record without free text has at most 45 numbers (the
+/// pose, the tool fields, `t_s`, `quadrature`), keys, three integers and the status
+/// and lock names: under 2 KiB with [`ROOM`] when every number is of ≤ 25 bytes, as
+/// the fast writer's and every JSON number are. Only a CSV number outside the fast
+/// writer's range can be longer (`{}` of `1e300` has 301 digits): it is taken while
+/// the line stays within half of the array, else the line is [`FixedLine::overflowed`].
+pub(crate) const FIXED_LINE: usize = 8192;
+
+/// A line built in a fixed array with a cursor: numbers go straight into it
+/// ([`write_fixed`], zmij for the rest), keys as constant-size copies, no growth
+/// check. For records without free text (`error`, `sensor`), whose length is bounded
+/// ([`FIXED_LINE`]).
+pub(crate) struct FixedLine<'a> {
+    buf: &'a mut [u8; FIXED_LINE],
+    len: usize,
+    overflowed: bool,
+}
+
+impl<'a> FixedLine<'a> {
+    /// An empty line in `buf`.
+    pub(crate) fn new(buf: &'a mut [u8; FIXED_LINE]) -> Self {
+        Self {
+            buf,
+            len: 0,
+            overflowed: false,
+        }
+    }
+
+    /// Whether a long number did not fit: the line is incomplete, to be built again in
+    /// a `Vec`.
+    pub(crate) fn overflowed(&self) -> bool {
+        self.overflowed
+    }
+
+    /// The line so far.
+    pub(crate) fn bytes(&self) -> &[u8] {
+        &self.buf[..self.len]
+    }
+
+    /// The room for the next number.
+    #[inline(always)]
+    fn room(&mut self) -> &mut [u8; ROOM] {
+        (&mut self.buf[self.len..self.len + ROOM])
+            .try_into()
+            .expect("a fixed line has room for a number")
+    }
+
+    /// `v` through the fast writer, or `slow` (zmij's forms) into a `Vec` and copied.
+    #[inline(always)]
+    fn number(&mut self, v: f64, slow: fn(&mut Vec<u8>, f64)) {
+        match write_fixed(self.room(), v) {
+            Some(n) => self.len += n,
+            None => self.slow_number(v, slow),
+        }
+    }
+
+    #[inline(never)]
+    fn slow_number(&mut self, v: f64, slow: fn(&mut Vec<u8>, f64)) {
+        let mut text = Vec::with_capacity(32);
+        slow(&mut text, v);
+        if self.len + text.len() > FIXED_LINE / 2 {
+            self.overflowed = true;
+            return;
+        }
+        self.put(&text);
+    }
+}
+
+impl Line for FixedLine<'_> {
+    #[inline(always)]
+    fn reserve_line(&mut self) {}
+    #[inline(always)]
+    fn put(&mut self, bytes: &[u8]) {
+        self.buf[self.len..self.len + bytes.len()].copy_from_slice(bytes);
+        self.len += bytes.len();
+    }
+    #[inline(always)]
+    fn put_byte(&mut self, byte: u8) {
+        self.buf[self.len] = byte;
+        self.len += 1;
+    }
+    #[inline(always)]
+    fn json(&mut self, v: f64) {
+        self.number(v, push_json);
+    }
+    #[inline(always)]
+    fn display(&mut self, v: f64) {
+        self.number(v, push_display);
+    }
+    #[inline(always)]
+    fn uint(&mut self, v: u64) {
+        self.put(itoa::Buffer::new().format(v).as_bytes());
+    }
+    fn json_str(&mut self, s: &str) {
+        let mut text = Vec::with_capacity(s.len() + 2);
+        let _ = serde_json::to_writer(&mut text, s);
+        self.put(&text);
+    }
 }

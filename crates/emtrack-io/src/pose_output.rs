@@ -220,11 +220,14 @@ pub(crate) const CSV_HEADER: [&str; 29] = [
 ];
 
 /// Writes pose records in one format, each encoded byte by byte into one reused
-/// buffer (`pose_encode`) and handed to the writer whole.
+/// buffer (`pose_encode`) and handed to the writer whole: a fixed array for a record
+/// without free text (`error`, `sensor`: the usual record, of bounded length), a `Vec`
+/// for the others.
 pub struct PoseWriter<W: Write> {
     format: OutputFormat,
     out: W,
     line: Vec<u8>,
+    fixed: Box<[u8; crate::pose_encode::FIXED_LINE]>,
     header_done: bool,
     pub(crate) unit: LengthUnit,
     pub(crate) sensor_column: bool,
@@ -237,6 +240,7 @@ impl<W: Write> PoseWriter<W> {
             format,
             out,
             line: Vec::with_capacity(512),
+            fixed: Box::new([0; crate::pose_encode::FIXED_LINE]),
             header_done: format == OutputFormat::Jsonl,
             unit: LengthUnit::Metres,
             sensor_column: false,
@@ -253,6 +257,18 @@ impl<W: Write> PoseWriter<W> {
     pub fn write(&mut self, record: &PoseRecord) -> std::io::Result<()> {
         if !self.header_done {
             self.write_header()?;
+        }
+        if record.error.is_none() && record.sensor.is_none() {
+            let mut line = crate::pose_encode::FixedLine::new(&mut self.fixed);
+            match self.format {
+                OutputFormat::Jsonl => crate::pose_encode::jsonl(record, self.unit, &mut line),
+                OutputFormat::Csv => {
+                    crate::pose_encode::csv_row(record, self.unit, self.sensor_column, &mut line)
+                }
+            }
+            if !line.overflowed() {
+                return self.out.write_all(line.bytes());
+            }
         }
         self.line.clear();
         match self.format {
@@ -433,6 +449,55 @@ mod tests {
                 proptest::prop_assert!(*a == b || same_value, "{} vs {}", a, b);
             }
             proptest::prop_assert_eq!(fields(&csv).len(), 29);
+        }
+    }
+
+    proptest::proptest! {
+        /// Regression (issue 13): the usual records (no free text: the fixed line and
+        /// the fast number writer) with numbers of the magnitudes of poses, closed form
+        /// and refined, metres and millimetres, are byte for byte serde_json's line and
+        /// the reference CSV row.
+        #[test]
+        fn issue13_usual_records_are_byte_identical(
+            m in proptest::collection::vec(-1e3f64..1e3, 21),
+            k in proptest::collection::vec(-9i32..9, 21),
+            refined in proptest::prelude::any::<bool>(),
+            distorted in proptest::prelude::any::<bool>(),
+            mm in proptest::prelude::any::<bool>(),
+            line in proptest::prelude::any::<u64>(),
+        ) {
+            let f = |i: usize| m[i] * 10f64.powi(k[i]);
+            let fields = PoseFields {
+                r_m: f(0).abs(), alpha_deg: f(1), beta_deg: f(2),
+                position_m: [f(3), f(4), f(5)],
+                psi_deg: f(6), theta_deg: f(7), phi_deg: f(8),
+                quat_wxyz: [f(9).abs(), f(10), f(11), f(12)],
+                residual: f(13).abs(),
+                position_std_m: refined.then(|| [f(14), f(15), f(16)]),
+                attitude_std_rad: refined.then(|| [f(17), f(18), f(19)]),
+                distortion: refined.then(|| f(20)),
+                distorted: refined.then_some(distorted),
+            };
+            let record = PoseRecord::with_fields(Some(fields), None).at_line(line);
+            let unit = if mm { LengthUnit::Millimetres } else { LengthUnit::Metres };
+            let mut out = Vec::new();
+            let mut w = PoseWriter::new(&mut out, OutputFormat::Jsonl).with_units(unit);
+            w.write(&record).unwrap();
+            drop(w);
+            let mut reference = Vec::new();
+            crate::pose_encode::jsonl(&record, unit, &mut reference);
+            proptest::prop_assert_eq!(&out, &reference);
+            if !mm {
+                let json = serde_json::to_string(&record).unwrap() + "\n";
+                proptest::prop_assert_eq!(String::from_utf8(out).unwrap(), json);
+            }
+            let mut out = Vec::new();
+            let mut w = PoseWriter::new(&mut out, OutputFormat::Csv).with_units(unit);
+            w.write(&record).unwrap();
+            drop(w);
+            let mut reference = Vec::new();
+            crate::pose_encode::csv_row(&record, unit, false, &mut reference);
+            proptest::prop_assert_eq!(&out[out.len() - reference.len()..], &reference[..]);
         }
     }
 
