@@ -280,6 +280,16 @@ impl<W: Write> PoseWriter<W> {
         self.out.write_all(&self.line)
     }
 
+    /// Writes the record of a solved matrix tagged with `line`: the bytes of
+    /// [`PoseRecord::solved`] `.line = line`, the record built in place here (not
+    /// built by the caller and moved in).
+    #[inline]
+    pub fn write_solved(&mut self, line: Option<u64>, solved: &Solved) -> std::io::Result<()> {
+        let mut record = PoseRecord::solved(solved);
+        record.line = line;
+        self.write(&record)
+    }
+
     /// Flushes the underlying writer (a CSV output gets its header even with no record).
     pub fn flush(&mut self) -> std::io::Result<()> {
         if !self.header_done {

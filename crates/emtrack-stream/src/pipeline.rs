@@ -45,10 +45,8 @@ where
         let mut written = Ok(());
         stage.solve_batch(0, &batch.matrices, |i, pose| {
             if written.is_ok() {
-                // Built in place and tagged there (no move of the ~0.5 kB record).
-                let mut record = pose.record();
-                record.line = Some(batch.lines[i]);
-                written = writer.write(&record);
+                // Built in place in the writer (no move of the ~0.5 kB record).
+                written = pose.write_record(batch.lines[i], writer);
             }
         });
         written?;

@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use emtrack_core::{Pose, SensorStatus, SolveError, Solved};
-use emtrack_io::PoseRecord;
+use emtrack_io::{PoseRecord, PoseWriter};
 
 /// One sensor's result for one signal matrix.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,5 +60,21 @@ impl SensorPose {
         };
         record.status = self.status.map(SensorStatus::name);
         record.for_sensor(self.sensor.as_deref())
+    }
+
+    /// Writes [`Self::record`] tagged with input `line` onto `writer`; the usual
+    /// record (an unnamed, unclassified sensor's solution) is built in place by
+    /// [`PoseWriter::write_solved`], the same bytes.
+    pub fn write_record<W: std::io::Write>(
+        &self,
+        line: u64,
+        writer: &mut PoseWriter<W>,
+    ) -> std::io::Result<()> {
+        if let (None, None, Ok(solved)) = (&self.sensor, self.status, &self.solved) {
+            return writer.write_solved(Some(line), solved);
+        }
+        let mut record = self.record();
+        record.line = Some(line);
+        writer.write(&record)
     }
 }
