@@ -70,7 +70,7 @@ impl NoiseLevel {
     pub fn sigma_for(&self, s: &Matrix3<f64>) -> f64 {
         match *self {
             Self::Absolute(sigma) => sigma,
-            Self::Relative(fraction) => fraction * s.amax(),
+            Self::Relative(fraction) => fraction * max_abs(s),
         }
     }
 }
@@ -165,8 +165,20 @@ fn validate(
 
 /// `‖S − Ŝ‖_F / ‖S‖_F` computed on both matrices divided by `max |S|`, so that signals
 /// near the ends of the f64 range neither overflow nor underflow the norms.
+/// `s.amax()`, the same value: the largest magnitude compared as bits (the order of
+/// non-negative doubles, `+∞` included), nalgebra's fold (which skips NaN) only where a
+/// NaN is present.
+#[inline]
+fn max_abs(s: &Matrix3<f64>) -> f64 {
+    let bits = s
+        .iter()
+        .fold(0, |m: u64, x| m.max(x.to_bits() & !(1 << 63)));
+    let k = f64::from_bits(bits);
+    if k.is_nan() { s.amax() } else { k }
+}
+
 fn scaled_residual(s: &Matrix3<f64>, s_hat: &Matrix3<f64>) -> f64 {
-    let k = s.amax();
+    let k = max_abs(s);
     if !(k > 0.0 && k.is_finite()) {
         return f64::NAN;
     }
@@ -395,6 +407,42 @@ impl Tracker {
 mod tests {
     use super::*;
     use crate::{EulerAngles, SphericalPosition, signal_matrix};
+
+    /// Regression (issue 13): the bitwise largest magnitude is nalgebra's `amax`, bit
+    /// for bit, with signed zeros, subnormals, infinities and NaN among the elements.
+    #[test]
+    fn issue13_max_abs_is_amax() {
+        let specials = [
+            0.0,
+            -0.0,
+            5e-324,
+            -1e-300,
+            1.0,
+            -2.5,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for case in 0..20_000 {
+            let m = Matrix3::from_fn(|_, _| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                if case % 2 == 0 {
+                    specials[(state % specials.len() as u64) as usize]
+                } else {
+                    f64::from_bits(state)
+                }
+            });
+            let (ours, theirs) = (max_abs(&m), m.amax());
+            assert!(
+                ours.to_bits() == theirs.to_bits() || (ours.is_nan() && theirs.is_nan()),
+                "{m}"
+            );
+        }
+    }
 
     #[test]
     fn auto_follows_a_path_across_the_x_zero_plane() {
