@@ -12,6 +12,7 @@ mod eigen;
 mod field_gradient;
 mod filter;
 mod pivot;
+mod polar;
 mod receiver_rule;
 mod reference;
 mod refine;
