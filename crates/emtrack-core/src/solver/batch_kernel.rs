@@ -245,11 +245,13 @@ pub(crate) fn kernel<const N: usize>(
     let w = y[0] + y[4] + y[8];
     let r6 = V::splat(6.0) / w;
     let r3 = r6.sqrt();
-    let nd = determinant(&f) * r3 * r3 * r3 / V::splat(2.0);
+    // (Halving is exact: a product, not a division.)
+    let nd = determinant(&f) * r3 * r3 * r3 * V::splat(0.5);
     let rank_or_sign = nd.is_nan() | nd.abs().lt(V::splat(RANK_TOLERANCE)) | nd.lt(V::splat(0.0));
 
     // Eq. 10–12, with the Halley polish of `polish_largest_eigenvalue`.
-    let lambda0 = V::splat(2.0) * w / V::splat(3.0);
+    // 2w/3 as w·(2/3): no division on the way to the polish (within an ulp).
+    let lambda0 = w * V::splat(2.0 / 3.0);
     let (polished, not_dipole, c1) = polish(&y, lambda0);
     let lambda = match eigenvalue {
         EigenvalueChoice::Paper => lambda0,

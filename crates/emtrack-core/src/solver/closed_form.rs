@@ -178,7 +178,7 @@ impl ClosedForm {
         let r3 = crate::math::sqrt(r6);
 
         // det F = −det P · det M / R⁹ = 2/R⁹ for a dipole field (det M = −2).
-        let normalized_det = f.determinant() * r3 * r3 * r3 / 2.0;
+        let normalized_det = f.determinant() * r3 * r3 * r3 * 0.5;
         if normalized_det.is_nan() || normalized_det.abs() < RANK_TOLERANCE {
             return Err(SolveError::RankDeficient { normalized_det });
         }
@@ -189,7 +189,7 @@ impl ClosedForm {
         // Eq. 10–12: the pointing vector from the largest cofactor row of Y − λI.
         // A dipole field has an eigenvalue of Y at 2w/3 (eq. 11); without one near it the
         // matrix is no dipole field, whatever the cofactors say.
-        let lambda0 = 2.0 * w / 3.0;
+        let lambda0 = w * (2.0 / 3.0);
         let (polished, c1) =
             polish_largest_eigenvalue(&y, lambda0).ok_or(SolveError::NotADipoleField)?;
         let lambda = match self.eigenvalue {
