@@ -219,6 +219,18 @@ pub(crate) const CSV_HEADER: [&str; 29] = [
     "quadrature",
 ];
 
+/// Whether the record's `status` and `lock` (public `&'static str` fields: the
+/// library's names as a rule, but any text a caller puts there) are short enough for
+/// the bound of [`crate::pose_encode::FIXED_LINE`]; a longer one takes the `Vec`.
+#[inline(always)]
+fn names_fit_fixed_line(record: &PoseRecord) -> bool {
+    /// Far above every name the library writes (`frame_lock` and status names are
+    /// single words), and with CSV quoting (each byte at most doubled) well inside
+    /// the fixed line's slack.
+    const MAX_NAME: usize = 256;
+    record.status.map_or(0, str::len) <= MAX_NAME && record.lock.map_or(0, str::len) <= MAX_NAME
+}
+
 /// Writes pose records in one format, each encoded byte by byte into one reused
 /// buffer (`pose_encode`) and handed to the writer whole: a fixed array for a record
 /// without free text (`error`, `sensor`: the usual record, of bounded length), a `Vec`
@@ -258,7 +270,7 @@ impl<W: Write> PoseWriter<W> {
         if !self.header_done {
             self.write_header()?;
         }
-        if record.error.is_none() && record.sensor.is_none() {
+        if record.error.is_none() && record.sensor.is_none() && names_fit_fixed_line(record) {
             let mut line = crate::pose_encode::FixedLine::new(&mut self.fixed);
             match self.format {
                 OutputFormat::Jsonl => crate::pose_encode::jsonl(record, self.unit, &mut line),
@@ -309,6 +321,38 @@ mod tests {
             SphericalPosition::from_degrees(0.3, 30.0, 45.0),
             EulerAngles::from_degrees(10.0, 30.0, 45.0),
         )
+    }
+
+    /// Regression (review2): a `status` or `lock` longer than the fixed line's room
+    /// (they are public `&'static str` fields) made `PoseWriter::write` panic (index
+    /// out of the fixed array); it takes the `Vec` line and writes serde_json's bytes.
+    #[test]
+    fn long_status_or_lock_does_not_overflow_the_fixed_line() {
+        let long: &'static str = Box::leak("st\"at,us".repeat(2000).into_boxed_str());
+        for (status, lock) in [
+            (Some(long), None),
+            (None, Some(long)),
+            (Some(long), Some(long)),
+        ] {
+            let mut record = PoseRecord::pose(&station1(), 1e-16).at_line(3);
+            record.status = status;
+            record.lock = lock;
+            let mut out = Vec::new();
+            let mut w = PoseWriter::new(&mut out, OutputFormat::Jsonl);
+            w.write(&record).unwrap();
+            drop(w);
+            assert_eq!(
+                String::from_utf8(out).unwrap(),
+                serde_json::to_string(&record).unwrap() + "\n"
+            );
+            let mut out = Vec::new();
+            let mut w = PoseWriter::new(&mut out, OutputFormat::Csv);
+            w.write(&record).unwrap();
+            drop(w);
+            let mut reference = Vec::new();
+            crate::pose_encode::csv_row(&record, LengthUnit::Metres, false, &mut reference);
+            assert!(out.ends_with(&reference));
+        }
     }
 
     #[test]
