@@ -206,6 +206,31 @@ mod tests {
         }
     }
 
+    /// Every binary exponent of the fast writer's range (and a few beyond it each
+    /// side), 4 000 significands each from a fixed generator plus the extremes of the
+    /// significand field: zmij's bytes (review2; the proptest samples exponents in
+    /// steps of four).
+    #[test]
+    fn fixed_equals_zmij_at_every_binary_exponent() {
+        let mut state = 0x243f_6a88_85a3_08d3u64;
+        for raw_exp in 1023 - 24..=1023 + 54u64 {
+            for i in 0..4_000u64 {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                let sig = match i {
+                    0 => 1,
+                    1 => (1 << 52) - 1,
+                    2 => 1 << 51,
+                    _ => state & ((1 << 52) - 1),
+                };
+                let v = f64::from_bits(raw_exp << 52 | sig);
+                check(v).unwrap();
+                check(-v).unwrap();
+            }
+        }
+    }
+
     proptest! {
         /// Regression (issue 13): the fixed-notation writer gives zmij's bytes for every
         /// number it takes: any bits, the magnitudes of pose records and around every
