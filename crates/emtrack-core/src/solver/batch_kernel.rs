@@ -4,14 +4,16 @@
 //!
 //! Every lane runs the scalar algorithm of [`ClosedForm::solve`] operation for
 //! operation (same products in the same order, no fused multiply-add), so every width
-//! gives the scalar poses bit for bit. Branches become masks: the Halley polish and
-//! the Newton–Schulz projection iterate until every lane has converged, a converged
-//! lane is frozen. The checks on the raw record (finiteness, zero, range) and the
+//! gives the scalar poses bit for bit. Branches become masks: the Halley polish
+//! iterates until every lane has converged, a converged lane is frozen; the
+//! projection onto the nearest rotation is closed-form ([`polar`], no iterations).
+//! The checks on the raw record (finiteness, zero, range) and the
 //! power-of-two scaling are vector operations too; only a lane that fails one goes
 //! through the scalar [`prelude`] (which words its error exactly as the scalar solve),
 //! and its data is replaced by a benign matrix, so NaN, zero or saturated records
-//! never disturb their neighbours. The rare lane that the inverse-free projection
-//! does not settle (a badly skewed `P`) is finished by the scalar [`nearest_rotation`].
+//! never disturb their neighbours. The rare lane where the closed-form projection does
+//! not apply or is not orthonormal to [`ORTHONORMAL_TOLERANCE`] (far from any dipole
+//! field) is finished by the scalar [`nearest_rotation`] of `P`.
 //!
 //! # Reference
 //! The paper, eq. 7–16 (as [`ClosedForm::solve`]).
@@ -118,10 +120,10 @@ pub(crate) struct Lanes<const N: usize> {
     pub(crate) pointing: [V<N>; 3],
     /// `R` of the lanes whose ratio was finite (see [`Lanes::fast`]).
     pub(crate) distance: V<N>,
-    /// `P` (row-major) of the settled lanes.
+    /// The nearest rotation of `P` (row-major) of the settled lanes.
     pub(crate) rotation: M<N>,
     /// The lanes whose [`Lanes::result`] is `Ok` with exactly `pointing`, `distance`
-    /// and `rotation`: no error, projection settled, distance from the vector cube
+    /// and `rotation`: no error, closed-form projection taken, distance from the vector cube
     /// root, finite and positive.
     pub(crate) fast: u32,
     error: [Option<SolveError>; N],
