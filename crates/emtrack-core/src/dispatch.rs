@@ -1,7 +1,7 @@
 //! Runtime dispatch of the vector kernels to the instruction set the machine has, so
 //! that the default build (`cargo build --release`, baseline x86-64 = SSE2) runs AVX2
-//! code where the processor has it, and the batched closed form eight lanes to an
-//! AVX-512 register where it has that.
+//! code where the processor has it (and the batched closed form eight lanes at a time
+//! on AVX-512 machines, still in AVX2 registers: [`Level::Avx512`]).
 //!
 //! Each kernel is one generic, fully inlined function over plain arrays
 //! ([`crate::lanes::V`]); the copies here differ only in the `#[target_feature]` they
@@ -33,8 +33,13 @@ pub enum Level {
     /// matrix of eight lanes is 18 of the 16 ymm registers, and the spills cost more
     /// than the second dependency chain gains).
     Avx2,
-    /// AVX-512 (F, DQ, VL): the batched closed form eight lanes in one register (32 of
-    /// them: a 3×3 matrix of lanes fits nine); every other kernel as [`Level::Avx2`].
+    /// A machine with AVX-512 (F, DQ, VL; Intel's, so far): the batched closed form and
+    /// its fused finish eight lanes at a time in pairs of AVX2 registers (two
+    /// independent dependency chains: 5–8 % faster than four lanes on an Ice Lake Xeon,
+    /// where eight spilled and ran slower on Zen 3 with an earlier kernel, hence not
+    /// for every AVX2 machine). Not in 512-bit registers: the eight-lane `zmm` copy was
+    /// about as fast, but after it the machine ran the scalar closed form ~12 % slower
+    /// (the clock drops for heavy 512-bit work). Every other kernel as [`Level::Avx2`].
     Avx512,
 }
 
@@ -137,10 +142,10 @@ pub(crate) fn closed_form_lanes_at(
     out: &mut [Result<Unsigned, SolveError>; LANES],
 ) {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if level == Level::Avx512 && has_avx512() {
-        // SAFETY: the features `closed_form_avx512` is compiled with were detected on
-        // this machine just now.
-        return unsafe { x86::closed_form_avx512(eigenvalue, chunk, gains, out) };
+    if level == Level::Avx512 && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2, the feature `closed_form_avx2_eight` is compiled with, was
+        // detected on this machine just now.
+        return unsafe { x86::closed_form_avx2_eight(eigenvalue, chunk, gains, out) };
     }
     at_level!(level,
         avx2: x86::closed_form_avx2(eigenvalue, chunk, gains, out),
@@ -230,9 +235,10 @@ mod x86 {
         }
     }
 
-    /// Eight lanes in one AVX-512 register.
-    #[target_feature(enable = "avx2,avx512f,avx512dq,avx512vl")]
-    pub(super) fn closed_form_avx512(
+    /// Eight lanes, each value in two AVX2 registers (two independent dependency
+    /// chains), for [`Level::Avx512`] machines.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn closed_form_avx2_eight(
         eigenvalue: EigenvalueChoice,
         chunk: &[Matrix3<f64>],
         gains: &GainMatrix,
@@ -269,6 +275,21 @@ mod x86_finish {
         base: usize,
     ) -> u32 {
         solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base)
+    }
+
+    /// The fused closed form and finish, eight lanes in pairs of AVX2 registers, for
+    /// [`Level::Avx512`] machines.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn solve_finish_avx2_eight(
+        eigenvalue: EigenvalueChoice,
+        params: &crate::tracker::FinishParams,
+        chunk: &[Matrix3<f64>],
+        gains: &GainMatrix,
+        starts: &mut [Result<Unsigned, SolveError>; LANES],
+        out: &mut crate::PoseColumns<'_>,
+        base: usize,
+    ) -> u32 {
+        crate::tracker::solve_finish_lanes::<8>(eigenvalue, params, chunk, gains, starts, out, base)
     }
 }
 
@@ -312,6 +333,14 @@ pub(crate) fn solve_finish_lanes_at(
     out: &mut crate::PoseColumns<'_>,
     base: usize,
 ) -> u32 {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if level == Level::Avx512 && std::is_x86_feature_detected!("avx2") {
+        // SAFETY: AVX2, the feature `solve_finish_avx2_eight` is compiled with, was
+        // detected on this machine just now.
+        return unsafe {
+            x86_finish::solve_finish_avx2_eight(eigenvalue, params, chunk, gains, starts, out, base)
+        };
+    }
     at_level!(level,
         avx2: x86_finish::solve_finish_avx2(eigenvalue, params, chunk, gains, starts, out, base),
         portable: solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base),

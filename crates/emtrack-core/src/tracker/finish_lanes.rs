@@ -392,7 +392,7 @@ mod tests {
                 .iter()
                 .filter(|(_, e)| matches!(e, SolveError::DistanceOutOfRange { .. }));
             assert!(ranges.count() > 10, "the finish's checks are exercised");
-            for level in [Level::Portable, Level::Avx2] {
+            for level in [Level::Portable, Level::Avx2, Level::Avx512] {
                 let got = columns_of(n, |out| {
                     let mut t = tracker.clone();
                     let params =
