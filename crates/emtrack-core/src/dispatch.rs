@@ -141,14 +141,8 @@ pub(crate) fn closed_form_lanes_at(
     gains: &GainMatrix,
     out: &mut [Result<Unsigned, SolveError>; LANES],
 ) {
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if level == Level::Avx512 && std::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2, the feature `closed_form_avx2_eight` is compiled with, was
-        // detected on this machine just now.
-        return unsafe { x86::closed_form_avx2_eight(eigenvalue, chunk, gains, out) };
-    }
     at_level!(level,
-        avx2: x86::closed_form_avx2(eigenvalue, chunk, gains, out),
+        avx2: x86::closed_form_avx2(level == Level::Avx512, eigenvalue, chunk, gains, out),
         portable: closed_form_portable(eigenvalue, chunk, gains, out),
     )
 }
@@ -222,29 +216,23 @@ fn closed_form_portable(
 mod x86 {
     use super::*;
 
-    /// Four lanes in one AVX2 register, twice per [`LANES`] chunk.
+    /// Four lanes in one AVX2 register, twice per [`LANES`] chunk; or, `eight` (on
+    /// [`Level::Avx512`] machines), all eight at once in pairs of registers.
     #[target_feature(enable = "avx2")]
     pub(super) fn closed_form_avx2(
+        eight: bool,
         eigenvalue: EigenvalueChoice,
         chunk: &[Matrix3<f64>],
         gains: &GainMatrix,
         out: &mut [Result<Unsigned, SolveError>; LANES],
     ) {
-        for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
-            batch_kernel::solve_lanes::<4>(eigenvalue, c, gains, o);
+        if eight {
+            batch_kernel::solve_lanes::<8>(eigenvalue, chunk, gains, out);
+        } else {
+            for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
+                batch_kernel::solve_lanes::<4>(eigenvalue, c, gains, o);
+            }
         }
-    }
-
-    /// Eight lanes, each value in two AVX2 registers (two independent dependency
-    /// chains), for [`Level::Avx512`] machines.
-    #[target_feature(enable = "avx2")]
-    pub(super) fn closed_form_avx2_eight(
-        eigenvalue: EigenvalueChoice,
-        chunk: &[Matrix3<f64>],
-        gains: &GainMatrix,
-        out: &mut [Result<Unsigned, SolveError>; LANES],
-    ) {
-        batch_kernel::solve_lanes::<8>(eigenvalue, chunk, gains, out);
     }
 
     /// One lane, AVX2 (VEX) instructions.
@@ -263,9 +251,12 @@ mod x86 {
 mod x86_finish {
     use super::*;
 
-    /// The fused closed form and finish compiled for AVX2.
+    /// The fused closed form and finish compiled for AVX2: four lanes at a time, or,
+    /// `eight` (on [`Level::Avx512`] machines), eight in pairs of registers.
+    #[allow(clippy::too_many_arguments)]
     #[target_feature(enable = "avx2")]
     pub(super) fn solve_finish_avx2(
+        eight: bool,
         eigenvalue: EigenvalueChoice,
         params: &crate::tracker::FinishParams,
         chunk: &[Matrix3<f64>],
@@ -274,29 +265,20 @@ mod x86_finish {
         out: &mut crate::PoseColumns<'_>,
         base: usize,
     ) -> u32 {
-        solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base)
-    }
-
-    /// The fused closed form and finish, eight lanes in pairs of AVX2 registers, for
-    /// [`Level::Avx512`] machines.
-    #[target_feature(enable = "avx2")]
-    pub(super) fn solve_finish_avx2_eight(
-        eigenvalue: EigenvalueChoice,
-        params: &crate::tracker::FinishParams,
-        chunk: &[Matrix3<f64>],
-        gains: &GainMatrix,
-        starts: &mut [Result<Unsigned, SolveError>; LANES],
-        out: &mut crate::PoseColumns<'_>,
-        base: usize,
-    ) -> u32 {
-        crate::tracker::solve_finish_lanes::<8>(eigenvalue, params, chunk, gains, starts, out, base)
+        if eight {
+            crate::tracker::solve_finish_lanes::<8>(
+                eigenvalue, params, chunk, gains, starts, out, base,
+            )
+        } else {
+            solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base)
+        }
     }
 }
 
 /// The closed form of a chunk and its vector finish fused (tracker/finish_lanes.rs,
 /// `solve_finish_lanes`) into the columns, at the best level of this machine: the
 /// bits of the lanes left to the scalar finish, their kernel results in `starts`.
-/// Four lanes at a time in both copies.
+/// Four lanes at a time in both copies (eight at a time on [`Level::Avx512`] machines).
 #[inline]
 pub(crate) fn solve_finish_lanes(
     eigenvalue: EigenvalueChoice,
@@ -333,16 +315,9 @@ pub(crate) fn solve_finish_lanes_at(
     out: &mut crate::PoseColumns<'_>,
     base: usize,
 ) -> u32 {
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    if level == Level::Avx512 && std::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2, the feature `solve_finish_avx2_eight` is compiled with, was
-        // detected on this machine just now.
-        return unsafe {
-            x86_finish::solve_finish_avx2_eight(eigenvalue, params, chunk, gains, starts, out, base)
-        };
-    }
+    let eight = level == Level::Avx512;
     at_level!(level,
-        avx2: x86_finish::solve_finish_avx2(eigenvalue, params, chunk, gains, starts, out, base),
+        avx2: x86_finish::solve_finish_avx2(eight, eigenvalue, params, chunk, gains, starts, out, base),
         portable: solve_finish_by_four(eigenvalue, params, chunk, gains, starts, out, base),
     )
 }
