@@ -131,6 +131,50 @@ pub(crate) fn closed_form_lanes(
     closed_form_lanes_at(detected(), eigenvalue, chunk, gains, out);
 }
 
+/// The closed form of `chunk` (at most [`LANES`] records) in `hemisphere` into
+/// `out[..chunk.len()]`, at the best level of this machine: the poses of
+/// [`closed_form_lanes`]' results ([`Unsigned::pose`]), bit for bit.
+#[inline]
+pub(crate) fn closed_form_poses(
+    eigenvalue: EigenvalueChoice,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    hemisphere: &Hemisphere,
+    out: &mut [Result<Pose, SolveError>; LANES],
+) {
+    closed_form_poses_at(detected(), eigenvalue, chunk, gains, hemisphere, out);
+}
+
+/// [`closed_form_poses`] at `level`, or at the portable level if this machine lacks it.
+#[inline]
+#[allow(unsafe_code)]
+pub(crate) fn closed_form_poses_at(
+    level: Level,
+    eigenvalue: EigenvalueChoice,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    hemisphere: &Hemisphere,
+    out: &mut [Result<Pose, SolveError>; LANES],
+) {
+    at_level!(level,
+        avx2: x86::closed_form_poses_avx2(level == Level::Avx512, eigenvalue, chunk, gains, hemisphere, out),
+        portable: poses_portable(eigenvalue, chunk, gains, hemisphere, out),
+    )
+}
+
+/// [`closed_form_poses`] four lanes at a time in the build's baseline instructions.
+fn poses_portable(
+    eigenvalue: EigenvalueChoice,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    hemisphere: &Hemisphere,
+    out: &mut [Result<Pose, SolveError>; LANES],
+) {
+    for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
+        batch_kernel::solve_poses::<4>(eigenvalue, c, gains, hemisphere, o);
+    }
+}
+
 /// [`closed_form_lanes`] at `level`, or at the portable level if this machine lacks it.
 #[inline]
 #[allow(unsafe_code)]
@@ -231,6 +275,25 @@ mod x86 {
         } else {
             for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
                 batch_kernel::solve_lanes::<4>(eigenvalue, c, gains, o);
+            }
+        }
+    }
+
+    /// [`super::closed_form_poses`] as [`closed_form_avx2`] lays out the lanes.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn closed_form_poses_avx2(
+        eight: bool,
+        eigenvalue: EigenvalueChoice,
+        chunk: &[Matrix3<f64>],
+        gains: &GainMatrix,
+        hemisphere: &Hemisphere,
+        out: &mut [Result<Pose, SolveError>; LANES],
+    ) {
+        if eight {
+            batch_kernel::solve_poses::<8>(eigenvalue, chunk, gains, hemisphere, out);
+        } else {
+            for (c, o) in chunk.chunks(4).zip(out.chunks_mut(4)) {
+                batch_kernel::solve_poses::<4>(eigenvalue, c, gains, hemisphere, o);
             }
         }
     }
@@ -443,6 +506,7 @@ mod x86_refine {
 mod tests {
     use super::*;
     use crate::{ClosedForm, EulerAngles, Hemisphere, Pose, SphericalPosition, signal_matrix};
+    use nalgebra::Vector3;
     use std::vec::Vec;
 
     fn closed_form_at(
@@ -495,8 +559,23 @@ mod tests {
                 inputs.push(skewed);
             }
         }
+        let oblique = Hemisphere::new(Vector3::new(0.3, -1.0, 0.2)).unwrap();
         for eigenvalue in [EigenvalueChoice::Polished, EigenvalueChoice::Paper] {
             let portable = closed_form_at(Level::Portable, eigenvalue, &inputs);
+            // The poses with the hemisphere chosen in the lanes, every level, are the
+            // poses of the lanes' results.
+            for h in [Hemisphere::PLUS_X, Hemisphere::MINUS_Z, oblique] {
+                for level in [Level::Portable, Level::Avx2, Level::Avx512] {
+                    let gains = GainMatrix::paper_simulation();
+                    for (chunk, expected) in inputs.chunks(LANES).zip(portable.chunks(LANES)) {
+                        let mut out = [Err(SolveError::ZeroSignal); LANES];
+                        closed_form_poses_at(level, eigenvalue, chunk, &gains, &h, &mut out);
+                        for (got, e) in out.iter().zip(expected) {
+                            assert_eq!(*got, e.map(|u| u.pose(&h)), "{level:?} {h:?}");
+                        }
+                    }
+                }
+            }
             let solver = ClosedForm { eigenvalue };
             for (p, s) in portable.iter().zip(&inputs) {
                 let scalar = solver.solve_reference(s, &gains, &Hemisphere::PLUS_X);

@@ -50,7 +50,14 @@ impl Hemisphere {
     /// `u` or `−u`, whichever has `·h ≥ 0` (`u` itself on the boundary).
     #[inline]
     pub fn choose(&self, u: Vector3<f64>) -> Vector3<f64> {
-        if u.dot(&self.h) < 0.0 { -u } else { u }
+        // Term by term, left to right (as nalgebra's `dot`), so that the batch's lane
+        // copy of this test (`batch_kernel::solve_poses`) decides every sign alike.
+        let h = self.h.as_ref();
+        if u.x * h.x + u.y * h.y + u.z * h.z < 0.0 {
+            -u
+        } else {
+            u
+        }
     }
 }
 

@@ -66,8 +66,15 @@ impl ClosedForm {
         gains: &'a GainMatrix,
         hemisphere: &'a Hemisphere,
     ) -> impl Iterator<Item = Result<Pose, SolveError>> + 'a {
-        self.solve_batch_unsigned(inputs, gains)
-            .map(move |r| r.map(|u| u.pose(hemisphere)))
+        PoseIter {
+            solver: self,
+            rest: inputs,
+            gains,
+            hemisphere,
+            buf: [const { Err(SolveError::ZeroSignal) }; LANES],
+            next: 0,
+            len: 0,
+        }
     }
 
     /// The batch solve before the hemisphere, record by record in order, so that a
@@ -130,6 +137,51 @@ impl Iterator for BatchIter<'_> {
                 self.solver.eigenvalue,
                 chunk,
                 self.gains,
+                &mut self.buf,
+            );
+            self.next = 0;
+            self.len = chunk.len();
+        }
+        let r = self.buf[self.next];
+        self.next += 1;
+        Some(r)
+    }
+
+    fn size_hint(&self) -> (usize, Option<usize>) {
+        let n = self.len - self.next + self.rest.len();
+        (n, Some(n))
+    }
+}
+
+/// The lazy iterator of [`ClosedForm::solve_batch`]: one chunk of [`LANES`] poses at
+/// a time, solved in place with the hemisphere chosen in the lanes
+/// ([`crate::dispatch::closed_form_poses`]: the poses of [`BatchIter`]'s results).
+struct PoseIter<'a> {
+    solver: ClosedForm,
+    rest: &'a [Matrix3<f64>],
+    gains: &'a GainMatrix,
+    hemisphere: &'a Hemisphere,
+    buf: [Result<Pose, SolveError>; LANES],
+    next: usize,
+    len: usize,
+}
+
+impl Iterator for PoseIter<'_> {
+    type Item = Result<Pose, SolveError>;
+
+    #[inline]
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.next == self.len {
+            if self.rest.is_empty() {
+                return None;
+            }
+            let (chunk, rest) = self.rest.split_at(self.rest.len().min(LANES));
+            self.rest = rest;
+            crate::dispatch::closed_form_poses(
+                self.solver.eigenvalue,
+                chunk,
+                self.gains,
+                self.hemisphere,
                 &mut self.buf,
             );
             self.next = 0;

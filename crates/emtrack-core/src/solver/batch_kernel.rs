@@ -25,6 +25,7 @@ use super::closed_form::{POINTING_TOLERANCE, RANK_TOLERANCE, power_of_two_scale}
 use crate::lanes::{M, Mask, V, array, matrix, mul};
 use crate::solver::nearest_rotation;
 use crate::{EigenvalueChoice, GainMatrix, SolveError};
+use crate::{Hemisphere, Pose};
 
 /// A dipole field's `F` (sensor on the x axis at 1, aligned): stands in for a lane
 /// whose record already failed, so the vector stage never sees its data.
@@ -87,11 +88,72 @@ pub(crate) fn solve_lanes<const N: usize>(
     gains: &GainMatrix,
     out: &mut [Result<Unsigned, SolveError>],
 ) {
-    let k = kernel::<N>(eigenvalue, chunk, gains);
+    let (k, _) = kernel::<N>(eigenvalue, chunk, gains);
     if N == 1 {
         out[0] = k.result(0);
     } else {
         results(&k, out);
+    }
+}
+
+/// The closed form of `chunk` (at most `N` records) in `hemisphere`, lane `i` into
+/// `out[i]`: [`Unsigned::pose`] of [`solve_lanes`]'s results bit for bit, without the
+/// [`Unsigned`]s in between (see [`poses`]).
+#[inline(always)]
+pub(crate) fn solve_poses<const N: usize>(
+    eigenvalue: EigenvalueChoice,
+    chunk: &[Matrix3<f64>],
+    gains: &GainMatrix,
+    hemisphere: &Hemisphere,
+    out: &mut [Result<Pose, SolveError>],
+) {
+    let (k, _) = kernel::<N>(eigenvalue, chunk, gains);
+    poses(&k, hemisphere, out);
+}
+
+/// The lanes' poses in `hemisphere` into `out`. The sign of each position is chosen
+/// in the lanes ([`Hemisphere::choose`]'s dot product, term for term; `(−u)·R` is
+/// `u·(−R)` exactly) and each lane of the common case ([`Lanes::fast`]) is written
+/// straight from the vectors; the others go through [`Lanes::result`].
+///
+/// Out of line, in the build's baseline, for the reason of [`results`], and one more:
+/// inlined, the per-lane reads of the rotation led LLVM's SLP vectorizer to pair one
+/// record's elements all through the kernel (shuffles and blends, +60 instructions
+/// per record, callgrind).
+#[inline(never)]
+fn poses<const N: usize>(
+    k: &Lanes<N>,
+    hemisphere: &Hemisphere,
+    out: &mut [Result<Pose, SolveError>],
+) {
+    let h = hemisphere.direction();
+    let u = &k.pointing;
+    let dot = u[0] * V::splat(h[0]) + u[1] * V::splat(h[1]) + u[2] * V::splat(h[2]);
+    let signed = dot.lt(V::splat(0.0)).select(-k.distance, k.distance);
+    let position = [u[0] * signed, u[1] * signed, u[2] * signed];
+    let r = &k.rotation;
+    for (lane, slot) in out[..k.len].iter_mut().enumerate() {
+        *slot = if k.fast & (1 << lane) != 0 {
+            let at = |v: &V<N>| v.0[lane];
+            // `Matrix3::new` takes the elements row by row, as the lanes hold them.
+            let matrix = Matrix3::new(
+                at(&r[0]),
+                at(&r[1]),
+                at(&r[2]),
+                at(&r[3]),
+                at(&r[4]),
+                at(&r[5]),
+                at(&r[6]),
+                at(&r[7]),
+                at(&r[8]),
+            );
+            Ok(Pose::new(
+                Vector3::new(at(&position[0]), at(&position[1]), at(&position[2])),
+                Rotation3::from_matrix_unchecked(matrix),
+            ))
+        } else {
+            k.result(lane).map(|u| u.pose(hemisphere))
+        };
     }
 }
 
@@ -106,16 +168,14 @@ fn results<const N: usize>(k: &Lanes<N>, out: &mut [Result<Unsigned, SolveError>
     }
 }
 
-/// The vector stage's state after the closed form of up to `N` records: the records
-/// themselves and the results side by side, for [`Lanes::result`] of one lane or a
-/// vector consumer of the lanes in [`Lanes::fast`] (the lane finish fused with the
-/// kernel, `tracker/finish_lanes.rs`: the records are not scattered into
-/// [`Unsigned`]s and gathered back).
+/// The vector stage's state after the closed form of up to `N` records: the results
+/// side by side, for [`Lanes::result`] of one lane or a vector consumer of the lanes
+/// in [`Lanes::fast`] ([`poses`], and the lane finish fused with the kernel,
+/// `tracker/finish_lanes.rs`: the records are not scattered into [`Unsigned`]s and
+/// gathered back).
 pub(crate) struct Lanes<const N: usize> {
     /// Records in the chunk (the lanes beyond are padding).
     pub(crate) len: usize,
-    /// `S`, row-major (`s[3 r + c]`), as given.
-    pub(crate) s: M<N>,
     /// The pointing vector, either sign.
     pub(crate) pointing: [V<N>; 3],
     /// `R` of the lanes whose ratio was finite (see [`Lanes::fast`]).
@@ -133,6 +193,12 @@ pub(crate) struct Lanes<const N: usize> {
     scale: V<N>,
     ratio_finite: u32,
     r3: V<N>,
+    /// `‖XᵀX − I‖²_F` of each lane's closed-form rotation. Only stored, never read:
+    /// with this store of the whole vector LLVM computes it across the lanes; without
+    /// it the SLP vectorizer paired one lane's products in scalar and half-width
+    /// instructions (53 more instructions per record, callgrind, AVX2 copy).
+    #[allow(dead_code)]
+    defect: V<N>,
 }
 
 impl<const N: usize> Lanes<N> {
@@ -166,14 +232,16 @@ impl<const N: usize> Lanes<N> {
     }
 }
 
-/// The vector stage of [`solve_lanes`] (see [`Lanes`]).
+/// The vector stage of [`solve_lanes`] (see [`Lanes`]), and the records side by side
+/// (`S` row-major, `s[3 r + c]`, as given: for a consumer of the lanes; apart from the
+/// lanes' results, so that those can go out of line without a copy of the records).
 #[allow(clippy::needless_range_loop)] // lane indices into several lane arrays
 #[inline(always)]
 pub(crate) fn kernel<const N: usize>(
     eigenvalue: EigenvalueChoice,
     chunk: &[Matrix3<f64>],
     gains: &GainMatrix,
-) -> Lanes<N> {
+) -> (Lanes<N>, M<N>) {
     let len = chunk.len().min(N);
     let valid: u32 = (1u32 << len) - 1;
     let g = gains.reciprocal();
@@ -291,11 +359,20 @@ pub(crate) fn kernel<const N: usize>(
     // Undo the scaling: R = ∛(R_scaled³ / scale), libm's correctly rounded cube root
     // (at one lane in `Lanes::result`, after everything else and only for a pose: its
     // call spills every live register).
-    let ratio_finite = (r3 / scale).is_finite().bits();
+    let ratio = r3 / scale;
+    let ratio_finite = ratio.is_finite().bits();
+    // The cube root is finite and positive exactly where its argument is (tested
+    // before it, in vector compares: tested after it, on the lanes merged with the
+    // scalar fallback, LLVM compared lane by lane). One lane has no cube root here.
+    let positive = if N == 1 {
+        0
+    } else {
+        ratio.gt(V::splat(0.0)).bits()
+    };
     let distance = if N == 1 {
         V::splat(0.0)
     } else {
-        crate::math::cbrt_lanes(r3 / scale)
+        crate::math::cbrt_lanes(ratio)
     };
 
     // Eq. 14–16 and the projection onto the nearest rotation, in closed form from the
@@ -305,7 +382,7 @@ pub(crate) fn kernel<const N: usize>(
         EigenvalueChoice::Polished => u,
         EigenvalueChoice::Paper => principal(&y, polished).0,
     };
-    let (rotation, exact) = polar(&f, &y, w, c1, polished, &u_polished, r6);
+    let (rotation, exact, defect) = polar(&f, &y, w, c1, polished, &u_polished, r6);
     let settled = exact.bits();
     // The lanes outside the closed form's conditions (far from any dipole field, and
     // not already an error) take the scalar projection of `P` itself.
@@ -316,11 +393,9 @@ pub(crate) fn kernel<const N: usize>(
     };
 
     let no_error = !erred;
-    let positive = (distance.is_finite() & distance.gt(V::splat(0.0))).bits();
     let fast = no_error & settled & ratio_finite & positive & valid;
-    Lanes {
+    let lanes = Lanes {
         len,
-        s,
         pointing: u,
         distance,
         rotation,
@@ -332,7 +407,9 @@ pub(crate) fn kernel<const N: usize>(
         scale,
         ratio_finite,
         r3,
-    }
+        defect,
+    };
+    (lanes, s)
 }
 
 /// Lane `lane`'s result from the vector stage's.
@@ -454,7 +531,7 @@ fn polar<const N: usize>(
     lambda: V<N>,
     u: &[V<N>; 3],
     r6: V<N>,
-) -> (M<N>, Mask<N>) {
+) -> (M<N>, Mask<N>, V<N>) {
     let s = w - lambda;
     let p = c1 - lambda * s;
     let sqrt_p = p.sqrt();
@@ -486,7 +563,7 @@ fn polar<const N: usize>(
         & (V::splat(9.0) - three * rs + r6 * r6 * p).gt(V::splat(0.0))
         & p.gt(V::splat(0.0))
         & defect.lt(V::splat(ORTHONORMAL_TOLERANCE * ORTHONORMAL_TOLERANCE));
-    (rotation, exact)
+    (rotation, exact, defect)
 }
 
 /// The most `‖XᵀX − I‖_F` of a rotation from [`polar`] (near a dipole field it is

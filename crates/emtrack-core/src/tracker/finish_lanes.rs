@@ -82,14 +82,14 @@ pub(crate) fn solve_finish_lanes<const N: usize>(
     out: &mut PoseColumns<'_>,
     base: usize,
 ) -> u32 {
-    let k = crate::solver::batch_kernel::kernel::<N>(eigenvalue, chunk, gains);
+    let (k, s) = crate::solver::batch_kernel::kernel::<N>(eigenvalue, chunk, gains);
     let len = k.len.min(starts.len());
     let all: u32 = (1u32 << len) - 1;
     let mut left = all;
     if k.fast & all != 0 {
         left = finish_vectors(
             params,
-            &k.s,
+            &s,
             &k.pointing,
             k.distance,
             &k.rotation,
