@@ -132,25 +132,36 @@ fn poses<const N: usize>(
     let signed = dot.lt(V::splat(0.0)).select(-k.distance, k.distance);
     let position = [u[0] * signed, u[1] * signed, u[2] * signed];
     let r = &k.rotation;
+    let pose = |lane: usize| {
+        let at = |v: &V<N>| v.0[lane];
+        // `Matrix3::new` takes the elements row by row, as the lanes hold them.
+        let matrix = Matrix3::new(
+            at(&r[0]),
+            at(&r[1]),
+            at(&r[2]),
+            at(&r[3]),
+            at(&r[4]),
+            at(&r[5]),
+            at(&r[6]),
+            at(&r[7]),
+            at(&r[8]),
+        );
+        Pose::new(
+            Vector3::new(at(&position[0]), at(&position[1]), at(&position[2])),
+            Rotation3::from_matrix_unchecked(matrix),
+        )
+    };
+    let all = (1u32 << N) - 1;
+    if k.len == N && k.fast == all && out.len() >= N {
+        // The common chunk: every lane a pose, a loop of constant length (unrolled).
+        for (lane, slot) in out[..N].iter_mut().enumerate() {
+            *slot = Ok(pose(lane));
+        }
+        return;
+    }
     for (lane, slot) in out[..k.len].iter_mut().enumerate() {
         *slot = if k.fast & (1 << lane) != 0 {
-            let at = |v: &V<N>| v.0[lane];
-            // `Matrix3::new` takes the elements row by row, as the lanes hold them.
-            let matrix = Matrix3::new(
-                at(&r[0]),
-                at(&r[1]),
-                at(&r[2]),
-                at(&r[3]),
-                at(&r[4]),
-                at(&r[5]),
-                at(&r[6]),
-                at(&r[7]),
-                at(&r[8]),
-            );
-            Ok(Pose::new(
-                Vector3::new(at(&position[0]), at(&position[1]), at(&position[2])),
-                Rotation3::from_matrix_unchecked(matrix),
-            ))
+            Ok(pose(lane))
         } else {
             k.result(lane).map(|u| u.pose(hemisphere))
         };
