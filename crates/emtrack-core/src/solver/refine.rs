@@ -205,14 +205,59 @@ fn evaluate(s: &Matrix3<f64>, gains: &GainMatrix, pose: &Pose) -> Evaluation {
     }
 }
 
-/// Applies a step `(Δp, Δε)` to a pose.
+/// Applies a step `(Δp, Δε)` to a pose: `p + Δp`, `P·exp(−[Δε]×)`.
 #[inline(always)]
 pub(super) fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
     let dp = Vector3::new(step[0], step[1], step[2]);
     let de = Vector3::new(step[3], step[4], step[5]);
+    let rotated = mul(pose.sensor_from_transmitter.matrix(), &exp_so3(&-de));
     Pose::new(
         pose.position_m + dp,
-        pose.sensor_from_transmitter * Rotation3::new(-de),
+        Rotation3::from_matrix_unchecked(rotated),
+    )
+}
+
+/// `θ²` below which [`exp_so3`] takes its series: there the first omitted terms,
+/// `θ¹⁰/10!` of `cos θ` and `θ¹⁰/11!` of `sin θ/θ` (≤ 2.8e-17), are below half an ulp
+/// of the coefficients (≥ 0.99), so the series are as exact as `sin_cos`.
+const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
+
+/// The rotation matrix `exp([ω]×) = cos θ·I + (sin θ/θ)[ω]× + ((1 − cos θ)/θ²)ωωᵀ`,
+/// `θ = |ω|`. A fit's steps are a few standard deviations of the attitude (radians
+/// ≪ 0.1): there the three coefficients are their Taylor series to `θ⁸`, 13
+/// operations and no square root, division or `sin_cos` call (which cost ~150
+/// instructions per step, and glibc's has an FMA variant); larger angles take
+/// nalgebra's [`Rotation3::new`].
+///
+/// # Reference
+/// Rodrigues' rotation formula; e.g. Murray, Li & Sastry, *A Mathematical
+/// Introduction to Robotic Manipulation* (1994), eq. 2.14.
+#[inline(always)]
+pub(super) fn exp_so3(w: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = w.norm_squared();
+    if !(t2 < EXP_SERIES_MAX_THETA2) {
+        return *Rotation3::new(*w).matrix();
+    }
+    // cos θ, sin θ/θ and (1 − cos θ)/θ², Horner in θ².
+    let cos = 1.0 - t2 * (0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0))));
+    let sinc =
+        1.0 - t2 * (1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 * (1.0 / 362880.0))));
+    let vers = 0.5
+        - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0 - t2 * (1.0 / 3628800.0))));
+    let (x, y, z) = (w[0], w[1], w[2]);
+    let (sx, sy, sz) = (sinc * x, sinc * y, sinc * z);
+    let (vx, vy, vz) = (vers * x, vers * y, vers * z);
+    let (vxy, vxz, vyz) = (vx * y, vx * z, vy * z);
+    Matrix3::new(
+        cos + vx * x,
+        vxy - sz,
+        vxz + sy,
+        vxy + sz,
+        cos + vy * y,
+        vyz - sx,
+        vxz - sy,
+        vyz + sx,
+        cos + vz * z,
     )
 }
 
@@ -513,6 +558,24 @@ mod tests {
     use crate::{EulerAngles, SphericalPosition, signal_matrix};
 
     proptest::proptest! {
+        /// The series of [`exp_so3`] is nalgebra's `sin_cos` form to rounding (a few
+        /// ulps of the entries), from 1e-12 rad to the largest angle it takes, and
+        /// orthonormal to rounding.
+        #[test]
+        fn exp_so3_is_the_rotation_to_rounding(
+            log_angle in -12.0f64..-1.0, x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0,
+        ) {
+            let axis = Vector3::new(x, y, z);
+            proptest::prop_assume!(axis.norm() > 1e-3);
+            let theta = 10f64.powf(log_angle).min(EXP_SERIES_MAX_THETA2.sqrt() * 0.999_999);
+            let w = axis.normalize() * theta;
+            let ours = exp_so3(&w);
+            let reference = *Rotation3::new(w).matrix();
+            proptest::prop_assert!((ours - reference).amax() < 4.0 * f64::EPSILON, "{ours} {reference}");
+            let gram = ours.transpose() * ours - Matrix3::identity();
+            proptest::prop_assert!(gram.amax() < 4.0 * f64::EPSILON, "{gram}");
+        }
+
         /// The fit's fused evaluation is [`model_and_jacobian`] then
         /// [`normal_equations`] bit for bit (cost, `JᵀJ`, `Jᵀr`), at random poses
         /// from 1 cm to 10 m with random noise on the signals.
