@@ -351,10 +351,10 @@ impl Refine {
     ) -> Refined {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
-        let covariance = fit
-            .factor
-            .map(|c| c.inverse() * sigma2)
-            .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
+        let covariance = match &fit.factor {
+            Some(c) => c.inverse() * sigma2,
+            None => Matrix6::from_diagonal_element(f64::INFINITY),
+        };
         Refined {
             pose: fit.pose,
             covariance,
@@ -389,10 +389,15 @@ impl Refine {
     ) -> (Pose, [f64; 3], [f64; 3]) {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
-        let variance = fit
-            .factor
-            .map(|c| c.inverse_diagonal().map(|v| v * sigma2))
-            .unwrap_or([f64::INFINITY; 6]);
+        // A `match`, not `Option::map`: the closure was compiled out of line, without
+        // the AVX2 copy's target features, and the factor copied into it.
+        let variance = match &fit.factor {
+            Some(c) => {
+                let d = c.inverse_diagonal();
+                core::array::from_fn(|i| d[i] * sigma2)
+            }
+            None => [f64::INFINITY; 6],
+        };
         let std = |i: usize| crate::math::sqrt(variance[i].max(0.0));
         (
             fit.pose,
