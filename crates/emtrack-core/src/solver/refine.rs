@@ -437,10 +437,18 @@ impl Refine {
                 continue;
             };
             let step = chol.solve(&jtr);
-            // Predicted decrease of ‖r‖² for this step: 2gᵀΔ − ΔᵀJᵀJΔ ≈ |Δ|²_{JᵀJ}, while
-            // the cost is ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard
-            // deviation: it is taken without evaluating the model again, and we stop.
-            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+            // Predicted decrease of ‖r‖² for this step, 2gᵀΔ − ΔᵀJᵀJΔ, while the cost is
+            // ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard deviation:
+            // it is taken without evaluating the model again, and we stop. The step
+            // solves (JᵀJ + μD)Δ = g, D = diag(JᵀJ), so ΔᵀJᵀJΔ = gᵀΔ − μΔᵀDΔ and the
+            // decrease is gᵀΔ + μΔᵀDΔ: six products (gᵀΔ alone undamped), not the
+            // 6×6 product JᵀJΔ.
+            let damping = if mu == 0.0 {
+                0.0
+            } else {
+                mu * (0..6).map(|i| jtj[(i, i)] * step[i] * step[i]).sum::<f64>()
+            };
+            let predicted = jtr.dot(&step) + damping;
             if predicted.is_nan() || predicted <= 1e-6 * cost {
                 if predicted.is_finite() && predicted >= 0.0 {
                     pose = apply(&pose, &step);
