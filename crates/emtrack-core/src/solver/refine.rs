@@ -235,7 +235,8 @@ const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
 #[inline(always)]
 pub(super) fn exp_so3(w: &Vector3<f64>) -> Matrix3<f64> {
     let t2 = w.norm_squared();
-    if !(t2 < EXP_SERIES_MAX_THETA2) {
+    // NaN too takes nalgebra's form (which gives NaN), as before the series.
+    if t2.is_nan() || t2 >= EXP_SERIES_MAX_THETA2 {
         return *Rotation3::new(*w).matrix();
     }
     // cos θ, sin θ/θ and (1 − cos θ)/θ², Horner in θ².
