@@ -205,14 +205,60 @@ fn evaluate(s: &Matrix3<f64>, gains: &GainMatrix, pose: &Pose) -> Evaluation {
     }
 }
 
-/// Applies a step `(Δp, Δε)` to a pose.
+/// Applies a step `(Δp, Δε)` to a pose: `p + Δp`, `P·exp(−[Δε]×)`.
 #[inline(always)]
 pub(super) fn apply(pose: &Pose, step: &Vector6<f64>) -> Pose {
     let dp = Vector3::new(step[0], step[1], step[2]);
     let de = Vector3::new(step[3], step[4], step[5]);
+    let rotated = mul(pose.sensor_from_transmitter.matrix(), &exp_so3(&-de));
     Pose::new(
         pose.position_m + dp,
-        pose.sensor_from_transmitter * Rotation3::new(-de),
+        Rotation3::from_matrix_unchecked(rotated),
+    )
+}
+
+/// `θ²` below which [`exp_so3`] takes its series: there the first omitted terms,
+/// `θ¹⁰/10!` of `cos θ` and `θ¹⁰/11!` of `sin θ/θ` (≤ 2.8e-17), are below half an ulp
+/// of the coefficients (≥ 0.99), so the series are as exact as `sin_cos`.
+const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
+
+/// The rotation matrix `exp([ω]×) = cos θ·I + (sin θ/θ)[ω]× + ((1 − cos θ)/θ²)ωωᵀ`,
+/// `θ = |ω|`. A fit's steps are a few standard deviations of the attitude (radians
+/// ≪ 0.1): there the three coefficients are their Taylor series to `θ⁸`, 13
+/// operations and no square root, division or `sin_cos` call (which cost ~150
+/// instructions per step, and glibc's has an FMA variant); larger angles take
+/// nalgebra's [`Rotation3::new`].
+///
+/// # Reference
+/// Rodrigues' rotation formula; e.g. Murray, Li & Sastry, *A Mathematical
+/// Introduction to Robotic Manipulation* (1994), eq. 2.14.
+#[inline(always)]
+pub(super) fn exp_so3(w: &Vector3<f64>) -> Matrix3<f64> {
+    let t2 = w.norm_squared();
+    // NaN too takes nalgebra's form (which gives NaN), as before the series.
+    if t2.is_nan() || t2 >= EXP_SERIES_MAX_THETA2 {
+        return *Rotation3::new(*w).matrix();
+    }
+    // cos θ, sin θ/θ and (1 − cos θ)/θ², Horner in θ².
+    let cos = 1.0 - t2 * (0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0))));
+    let sinc =
+        1.0 - t2 * (1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 * (1.0 / 362880.0))));
+    let vers = 0.5
+        - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0 - t2 * (1.0 / 3628800.0))));
+    let (x, y, z) = (w[0], w[1], w[2]);
+    let (sx, sy, sz) = (sinc * x, sinc * y, sinc * z);
+    let (vx, vy, vz) = (vers * x, vers * y, vers * z);
+    let (vxy, vxz, vyz) = (vx * y, vx * z, vy * z);
+    Matrix3::new(
+        cos + vx * x,
+        vxy - sz,
+        vxz + sy,
+        vxy + sz,
+        cos + vy * y,
+        vyz - sx,
+        vxz - sy,
+        vyz + sx,
+        cos + vz * z,
     )
 }
 
@@ -306,10 +352,10 @@ impl Refine {
     ) -> Refined {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
-        let covariance = fit
-            .factor
-            .map(|c| c.inverse() * sigma2)
-            .unwrap_or_else(|| Matrix6::from_diagonal_element(f64::INFINITY));
+        let covariance = match &fit.factor {
+            Some(c) => c.inverse() * sigma2,
+            None => Matrix6::from_diagonal_element(f64::INFINITY),
+        };
         Refined {
             pose: fit.pose,
             covariance,
@@ -344,10 +390,15 @@ impl Refine {
     ) -> (Pose, [f64; 3], [f64; 3]) {
         let fit = self.fit(s, gains, hemisphere, start);
         let sigma2 = fit.sigma2();
-        let variance = fit
-            .factor
-            .map(|c| c.inverse_diagonal().map(|v| v * sigma2))
-            .unwrap_or([f64::INFINITY; 6]);
+        // A `match`, not `Option::map`: the closure was compiled out of line, without
+        // the AVX2 copy's target features, and the factor copied into it.
+        let variance = match &fit.factor {
+            Some(c) => {
+                let d = c.inverse_diagonal();
+                core::array::from_fn(|i| d[i] * sigma2)
+            }
+            None => [f64::INFINITY; 6],
+        };
         let std = |i: usize| crate::math::sqrt(variance[i].max(0.0));
         (
             fit.pose,
@@ -387,10 +438,18 @@ impl Refine {
                 continue;
             };
             let step = chol.solve(&jtr);
-            // Predicted decrease of ‖r‖² for this step: 2gᵀΔ − ΔᵀJᵀJΔ ≈ |Δ|²_{JᵀJ}, while
-            // the cost is ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard
-            // deviation: it is taken without evaluating the model again, and we stop.
-            let predicted = 2.0 * jtr.dot(&step) - (jtj * step).dot(&step);
+            // Predicted decrease of ‖r‖² for this step, 2gᵀΔ − ΔᵀJᵀJΔ, while the cost is
+            // ≈ 3σ². Below 1e-6 of the cost the step is ~1e-3 of a standard deviation:
+            // it is taken without evaluating the model again, and we stop. The step
+            // solves (JᵀJ + μD)Δ = g, D = diag(JᵀJ), so ΔᵀJᵀJΔ = gᵀΔ − μΔᵀDΔ and the
+            // decrease is gᵀΔ + μΔᵀDΔ: six products (gᵀΔ alone undamped), not the
+            // 6×6 product JᵀJΔ.
+            let damping = if mu == 0.0 {
+                0.0
+            } else {
+                mu * (0..6).map(|i| jtj[(i, i)] * step[i] * step[i]).sum::<f64>()
+            };
+            let predicted = jtr.dot(&step) + damping;
             if predicted.is_nan() || predicted <= 1e-6 * cost {
                 if predicted.is_finite() && predicted >= 0.0 {
                     pose = apply(&pose, &step);
@@ -513,6 +572,24 @@ mod tests {
     use crate::{EulerAngles, SphericalPosition, signal_matrix};
 
     proptest::proptest! {
+        /// The series of [`exp_so3`] is nalgebra's `sin_cos` form to rounding (a few
+        /// ulps of the entries), from 1e-12 rad to the largest angle it takes, and
+        /// orthonormal to rounding.
+        #[test]
+        fn exp_so3_is_the_rotation_to_rounding(
+            log_angle in -12.0f64..-1.0, x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0,
+        ) {
+            let axis = Vector3::new(x, y, z);
+            proptest::prop_assume!(axis.norm() > 1e-3);
+            let theta = 10f64.powf(log_angle).min(EXP_SERIES_MAX_THETA2.sqrt() * 0.999_999);
+            let w = axis.normalize() * theta;
+            let ours = exp_so3(&w);
+            let reference = *Rotation3::new(w).matrix();
+            proptest::prop_assert!((ours - reference).amax() < 4.0 * f64::EPSILON, "{ours} {reference}");
+            let gram = ours.transpose() * ours - Matrix3::identity();
+            proptest::prop_assert!(gram.amax() < 4.0 * f64::EPSILON, "{gram}");
+        }
+
         /// The fit's fused evaluation is [`model_and_jacobian`] then
         /// [`normal_equations`] bit for bit (cost, `JᵀJ`, `Jᵀr`), at random poses
         /// from 1 cm to 10 m with random noise on the signals.
