@@ -226,8 +226,8 @@ const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
 /// `θ = |ω|`. A fit's steps are a few standard deviations of the attitude (radians
 /// ≪ 0.1): there the three coefficients are their Taylor series to `θ⁸`, 13
 /// operations and no square root, division or `sin_cos` call (which cost ~150
-/// instructions per step, and glibc's has an FMA variant); larger angles take
-/// nalgebra's [`Rotation3::new`].
+/// instructions per step, and glibc's has an FMA variant); larger angles take the
+/// same formula with the pure-Rust `libm`'s `sincos`, the same bits on every machine.
 ///
 /// # Reference
 /// Rodrigues' rotation formula; e.g. Murray, Li & Sastry, *A Mathematical
@@ -235,16 +235,22 @@ const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
 #[inline(always)]
 pub(super) fn exp_so3(w: &Vector3<f64>) -> Matrix3<f64> {
     let t2 = w.norm_squared();
-    // NaN too takes nalgebra's form (which gives NaN), as before the series.
-    if t2.is_nan() || t2 >= EXP_SERIES_MAX_THETA2 {
-        return *Rotation3::new(*w).matrix();
-    }
-    // cos θ, sin θ/θ and (1 − cos θ)/θ², Horner in θ².
-    let cos = 1.0 - t2 * (0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0))));
-    let sinc =
-        1.0 - t2 * (1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 * (1.0 / 362880.0))));
-    let vers = 0.5
-        - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0 - t2 * (1.0 / 3628800.0))));
+    let (cos, sinc, vers) = if t2.is_nan() || t2 >= EXP_SERIES_MAX_THETA2 {
+        // The pure-Rust libm's sin and cos (not std's: glibc picks an FMA variant
+        // by processor, and every machine is to give the same bits); NaN stays NaN.
+        let theta = crate::math::sqrt(t2);
+        let (sin, cos) = libm::sincos(theta);
+        (cos, sin / theta, (1.0 - cos) / t2)
+    } else {
+        // cos θ, sin θ/θ and (1 − cos θ)/θ², Horner in θ².
+        (
+            1.0 - t2 * (0.5 - t2 * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0)))),
+            1.0 - t2
+                * (1.0 / 6.0 - t2 * (1.0 / 120.0 - t2 * (1.0 / 5040.0 - t2 * (1.0 / 362880.0)))),
+            0.5 - t2
+                * (1.0 / 24.0 - t2 * (1.0 / 720.0 - t2 * (1.0 / 40320.0 - t2 * (1.0 / 3628800.0)))),
+        )
+    };
     let (x, y, z) = (w[0], w[1], w[2]);
     let (sx, sy, sz) = (sinc * x, sinc * y, sinc * z);
     let (vx, vy, vz) = (vers * x, vers * y, vers * z);
@@ -588,6 +594,22 @@ mod tests {
             proptest::prop_assert!((ours - reference).amax() < 4.0 * f64::EPSILON, "{ours} {reference}");
             let gram = ours.transpose() * ours - Matrix3::identity();
             proptest::prop_assert!(gram.amax() < 4.0 * f64::EPSILON, "{gram}");
+        }
+
+        /// Beyond the series (0.1 rad to past 2π), [`exp_so3`]'s `libm` form is
+        /// nalgebra's rotation to rounding, and orthonormal.
+        #[test]
+        fn exp_so3_large_angles_are_the_rotation_to_rounding(
+            theta in 0.1f64..7.0, x in -1.0f64..1.0, y in -1.0f64..1.0, z in -1.0f64..1.0,
+        ) {
+            let axis = Vector3::new(x, y, z);
+            proptest::prop_assume!(axis.norm() > 1e-3);
+            let w = axis.normalize() * theta;
+            let ours = exp_so3(&w);
+            let reference = *Rotation3::new(w).matrix();
+            proptest::prop_assert!((ours - reference).amax() < 8.0 * f64::EPSILON, "{ours} {reference}");
+            let gram = ours.transpose() * ours - Matrix3::identity();
+            proptest::prop_assert!(gram.amax() < 8.0 * f64::EPSILON, "{gram}");
         }
 
         /// The fit's fused evaluation is [`model_and_jacobian`] then
