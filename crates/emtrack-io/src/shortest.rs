@@ -35,14 +35,24 @@ const fn pow10_table() -> [(u64, u64); 21] {
 }
 
 /// Eight decimal digits of `x < 10⁸` as bytes 0..=9, the most significant in the lowest
-/// byte (SWAR: two 4-digit lanes, then 2-digit, then 1-digit).
+/// byte: zmij's scalar `to_bcd8` (Xiang JunBo's three steps, base 10⁴ → 10² → 10, each
+/// division a multiply-shift whose remainder comes with it as `x + (2ᵏ − d)·⌊x/d⌋`), the
+/// most significant digit in the highest byte, then one byte swap. Fewer instructions
+/// than a `/` and a `%` per step (tested against `format!` by
+/// `tests::issue13_bcd8_is_the_decimal_digits`).
 #[inline(always)]
 fn bcd8(x: u64) -> u64 {
-    let v = (x / 10_000) | ((x % 10_000) << 32);
-    let q = ((v * 10_486) >> 20) & 0x0000_007F_0000_007F;
-    let v = q | ((v - q * 100) << 16);
-    let q = ((v * 103) >> 10) & 0x000F_000F_000F_000F;
-    q | ((v - q * 10) << 8)
+    const DIV10K_SIG: u64 = (1 << 40) / 10_000 + 1;
+    const NEG10K: u64 = (1 << 32) - 10_000;
+    const DIV100_SIG: u64 = (1 << 19) / 100 + 1;
+    const NEG100: u64 = (1 << 16) - 100;
+    const DIV10_SIG: u64 = (1 << 10) / 10 + 1;
+    const NEG10: u64 = (1 << 8) - 10;
+    let abcd_efgh = x + NEG10K * ((x * DIV10K_SIG) >> 40);
+    let ab_cd_ef_gh = abcd_efgh + NEG100 * (((abcd_efgh * DIV100_SIG) >> 19) & 0x7f_0000_007f);
+    let a_b_c_d_e_f_g_h =
+        ab_cd_ef_gh + NEG10 * (((ab_cd_ef_gh * DIV10_SIG) >> 10) & 0x000f_000f_000f_000f);
+    a_b_c_d_e_f_g_h.swap_bytes()
 }
 
 /// zmij's text of `v` into `dst` from its start, and its length; `None` where `v` is
@@ -164,6 +174,31 @@ mod tests {
             let bcd = bcd8(x).to_le_bytes();
             let text: String = bcd.iter().map(|&b| char::from(b + b'0')).collect();
             assert_eq!(text, format!("{x:08}"));
+        }
+    }
+
+    /// Every `x < 10⁸` (every seventh without optimization): the multiply-shift steps
+    /// are exact over the whole range, not only at the sampled values above. The
+    /// reference digits count up like an odometer.
+    #[test]
+    fn bcd8_is_exact_for_every_eight_digit_number() {
+        let step = if cfg!(debug_assertions) { 7 } else { 1 };
+        let mut digits = [0u8; 8];
+        let mut x = 0u64;
+        while x < 100_000_000 {
+            assert_eq!(bcd8(x), u64::from_le_bytes(digits), "{x}");
+            for _ in 0..step {
+                let mut i = 7;
+                loop {
+                    digits[i] += 1;
+                    if digits[i] < 10 || i == 0 {
+                        break;
+                    }
+                    digits[i] = 0;
+                    i -= 1;
+                }
+            }
+            x += step;
         }
     }
 
