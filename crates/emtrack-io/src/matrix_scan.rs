@@ -174,7 +174,7 @@ const POW5_NEG_128: [(u64, u64); MAX_EL_FRAC_DIGITS + 1] = [
 /// §§6–8; N. Mushtak, D. Lemire, "Fast number parsing without fallback", Softw. Pract.
 /// Exp. 53 (2023) (no ambiguity for `q ∈ [−27, 55]`); as in `fast-float2`'s
 /// `compute_float`.
-#[inline]
+#[inline(always)]
 fn eisel_lemire(negative: bool, w: u64, digits: usize, frac_digits: usize) -> Option<f64> {
     const EXPLICIT_BITS: i32 = 52;
     const MINIMUM_EXPONENT: i32 = -1023;
@@ -300,10 +300,97 @@ fn accumulate_digits(bytes: &[u8], i: &mut usize, w: &mut u64) -> usize {
     *i - start
 }
 
+/// The eight bytes of `bytes` from `at`, zero bytes past its end (zero is no digit, so
+/// the SWAR digit check stops there); `None` only when the slice is shorter than eight
+/// bytes or `at` is past its end. Near the end it is the slice's last eight bytes
+/// shifted down, not a byte-by-byte copy.
+#[inline(always)]
+fn load8(bytes: &[u8], at: usize) -> Option<u64> {
+    if let Some(Ok(chunk)) = bytes.get(at..at.wrapping_add(8)).map(<[u8; 8]>::try_from) {
+        return Some(u64::from_le_bytes(chunk));
+    }
+    let len = bytes.len();
+    let last: [u8; 8] = bytes.get(len.checked_sub(8)?..)?.try_into().ok()?;
+    let beyond = (at.checked_add(8)? - len).min(8) as u32;
+    (at <= len).then(|| {
+        u64::from_le_bytes(last)
+            .checked_shr(8 * beyond)
+            .unwrap_or(0)
+    })
+}
+
+/// The value of the first `k` (1..=8) bytes of `x`, all ASCII digits: shifted to the top
+/// with `'0'` bytes under them, an eight-digit number ([`accumulate_digits`]' method).
+#[inline(always)]
+fn first_digits_value(x: u64, k: usize) -> u64 {
+    let shift = 8 * k as u32;
+    let padded = (x << (64 - shift)) | (0x3030_3030_3030_3030 >> 8 >> (shift - 8));
+    eight_digits_value(padded)
+}
+
+/// The usual number of a matrix record in one straight pass: `-?d+.d+` with 1–7
+/// integer digits (no leading zero but `0` itself) and 1–15 fraction digits, at most 19
+/// digits in all, no exponent, that [`clinger`] or [`eisel_lemire`] takes; its value and
+/// where it ends. Three eight-byte loads at fixed places (the integer digits, the first
+/// eight fraction digits, the rest) instead of a digit loop, one check of the slice's
+/// length each. `None` for anything else, which the caller then parses as before: the
+/// same value for every text this takes (`tests::usual_numbers_equal_std_parse`).
+#[inline(always)]
+fn usual_number(bytes: &[u8], start: usize) -> Option<(f64, usize)> {
+    let negative = bytes.get(start) == Some(&b'-');
+    let i = start + usize::from(negative);
+    let x0 = load8(bytes, i)?;
+    let int_digits = (non_digit_bytes(x0).trailing_zeros() / 8) as usize;
+    let point = x0.checked_shr(8 * int_digits as u32).unwrap_or(0) as u8;
+    if !(1..8).contains(&int_digits) || point != b'.' || (int_digits > 1 && x0 as u8 == b'0') {
+        return None;
+    }
+    let int_value = first_digits_value(x0, int_digits);
+    let frac_start = i + int_digits + 1;
+    let x1 = load8(bytes, frac_start)?;
+    let flagged1 = non_digit_bytes(x1);
+    let (w, frac_digits) = if flagged1 != 0 {
+        let k = (flagged1.trailing_zeros() / 8) as usize;
+        if k == 0 {
+            return None;
+        }
+        let w = int_value * POW10_U64[k] + first_digits_value(x1, k);
+        (w, k)
+    } else {
+        let x2 = load8(bytes, frac_start + 8)?;
+        let k = (non_digit_bytes(x2).trailing_zeros() / 8) as usize;
+        if k == 8 || int_digits + 8 + k > 19 {
+            return None;
+        }
+        let w = int_value * 100_000_000 + eight_digits_value(x1);
+        let w = if k == 0 {
+            w
+        } else {
+            w.wrapping_mul(POW10_U64[k])
+                .wrapping_add(first_digits_value(x2, k))
+        };
+        (w, 8 + k)
+    };
+    let end = frac_start + frac_digits;
+    if let Some(b'e' | b'E') = bytes.get(end) {
+        return None;
+    }
+    let digits = int_digits + frac_digits;
+    if let Some(v) = clinger(negative, w, digits, frac_digits) {
+        return Some((v, end));
+    }
+    Some((eisel_lemire(negative, w, digits, frac_digits)?, end))
+}
+
 /// A token of the plain form `[+-]?digits[.digits]` (no exponent) that [`clinger`] or
 /// [`eisel_lemire`] takes; `None` for any other token (left to the full parser).
 #[inline]
 fn plain_decimal(token: &[u8]) -> Option<f64> {
+    if let Some((v, end)) = usual_number(token, 0) {
+        if end == token.len() {
+            return Some(v);
+        }
+    }
     let (negative, mut i) = match token.first() {
         Some(b'-') => (true, 1),
         Some(b'+') => (false, 1),
@@ -386,6 +473,10 @@ impl Cursor<'_> {
     #[inline]
     fn number(&mut self) -> Option<f64> {
         self.skip_ws();
+        if let Some((v, end)) = usual_number(self.bytes, self.i) {
+            self.i = end;
+            return Some(v);
+        }
         let start = self.i;
         let negative = self.raw(b'-').is_some();
         let mut w = 0u64;
@@ -492,6 +583,74 @@ mod tests {
                 prop_assert_eq!(ours.map(|m| m[0].to_bits()), std.map(f64::to_bits), "{}", text);
                 prop_assert_eq!(ours.map(|m| m[8].to_bits()), std.map(f64::to_bits), "{}", text);
             }
+        }
+    }
+
+    proptest! {
+        /// The straight-line pass over the usual number: whatever it takes is
+        /// `str::parse`'s bits for the text it says it read, and that text is the whole
+        /// number (what follows is no digit, point or exponent); the shapes around its
+        /// limits (7/8 integer digits, 15/16 fraction digits, 19/20 digits, leading
+        /// zeros), at the start, middle and end of a line (the zero-filled loads; a
+        /// slice under eight bytes is left to the digit loop).
+        #[test]
+        fn usual_numbers_equal_std_parse(
+            sign in "-?",
+            int in "[0-9]{0,9}",
+            frac in "[0-9]{0,18}",
+            point in any::<bool>(),
+            tail in "(|,|]]}|e5|E-3|x| |\\.\\.)",
+            lead in 0usize..3,
+        ) {
+            let number = if point { format!("{sign}{int}.{frac}") } else { format!("{sign}{int}{frac}") };
+            let text = format!("{}{number}{tail}", "[".repeat(lead));
+            let bytes = text.as_bytes();
+            if let Some((v, end)) = usual_number(bytes, lead) {
+                let read = &text[lead..end];
+                prop_assert_eq!(read, &number, "{}", text);
+                prop_assert!(!tail.starts_with(|c: char| c.is_ascii_digit() || c == 'e' || c == 'E'));
+                let std = read.parse::<f64>().unwrap();
+                prop_assert_eq!(v.to_bits(), std.to_bits(), "{}", text);
+            }
+            // The whole token and the JSON line: the fast paths' answer is std's.
+            let std = number.parse::<f64>().ok();
+            prop_assert_eq!(parse_f64(number.as_bytes()).map(f64::to_bits), std.map(f64::to_bits), "{}", number);
+        }
+    }
+
+    #[test]
+    fn usual_number_takes_the_record_shapes() {
+        for (text, n) in [
+            ("14048.64920970058", 17),
+            ("-8.600049645465317,", 18),
+            ("0.5]]}  ", 3),
+            ("-0.0]]}  ", 4),
+            ("1234567.123456789012", 20),
+            ("9.1,1,2,3", 3),
+        ] {
+            let (v, end) = usual_number(text.as_bytes(), 0).unwrap_or_else(|| panic!("{text}"));
+            assert_eq!(end, n, "{text}");
+            assert_eq!(
+                v.to_bits(),
+                text[..n].parse::<f64>().unwrap().to_bits(),
+                "{text}"
+            );
+        }
+        for text in [
+            "12345678.5",
+            "01.5",
+            "1.",
+            "1.5e3",
+            ".5",
+            "+1.5",
+            "1",
+            "1.1234567890123456",
+            "12345.123456789012345",
+            "-",
+            "",
+            "1.5E1",
+        ] {
+            assert_eq!(usual_number(text.as_bytes(), 0), None, "{text}");
         }
     }
 
