@@ -108,8 +108,13 @@ pub(crate) fn write_fixed(dst: &mut [u8; ROOM], v: f64) -> Option<usize> {
     let bcd = u128::from(bcd8(sig / 100_000_000)) | u128::from(bcd8(sig % 100_000_000)) << 64;
     let ascii = bcd | 0x3030_3030_3030_3030_3030_3030_3030_3030;
     let last = u128::from(b'0' + digit as u8);
-    let short = 1 - extra;
-    let lo16 = (ascii >> (8 * short)) | ((last << 120) * u128::from(short));
+    // A select of two constant shifts, not a shift by a variable count and a 128-bit
+    // multiplication.
+    let lo16 = if extra == 0 {
+        (ascii >> 8) | (last << 120)
+    } else {
+        ascii
+    };
     let b16 = last as u8;
     // zmij's length: all digits with the last, else `sig`'s up to its last nonzero one.
     let length = if has_last_digit {
