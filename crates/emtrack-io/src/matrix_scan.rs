@@ -386,10 +386,10 @@ fn usual_number(bytes: &[u8], start: usize) -> Option<(f64, usize)> {
 /// [`eisel_lemire`] takes; `None` for any other token (left to the full parser).
 #[inline]
 fn plain_decimal(token: &[u8]) -> Option<f64> {
-    if let Some((v, end)) = usual_number(token, 0) {
-        if end == token.len() {
-            return Some(v);
-        }
+    if let Some((v, end)) = usual_number(token, 0)
+        && end == token.len()
+    {
+        return Some(v);
     }
     let (negative, mut i) = match token.first() {
         Some(b'-') => (true, 1),
