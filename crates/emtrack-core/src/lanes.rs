@@ -133,10 +133,13 @@ impl<const N: usize> V<N> {
             V(array(|i| crate::math::sqrt(self.0[i])))
         }
     }
-    /// Lanes that are neither NaN nor infinite.
+    /// Lanes that are neither NaN nor infinite. As `|x| ≤ f64::MAX`, not `|x| < ∞`:
+    /// LLVM folds the latter, and-ed with other compares of the same value against
+    /// 0 or ∞, into one floating-point class test, which it lowers lane by lane in
+    /// integer registers on AVX2 (22 instructions more per record in the finish).
     #[inline(always)]
     pub(crate) fn is_finite(self) -> Mask<N> {
-        self.abs().lt(V::splat(f64::INFINITY))
+        self.abs().le(V::splat(f64::MAX))
     }
     /// Lanes that are NaN.
     #[inline(always)]
