@@ -559,6 +559,19 @@ mod tests {
                 inputs.push(skewed);
             }
         }
+        // Noise-free records on the y and z axes: pointing vectors whose dot with the
+        // x axis is ±0 (the hemisphere's boundary).
+        for position_m in [
+            Vector3::new(0.0, 0.3, 0.0),
+            Vector3::new(0.0, -0.2, 0.0),
+            Vector3::new(0.0, 0.0, 0.25),
+            Vector3::new(0.0, 0.0, -0.4),
+        ] {
+            inputs.push(signal_matrix(
+                &gains,
+                &Pose::new(position_m, nalgebra::Rotation3::identity()),
+            ));
+        }
         let oblique = Hemisphere::new(Vector3::new(0.3, -1.0, 0.2)).unwrap();
         for eigenvalue in [EigenvalueChoice::Polished, EigenvalueChoice::Paper] {
             let portable = closed_form_at(Level::Portable, eigenvalue, &inputs);
@@ -571,7 +584,20 @@ mod tests {
                         let mut out = [Err(SolveError::ZeroSignal); LANES];
                         closed_form_poses_at(level, eigenvalue, chunk, &gains, &h, &mut out);
                         for (got, e) in out.iter().zip(expected) {
-                            assert_eq!(*got, e.map(|u| u.pose(&h)), "{level:?} {h:?}");
+                            let want = e.map(|u| u.pose(&h));
+                            assert_eq!(*got, want, "{level:?} {h:?}");
+                            // Bit for bit (±0 included), not only equal.
+                            if let (Ok(a), Ok(b)) = (got, want) {
+                                let bits = |p: &Pose| {
+                                    let m = p.sensor_from_transmitter.matrix();
+                                    p.position_m
+                                        .iter()
+                                        .chain(m.iter())
+                                        .map(|x| x.to_bits())
+                                        .collect::<Vec<_>>()
+                                };
+                                assert_eq!(bits(a), bits(&b), "{level:?} {h:?}");
+                            }
                         }
                     }
                 }

@@ -638,6 +638,14 @@ mod tests {
         }
         for text in [
             "12345678.5",
+            // At least eight bytes, so that the shape checks (not the length) refuse.
+            "01.5,1,2,3",
+            "1.,1,2,3,4",
+            "1.5e3,1,2",
+            "1234.5E1,2",
+            ".5,1,2,3,4",
+            "+1.5,2,3,4",
+            "1,2,3,4,5,6",
             "01.5",
             "1.",
             "1.5e3",

@@ -224,8 +224,8 @@ const EXP_SERIES_MAX_THETA2: f64 = 1e-2;
 
 /// The rotation matrix `exp([ω]×) = cos θ·I + (sin θ/θ)[ω]× + ((1 − cos θ)/θ²)ωωᵀ`,
 /// `θ = |ω|`. A fit's steps are a few standard deviations of the attitude (radians
-/// ≪ 0.1): there the three coefficients are their Taylor series to `θ⁸`, 13
-/// operations and no square root, division or `sin_cos` call (which cost ~150
+/// ≪ 0.1): there the three coefficients are their Taylor series to `θ⁸` (Horner in
+/// `θ²`), with no square root, division or `sin_cos` call (which cost ~150
 /// instructions per step, and glibc's has an FMA variant); larger angles take the
 /// same formula with the pure-Rust `libm`'s `sincos`, the same bits on every machine.
 ///
@@ -456,7 +456,8 @@ impl Refine {
                 mu * (0..6).map(|i| jtj[(i, i)] * step[i] * step[i]).sum::<f64>()
             };
             let predicted = jtr.dot(&step) + damping;
-            if predicted.is_nan() || predicted <= 1e-6 * cost {
+            // Not finite (an overflowed step): stop, as the old form's ∞ − ∞ = NaN did.
+            if !predicted.is_finite() || predicted <= 1e-6 * cost {
                 if predicted.is_finite() && predicted >= 0.0 {
                     pose = apply(&pose, &step);
                     cost -= predicted;
