@@ -174,6 +174,32 @@ fn poses<const N: usize>(
 /// forwarding into a gather).
 #[inline(never)]
 fn results<const N: usize>(k: &Lanes<N>, out: &mut [Result<Unsigned, SolveError>]) {
+    let all = (1u32 << N) - 1;
+    if k.len == N && k.fast == all && out.len() >= N {
+        // The common chunk: every lane's result is its vectors' values (what
+        // `Lanes::result` gives a fast lane), by a loop of constant length (unrolled).
+        let r = &k.rotation;
+        for (lane, slot) in out[..N].iter_mut().enumerate() {
+            let at = |v: &V<N>| v.0[lane];
+            let u = &k.pointing;
+            *slot = Ok(Unsigned {
+                pointing: Vector3::new(at(&u[0]), at(&u[1]), at(&u[2])),
+                distance_m: at(&k.distance),
+                sensor_from_transmitter: Rotation3::from_matrix_unchecked(Matrix3::new(
+                    at(&r[0]),
+                    at(&r[1]),
+                    at(&r[2]),
+                    at(&r[3]),
+                    at(&r[4]),
+                    at(&r[5]),
+                    at(&r[6]),
+                    at(&r[7]),
+                    at(&r[8]),
+                )),
+            });
+        }
+        return;
+    }
     for (lane, slot) in out[..k.len].iter_mut().enumerate() {
         *slot = k.result(lane);
     }
