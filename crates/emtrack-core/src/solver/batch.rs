@@ -66,15 +66,10 @@ impl ClosedForm {
         gains: &'a GainMatrix,
         hemisphere: &'a Hemisphere,
     ) -> impl Iterator<Item = Result<Pose, SolveError>> + 'a {
-        PoseIter {
-            solver: self,
-            rest: inputs,
-            gains,
-            hemisphere,
-            buf: [const { Err(SolveError::ZeroSignal) }; LANES],
-            next: 0,
-            len: 0,
-        }
+        let eigenvalue = self.eigenvalue;
+        Chunks::new(inputs, move |chunk, buf| {
+            crate::dispatch::closed_form_poses(eigenvalue, chunk, gains, hemisphere, buf);
+        })
     }
 
     /// The batch solve before the hemisphere, record by record in order, so that a
@@ -85,14 +80,10 @@ impl ClosedForm {
         inputs: &'a [Matrix3<f64>],
         gains: &'a GainMatrix,
     ) -> impl Iterator<Item = Result<Unsigned, SolveError>> + 'a {
-        BatchIter {
-            solver: self,
-            rest: inputs,
-            gains,
-            buf: [const { Err(SolveError::ZeroSignal) }; LANES],
-            next: 0,
-            len: 0,
-        }
+        let eigenvalue = self.eigenvalue;
+        Chunks::new(inputs, move |chunk, buf| {
+            crate::dispatch::closed_form_lanes(eigenvalue, chunk, gains, buf);
+        })
     }
 
     /// The batch solve of up to [`LANES`] records side by side (lane `i` is
@@ -111,63 +102,33 @@ impl ClosedForm {
     }
 }
 
-/// The lazy iterator of [`ClosedForm::solve_batch_unsigned`]: one chunk of [`LANES`]
-/// results at a time, solved in place.
-struct BatchIter<'a> {
-    solver: ClosedForm,
+/// The lazy iterators of [`ClosedForm::solve_batch`] and
+/// [`ClosedForm::solve_batch_unsigned`]: one chunk of [`LANES`] results at a time,
+/// solved in place by `solve` (the chunk, its results), handed out in order.
+struct Chunks<'a, T, F> {
     rest: &'a [Matrix3<f64>],
-    gains: &'a GainMatrix,
-    buf: [Result<Unsigned, SolveError>; LANES],
+    solve: F,
+    buf: [Result<T, SolveError>; LANES],
     next: usize,
     len: usize,
 }
 
-impl Iterator for BatchIter<'_> {
-    type Item = Result<Unsigned, SolveError>;
-
-    #[inline]
-    fn next(&mut self) -> Option<Self::Item> {
-        if self.next == self.len {
-            if self.rest.is_empty() {
-                return None;
-            }
-            let (chunk, rest) = self.rest.split_at(self.rest.len().min(LANES));
-            self.rest = rest;
-            crate::dispatch::closed_form_lanes(
-                self.solver.eigenvalue,
-                chunk,
-                self.gains,
-                &mut self.buf,
-            );
-            self.next = 0;
-            self.len = chunk.len();
+impl<'a, T: Copy, F: FnMut(&[Matrix3<f64>], &mut [Result<T, SolveError>; LANES])> Chunks<'a, T, F> {
+    fn new(inputs: &'a [Matrix3<f64>], solve: F) -> Self {
+        Self {
+            rest: inputs,
+            solve,
+            buf: [const { Err(SolveError::ZeroSignal) }; LANES],
+            next: 0,
+            len: 0,
         }
-        let r = self.buf[self.next];
-        self.next += 1;
-        Some(r)
-    }
-
-    fn size_hint(&self) -> (usize, Option<usize>) {
-        let n = self.len - self.next + self.rest.len();
-        (n, Some(n))
     }
 }
 
-/// The lazy iterator of [`ClosedForm::solve_batch`]: one chunk of [`LANES`] poses at
-/// a time, solved in place with the hemisphere chosen in the lanes
-/// ([`crate::dispatch::closed_form_poses`]: the poses of [`BatchIter`]'s results).
-struct PoseIter<'a> {
-    solver: ClosedForm,
-    rest: &'a [Matrix3<f64>],
-    gains: &'a GainMatrix,
-    hemisphere: &'a Hemisphere,
-    buf: [Result<Pose, SolveError>; LANES],
-    next: usize,
-    len: usize,
-}
-
-impl Iterator for PoseIter<'_> {
-    type Item = Result<Pose, SolveError>;
+impl<T: Copy, F: FnMut(&[Matrix3<f64>], &mut [Result<T, SolveError>; LANES])> Iterator
+    for Chunks<'_, T, F>
+{
+    type Item = Result<T, SolveError>;
 
     #[inline]
     fn next(&mut self) -> Option<Self::Item> {
@@ -177,13 +138,7 @@ impl Iterator for PoseIter<'_> {
             }
             let (chunk, rest) = self.rest.split_at(self.rest.len().min(LANES));
             self.rest = rest;
-            crate::dispatch::closed_form_poses(
-                self.solver.eigenvalue,
-                chunk,
-                self.gains,
-                self.hemisphere,
-                &mut self.buf,
-            );
+            (self.solve)(chunk, &mut self.buf);
             self.next = 0;
             self.len = chunk.len();
         }

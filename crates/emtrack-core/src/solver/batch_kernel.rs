@@ -131,24 +131,11 @@ fn poses<const N: usize>(
     let dot = u[0] * V::splat(h[0]) + u[1] * V::splat(h[1]) + u[2] * V::splat(h[2]);
     let signed = dot.lt(V::splat(0.0)).select(-k.distance, k.distance);
     let position = [u[0] * signed, u[1] * signed, u[2] * signed];
-    let r = &k.rotation;
     let pose = |lane: usize| {
         let at = |v: &V<N>| v.0[lane];
-        // `Matrix3::new` takes the elements row by row, as the lanes hold them.
-        let matrix = Matrix3::new(
-            at(&r[0]),
-            at(&r[1]),
-            at(&r[2]),
-            at(&r[3]),
-            at(&r[4]),
-            at(&r[5]),
-            at(&r[6]),
-            at(&r[7]),
-            at(&r[8]),
-        );
         Pose::new(
             Vector3::new(at(&position[0]), at(&position[1]), at(&position[2])),
-            Rotation3::from_matrix_unchecked(matrix),
+            k.rotation_of(lane),
         )
     };
     let all = (1u32 << N) - 1;
@@ -178,24 +165,13 @@ fn results<const N: usize>(k: &Lanes<N>, out: &mut [Result<Unsigned, SolveError>
     if k.len == N && k.fast == all && out.len() >= N {
         // The common chunk: every lane's result is its vectors' values (what
         // `Lanes::result` gives a fast lane), by a loop of constant length (unrolled).
-        let r = &k.rotation;
         for (lane, slot) in out[..N].iter_mut().enumerate() {
             let at = |v: &V<N>| v.0[lane];
             let u = &k.pointing;
             *slot = Ok(Unsigned {
                 pointing: Vector3::new(at(&u[0]), at(&u[1]), at(&u[2])),
                 distance_m: at(&k.distance),
-                sensor_from_transmitter: Rotation3::from_matrix_unchecked(Matrix3::new(
-                    at(&r[0]),
-                    at(&r[1]),
-                    at(&r[2]),
-                    at(&r[3]),
-                    at(&r[4]),
-                    at(&r[5]),
-                    at(&r[6]),
-                    at(&r[7]),
-                    at(&r[8]),
-                )),
+                sensor_from_transmitter: k.rotation_of(lane),
             });
         }
         return;
@@ -239,6 +215,24 @@ pub(crate) struct Lanes<const N: usize> {
 }
 
 impl<const N: usize> Lanes<N> {
+    /// Lane `lane`'s closed-form rotation (meaningful where `settled`).
+    #[inline(always)]
+    fn rotation_of(&self, lane: usize) -> Rotation3<f64> {
+        let at = |k: usize| self.rotation[k].0[lane];
+        // `Matrix3::new` takes the elements row by row, as the lanes hold them.
+        Rotation3::from_matrix_unchecked(Matrix3::new(
+            at(0),
+            at(1),
+            at(2),
+            at(3),
+            at(4),
+            at(5),
+            at(6),
+            at(7),
+            at(8),
+        ))
+    }
+
     /// Lane `lane`'s result: what the scalar [`ClosedForm::solve`] gives its record.
     #[inline(always)]
     pub(crate) fn result(&self, lane: usize) -> Result<Unsigned, SolveError> {
