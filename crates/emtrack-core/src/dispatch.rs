@@ -53,7 +53,7 @@ impl Level {
 
 /// The level the kernels run at: the best this machine has, or a lower one named by
 /// the environment variable `EMTRACK_SIMD` (`portable` or `avx2`, for comparisons),
-/// read once.
+/// read once; any other value is reported once on standard error and ignored.
 #[inline]
 pub fn detected() -> Level {
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
@@ -72,7 +72,16 @@ pub fn detected() -> Level {
                 let wanted = match std::env::var("EMTRACK_SIMD").as_deref() {
                     Ok("portable") => 1,
                     Ok("avx2") => 2,
-                    _ => 3,
+                    Ok(other) => {
+                        // Said once (the level is detected once): a misspelt value
+                        // would otherwise pass for a comparison it is not.
+                        std::eprintln!(
+                            "emtrack: EMTRACK_SIMD={other:?} is not `portable` or `avx2`; \
+                             using the best level this machine has"
+                        );
+                        3
+                    }
+                    Err(_) => 3,
                 };
                 let code = best.min(wanted);
                 LEVEL.store(code, Ordering::Relaxed);
