@@ -127,10 +127,7 @@ fn poses<const N: usize>(
     out: &mut [Result<Pose, SolveError>],
 ) {
     let h = hemisphere.direction();
-    let u = &k.pointing;
-    let dot = u[0] * V::splat(h[0]) + u[1] * V::splat(h[1]) + u[2] * V::splat(h[2]);
-    let signed = dot.lt(V::splat(0.0)).select(-k.distance, k.distance);
-    let position = [u[0] * signed, u[1] * signed, u[2] * signed];
+    let position = signed_position(&k.pointing, k.distance, &[h[0], h[1], h[2]]);
     let pose = |lane: usize| {
         let at = |v: &V<N>| v.0[lane];
         Pose::new(
@@ -153,6 +150,21 @@ fn poses<const N: usize>(
             k.result(lane).map(|u| u.pose(hemisphere))
         };
     }
+}
+
+/// [`Unsigned::pose`]'s position in the lanes: `±u·R` with the sign of
+/// [`Hemisphere::choose`] (its dot product term by term, left to right; `(−u)·R` is
+/// `u·(−R)` exactly). One helper for the batch's poses and the fused finish, which must
+/// decide every sign alike.
+#[inline(always)]
+pub(crate) fn signed_position<const N: usize>(
+    u: &[V<N>; 3],
+    distance: V<N>,
+    h: &[f64; 3],
+) -> [V<N>; 3] {
+    let dot = u[0] * V::splat(h[0]) + u[1] * V::splat(h[1]) + u[2] * V::splat(h[2]);
+    let signed = dot.lt(V::splat(0.0)).select(-distance, distance);
+    [u[0] * signed, u[1] * signed, u[2] * signed]
 }
 
 /// The lanes' results into `out`, compiled for the build's baseline (not inlined

@@ -129,9 +129,8 @@ fn finish_vectors<const N: usize>(
     let (s, p) = (*s, *p);
 
     // Hemisphere::choose, then `· R`.
-    let h = params.hemisphere.map(V::splat);
-    let flip = dot3(&pointing, &h).lt(V::splat(0.0));
-    let position = pointing.map(|u| flip.select(-u, u) * distance);
+    let position =
+        crate::solver::batch_kernel::signed_position(&pointing, distance, &params.hemisphere);
 
     // signal_matrix: r = ‖p‖, u = p/r, M = I − 3uuᵀ, Ŝ = G ∘ (P·M · (−1/r³)).
     let r = dot3(&position, &position).sqrt();
